@@ -1,0 +1,1 @@
+"""Acquisition: serial drivers, the acquisition procedure, the run store and the ``daq`` CLI."""

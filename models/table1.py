@@ -1,0 +1,59 @@
+"""The seed paper's Table 1 (Vanel et al., PRL 84, 1439 (2000)) and its rig constants.
+
+These are *published fit results*, kept as data so that tests, the simulator and the
+documentation quote one source.  Rig: tube diameter 3.8 cm, glass beads of grain density
+2.6 g/cm3 and diameter 2 mm, wall friction angle 22 deg (+-2), internal friction 25 deg (+-2).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+DIAMETER_CM = 3.8
+GRAIN_DENSITY_G_CM3 = 2.6
+GRAIN_DIAMETER_CM = 0.2
+PHI_W_DEG = 22.0
+PHI_DEG = 25.0
+PLATE_STIFFNESS_N_M = 2.0e4
+
+
+@dataclass(frozen=True)
+class Table1Row:
+    """One density of Table 1: fitted errors E and parameters of each model."""
+
+    density_g_cm3: float
+    e_ife: float
+    e_janssen: float
+    janssen_m_inf_g: float
+    janssen_k: float
+    e_osl: float
+    eta1: float
+    eta2: float
+
+
+TABLE1: tuple[Table1Row, ...] = (
+    Table1Row(1.51, 5.96, 2.11, 61.9, 0.65, 0.89, 0.55, 1.03),
+    Table1Row(1.53, 8.55, 2.28, 55.3, 0.74, 0.94, 0.64, 0.97),
+    Table1Row(1.56, 10.1, 2.28, 52.3, 0.80, 1.02, 0.71, 0.85),
+    Table1Row(1.59, 12.4, 2.30, 48.5, 0.87, 1.08, 0.87, 0.49),
+)
+
+
+def osl_parameters_at(density_g_cm3: float) -> tuple[float, float]:
+    """Return (eta1, eta2) at a density by linear interpolation in Table 1.
+
+    Outside [1.51, 1.59] g/cm3 the end rows are held constant (the paper gives no data
+    there); callers that care must check the range themselves.
+    """
+    rho = np.array([r.density_g_cm3 for r in TABLE1])
+    eta1 = float(np.interp(density_g_cm3, rho, [r.eta1 for r in TABLE1]))
+    eta2 = float(np.interp(density_g_cm3, rho, [r.eta2 for r in TABLE1]))
+    return eta1, eta2
+
+
+def janssen_k_at(density_g_cm3: float) -> float:
+    """Return Janssen's K at a density by linear interpolation in Table 1 (ends held)."""
+    rho = np.array([r.density_g_cm3 for r in TABLE1])
+    return float(np.interp(density_g_cm3, rho, [r.janssen_k for r in TABLE1]))

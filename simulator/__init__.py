@@ -1,0 +1,1 @@
+"""Simulated rig (balance, stepper, tapper) speaking the real wire protocols."""
