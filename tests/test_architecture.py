@@ -1,7 +1,8 @@
 """Each package imports only what its layer may (DEVELOPERS.md; style.md section B).
 
-Parsed with ``ast``; imports inside functions count too, except the lazily imported
-``simulator`` and ``models`` in ``daq/cli.py`` (the CLI's sim:// and predict edges).
+Parsed with ``ast``; imports inside functions count too.  The one exception: the ``daq`` CLI
+modules (``cli.py`` and ``*_cmd.py``) may import ``models``, ``simulator`` and ``service`` inside
+functions (lazily), so that driving real hardware never loads them.
 """
 
 from __future__ import annotations
@@ -23,16 +24,19 @@ FORBIDDEN = {
 # The run store is the one piece of daq the service shares: the schema is their contract.
 SHARED = {"service": ("daq.store",)}
 # Only the CLI, at the edge, may reach the simulator (sim:// rigs) and the models (predict).
-LAZY_ALLOWED = {
-    ("daq", "cli.py"): {"simulator", "models", "service"},
-    ("models", "bench.py"): {"time"},  # a benchmark script, never imported by the package
-}
+CLI_LAZY = {"simulator", "models", "service"}
+SCRIPT_ALLOWED = {("models", "bench.py"): {"time"}}  # a benchmark script, never imported by the package
 
 
-def _imports(path: Path) -> set[str]:
+def _is_cli_module(package: str, path: Path) -> bool:
+    return package == "daq" and (path.name == "cli.py" or path.name.endswith("_cmd.py"))
+
+
+def _imports(path: Path, *, top_level_only: bool = False) -> set[str]:
     tree = ast.parse(path.read_text(encoding="utf-8"))
+    nodes = tree.body if top_level_only else ast.walk(tree)
     names: set[str] = set()
-    for node in ast.walk(tree):
+    for node in nodes:
         if isinstance(node, ast.Import):
             names.update(a.name for a in node.names)
         elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
@@ -43,7 +47,12 @@ def _imports(path: Path) -> set[str]:
 def _violations(package: str) -> list[str]:
     bad = []
     for path in sorted((ROOT / package).rglob("*.py")):
-        allowed = LAZY_ALLOWED.get((package, path.name), set())
+        allowed = SCRIPT_ALLOWED.get((package, path.name), set())
+        if _is_cli_module(package, path):
+            top = _imports(path, top_level_only=True)
+            bad += [f"{path.relative_to(ROOT)} imports {n} at module level (import it lazily)"
+                    for n in top if n.split(".")[0] in CLI_LAZY]
+            allowed = allowed | CLI_LAZY
         for name in _imports(path):
             if name.startswith(SHARED.get(package, ("\0",))):
                 continue
