@@ -1,0 +1,236 @@
+"""Rows -> numbers -> models -> JSON-able dicts.  No HTTP and no database here.
+
+Every numerical step is done by ``models`` (ensemble, fits, predictions, collapse, validity);
+this module only selects runs, passes the rig constants and turns results into plain dicts
+with units in their keys.  ``numerics`` is the one switch between the full models API and the
+interim stand-in used until ``models.fit_model`` lands on main.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+import models
+
+from . import interim_models
+from .errors import AnalysisInputError
+from .repository import RunData
+
+numerics: Any = models if hasattr(models, "fit_model") else interim_models
+
+DEFAULT_PHI_W_DEG = 22.0  # the paper's measured wall friction, used when runs do not record one
+PAPER_ORDER = ("ife", "janssen", "osl", "empirical")
+
+
+def available_models() -> tuple[str, ...]:
+    """Return the model names the numerics provide, in the paper's order."""
+    names = tuple(numerics.MODELS)
+    return tuple(n for n in PAPER_ORDER if n in names) + tuple(n for n in names if n not in PAPER_ORDER)
+
+
+def parse_models(text: str | None) -> tuple[str, ...]:
+    """Return the model names in a comma list (None = all), or raise AnalysisInputError."""
+    if text is None or not text.strip():
+        return available_models()
+    names = tuple(dict.fromkeys(n.strip().lower() for n in text.split(",") if n.strip()))
+    unknown = [n for n in names if n not in numerics.MODELS]
+    if unknown or not names:
+        raise AnalysisInputError(
+            f"models={text!r}: unknown model {', '.join(unknown) or '(none given)'}; "
+            f"allowed: {', '.join(available_models())}")
+    return names
+
+
+@dataclass(frozen=True)
+class Selection:
+    """Which runs and which target: rho*, Q and the M_t/Q grouping tolerance."""
+
+    density_g_cm3: float
+    overload_g: float = 0.0
+    mass_tolerance_g: float = 0.5
+    phi_w_deg: float | None = None  # None: from the runs, else the paper's 22 deg
+
+
+@dataclass(frozen=True)
+class Rig:
+    diameter_cm: float
+    phi_w_deg: float
+    phi_deg: float | None
+    warnings: tuple[str, ...]
+
+    def kwargs(self, density_g_cm3: float) -> dict[str, float]:
+        return {"density_g_cm3": density_g_cm3, "diameter_cm": self.diameter_cm, "phi_w_deg": self.phi_w_deg}
+
+
+def select_runs(runs: Sequence[RunData], sel: Selection) -> tuple[list[RunData], list[dict]]:
+    """Return (runs at the selected overload and not excluded, excluded ones with reasons)."""
+    at_q = [r for r in runs if abs(r.overload_g - sel.overload_g) <= sel.mass_tolerance_g]
+    used = [r for r in at_q if not r.excluded]
+    excluded = [{"run_id": r.run_id, "reason": r.exclusion_reason or ""} for r in at_q if r.excluded]
+    return used, excluded
+
+
+def rig_of(runs: Sequence[RunData], phi_w_override: float | None) -> Rig:
+    """Return the rig constants shared by ``runs``; mixed tube diameters cannot be averaged."""
+    diameters = sorted({round(r.diameter_cm, 6) for r in runs})
+    if len(diameters) > 1:
+        raise AnalysisInputError(f"the selected runs come from tubes of different diameter_cm {diameters}; "
+                                 "an ensemble needs one tube")
+    diameter = diameters[0] if diameters else models.table1.DIAMETER_CM
+    warnings: list[str] = []
+    if phi_w_override is not None:
+        phi_w = phi_w_override
+    else:
+        recorded = sorted({r.phi_w_deg for r in runs if r.phi_w_deg is not None})
+        if len(recorded) > 1:
+            warnings.append(f"runs record different phi_w_deg {recorded}; using their median")
+        phi_w = float(np.median(recorded)) if recorded else DEFAULT_PHI_W_DEG
+        if not recorded:
+            warnings.append(f"no run records phi_w_deg; assumed the paper's {DEFAULT_PHI_W_DEG:g} deg")
+    phis = sorted({r.phi_deg for r in runs if r.phi_deg is not None})
+    return Rig(float(diameter), float(phi_w), float(np.median(phis)) if phis else None, tuple(warnings))
+
+
+def ensemble(runs: Sequence[RunData], sel: Selection) -> dict:
+    """Return the ensemble at (rho*, Q): mean M_e, Delta, sem and n per M_t group."""
+    used, excluded = select_runs(runs, sel)
+    curves = [numerics.RunCurve(run_id=r.run_id, mass_total_g=r.mass_total_g, overload_g=r.overload_g,
+                                density_g_cm3=list(r.density_g_cm3), mass_apparent_g=list(r.mass_apparent_g))
+              for r in used]
+    ens = numerics.build_ensemble(curves, density_g_cm3=sel.density_g_cm3, mass_tolerance_g=sel.mass_tolerance_g)
+    points = [{"mass_total_g": p.mass_total_g, "overload_g": p.overload_g, "mass_apparent_g": p.mass_apparent_g,
+               "delta_g": p.delta_g, "sem_g": p.sem_g, "n": p.n, "run_ids": list(p.run_ids)} for p in ens.points]
+    return clean({
+        "density_g_cm3": sel.density_g_cm3, "overload_g": sel.overload_g,
+        "mass_tolerance_g": sel.mass_tolerance_g, "n_runs_used": sum(p["n"] for p in points),
+        "points": points, "skipped": [{"run_id": rid, "reason": why} for rid, why in ens.skipped],
+        "excluded": excluded,
+    })
+
+
+def fits(runs: Sequence[RunData], sel: Selection, model_names: Sequence[str]) -> dict:
+    """Return the ensemble at (rho*, Q) and each model's fit to it."""
+    used, _ = select_runs(runs, sel)
+    rig = rig_of(used, sel.phi_w_deg)
+    ens = ensemble(runs, sel)
+    pts = ens["points"]
+    arrays = [np.array([p[k] for p in pts], float) for k in ("mass_total_g", "mass_apparent_g", "delta_g")]
+    results = [fit_one(name, *arrays, rig=rig, sel=sel) for name in model_names]
+    return clean({"density_g_cm3": sel.density_g_cm3, "overload_g": sel.overload_g,
+                  "diameter_cm": rig.diameter_cm, "phi_w_deg": rig.phi_w_deg, "warnings": list(rig.warnings),
+                  "ensemble": ens, "fits": results})
+
+
+def fit_one(name: str, m_t: np.ndarray, m_e: np.ndarray, delta: np.ndarray, *, rig: Rig, sel: Selection) -> dict:
+    """Fit one model; a fit that cannot run or fails is reported, never raised."""
+    spec = numerics.MODELS[name]
+    head = {"model": name, "version": spec.version, "description": spec.description}
+    n_free = len(spec.default_free)
+    if len(m_t) <= n_free or len(m_t) < 2:
+        return {**head, "success": False, "n": len(m_t),
+                "message": f"{len(m_t)} ensemble points at {sel.density_g_cm3:g} g/cm3 are not enough "
+                           f"to fit {n_free} parameter(s)"}
+    fixed = {"phi_deg": rig.phi_deg} if rig.phi_deg is not None and "phi_deg" in _param_names(spec) else None
+    try:
+        fit = numerics.fit_model(name, m_t, m_e, delta, overload_g=sel.overload_g, fixed=fixed,
+                                 **rig.kwargs(sel.density_g_cm3))
+    except ValueError as exc:  # the models reject this input (message names value and range)
+        return {**head, "success": False, "n": len(m_t), "message": str(exc)}
+    return {**head, **_fit_dict(fit, spec, fixed or {}), **_validity(name, fit, m_t, rig, sel)}
+
+
+def _param_names(spec: Any) -> tuple[str, ...]:
+    return tuple(p.name for p in spec.params)
+
+
+def _fit_dict(fit: Any, spec: Any, fixed: dict) -> dict:
+    units = {p.name: p.unit for p in spec.params}
+    boot = getattr(fit, "bootstrap_stderr", None) or {}
+    params = {k: {"value": v, "stderr": (fit.stderr or {}).get(k), "bootstrap_stderr": boot.get(k),
+                  "unit": units.get(k, ""), "fixed": k in fixed or (fit.stderr or {}).get(k) is None}
+              for k, v in fit.params.items()}
+    converged = fit.converged
+    per_point = [bool(c) for c in converged] if np.ndim(converged) else None
+    return {"success": bool(fit.success), "message": str(fit.message), "e": fit.e, "n": int(fit.n),
+            "params": params, "m_inf_g": fit.m_inf_g, "derived": dict(fit.derived or {}),
+            "residuals": list(fit.residuals), "model_values_g": list(fit.model_values_g),
+            "converged": per_point, "all_converged": bool(np.all(converged)), "warnings": list(fit.warnings)}
+
+
+def _validity(name: str, fit: Any, m_t: np.ndarray, rig: Rig, sel: Selection) -> dict:
+    """OSL-3D with eta2 > 0 is ill-posed past known depths: say where, never hide it."""
+    if name != "osl" or not hasattr(numerics, "osl_validity") or "eta1" not in fit.params:
+        return {"validity": None}
+    try:
+        v = numerics.osl_validity(fit.params["eta1"], fit.params["eta2"], **rig.kwargs(sel.density_g_cm3))
+    except ValueError as exc:
+        return {"validity": {"reason": str(exc)}}
+    doc = {"singular_mass_total_g": list(v.singular_mass_total_g),
+           "field_unbounded_from_mass_total_g": v.field_unbounded_from_mass_total_g,
+           "undefined_from_mass_total_g": v.undefined_from_mass_total_g, "reason": v.reason,
+           "points_beyond_field_bound": int(np.sum(m_t >= v.field_unbounded_from_mass_total_g))}
+    return {"validity": doc}
+
+
+def curve(fit: dict, rig_doc: dict, mass_total_g: np.ndarray, overload_g: float) -> tuple[np.ndarray, np.ndarray]:
+    """Return (M_e, converged) of a fitted model along ``mass_total_g`` at ``overload_g``."""
+    params = {k: p["value"] for k, p in fit["params"].items()}
+    pred = numerics.predict(fit["model"], params, mass_total_g=mass_total_g, overload_g=overload_g,
+                            density_g_cm3=rig_doc["density_g_cm3"], diameter_cm=rig_doc["diameter_cm"],
+                            phi_w_deg=rig_doc["phi_w_deg"])
+    return np.asarray(pred.mass_apparent_g, float), np.asarray(pred.converged, bool)
+
+
+def clean(value: Any) -> Any:
+    """Return ``value`` with numpy scalars made plain and non-finite floats made None (JSON-safe)."""
+    if isinstance(value, dict):
+        return {k: clean(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [clean(v) for v in value]
+    if isinstance(value, (np.bool_, bool)):
+        return bool(value)
+    if isinstance(value, (np.integer, int)):
+        return int(value)
+    if isinstance(value, (np.floating, float)):
+        return float(value) if math.isfinite(value) else None
+    if isinstance(value, np.ndarray):
+        return clean(value.tolist())
+    return value
+
+
+def campaign(runs: Sequence[RunData], mass_tolerance_g: float = 0.5) -> dict:
+    """Return what the store holds: run counts, the overloads with data, the density span.
+
+    ``suggested_density_g_cm3`` is the density bracketed by the most unexcluded Q = 0 runs
+    (the page's default rho*).
+    """
+    live = [r for r in runs if not r.excluded and len(r.density_g_cm3) >= 2]
+    overloads: list[float] = []
+    for q in sorted(r.overload_g for r in live):
+        if not overloads or q - overloads[-1] > mass_tolerance_g:
+            overloads.append(q)
+    spans = [(min(r.density_g_cm3), max(r.density_g_cm3)) for r in live]
+    return clean({
+        "n_runs": len(runs), "n_excluded": sum(r.excluded for r in runs), "n_usable": len(live),
+        "overloads_g": overloads,
+        "density_range_g_cm3": [min(s[0] for s in spans), max(s[1] for s in spans)] if spans else None,
+        "suggested_density_g_cm3": suggest_density([s for s, r in zip(spans, live) if r.overload_g <= mass_tolerance_g]
+                                                   or spans),
+        "models": list(available_models()),
+    })
+
+
+def suggest_density(spans: Sequence[tuple[float, float]]) -> float | None:
+    """Return the density (to 0.001 g/cm3) inside the most spans; the middle one on ties."""
+    if not spans:
+        return None
+    lo, hi = np.array(spans, float).T
+    grid = np.round(np.linspace(lo.min(), hi.max(), 201), 3)
+    counts = ((grid[:, None] >= lo[None, :]) & (grid[:, None] <= hi[None, :])).sum(axis=1)
+    best = np.flatnonzero(counts == counts.max())
+    return float(grid[best[len(best) // 2]])

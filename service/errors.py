@@ -1,0 +1,93 @@
+"""Domain errors of the service and their one mapping to HTTP (registered by the app factory).
+
+Routes and the analysis raise these (or ``ValueError`` from ``models``); nothing else turns
+them into status codes.  Every error body is ``{"detail": ...}`` like FastAPI's own.
+"""
+
+from __future__ import annotations
+
+import logging
+
+from fastapi import FastAPI, Request
+from fastapi.encoders import jsonable_encoder
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse
+
+log = logging.getLogger(__name__)
+
+
+class ServiceError(Exception):
+    """Base of the service's domain errors; ``status_code`` is the HTTP mapping."""
+
+    status_code = 400
+
+
+class RunNotFound(ServiceError):
+    status_code = 404
+
+    def __init__(self, run_id: int) -> None:
+        super().__init__(f"run {run_id} not found")
+
+
+class ClientIdConflict(ServiceError):
+    status_code = 409
+
+    def __init__(self, client_id: str, run_id: int) -> None:
+        super().__init__(
+            f"client_id {client_id!r} is already used by run {run_id} with different content; "
+            "uploads are idempotent only for identical payloads"
+        )
+
+
+class AnalysisInputError(ServiceError):
+    """The selection cannot be analysed as asked (no data, mixed rigs, unknown model...)."""
+
+    status_code = 422
+
+
+class WritesDisabled(ServiceError):
+    status_code = 403
+
+    def __init__(self) -> None:
+        super().__init__(
+            "writes are disabled: no token is configured. Start the service with "
+            "SILOLAB_TOKEN=<secret> in its environment and send 'Authorization: Bearer <secret>'"
+        )
+
+
+class NotAuthorised(ServiceError):
+    status_code = 401
+
+
+class BodyTooLarge(ServiceError):
+    status_code = 413
+
+
+def register_exception_handlers(app: FastAPI) -> None:
+    """Map domain errors, model ValueErrors and validation errors to JSON responses."""
+    app.add_exception_handler(ServiceError, _service_error)
+    app.add_exception_handler(RequestValidationError, _validation_error)
+    app.add_exception_handler(ValueError, _value_error)
+
+
+async def _service_error(_request: Request, exc: Exception) -> JSONResponse:
+    headers = {"WWW-Authenticate": "Bearer"} if isinstance(exc, NotAuthorised) else None
+    return JSONResponse({"detail": str(exc)}, status_code=getattr(exc, "status_code", 400), headers=headers)
+
+
+async def _validation_error(_request: Request, exc: Exception) -> JSONResponse:
+    # FastAPI's shape (a list of {loc, msg, type}) with the offending input echoed only when it
+    # is small: a 5 MB body must not come back in the error.
+    errors = []
+    for err in exc.errors():  # type: ignore[attr-defined]
+        item = {"loc": list(err.get("loc", ())), "msg": err.get("msg", ""), "type": err.get("type", "")}
+        if len(repr(err.get("input")))<= 200:
+            item["input"] = err.get("input")
+        errors.append(item)
+    return JSONResponse({"detail": jsonable_encoder(errors, custom_encoder={bytes: repr})}, status_code=422)
+
+
+async def _value_error(_request: Request, exc: Exception) -> JSONResponse:
+    # models validate their inputs with messages naming value, range and unit: pass them on.
+    log.info("rejected input: %s", exc)
+    return JSONResponse({"detail": str(exc)}, status_code=422)

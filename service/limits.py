@@ -1,0 +1,50 @@
+"""Request body size limit, as plain ASGI middleware (works for Content-Length and chunked bodies)."""
+
+from __future__ import annotations
+
+import json
+
+from .errors import BodyTooLarge
+
+
+class BodySizeLimit:
+    """Refuse request bodies over ``max_bytes`` with 413 before they are parsed."""
+
+    def __init__(self, app, max_bytes: int) -> None:  # type: ignore[no-untyped-def]
+        self.app = app
+        self.max_bytes = max_bytes
+
+    async def __call__(self, scope, receive, send) -> None:  # type: ignore[no-untyped-def]
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        declared = dict(scope.get("headers") or ()).get(b"content-length")
+        if declared is not None:
+            if not declared.strip().isdigit():
+                await _reply(send, 400, f"Content-Length {declared.decode(errors='replace')!r} is not a number")
+                return
+            if int(declared) > self.max_bytes:
+                await _reply(send, 413, self._message(int(declared)))
+                return
+        received = 0
+
+        async def limited_receive():  # type: ignore[no-untyped-def]
+            nonlocal received
+            message = await receive()
+            if message["type"] == "http.request":
+                received += len(message.get("body", b""))
+                if received > self.max_bytes:
+                    raise BodyTooLarge(self._message(received))
+            return message
+
+        await self.app(scope, limited_receive, send)
+
+    def _message(self, size: int) -> str:
+        return f"request body of {size} bytes exceeds the limit of {self.max_bytes} bytes (SILOLAB_MAX_BODY_BYTES)"
+
+
+async def _reply(send, status: int, detail: str) -> None:  # type: ignore[no-untyped-def]
+    body = json.dumps({"detail": detail}).encode()
+    await send({"type": "http.response.start", "status": status,
+                "headers": [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode())]})
+    await send({"type": "http.response.body", "body": body})

@@ -1,0 +1,176 @@
+"""Run-store queries and writes for the service.  Functions take a Session, flush, never commit.
+
+The store's schema (``daq.store``) is the contract with ``daq``; the service writes only runs
+posted over REST (``source='api'``) and exclusions, and never deletes anything.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from collections import defaultdict
+from dataclasses import dataclass
+from datetime import datetime, timezone
+
+from sqlalchemy import case, func, select
+from sqlalchemy.exc import IntegrityError
+from sqlalchemy.orm import Session
+
+from daq.store import Run, RunEvent, RunStatus, Step, utc_now
+
+from .errors import ClientIdConflict, RunNotFound
+
+
+@dataclass(frozen=True)
+class RunData:
+    """One run as the analysis needs it: metadata and its relaxed steps, in step order."""
+
+    run_id: int
+    mass_total_g: float
+    overload_g: float
+    diameter_cm: float
+    phi_w_deg: float | None
+    phi_deg: float | None
+    status: str
+    excluded: bool
+    exclusion_reason: str | None
+    density_g_cm3: tuple[float, ...]
+    mass_apparent_g: tuple[float, ...]
+
+
+def fingerprint(session: Session) -> tuple:
+    """Return a cheap value that changes whenever a run, a step or a run event lands.
+
+    ``max(id)`` on primary keys is an index lookup; the counts catch rows written with
+    explicit ids, and ``sum(excluded)`` catches an exclusion made without an event row.
+    """
+    n_excluded = func.coalesce(func.sum(case((Run.excluded.is_(True), 1), else_=0)), 0)
+    runs = session.execute(select(func.count(Run.id), func.max(Run.id), n_excluded)).one()
+    steps = session.execute(select(func.count(Step.id), func.max(Step.id))).one()
+    events = session.execute(select(func.count(RunEvent.id), func.max(RunEvent.id))).one()
+    return (*runs, *steps, *events)
+
+
+def load_runs(session: Session) -> tuple[RunData, ...]:
+    """Return every run with its relaxed steps (two queries, no per-run round trips).
+
+    Steps whose relaxation timed out (``relaxed`` false) are left out: the protocol records
+    the *asymptotic* M_e, which such a step did not reach.
+    """
+    curves: dict[int, tuple[list[float], list[float]]] = defaultdict(lambda: ([], []))
+    rows = session.execute(
+        select(Step.run_id, Step.density_g_cm3, Step.mass_apparent_g)
+        .where(Step.relaxed.is_(True))
+        .order_by(Step.run_id, Step.step_index)
+    )
+    for run_id, density, mass in rows:
+        curve = curves[run_id]
+        curve[0].append(density)
+        curve[1].append(mass)
+    runs = session.execute(select(Run).order_by(Run.id)).scalars()
+    return tuple(_run_data(run, curves.get(run.id, ([], []))) for run in runs)
+
+
+def _run_data(run: Run, curve: tuple[list[float], list[float]]) -> RunData:
+    return RunData(
+        run_id=run.id, mass_total_g=run.mass_total_g, overload_g=run.overload_g or 0.0,
+        diameter_cm=run.diameter_cm, phi_w_deg=run.phi_w_deg, phi_deg=run.phi_deg,
+        status=run.status, excluded=bool(run.excluded), exclusion_reason=run.exclusion_reason,
+        density_g_cm3=tuple(curve[0]), mass_apparent_g=tuple(curve[1]),
+    )
+
+
+def get_run(session: Session, run_id: int) -> Run:
+    """Return the run with ``run_id`` or raise RunNotFound."""
+    run = session.get(Run, run_id)
+    if run is None:
+        raise RunNotFound(run_id)
+    return run
+
+
+def list_runs(
+    session: Session, *, limit: int, offset: int, excluded: bool | None = None, source: str | None = None
+) -> tuple[int, list[tuple[Run, int, float | None, float | None]]]:
+    """Return (total, rows) where each row is (run, n_steps, min density, max density)."""
+    stats = (
+        select(Step.run_id, func.count(Step.id).label("n"), func.min(Step.density_g_cm3).label("lo"),
+               func.max(Step.density_g_cm3).label("hi"))
+        .group_by(Step.run_id).subquery()
+    )
+    query = select(Run, stats.c.n, stats.c.lo, stats.c.hi).outerjoin(stats, stats.c.run_id == Run.id)
+    count = select(func.count(Run.id))
+    if excluded is not None:
+        query, count = query.where(Run.excluded.is_(excluded)), count.where(Run.excluded.is_(excluded))
+    if source is not None:
+        query, count = query.where(Run.source == source), count.where(Run.source == source)
+    total = session.scalar(count) or 0
+    rows = session.execute(query.order_by(Run.id).limit(limit).offset(offset)).all()
+    return total, [(run, n or 0, lo, hi) for run, n, lo, hi in rows]
+
+
+def run_events(session: Session, run_id: int) -> list[RunEvent]:
+    """Return the run's audit trail, oldest first."""
+    return list(session.scalars(select(RunEvent).where(RunEvent.run_id == run_id).order_by(RunEvent.id)))
+
+
+def payload_digest(payload: dict) -> str:
+    """Return the SHA-256 of a canonical JSON rendering of an uploaded run."""
+    return hashlib.sha256(json.dumps(payload, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
+
+
+def add_api_run(session: Session, header: dict, steps: list[dict], digest: str) -> tuple[Run, bool]:
+    """Store a run posted over REST; return (run, created).
+
+    Idempotent on ``client_id``: the same payload again returns the stored run
+    (``created`` False); a different payload under a used id raises ClientIdConflict.
+    """
+    existing = session.scalar(select(Run).where(Run.client_id == header["client_id"]))
+    if existing is not None:
+        return _same_upload(existing, digest), False
+    now = utc_now()
+    header = {**header, "started_at_utc": _naive_utc(header.get("started_at_utc")) or now,
+              "ended_at_utc": _naive_utc(header.get("ended_at_utc")) or now}
+    run = Run(**header, source="api", config_json=json.dumps({"uploaded_via": "POST /runs", "payload_sha256": digest}))
+    run.steps = [Step(**step, completed_at_utc=now) for step in steps]
+    try:
+        with session.begin_nested():
+            session.add(run)
+            session.flush()
+    except IntegrityError:  # a concurrent upload with the same client_id won the race
+        session.expunge(run)
+        existing = session.scalar(select(Run).where(Run.client_id == header["client_id"]))
+        if existing is None:
+            raise
+        return _same_upload(existing, digest), False
+    session.add(RunEvent(run_id=run.id, at_utc=now, kind="status",
+                         detail=f"{run.status}: uploaded via POST /runs"))
+    session.flush()
+    return run, True
+
+
+def _naive_utc(moment: datetime | None) -> datetime | None:
+    """Return ``moment`` as naive UTC (the store's convention); naive input is taken as UTC."""
+    if moment is None or moment.tzinfo is None:
+        return moment
+    return moment.astimezone(timezone.utc).replace(tzinfo=None)
+
+
+def _same_upload(run: Run, digest: str) -> Run:
+    stored = json.loads(run.config_json or "{}").get("payload_sha256")
+    if stored != digest:
+        raise ClientIdConflict(run.client_id, run.id)
+    return run
+
+
+def set_excluded(session: Session, run_id: int, *, excluded: bool, reason: str) -> Run:
+    """Exclude (or re-include) a run from analysis, with an audit event; nothing is deleted."""
+    run = get_run(session, run_id)
+    run.excluded = excluded
+    run.exclusion_reason = reason if excluded else None
+    session.add(RunEvent(run_id=run.id, at_utc=utc_now(), kind="excluded" if excluded else "included",
+                         detail=reason))
+    session.flush()
+    return run
+
+
+TERMINAL_STATUSES = (RunStatus.COMPLETED.value, RunStatus.ABORTED.value, RunStatus.FAILED.value)

@@ -1,0 +1,1 @@
+"""HTTP routes: thin functions that validate, call repository/analysis, and shape the reply."""

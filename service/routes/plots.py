@@ -1,0 +1,59 @@
+"""The paper's figures as SVG or PNG: Fig. 1 (ensemble and fits) and Fig. 2 (overloads, collapse)."""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+from fastapi import APIRouter, Query, Response
+from fastapi.concurrency import run_in_threadpool
+
+from .. import analysis, plots
+from ..cache import AnalysisCache
+from ..deps import CacheDep, Reader
+from ..errors import AnalysisInputError
+from .results import TargetDep, campaign, ensemble_of, fits_of
+
+router = APIRouter(tags=["plots"], dependencies=[Reader])
+MEDIA = {"svg": "image/svg+xml", "png": "image/png"}
+Fmt = Literal["svg", "png"]
+
+
+async def _cached_plot(cache: AnalysisCache, key: tuple, compute, fmt: str) -> Response:  # type: ignore[no-untyped-def]
+    body = cache.peek(key)
+    if body is None:
+        body = await run_in_threadpool(cache.get, key, compute)
+    return Response(body, media_type=MEDIA[fmt], headers={"Cache-Control": "no-cache"})
+
+
+@router.get("/plots/ensemble.{fmt}", response_class=Response,
+            responses={200: {"content": {"image/svg+xml": {}, "image/png": {}}}})
+async def ensemble_plot(fmt: Fmt, cache: CacheDep, t: TargetDep) -> Response:
+    """Fig. 1: ensemble M_e(M_t) with fits; insets (a) dispersion Delta and (b) residuals / Delta."""
+    sel = await run_in_threadpool(t.selection, cache)
+    names = analysis.available_models()
+
+    def draw(c: AnalysisCache) -> bytes:
+        return plots.render(plots.ensemble_figure(fits_of(c, sel, names)), fmt)
+
+    return await _cached_plot(cache, ("plot", "ensemble", fmt, sel), draw, fmt)
+
+
+@router.get("/plots/overload.{fmt}", response_class=Response,
+            responses={200: {"content": {"image/svg+xml": {}, "image/png": {}}}})
+async def overload_plot(fmt: Fmt, cache: CacheDep, t: TargetDep,
+                        model: Annotated[str | None, Query(max_length=40, description="default osl")] = None
+                        ) -> Response:
+    """Fig. 2: M_e(M_t) for every overload Q with data, the Q = 0 fit's predictions, and the collapse inset."""
+    names = analysis.available_models()
+    chosen = model or ("osl" if "osl" in names else "janssen")
+    if chosen not in names:
+        raise AnalysisInputError(f"model={chosen!r} is unknown; allowed: {', '.join(names)}")
+    sel = await run_in_threadpool(t.selection, cache)
+    q0 = analysis.Selection(sel.density_g_cm3, 0.0, sel.mass_tolerance_g, sel.phi_w_deg)
+
+    def draw(c: AnalysisCache) -> bytes:
+        by_q = [(q, ensemble_of(c, analysis.Selection(sel.density_g_cm3, q, sel.mass_tolerance_g, sel.phi_w_deg)))
+                for q in campaign(c)["overloads_g"]]
+        return plots.render(plots.overload_figure(fits_of(c, q0, names), by_q, chosen), fmt)
+
+    return await _cached_plot(cache, ("plot", "overload", fmt, q0, chosen), draw, fmt)

@@ -1,0 +1,127 @@
+"""Analysis results: campaign summary, ensemble, fits and overload predictions (cached JSON)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Annotated
+
+from fastapi import APIRouter, Depends, Query, Response
+from fastapi.concurrency import run_in_threadpool
+
+from .. import analysis, overload
+from ..cache import AnalysisCache
+from ..deps import CacheDep, Reader
+from ..errors import AnalysisInputError
+
+router = APIRouter(tags=["analysis"], dependencies=[Reader])
+
+MAX_PREDICTION_POINTS = 2000
+
+
+@dataclass(frozen=True)
+class Target:
+    """The common query: rho*, Q, grouping tolerance, wall friction."""
+
+    density_g_cm3: float | None
+    overload_g: float
+    mass_tolerance_g: float
+    phi_w_deg: float | None
+
+    def selection(self, cache: AnalysisCache) -> analysis.Selection:
+        density = self.density_g_cm3
+        if density is None:
+            density = campaign(cache)["suggested_density_g_cm3"]
+            if density is None:
+                raise AnalysisInputError("the store has no run with two or more steps yet; "
+                                         "give density_g_cm3 explicitly or acquire runs first")
+        return analysis.Selection(round(density, 9), round(self.overload_g, 9), round(self.mass_tolerance_g, 9),
+                                  None if self.phi_w_deg is None else round(self.phi_w_deg, 9))
+
+
+def target(
+    density_g_cm3: Annotated[float | None, Query(gt=0.0, le=30.0, allow_inf_nan=False,
+                                                 description="target density rho*; default: the density "
+                                                             "bracketed by the most runs")] = None,
+    overload_g: Annotated[float, Query(ge=0.0, le=1.0e6, allow_inf_nan=False, description="overload Q")] = 0.0,
+    mass_tolerance_g: Annotated[float, Query(gt=0.0, le=1.0e4, allow_inf_nan=False,
+                                             description="runs whose M_t and Q agree within this are one point")
+                                ] = 0.5,
+    phi_w_deg: Annotated[float | None, Query(gt=0.0, lt=90.0, allow_inf_nan=False,
+                                             description="wall friction; default: as recorded with the runs")]
+    = None,
+) -> Target:
+    return Target(density_g_cm3, overload_g, mass_tolerance_g, phi_w_deg)
+
+
+TargetDep = Annotated[Target, Depends(target)]
+ModelsQuery = Annotated[str | None, Query(max_length=200, description="comma list, e.g. janssen,osl; default all")]
+
+
+def campaign(cache: AnalysisCache) -> dict:
+    return cache.get(("campaign",), lambda c: analysis.campaign(c.runs()))
+
+
+def ensemble_of(cache: AnalysisCache, sel: analysis.Selection) -> dict:
+    return cache.get(("ensemble", sel), lambda c: analysis.ensemble(c.runs(), sel))
+
+
+def fits_of(cache: AnalysisCache, sel: analysis.Selection, names: tuple[str, ...]) -> dict:
+    return cache.get(("fits", sel, names), lambda c: analysis.fits(c.runs(), sel, names))
+
+
+def predictions_of(cache: AnalysisCache, sel: analysis.Selection, names: tuple[str, ...],
+                   masses: tuple[float, ...]) -> dict:
+    q0 = analysis.Selection(sel.density_g_cm3, 0.0, sel.mass_tolerance_g, sel.phi_w_deg)
+    return cache.get(("predictions", sel, names, masses), lambda c: overload.predictions(
+        fits_of(c, q0, names), ensemble_of(c, sel), masses, sel.overload_g))
+
+
+async def cached_json(cache: AnalysisCache, key: tuple, compute) -> Response:  # type: ignore[no-untyped-def]
+    """Serve fresh cached bytes straight from the event loop; compute misses in a worker thread."""
+    body = cache.peek(("json", key))
+    if body is None:
+        body = await run_in_threadpool(cache.get_json, key, compute)
+    return Response(body, media_type="application/json")
+
+
+@router.get("/campaign")
+async def get_campaign(cache: CacheDep) -> Response:
+    """What the store holds: run counts, overloads with data, density span, suggested rho*."""
+    return await cached_json(cache, ("campaign",), lambda c: campaign(c))
+
+
+@router.get("/ensemble")
+async def get_ensemble(cache: CacheDep, t: TargetDep) -> Response:
+    """The ensemble at rho* and Q: per M_t group the mean M_e, Delta (std), sem, n and run ids."""
+    sel = await run_in_threadpool(t.selection, cache)
+    return await cached_json(cache, ("ensemble", sel), lambda c: ensemble_of(c, sel))
+
+
+@router.get("/fits")
+async def get_fits(cache: CacheDep, t: TargetDep, models: ModelsQuery = None) -> Response:
+    """Each model fitted to the ensemble at rho* and Q: parameters +- errors, E, N, residuals, flags."""
+    names = analysis.parse_models(models)
+    sel = await run_in_threadpool(t.selection, cache)
+    return await cached_json(cache, ("fits", sel, names), lambda c: fits_of(c, sel, names))
+
+
+@router.get("/predictions")
+async def get_predictions(
+    cache: CacheDep, t: TargetDep, models: ModelsQuery = None,
+    mass_total_g: Annotated[list[float] | None, Query(max_length=MAX_PREDICTION_POINTS,
+                                                      description="poured masses M_t (repeat the parameter)")]
+    = None,
+) -> Response:
+    """The Q = 0 fits' predictions at overload Q, compared point by point with the measured ensemble at Q."""
+    names = analysis.parse_models(models)
+    masses = tuple(_check_masses(mass_total_g or []))
+    sel = await run_in_threadpool(t.selection, cache)
+    key = ("predictions", sel, names, masses)
+    return await cached_json(cache, key, lambda c: predictions_of(c, sel, names, masses))
+
+
+def _check_masses(masses: list[float]) -> list[float]:
+    for i, m in enumerate(masses):
+        if not (0.0 <= m <= 1.0e6):
+            raise AnalysisInputError(f"mass_total_g[{i}]={m!r} g is outside [0, 1e6] g")
+    return [round(m, 9) for m in masses]

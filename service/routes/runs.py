@@ -1,0 +1,96 @@
+"""Runs: upload a whole run (idempotent), list, read one, exclude / re-include."""
+
+from __future__ import annotations
+
+import math
+from typing import Annotated
+
+from fastapi import APIRouter, Path, Query, Response, status
+
+from .. import repository
+from ..deps import Reader, SessionDep, Writer
+from ..schemas import ExcludeRequest, RunCreate, RunEventRead, RunList, RunRead, RunSummary
+
+router = APIRouter(tags=["runs"])
+RunId = Annotated[int, Path(ge=1, le=2**62, description="run id")]
+
+
+@router.post("/runs", response_model=RunRead, status_code=status.HTTP_201_CREATED, dependencies=[Writer],
+             responses={200: {"description": "the same run was already uploaded (idempotent)", "model": RunRead},
+                        409: {"description": "client_id already used for a different run"}})
+def post_run(body: RunCreate, session: SessionDep, response: Response) -> RunRead:
+    """Store a whole run from a lab script; posting the same ``client_id`` and payload again is a no-op."""
+    payload = body.model_dump(mode="json")
+    header = body.model_dump(exclude={"steps"})
+    run, created = repository.add_api_run(session, header, _steps(body), repository.payload_digest(payload))
+    if created:
+        session.info["changed"] = True
+    else:
+        response.status_code = status.HTTP_200_OK
+    return _read(session, run)
+
+
+def _steps(body: RunCreate) -> list[dict]:
+    """Fill the documented defaults: running tap sum, height from M_t and density, plate position."""
+    area_cm2 = math.pi * (body.diameter_cm / 2.0) ** 2
+    steps, taps_total, lowered_um = [], 0, 0.0
+    for index, step in enumerate(body.steps):
+        taps_total += step.taps
+        lowered_um += step.lower_um
+        row = step.model_dump()
+        row["step_index"] = index
+        row["taps_total"] = step.taps_total if step.taps_total is not None else taps_total
+        if step.height_mm is None:
+            row["height_mm"] = 10.0 * body.mass_total_g / (step.density_g_cm3 * area_cm2)
+        if step.plate_position_um is None:
+            row["plate_position_um"] = -lowered_um
+        steps.append(row)
+    return steps
+
+
+@router.get("/runs", response_model=RunList, dependencies=[Reader])
+def list_runs(session: SessionDep,
+              limit: Annotated[int, Query(ge=1, le=1000)] = 100,
+              offset: Annotated[int, Query(ge=0, le=2**62)] = 0,
+              excluded: Annotated[bool | None, Query(description="only excluded (true) or included (false)")] = None,
+              source: Annotated[str | None, Query(max_length=20, description="'daq' or 'api'")] = None) -> RunList:
+    """List runs (oldest first) with their step count and density span."""
+    total, rows = repository.list_runs(session, limit=limit, offset=offset, excluded=excluded, source=source)
+    runs = [_summary(run, n, lo, hi) for run, n, lo, hi in rows]
+    return RunList(total=total, limit=limit, offset=offset, runs=runs)
+
+
+def _summary(run, n: int, lo: float | None, hi: float | None) -> RunSummary:  # type: ignore[no-untyped-def]
+    summary = RunSummary.model_validate(run)
+    return summary.model_copy(update={"n_steps": n, "density_min_g_cm3": lo, "density_max_g_cm3": hi})
+
+
+@router.get("/runs/{run_id}", response_model=RunRead, dependencies=[Reader], responses={404: {}})
+def get_run(run_id: RunId, session: SessionDep) -> RunRead:
+    """One run with every step and its audit trail."""
+    return _read(session, repository.get_run(session, run_id))
+
+
+@router.post("/runs/{run_id}/exclude", response_model=RunRead, dependencies=[Writer], responses={404: {}})
+def exclude_run(run_id: RunId, body: ExcludeRequest, session: SessionDep) -> RunRead:
+    """Leave a run out of every ensemble and fit; the run and the reason stay in the store."""
+    run = repository.set_excluded(session, run_id, excluded=True, reason=body.reason)
+    session.info["changed"] = True
+    return _read(session, run)
+
+
+@router.post("/runs/{run_id}/include", response_model=RunRead, dependencies=[Writer], responses={404: {}})
+def include_run(run_id: RunId, body: ExcludeRequest, session: SessionDep) -> RunRead:
+    """Undo an exclusion (the audit trail keeps both events)."""
+    run = repository.set_excluded(session, run_id, excluded=False, reason=body.reason)
+    session.info["changed"] = True
+    return _read(session, run)
+
+
+def _read(session, run) -> RunRead:  # type: ignore[no-untyped-def]
+    densities = [s.density_g_cm3 for s in run.steps]
+    doc = RunRead.model_validate(run)
+    return doc.model_copy(update={
+        "n_steps": len(run.steps), "density_min_g_cm3": min(densities, default=None),
+        "density_max_g_cm3": max(densities, default=None),
+        "events": [RunEventRead.model_validate(e) for e in repository.run_events(session, run.id)]})

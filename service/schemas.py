@@ -1,0 +1,148 @@
+"""Pydantic I/O models.  Inputs forbid unknown fields; every number carries its unit in its name.
+
+Bounds are sanity limits for a bench-top column, not physics: they exist so that a typo
+(``mass_total_g=1e30``) is refused with the field, the value and the allowed range.
+"""
+
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Annotated, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+MAX_STEPS = 10_000
+
+Mass = Annotated[float, Field(ge=0.0, le=1.0e6, allow_inf_nan=False)]
+Text = Annotated[str, Field(max_length=2000)]
+
+
+class StepCreate(BaseModel):
+    """One tap -> lower -> relax step of an uploaded run.  Only density and M_e are required."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    density_g_cm3: float = Field(gt=0.0, le=30.0, allow_inf_nan=False, description="bulk density after the taps")
+    mass_apparent_g: float = Field(ge=-1.0e6, le=1.0e6, allow_inf_nan=False, description="relaxed M_e")
+    taps: int = Field(default=0, ge=0, le=1_000_000, description="taps in this step")
+    taps_total: int | None = Field(default=None, ge=0, le=100_000_000, description="default: running sum of taps")
+    height_mm: float | None = Field(default=None, gt=0.0, le=1.0e5, allow_inf_nan=False,
+                                    description="default: M_t / (density pi R^2)")
+    lower_um: float = Field(default=0.0, ge=0.0, le=1.0e5, allow_inf_nan=False)
+    plate_position_um: float | None = Field(default=None, ge=-1.0e7, le=1.0e7, allow_inf_nan=False,
+                                            description="default: minus the running sum of lower_um")
+    relaxed: bool = True
+    relax_time_s: float = Field(default=0.0, ge=0.0, le=1.0e6, allow_inf_nan=False)
+    t_start_s: float = Field(default=0.0, ge=0.0, le=1.0e8, allow_inf_nan=False)
+    t_end_s: float = Field(default=0.0, ge=0.0, le=1.0e8, allow_inf_nan=False)
+
+
+class RunCreate(BaseModel):
+    """A whole run posted by a lab script.  ``client_id`` makes the upload idempotent."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    client_id: str = Field(min_length=1, max_length=100, pattern=r"^[A-Za-z0-9._:@/+-]+$",
+                           description="unique id chosen by the client; re-posting the same run is a no-op")
+    mass_total_g: float = Field(gt=0.0, le=1.0e6, allow_inf_nan=False, description="poured mass M_t")
+    overload_g: Mass = Field(default=0.0, description="piston mass Q")
+    diameter_cm: float = Field(gt=0.0, le=1000.0, allow_inf_nan=False)
+    phi_w_deg: float | None = Field(default=None, gt=0.0, lt=90.0, allow_inf_nan=False)
+    phi_deg: float | None = Field(default=None, gt=0.0, lt=90.0, allow_inf_nan=False)
+    bead_type: Annotated[str, Field(max_length=200)] | None = None
+    bead_density_g_cm3: float | None = Field(default=None, gt=0.0, le=30.0, allow_inf_nan=False)
+    bead_diameter_mm: float | None = Field(default=None, gt=0.0, le=1000.0, allow_inf_nan=False)
+    operator: Annotated[str, Field(max_length=200)] | None = None
+    note: Text | None = None
+    status: Literal["completed", "aborted", "failed"] = "completed"
+    status_reason: Text | None = None
+    taps_per_step: int | None = Field(default=None, ge=0, le=1_000_000)
+    lower_um: float | None = Field(default=None, ge=0.0, le=1.0e5, allow_inf_nan=False)
+    started_at_utc: datetime | None = None
+    ended_at_utc: datetime | None = None
+    steps: list[StepCreate] = Field(min_length=1, max_length=MAX_STEPS)
+
+    @model_validator(mode="after")
+    def _times_in_order(self) -> RunCreate:
+        if self.started_at_utc and self.ended_at_utc and self.ended_at_utc < self.started_at_utc:
+            raise ValueError("ended_at_utc must not be before started_at_utc")
+        return self
+
+
+class ExcludeRequest(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    reason: str = Field(min_length=1, max_length=2000, description="why the run is left out (kept in the audit)")
+
+
+class StepRead(BaseModel):
+    model_config = ConfigDict(from_attributes=True)
+
+    step_index: int
+    taps: int
+    taps_total: int
+    height_mm: float
+    density_g_cm3: float
+    lower_um: float
+    plate_position_um: float
+    mass_apparent_g: float
+    relaxed: bool
+    relax_time_s: float
+    t_start_s: float
+    t_end_s: float
+
+
+class RunEventRead(BaseModel):
+    model_config = ConfigDict(from_attributes=True)
+
+    at_utc: datetime
+    kind: str
+    detail: str
+
+
+class RunSummary(BaseModel):
+    model_config = ConfigDict(from_attributes=True)
+
+    id: int
+    client_id: str
+    source: str
+    status: str
+    status_reason: str | None
+    mass_total_g: float
+    overload_g: float
+    diameter_cm: float
+    phi_w_deg: float | None
+    started_at_utc: datetime
+    ended_at_utc: datetime | None
+    excluded: bool
+    exclusion_reason: str | None
+    n_steps: int = 0
+    density_min_g_cm3: float | None = None
+    density_max_g_cm3: float | None = None
+
+
+class RunRead(RunSummary):
+    bead_type: str | None
+    operator: str | None
+    note: str | None
+    taps_per_step: int | None
+    lower_um: float | None
+    steps: list[StepRead]
+    events: list[RunEventRead] = []
+
+
+class RunList(BaseModel):
+    total: int
+    limit: int
+    offset: int
+    runs: list[RunSummary]
+
+
+class Health(BaseModel):
+    status: Literal["ok"]
+    version: str
+    database: str
+    generation: int
+    n_runs: int
+    writes_enabled: bool
+    models: list[str]

@@ -1,0 +1,60 @@
+"""Service settings: built explicitly or read from the environment, never at import time.
+
+Environment variables (all optional):
+
+``SILOLAB_DB``              SQLAlchemy URL of the run store (default ``sqlite:///silolab.db``)
+``SILOLAB_TOKEN``           bearer token that authorises writes; unset = writes refused (403)
+``SILOLAB_OPEN_READS``      ``1`` (default) reads need no token; ``0`` reads need it too
+``SILOLAB_MAX_BODY_BYTES``  request body limit in bytes (default 8 MiB)
+``SILOLAB_POLL_S``          how often to look for runs written by other processes (default 0.25 s)
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping
+
+from pydantic import BaseModel, ConfigDict, Field
+
+DEFAULT_DB_URL = "sqlite:///silolab.db"  # the same default as daq.store (./silolab.db)
+
+
+class Settings(BaseModel):
+    """Everything the app factory needs; immutable once built."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    db_url: str = DEFAULT_DB_URL
+    token: str | None = Field(default=None, description="bearer token for writes; None refuses all writes")
+    open_reads: bool = True
+    max_body_bytes: int = Field(default=8 * 1024 * 1024, gt=0)
+    poll_s: float = Field(default=0.25, gt=0.0, le=60.0)
+    # Keys recomputed eagerly when runs land (the ones clients asked for most recently).
+    hot_keys: int = Field(default=16, ge=0, le=1000)
+
+    @classmethod
+    def from_env(cls, environ: Mapping[str, str] | None = None, **overrides: object) -> Settings:
+        """Return settings from ``environ`` (default ``os.environ``); ``overrides`` win."""
+        env = os.environ if environ is None else environ
+        values: dict[str, object] = {}
+        if env.get("SILOLAB_DB"):
+            values["db_url"] = env["SILOLAB_DB"]
+        if env.get("SILOLAB_TOKEN"):
+            values["token"] = env["SILOLAB_TOKEN"]
+        if "SILOLAB_OPEN_READS" in env:
+            values["open_reads"] = _parse_bool("SILOLAB_OPEN_READS", env["SILOLAB_OPEN_READS"])
+        if env.get("SILOLAB_MAX_BODY_BYTES"):
+            values["max_body_bytes"] = env["SILOLAB_MAX_BODY_BYTES"]
+        if env.get("SILOLAB_POLL_S"):
+            values["poll_s"] = env["SILOLAB_POLL_S"]
+        values.update({k: v for k, v in overrides.items() if v is not None})
+        return cls(**values)
+
+
+def _parse_bool(name: str, text: str) -> bool:
+    lowered = text.strip().lower()
+    if lowered in {"1", "true", "yes", "on"}:
+        return True
+    if lowered in {"0", "false", "no", "off"}:
+        return False
+    raise ValueError(f"{name}={text!r} is not a boolean; use 1 or 0")
