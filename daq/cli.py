@@ -11,7 +11,7 @@ import argparse
 import sys
 from typing import Sequence
 
-from . import predict_cmd
+from . import predict_cmd, serve_cmd
 from .cli_common import EXIT_USAGE, UsageError
 
 
@@ -25,6 +25,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--debug", action="store_true", help="show tracebacks on errors")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     predict_cmd.add_parser(sub)
+    serve_cmd.add_parser(sub)
     return parser
 
 

@@ -1,0 +1,47 @@
+"""``daq serve`` starts the real server (uvicorn) on the given database; bad options exit 2."""
+
+from __future__ import annotations
+
+import os
+import socket
+import subprocess
+import sys
+import time
+
+import httpx
+
+from daq.cli import main
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_serve_answers_health_on_the_given_database(tmp_path):
+    port, db = _free_port(), tmp_path / "served.db"
+    env = {**os.environ, "SILOLAB_TOKEN": ""}
+    proc = subprocess.Popen([sys.executable, "-m", "daq", "serve", "--port", str(port), "--db", f"sqlite:///{db}",
+                             "--log-level", "warning"], env=env, stderr=subprocess.PIPE, text=True)
+    try:
+        health = None
+        deadline = time.monotonic() + 60  # start-up guard only; not a speed assertion
+        while health is None and time.monotonic() < deadline and proc.poll() is None:
+            try:
+                health = httpx.get(f"http://127.0.0.1:{port}/health", timeout=2).json()
+            except httpx.TransportError:
+                time.sleep(0.1)
+        assert health is not None, "daq serve did not answer /health"
+        assert health["status"] == "ok" and health["database"].endswith("served.db")
+        assert health["writes_enabled"] is False
+        assert db.exists()  # the store was created with daq's schema
+    finally:
+        proc.terminate()
+        _, err = proc.communicate(timeout=30)
+    assert "writes are disabled" in err
+
+
+def test_serve_rejects_a_bad_port(capsys):
+    assert main(["serve", "--port", "70000"]) == 2
+    assert "--port 70000 is outside 1..65535" in capsys.readouterr().err
