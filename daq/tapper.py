@@ -1,0 +1,146 @@
+"""Driver for the TAPR/1 tapper and column-height gauge controller (README, protocol section).
+
+``TAP <n>`` is not idempotent, so a lost or garbled reply is never answered by tapping
+again: the driver reads the controller's tap counter (``N?``) and compares it with the count
+it expects.  Queries (``H?``, ``N?``, ``ID?``) are retried after a resync; a gauge that
+reports ``ERR 3 gauge out of range`` is asked again a few times (a bead on the sensor, a
+transient dropout) before the error is raised.
+"""
+
+from __future__ import annotations
+
+import logging
+
+from . import tapr_protocol as tapr
+from .errors import DeviceTimeout, ProtocolError
+from .interfaces import Clock
+from .retry import with_retries
+from .transport import LineChannel, TrafficHook, open_port
+
+log = logging.getLogger(__name__)
+
+BAUDRATE = 115200
+BUSY, GAUGE_OUT_OF_RANGE = "4", "3"
+
+
+class TaprTapper:
+    """The tapper/gauge controller.
+
+    Parameters
+    ----------
+    channel : LineChannel
+        The controller's channel (LF terminator).
+    clock : Clock
+        Used for the short waits between gauge retries.
+    max_tap_s : float
+        Upper bound on the duration of one tap, which sets the ``TAP n`` reply timeout.
+    gauge_retries : int
+        Extra ``H?`` tries after ``ERR 3`` before giving up.
+    """
+
+    def __init__(self, channel: LineChannel, *, clock: Clock, reply_timeout_s: float = 2.0, max_tap_s: float = 1.0,
+                 retries: int = 2, gauge_retries: int = 3) -> None:
+        self.channel, self.clock = channel, clock
+        self.reply_timeout_s, self.max_tap_s = reply_timeout_s, max_tap_s
+        self.retries, self.gauge_retries = retries, gauge_retries
+        self.retry_count = [0]
+        self._count: int | None = None  # taps the controller should have counted, once known
+
+    @classmethod
+    def open(cls, url: str, *, clock: Clock, baudrate: int = BAUDRATE, traffic: TrafficHook | None = None,
+             max_tap_s: float = 1.0) -> TaprTapper:
+        """Open the controller at ``url`` (115200 8N1) and return the driver (call ``connect`` next)."""
+        port = open_port(url, baudrate=baudrate, timeout_s=2.0)
+        channel = LineChannel(port, device=tapr.DEVICE, eol=tapr.EOL, traffic=traffic)
+        return cls(channel, clock=clock, max_tap_s=max_tap_s)
+
+    def connect(self, *, ready_timeout_s: float = 2.5) -> dict[str, str]:
+        """Wait for ``TAPR/1 ready`` (printed after the DTR reset on open) and read the identity."""
+        try:
+            while not tapr.is_ready(self.channel.read_line(ready_timeout_s, waiting_for="'TAPR/1 ready'")):
+                pass
+        except DeviceTimeout:
+            log.info("tapper: no 'TAPR/1 ready' on open (no reset on DTR); carrying on")
+        ident = self._query("ID?", tapr.parse_ident)
+        return {"model": ident.model, "version": ident.version, "serial": ident.serial}
+
+    def reset_count(self) -> None:
+        """Reset the controller's tap counter (``N0``)."""
+        self._query("N0", lambda line: tapr.parse_ok(line, "N0"))
+        self._count = 0
+
+    def tap_count(self) -> int:
+        """Measure the taps counted by the controller since power-up or ``N0``."""
+        return self._query("N?", tapr.parse_count)
+
+    def tap(self, n: int) -> None:
+        """Tap ``n`` times (1..200) and return when the controller reports them done."""
+        command = tapr.encode_tap(n)  # validates n before anything is sent
+        expected = None if self._count is None else self._count + n
+        self.channel.send_bytes(command)
+        try:
+            tapr.parse_tap(self.channel.read_line(self.reply_timeout_s + n * self.max_tap_s,
+                                                  waiting_for=f"tapper 'TAP {n}'"), n)
+        except (ProtocolError, DeviceTimeout) as exc:
+            self._recover_tap(n, expected, exc)
+        if expected is not None:
+            self._count = expected
+
+    def height_mm(self) -> float:
+        """Measure the column height in mm (``H?``), asking again after transient gauge errors."""
+        for attempt in range(self.gauge_retries + 1):
+            try:
+                return self._query("H?", tapr.parse_height_mm)
+            except tapr.TapperError as exc:
+                if exc.code != GAUGE_OUT_OF_RANGE or attempt == self.gauge_retries:
+                    raise
+                log.warning("tapper: %s; asking the gauge again", exc)
+                self.retry_count[0] += 1
+                self.clock.sleep(0.2)
+        raise AssertionError("unreachable")
+
+    def stop(self) -> None:
+        """Abort a tap sequence (``STOP``); the pending ``TAP`` reply ``ERR 5`` is consumed."""
+        self._count = None  # a stopped sequence leaves the count unknown until reset
+        self.channel.send_bytes(tapr.encode("STOP"))
+        for _ in range(2):  # 'ERR 5 stopped after k' (if a TAP was running), then 'OK STOP'
+            try:
+                line = self.channel.read_line(self.reply_timeout_s, waiting_for="tapper 'STOP'")
+                tapr.parse_ok(line, "STOP")
+                return
+            except tapr.TapperError as exc:
+                if exc.taps_done is None:
+                    raise
+
+    def close(self) -> None:
+        """Close the port."""
+        self.channel.close()
+
+    def _query(self, command: str, parse):  # type: ignore[no-untyped-def]
+        def once():  # type: ignore[no-untyped-def]
+            self.channel.send_bytes(tapr.encode(command))
+            return parse(self.channel.read_line(self.reply_timeout_s, waiting_for=f"tapper {command!r}"))
+
+        return with_retries(once, channel=self.channel, retries=self.retries, quiet_s=0.05,
+                            what=f"tapper {command}", counter=self.retry_count)
+
+    def _recover_tap(self, n: int, expected: int | None, exc: Exception) -> None:
+        """The TAP reply was lost or garbled: ask the counter whether the taps were given."""
+        log.warning("tapper: %s; checking the tap counter", exc)
+        self.retry_count[0] += 1
+        self.channel.discard_input(0.05)
+        count = self._count_when_idle(n)
+        if expected is None or count != expected:
+            raise ProtocolError(tapr.DEVICE, f"reply to 'TAP {n}' lost; counter reads {count}, "
+                                f"expected {expected}") from exc
+
+    def _count_when_idle(self, n: int) -> int:
+        # A reply lost mid-sequence: the controller may still be tapping (ERR 4 busy).
+        deadline = self.clock.monotonic() + n * self.max_tap_s + self.reply_timeout_s
+        while True:
+            try:
+                return self.tap_count()
+            except tapr.TapperError as exc:
+                if exc.code != BUSY or self.clock.monotonic() > deadline:
+                    raise
+                self.clock.sleep(0.2)

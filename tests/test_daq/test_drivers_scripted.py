@@ -1,0 +1,211 @@
+"""The three drivers against scripted exchanges: transcripts in tests/data plus fault cases.
+
+Each test fails if the driver writes a byte the script does not expect, or leaves part of
+the script unused.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from daq import mtsics_protocol as sics
+from daq.balance import MtSicsBalance
+from daq.errors import DeviceAlarm, DeviceError, ProtocolError, SafetyLimitError, TransmissionError
+from daq.stepper import GrblStepper
+from daq.tapper import TaprTapper
+from daq.tapr_protocol import TapperError
+from daq.transport import LineChannel
+from tests.helpers.scripted_port import ManualClock, ScriptedPort, load_transcript
+
+
+def balance(exchanges, initial=b""):
+    port = ScriptedPort(exchanges, initial=initial)
+    return MtSicsBalance(LineChannel(port, device="balance", eol=b"\r\n")), port
+
+
+def stepper(exchanges, initial=b""):
+    port = ScriptedPort(exchanges, initial=initial)
+    return GrblStepper(LineChannel(port, device="stepper", eol=b"\n"), clock=ManualClock()), port
+
+
+def tapper(exchanges, initial=b""):
+    port = ScriptedPort(exchanges, initial=initial)
+    return TaprTapper(LineChannel(port, device="tapper", eol=b"\n"), clock=ManualClock()), port
+
+
+# -- balance -------------------------------------------------------------------------------
+
+def test_balance_session_transcript():
+    initial, script = load_transcript("daq_mtsics_session.txt", eol_out=b"\r\n")
+    drv, port = balance(script, initial)
+    assert drv.identify() == {"model": "XS204 Excellence 220.0090 g", "software": "2.10 10.28.0.493.142",
+                              "serial": "B021002593"}
+    assert drv.read_mass() == sics.Weight(52.117, False)
+    assert drv.read_mass() == sics.Weight(52.104, True)
+    assert drv.read_stable_mass() == sics.Weight(52.104, True)
+    drv.zero()
+    assert drv.tare() == 0.0
+    assert drv.reset() == "B021002593"
+    port.assert_done()
+
+
+@pytest.mark.parametrize("fault", [b"ET\r\n", b"S S 5\xff.1 g\r\n", b""], ids=["ET", "garbled", "lost"])
+def test_balance_resends_a_reading_after_a_link_fault(fault):
+    drv, port = balance([(b"SI\r\n", fault), (b"SI\r\n", b"S S      10.000 g\r\n")])
+    assert drv.read_mass().mass_g == 10.0
+    assert drv.retry_count == [1]
+    port.assert_done()
+
+
+def test_balance_gives_up_after_bounded_retries():
+    drv, port = balance([(b"SI\r\n", b"ET\r\n")] * 3)
+    with pytest.raises(TransmissionError):
+        drv.read_mass()
+    port.assert_done()  # exactly 1 + 2 tries, no more
+
+
+@pytest.mark.parametrize(("reply", "code"), [(b"S I\r\n", "I"), (b"S +\r\n", "+"), (b"S -\r\n", "-")])
+def test_balance_device_refusals_are_not_retried(reply, code):
+    drv, port = balance([(b"S\r\n", reply)])
+    with pytest.raises(DeviceError) as info:
+        drv.read_stable_mass()
+    assert (info.value.code, info.value.command) == (code, "S")
+    port.assert_done()
+
+
+# -- stepper -------------------------------------------------------------------------------
+
+def test_stepper_connect_and_lower_30um_transcript():
+    initial, script = load_transcript("daq_grbl_lower_30um.txt", eol_out=b"\n")
+    drv, port = stepper(script, initial)
+    info = drv.connect()
+    assert (info["version"], info["build"], info["state"], info["z_um"]) == ("1.1h", "1.1h.20190825:", "Idle", 0.0)
+    assert info["settings"]["$130"] == "200.000"
+    assert drv.move_by_um(-30) == -30.0
+    port.assert_done()
+
+
+def _idle(z):
+    return f"<Idle|MPos:0.000,0.000,{z:.3f}|FS:0,0>\r\n".encode()
+
+
+def test_stepper_polls_again_when_a_false_idle_is_caught_by_the_dwell():
+    # GRBL refuses G-code while jogging (error:9): the dwell is the check on a false Idle.
+    drv, port = stepper([(b"?", _idle(0)), (b"$J=G91 G21 Z-0.030 F6\n", b"ok\r\n"),
+                         (b"?", _idle(-0.029)), (b"G4 P0.01\n", b"error:9\r\n"),
+                         (b"?", _idle(-0.030)), (b"G4 P0.01\n", b"ok\r\n"), (b"?", _idle(-0.030))])
+    assert drv.move_by_um(-30) == -30.0
+    port.assert_done()
+
+
+def test_stepper_out_of_travel_jog_is_a_typed_error():
+    drv, port = stepper([(b"?", _idle(-0.1)), (b"$J=G91 G21 Z-0.200 F6\n", b"error:15\r\n")])
+    with pytest.raises(DeviceError, match="exceeds machine travel") as info:
+        drv.move_by_um(-200)
+    assert info.value.code == "15"
+    port.assert_done()
+
+
+def test_stepper_refuses_a_move_beyond_its_limit_before_writing_anything():
+    drv, port = stepper([])
+    with pytest.raises(SafetyLimitError, match="per-move limit of 200 um"):
+        drv.move_by_um(-30000)
+    assert port.written == []
+
+
+def test_stepper_detects_a_stall():
+    drv, port = stepper([(b"?", _idle(0)), (b"$J=G91 G21 Z-0.030 F6\n", b"ok\r\n"), (b"?", _idle(-0.012)),
+                         (b"G4 P0.01\n", b"ok\r\n"), (b"?", _idle(-0.012))])
+    with pytest.raises(DeviceError, match="stall"):
+        drv.move_by_um(-30)
+    port.assert_done()
+
+
+def test_stepper_lost_ok_is_resolved_from_the_position_without_a_second_jog():
+    drv, port = stepper([(b"?", _idle(0)), (b"$J=G91 G21 Z-0.030 F6\n", b""), (b"?", _idle(-0.030)),
+                         (b"G4 P0.01\n", b"ok\r\n"), (b"?", _idle(-0.030)), (b"?", _idle(-0.030)),
+                         (b"G4 P0.01\n", b"ok\r\n"), (b"?", _idle(-0.030))])
+    assert drv.move_by_um(-30) == -30.0
+    assert sum(w.startswith(b"$J") for w in port.written) == 1
+    port.assert_done()
+
+
+def test_stepper_alarm_pushed_during_a_move_is_raised():
+    drv, port = stepper([(b"?", _idle(0)), (b"$J=G91 G21 Z-0.030 F6\n", b"ok\r\n"),
+                         (b"?", b"ALARM:1\r\n<Alarm|MPos:0.000,0.000,-0.010|FS:0,0>\r\n")])
+    with pytest.raises(DeviceAlarm, match="hard limit"):
+        drv.move_by_um(-30)
+
+
+def test_stepper_in_alarm_at_connect_is_refused_unless_unlocked():
+    script = [(b"$I\n", b"[VER:1.1h.20190825:]\r\nok\r\n"), (b"$$\n", b"ok\r\n"),
+              (b"?", b"<Alarm|MPos:0.000,0.000,0.000|FS:0,0>\r\n")]
+    welcome = b"Grbl 1.1h ['$' for help]\r\n[MSG:'$H'|'$X' to unlock]\r\n"
+    drv, _ = stepper(list(script), welcome)
+    with pytest.raises(DeviceError, match=r"unlock it \(\$X\)"):
+        drv.connect()
+    drv, port = stepper(script + [(b"$X\n", b"[MSG:Caution: Unlocked]\r\nok\r\n"), (b"?", _idle(0))], welcome)
+    assert drv.connect(unlock=True)["state"] == "Idle"
+    port.assert_done()
+
+
+def test_stepper_move_to_splits_a_return_into_moves_within_the_limit():
+    script = [(b"?", _idle(-0.350))]
+    for z_from, dz in ((-0.350, 0.2), (-0.150, 0.15)):
+        z_to = z_from + dz
+        script += [(b"?", _idle(z_from)), (f"$J=G91 G21 Z{dz:.3f} F6\n".encode(), b"ok\r\n"),
+                   (b"?", _idle(z_to)), (b"G4 P0.01\n", b"ok\r\n"), (b"?", _idle(z_to))]
+    drv, port = stepper(script)
+    assert drv.move_to_um(0.0) == 0.0
+    port.assert_done()
+
+
+# -- tapper --------------------------------------------------------------------------------
+
+def test_tapper_step_transcript():
+    initial, script = load_transcript("daq_tapr_step.txt", eol_out=b"\n")
+    drv, port = tapper(script, initial)
+    assert drv.connect() == {"model": "silolab-tapper", "version": "1.0", "serial": "T0042"}
+    drv.reset_count()
+    drv.tap(5)
+    assert drv.height_mm() == 52.31
+    assert drv.tap_count() == 5
+    port.assert_done()
+
+
+def test_tapper_asks_the_gauge_again_after_a_transient_dropout():
+    drv, port = tapper([(b"H?\n", b"ERR 3 gauge out of range\r\n")] * 2 + [(b"H?\n", b"H 48.02 mm\r\n")])
+    assert drv.height_mm() == 48.02
+    port.assert_done()
+
+
+def test_tapper_lost_tap_reply_is_checked_against_the_counter_not_retapped():
+    drv, port = tapper([(b"N0\n", b"OK N0\r\n"), (b"TAP 5\n", b""), (b"N?\n", b"N 5\r\n")])
+    drv.reset_count()
+    drv.tap(5)
+    assert sum(w.startswith(b"TAP") for w in port.written) == 1
+    port.assert_done()
+
+
+def test_tapper_lost_tap_reply_with_a_wrong_count_fails():
+    drv, port = tapper([(b"N0\n", b"OK N0\r\n"), (b"TAP 5\n", b"OK T\xffP 5\r\n"), (b"N?\n", b"N 3\r\n")])
+    drv.reset_count()
+    with pytest.raises(ProtocolError, match="counter reads 3, expected 5"):
+        drv.tap(5)
+
+
+def test_tapper_fault_and_bad_counts():
+    drv, port = tapper([(b"TAP 5\n", b"ERR 6 tapper fault\r\n")])
+    with pytest.raises(TapperError, match="tapper fault") as info:
+        drv.tap(5)
+    assert info.value.code == "6"
+    with pytest.raises(ValueError, match="taps=0"):
+        drv.tap(0)
+    assert port.written == [b"TAP 5\n"]  # the bad count never reached the wire
+
+
+def test_tapper_stop_consumes_the_pending_tap_reply():
+    drv, port = tapper([(b"STOP\n", b"ERR 5 stopped after 2\r\nOK STOP\r\n")])
+    drv.stop()
+    port.assert_done()
+    assert not drv.channel.has_input()
