@@ -100,17 +100,20 @@ class TaprTapper:
         raise AssertionError("unreachable")
 
     def stop(self) -> None:
-        """Abort a tap sequence (``STOP``); the pending ``TAP`` reply ``ERR 5`` is consumed."""
+        """Abort a tap sequence (``STOP``) and consume the replies up to ``OK STOP``.
+
+        Safe to call at any time, also after an interrupted exchange: stale lines (the
+        pending ``ERR 5 stopped after <k>``, a late ``OK TAP n``) are skipped.
+        """
         self._count = None  # a stopped sequence leaves the count unknown until reset
+        self.channel.discard_input()
         self.channel.send_bytes(tapr.encode("STOP"))
-        for _ in range(2):  # 'ERR 5 stopped after k' (if a TAP was running), then 'OK STOP'
-            try:
-                line = self.channel.read_line(self.reply_timeout_s, waiting_for="tapper 'STOP'")
-                tapr.parse_ok(line, "STOP")
+        for _ in range(3):
+            line = self.channel.read_line(self.reply_timeout_s, waiting_for="tapper 'STOP'")
+            if line.strip() == b"OK STOP":
                 return
-            except tapr.TapperError as exc:
-                if exc.taps_done is None:
-                    raise
+            log.info("tapper: skipped %r while stopping", line)
+        raise ProtocolError(tapr.DEVICE, "no 'OK STOP' after STOP", line)
 
     def close(self) -> None:
         """Close the port."""

@@ -1,0 +1,71 @@
+"""The stability criterion for the apparent mass after a lowering (pure; no I/O, no clock).
+
+After the plate is lowered, the apparent mass decreases monotonically to an asymptote
+(physics.md section 2).  We call it relaxed when the readings of the last ``window_s``
+seconds no longer trend: the least-squares slope times the window length (the drift the
+window would show without noise) is at most ``tolerance_g``.  A slope, unlike the spread
+max - min, is not fooled by reading noise: its standard error falls as the window fills,
+so noisy but flat readings pass, and a slow decay buried in noise does not.  The relaxed
+value is the mean of the window.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+
+from .plan import RelaxCriterion
+
+
+@dataclass(frozen=True)
+class RelaxState:
+    """Where the relaxation stands: ``relaxed``, the window mean ``mass_g``, the window drift."""
+
+    relaxed: bool
+    mass_g: float
+    drift_g: float
+    n: int
+
+
+class RelaxTracker:
+    """Feed it ``(t_s, mass_g)`` readings after a move; it says when the mass has relaxed.
+
+    Parameters
+    ----------
+    criterion : RelaxCriterion
+        Window, tolerance and minimum wait.
+    t0_s : float
+        Time the move ended (readings before ``t0_s + min_wait_s`` never count as relaxed).
+    """
+
+    def __init__(self, criterion: RelaxCriterion, t0_s: float) -> None:
+        self.criterion, self.t0_s = criterion, t0_s
+        self._window: deque[tuple[float, float]] = deque()
+
+    def add(self, t_s: float, mass_g: float) -> RelaxState:
+        """Add one reading and return the state of the window ending at it."""
+        self._window.append((t_s, mass_g))
+        while self._window and self._window[0][0] < t_s - self.criterion.window_s:
+            self._window.popleft()
+        return self.state()
+
+    def state(self) -> RelaxState:
+        """Return the current state (``relaxed`` False until the window spans ``window_s``)."""
+        times = [t for t, _ in self._window]
+        masses = [m for _, m in self._window]
+        mean = sum(masses) / len(masses) if masses else float("nan")
+        drift = abs(_slope(times, masses)) * self.criterion.window_s if len(times) >= 3 else float("inf")
+        full = bool(times) and times[-1] - times[0] >= self.criterion.window_s * 0.999
+        waited = bool(times) and times[-1] - self.t0_s >= self.criterion.min_wait_s
+        return RelaxState(relaxed=full and waited and drift <= self.criterion.tolerance_g,
+                          mass_g=mean, drift_g=drift, n=len(masses))
+
+
+def _slope(x: list[float], y: list[float]) -> float:
+    """Return the least-squares slope of ``y`` against ``x`` (0 for a degenerate ``x``)."""
+    n = len(x)
+    mx, my = sum(x) / n, sum(y) / n
+    sxx = sum((xi - mx) ** 2 for xi in x)
+    if sxx == 0.0:
+        return 0.0
+    return sum((xi - mx) * (yi - my) for xi, yi in zip(x, y, strict=True)) / sxx

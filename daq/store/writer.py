@@ -1,0 +1,241 @@
+"""RunWriter: writes one run as it is acquired, so that a crash loses at most the last second.
+
+The data-safety plan of protocols.md section 7.3, on the schema of ``daq/store/schema.py``:
+
+* the run row (status ``running``, plan, device identities, writer host/pid) is committed
+  before the first motion;
+* every step is committed, with the raw readings buffered so far, when it completes;
+* raw readings are also committed in batches at least every ``flush_interval_s`` seconds of
+  wall-clock time (or every ``max_batch`` readings), whichever comes first;
+* a heartbeat thread refreshes ``heartbeat_at_utc`` while the run is open, so that another
+  host can tell a live writer from a dead one (``daq/store/recovery.py``);
+* ``finish`` records the final status and reason; every status change is appended to
+  ``run_events``.
+
+The engine should come from ``daq.store.make_engine`` (WAL, ``synchronous=FULL``, busy
+timeout).  Nothing here deletes or rewrites acquired data.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import socket
+import threading
+import time
+import uuid
+from dataclasses import asdict, dataclass, field
+from typing import Callable
+
+from sqlalchemy import Engine, insert, select, update
+from sqlalchemy.orm import Session
+
+from .engine import utc_now
+from .schema import Campaign, Reading, Rig, Run, RunEvent, RunStatus, Step
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class RigInfo:
+    """The rig a run is acquired on (``rigs`` row, created on first use, limits kept current)."""
+
+    name: str
+    diameter_cm: float
+    max_move_um: float
+    max_travel_um: float
+    is_simulated: bool = False
+    note: str | None = None
+
+
+@dataclass(frozen=True)
+class RunHeader:
+    """Everything known about a run before its first motion."""
+
+    rig: RigInfo
+    mass_total_g: float
+    overload_g: float
+    diameter_cm: float
+    taps_per_step: int
+    lower_um: float
+    steps_planned: int
+    devices: dict[str, object] = field(default_factory=dict)
+    config: dict[str, object] = field(default_factory=dict)
+    campaign: str | None = None
+    bead_type: str | None = None
+    bead_density_g_cm3: float | None = None
+    bead_diameter_mm: float | None = None
+    phi_w_deg: float | None = None
+    phi_deg: float | None = None
+    operator: str | None = None
+    note: str | None = None
+    software_version: str = ""
+    client_id: str = field(default_factory=lambda: uuid.uuid4().hex)
+
+
+@dataclass(frozen=True)
+class StepRecord:
+    """One completed step, as the procedure measured it (columns of ``steps``)."""
+
+    step_index: int
+    taps: int
+    taps_total: int
+    height_mm: float
+    density_g_cm3: float
+    lower_um: float
+    plate_position_um: float
+    mass_apparent_g: float
+    relaxed: bool
+    relax_time_s: float
+    t_start_s: float
+    t_end_s: float
+
+
+class RunWriter:
+    """Write runs to the store as they are acquired (one run open at a time).
+
+    Parameters
+    ----------
+    engine : Engine
+        From ``daq.store.make_engine``.
+    flush_interval_s : float
+        Longest wall-clock time buffered readings wait before being committed.
+    max_batch : int
+        Buffered readings that trigger a commit regardless of time.
+    heartbeat_interval_s : float
+        Period of the heartbeat thread; 0 disables it (heartbeats then ride on commits).
+    wall_clock : callable
+        Monotonic wall clock for the flush cadence (injectable for tests).
+    """
+
+    def __init__(self, engine: Engine, *, flush_interval_s: float = 1.0, max_batch: int = 500,
+                 heartbeat_interval_s: float = 5.0, wall_clock: Callable[[], float] = time.monotonic) -> None:
+        self.engine, self.flush_interval_s, self.max_batch = engine, flush_interval_s, max_batch
+        self.heartbeat_interval_s, self._wall = heartbeat_interval_s, wall_clock
+        self.run_id: int | None = None
+        self._pending: list[dict[str, object]] = []
+        self._last_flush = wall_clock()
+        self._heartbeat: _Heartbeat | None = None
+        self.readings_written = 0
+
+    def start_run(self, header: RunHeader) -> int:
+        """Insert the run row (status ``running``) and commit; return its id."""
+        if self.run_id is not None:
+            raise RuntimeError(f"run {self.run_id} is still open; finish it before starting another")
+        now = utc_now()
+        with Session(self.engine) as session, session.begin():
+            rig_id = _ensure_rig(session, header.rig, now)
+            campaign_id = _ensure_campaign(session, header.campaign, rig_id, now) if header.campaign else None
+            run = Run(client_id=header.client_id, campaign_id=campaign_id, rig_id=rig_id, source="daq",
+                      status=RunStatus.RUNNING.value, started_at_utc=now, heartbeat_at_utc=now,
+                      writer_host=socket.gethostname(), writer_pid=os.getpid(), **_run_columns(header))
+            session.add(run)
+            session.flush()
+            session.add(RunEvent(run_id=run.id, at_utc=now, kind="status", detail="running: started"))
+            self.run_id = run.id
+        self._pending, self._last_flush = [], self._wall()
+        if self.heartbeat_interval_s > 0:
+            self._heartbeat = _Heartbeat(self.engine, self.run_id, self.heartbeat_interval_s)
+        return self.run_id
+
+    def add_reading(self, *, t_s: float, mass_g: float, stable: bool, phase: str, step_index: int | None) -> None:
+        """Buffer one raw balance reading; commit the buffer if it is due."""
+        self._pending.append({"run_id": self._open_run(), "step_index": step_index, "t_s": t_s,
+                              "mass_g": mass_g, "stable": stable, "phase": phase})
+        if len(self._pending) >= self.max_batch or self._wall() - self._last_flush >= self.flush_interval_s:
+            self.flush()
+
+    def add_step(self, step: StepRecord) -> None:
+        """Commit a completed step together with the readings buffered so far."""
+        run_id = self._open_run()
+        with Session(self.engine) as session, session.begin():
+            self._write_pending(session)
+            session.add(Step(run_id=run_id, completed_at_utc=utc_now(), **asdict(step)))
+
+    def flush(self) -> None:
+        """Commit the buffered readings (and refresh the heartbeat) now."""
+        if self.run_id is None:
+            return
+        with Session(self.engine) as session, session.begin():
+            self._write_pending(session)
+
+    def finish(self, status: RunStatus, reason: str) -> None:
+        """Commit what is buffered, then the final ``status`` and ``reason``; close the run."""
+        run_id = self._open_run()
+        if self._heartbeat:
+            self._heartbeat.stop()
+            self._heartbeat = None
+        now = utc_now()
+        with Session(self.engine) as session, session.begin():
+            self._write_pending(session)
+            session.execute(update(Run).where(Run.id == run_id).values(
+                status=status.value, status_reason=reason, ended_at_utc=now, heartbeat_at_utc=now))
+            session.add(RunEvent(run_id=run_id, at_utc=now, kind="status", detail=f"{status.value}: {reason}"))
+        self.run_id = None
+
+    def _write_pending(self, session: Session) -> None:
+        if self._pending:
+            session.execute(insert(Reading), self._pending)
+            self.readings_written += len(self._pending)
+        session.execute(update(Run).where(Run.id == self.run_id).values(heartbeat_at_utc=utc_now()))
+        self._pending, self._last_flush = [], self._wall()
+
+    def _open_run(self) -> int:
+        if self.run_id is None:
+            raise RuntimeError("no run is open: call start_run first")
+        return self.run_id
+
+
+class _Heartbeat:
+    """A daemon thread that refreshes the run's ``heartbeat_at_utc`` every ``interval_s``."""
+
+    def __init__(self, engine: Engine, run_id: int, interval_s: float) -> None:
+        self.engine, self.run_id, self.interval_s = engine, run_id, interval_s
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._beat, name=f"heartbeat-run-{run_id}", daemon=True)
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=self.interval_s + 10.0)
+
+    def _beat(self) -> None:
+        while not self._stop.wait(self.interval_s):
+            try:
+                with Session(self.engine) as session, session.begin():
+                    session.execute(update(Run).where(Run.id == self.run_id, Run.status == RunStatus.RUNNING.value)
+                                    .values(heartbeat_at_utc=utc_now()))
+            except Exception as exc:  # a missed beat must never take the acquisition down
+                log.warning("heartbeat for run %s failed: %s", self.run_id, exc)
+
+
+def _run_columns(header: RunHeader) -> dict[str, object]:
+    names = ("mass_total_g", "overload_g", "diameter_cm", "taps_per_step", "lower_um", "steps_planned",
+             "bead_type", "bead_density_g_cm3", "bead_diameter_mm", "phi_w_deg", "phi_deg", "operator", "note",
+             "software_version")
+    columns: dict[str, object] = {name: getattr(header, name) for name in names}
+    columns["devices_json"] = json.dumps(header.devices, sort_keys=True, default=str)
+    columns["config_json"] = json.dumps(header.config, sort_keys=True, default=str)
+    return columns
+
+
+def _ensure_rig(session: Session, info: RigInfo, now: object) -> int:
+    rig = session.scalar(select(Rig).where(Rig.name == info.name))
+    if rig is None:
+        rig = Rig(name=info.name, created_at_utc=now)
+        session.add(rig)
+    # The rig row shows the limits in force now; each run keeps its own in config_json.
+    rig.diameter_cm, rig.max_move_um, rig.max_travel_um = info.diameter_cm, info.max_move_um, info.max_travel_um
+    rig.is_simulated, rig.note = info.is_simulated, info.note if info.note is not None else rig.note
+    session.flush()
+    return rig.id
+
+
+def _ensure_campaign(session: Session, name: str, rig_id: int, now: object) -> int:
+    campaign = session.scalar(select(Campaign).where(Campaign.name == name))
+    if campaign is None:
+        campaign = Campaign(name=name, rig_id=rig_id, created_at_utc=now)
+        session.add(campaign)
+        session.flush()
+    return campaign.id
