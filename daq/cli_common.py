@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import argparse
-from typing import Callable
+from collections.abc import Callable
 
 from .units import UnitError, parse_quantity
 
@@ -22,5 +22,38 @@ def quantity(dimension: str, name: str, bare_unit: str | None = None) -> Callabl
             return parse_quantity(text, dimension, name=name, bare_unit=bare_unit)
         except UnitError as exc:
             raise argparse.ArgumentTypeError(str(exc)) from None
+
+    return parse
+
+
+def open_store(db: str | None):  # type: ignore[no-untyped-def]
+    """Return an engine for ``--db`` / $SILOLAB_DB / ./silolab.db, with tables created.
+
+    A URL SQLAlchemy cannot parse, or a file that cannot be opened, is a usage error.
+    """
+    from sqlalchemy.exc import ArgumentError, OperationalError
+
+    from .store import make_engine, resolve_db_url
+
+    url = resolve_db_url(db)
+    try:
+        return make_engine(url)
+    except ArgumentError as exc:
+        raise UsageError(f"--db {url!r} is not a database URL (e.g. sqlite:///silolab.db): {exc}") from None
+    except OperationalError as exc:
+        raise UsageError(f"cannot open the database {url!r}: {exc.orig}") from None
+
+
+def integer(name: str, low: int, high: int, unit: str) -> Callable[[str], int]:
+    """Return an argparse ``type=`` for an integer in ``[low, high]``, naming range and unit."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name}={text!r} is not a whole number of {unit}") from None
+        if not low <= value <= high:
+            raise argparse.ArgumentTypeError(f"{name}={value} is outside [{low}, {high}] {unit}")
+        return value
 
     return parse

@@ -40,6 +40,11 @@ ERROR_CODES = {
     20: "unsupported G-code command", 22: "feed rate not set", 24: "two axis-word commands in one block",
     25: "G-code word repeated", 26: "axis words missing", 28: "missing P or L word",
 }
+# Parse errors: GRBL rejected the line without executing it.  Our lines are well formed, so
+# one of these means a byte was corrupted on the way in, and the line may be sent again.
+# (Not 8/9/10/15: those are about the machine's state, and resending would not help.)
+REJECTED_AS_MALFORMED = frozenset({1, 2, 3, 4, 11, 16, 20, 21, 22, 23, 24, 25, 26, 27, 28, 29, 30, 31, 32, 33,
+                                   34, 35, 36, 37, 38})
 # doc/csv/alarm_codes_en_US.csv
 ALARM_CODES = {
     1: "hard limit triggered; position likely lost, re-homing advised",

@@ -60,8 +60,8 @@ class TapperGauge(Protocol):
         """Set the controller's tap counter to zero."""
         ...
 
-    def tap(self, n: int) -> None:
-        """Tap the tube ``n`` times; return when the taps are done."""
+    def tap(self, n: int) -> int:
+        """Tap the tube ``n`` times; return the taps actually given, once they are done."""
         ...
 
     def height_mm(self) -> float:

@@ -26,8 +26,9 @@ from __future__ import annotations
 import logging
 import math
 import traceback
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any
 
 from .errors import DaqError, ProtocolError, SafetyLimitError
 from .interfaces import Clock, Operator
@@ -69,6 +70,8 @@ class Progress:
     density_g_cm3: float | None = None
     mass_g: float | None = None
     plate_position_um: float = 0.0
+    relaxed: bool | None = None  # for "step": whether the criterion was met
+    relax_time_s: float | None = None
 
 
 @dataclass
@@ -147,7 +150,8 @@ class _Fill:
 
     def __init__(self, plan: FillPlan, devices: Devices, writer: RunWriter, clock: Clock, stop: StopToken,
                  report: Callable[[Progress], None]) -> None:
-        self.plan, self.dev, self.writer, self.clock, self.stop, self.report = plan, devices, writer, clock, stop, report
+        self.plan, self.dev, self.writer, self.clock = plan, devices, writer, clock
+        self.stop, self.report = stop, report
         self.t0 = clock.monotonic()
         self.steps: list[StepRecord] = []
         self.readings = 0
@@ -211,8 +215,8 @@ class _Fill:
     def _step(self, k: int) -> StepRecord:
         t_start = self._t()
         self._phase("tap", k)
-        self.dev.tapper.tap(self.plan.taps_per_step)
-        self.taps_total += self.plan.taps_per_step
+        taps = self.dev.tapper.tap(self.plan.taps_per_step)  # what the tube got (see TaprTapper.tap)
+        self.taps_total += taps
         self._phase("height", k)
         height_mm = self.dev.tapper.height_mm()
         density = self._density(height_mm)
@@ -220,12 +224,13 @@ class _Fill:
         self._check_move()
         self.position_um = self.dev.stage.move_by_um(-self.plan.lower_um) - self.start_um
         mass_g, relaxed, relax_s = self._relax(k, density)
-        step = StepRecord(step_index=k, taps=self.plan.taps_per_step, taps_total=self.taps_total,
+        step = StepRecord(step_index=k, taps=taps, taps_total=self.taps_total,
                           height_mm=height_mm, density_g_cm3=density, lower_um=self.plan.lower_um,
                           plate_position_um=round(self.position_um, 3), mass_apparent_g=mass_g, relaxed=relaxed,
                           relax_time_s=relax_s, t_start_s=t_start, t_end_s=self._t())
         self.writer.add_step(step)
-        self.report(Progress("step", k, self.plan.steps, self.taps_total, density, mass_g, self.position_um))
+        self.report(Progress("step", k, self.plan.steps, self.taps_total, density, mass_g, self.position_um,
+                             relaxed, relax_s))
         return step
 
     def _relax(self, k: int, density: float) -> tuple[float, bool, float]:

@@ -102,9 +102,12 @@ class BenchOperator:
 
 
 def open_bench(urls: dict[str, str], *, rig_name: str, clock: Clock | None = None, operator: Operator | None = None,
-               is_simulated: bool = False, unlock: bool = False, feed_mm_min: float = 6.0,
+               is_simulated: bool = False, home: bool = False, unlock: bool = False, feed_mm_min: float = 6.0,
                max_move_um: float = 200.0, traffic: TrafficHook | None = None) -> Bench:
     """Open and connect the balance, stepper and tapper at ``urls`` (keys ``DEVICE_NAMES``).
+
+    ``home`` runs the stepper's homing cycle if it boots in Alarm (a motion: the tube should
+    be empty); ``unlock`` unlocks it instead (``$X``), for a stage whose position is known.
 
     If any device fails to connect, the ports already opened are closed and the error is
     raised (``PortError``, ``DeviceError``, ``DeviceTimeout``...).
@@ -122,7 +125,7 @@ def open_bench(urls: dict[str, str], *, rig_name: str, clock: Clock | None = Non
         opened.append(stage)
         tapper = TaprTapper.open(urls["tapper"], clock=clock, traffic=traffic)
         opened.append(tapper)
-        identities = {"balance": balance.identify(), "stepper": stage.connect(unlock=unlock),
+        identities = {"balance": balance.identify(), "stepper": stage.connect(home=home, unlock=unlock),
                       "tapper": tapper.connect(), "urls": dict(urls)}
         devices = Devices(balance, stage, tapper, rig_name=rig_name, is_simulated=is_simulated,
                           identities=identities, home_um=stage.position_um())
@@ -135,7 +138,11 @@ def open_bench(urls: dict[str, str], *, rig_name: str, clock: Clock | None = Non
 
 def open_sim_bench(rig: Any, *, feed_mm_min: float = 6.0, max_move_um: float = 200.0,
                    traffic: TrafficHook | None = None) -> Bench:
-    """Open a simulated rig's three devices (its ``rig.urls``), with its clock and a pouring operator."""
+    """Open a simulated rig's three devices (its ``rig.urls``), with its clock and a pouring operator.
+
+    The simulated stepper boots in Alarm like a GRBL with homing enabled; it is homed.
+    """
     name = urlsplit(rig.urls["balance"]).netloc or "sim"
     return open_bench(rig.urls, rig_name=f"sim:{name}", clock=rig.clock, operator=SimOperator(rig),
-                      is_simulated=True, feed_mm_min=feed_mm_min, max_move_um=max_move_um, traffic=traffic)
+                      is_simulated=True, home=True, feed_mm_min=feed_mm_min, max_move_um=max_move_um,
+                      traffic=traffic)

@@ -57,13 +57,14 @@ class GrblStepper:
         channel = LineChannel(port, device=grbl.DEVICE, eol=grbl.EOL, traffic=traffic)
         return cls(channel, clock=clock, feed_mm_min=feed_mm_min, max_move_um=max_move_um)
 
-    def connect(self, *, welcome_timeout_s: float = 2.5, unlock: bool = False) -> dict[str, object]:
+    def connect(self, *, welcome_timeout_s: float = 2.5, home: bool = False, unlock: bool = False) -> dict[str, object]:
         """Wait for the start-up line, read version and settings, check the controller is usable.
 
-        Opening the port usually resets an Arduino (DTR), which prints the welcome line; a
-        board that does not reset prints nothing, which is fine.  A controller in ``Alarm``
-        is unlocked with ``$X`` only if ``unlock`` is true, else refused: its position may
-        be lost and a person should home it.
+        Opening the port usually resets an Arduino (DTR), which prints the welcome line after
+        its boot; a board that does not reset prints nothing, which is fine.  With homing
+        enabled GRBL boots in ``Alarm``: it is homed (``$H``, a motion towards the home
+        switch) only if ``home`` is true, or unlocked (``$X``) only if ``unlock`` is true;
+        otherwise connecting is refused, since its position is unknown.
         """
         version = self._await_welcome(welcome_timeout_s)
         info = self._command("$I")
@@ -71,15 +72,21 @@ class GrblStepper:
         self.settings = {m.number: m.value for m in settings if isinstance(m, grbl.Setting)}
         status = self.status()
         if status.state == "Alarm":
-            if not unlock:
-                raise DeviceError(grbl.DEVICE, "?", "Alarm", "controller is in Alarm: home it ($H) or unlock it "
-                                  "($X) at the bench, or pass --unlock if the position is known", "<Alarm|...>")
-            self._command("$X")
+            if not (home or unlock):
+                raise DeviceError(grbl.DEVICE, "?", "Alarm", "controller is in Alarm (position unknown): pass "
+                                  "--home to run its homing cycle ($H), or --unlock ($X) if the position is known",
+                                  "<Alarm|...>")
+            self.home() if home else self._command("$X")
             status = self.status()
         feedback = {m.kind: m.text for m in info if isinstance(m, grbl.Feedback)}
         return {"version": version or feedback.get("VER", ""), "build": feedback.get("VER", ""),
                 "options": feedback.get("OPT", ""), "settings": {f"${k}": v for k, v in self.settings.items()},
                 "state": status.state, "z_um": round(status.z_mm * 1000.0, 3)}
+
+    def home(self, *, timeout_s: float = 120.0) -> float:
+        """Run the homing cycle (``$H``; its ``ok`` comes when the cycle is over); return Z in um."""
+        self._command("$H", timeout_s=timeout_s)
+        return self.position_um()
 
     def status(self) -> grbl.Status:
         """Measure the controller state and Z position (``?``), retrying link faults."""
@@ -136,7 +143,22 @@ class GrblStepper:
             return None  # no reset on open (DTR disabled): the controller kept its state
 
     def _command(self, text: str, timeout_s: float | None = None) -> list[grbl.Message]:
-        """Send one line and collect messages up to its ``ok`` (``error:N``/``ALARM:N`` raise)."""
+        """Send one line and collect messages up to its ``ok`` (``error:N``/``ALARM:N`` raise).
+
+        A line rejected as malformed (a byte corrupted on the way in) was not executed, so
+        it is sent again, at most ``retries`` times.
+        """
+        for attempt in range(self.retries + 1):
+            try:
+                return self._command_once(text, timeout_s)
+            except DeviceError as exc:
+                if not (exc.code.isdigit() and int(exc.code) in grbl.REJECTED_AS_MALFORMED) or attempt == self.retries:
+                    raise
+                log.warning("stepper: %s; sending the line again", exc)
+                self.retry_count[0] += 1
+        raise AssertionError("unreachable")
+
+    def _command_once(self, text: str, timeout_s: float | None) -> list[grbl.Message]:
         self.channel.send_bytes(grbl.encode_line(text))
         collected: list[grbl.Message] = []
         while True:

@@ -21,6 +21,7 @@ log = logging.getLogger(__name__)
 
 BAUDRATE = 115200
 BUSY, GAUGE_OUT_OF_RANGE = "4", "3"
+REJECTED = ("1", "2")  # unknown command / bad argument: our commands are valid, so a byte was corrupted
 
 
 class TaprTapper:
@@ -73,18 +74,33 @@ class TaprTapper:
         """Measure the taps counted by the controller since power-up or ``N0``."""
         return self._query("N?", tapr.parse_count)
 
-    def tap(self, n: int) -> None:
-        """Tap ``n`` times (1..200) and return when the controller reports them done."""
+    def tap(self, n: int) -> int:
+        """Tap ``n`` times (1..200); return the taps given, once the controller reports them done.
+
+        The count returned differs from ``n`` only if the command was corrupted on the way
+        and the controller executed another count: it is what the tube really got.
+        """
         command = tapr.encode_tap(n)  # validates n before anything is sent
-        expected = None if self._count is None else self._count + n
-        self.channel.send_bytes(command)
-        try:
-            tapr.parse_tap(self.channel.read_line(self.reply_timeout_s + n * self.max_tap_s,
-                                                  waiting_for=f"tapper 'TAP {n}'"), n)
-        except (ProtocolError, DeviceTimeout) as exc:
-            self._recover_tap(n, expected, exc)
-        if expected is not None:
-            self._count = expected
+        for attempt in range(self.retries + 1):
+            before = self._count
+            self.channel.send_bytes(command)
+            try:
+                given = tapr.parse_tap(self.channel.read_line(self.reply_timeout_s + n * self.max_tap_s,
+                                                              waiting_for=f"tapper 'TAP {n}'"), n)
+            except tapr.TapperError as exc:
+                if exc.code not in REJECTED or attempt == self.retries:
+                    raise
+                self._note_retry(exc, "the command was rejected unexecuted; sending it again")
+                continue
+            except (ProtocolError, DeviceTimeout) as exc:
+                given = self._taps_from_counter(n, before, exc)
+                if given == 0 and attempt < self.retries:
+                    continue  # the command never arrived: nothing was tapped, send it again
+            if given != n:
+                log.warning("tapper: asked for %d taps, the controller gave %d", n, given)
+            self._count = None if before is None else before + given
+            return given
+        raise AssertionError("unreachable")
 
     def height_mm(self) -> float:
         """Measure the column height in mm (``H?``), asking again after transient gauge errors."""
@@ -122,20 +138,29 @@ class TaprTapper:
     def _query(self, command: str, parse):  # type: ignore[no-untyped-def]
         def once():  # type: ignore[no-untyped-def]
             self.channel.send_bytes(tapr.encode(command))
-            return parse(self.channel.read_line(self.reply_timeout_s, waiting_for=f"tapper {command!r}"))
+            try:
+                return parse(self.channel.read_line(self.reply_timeout_s, waiting_for=f"tapper {command!r}"))
+            except tapr.TapperError as exc:
+                if exc.code in REJECTED:  # corrupted on the way in: retried like a garbled reply
+                    raise ProtocolError(tapr.DEVICE, f"{command!r} rejected: {exc.detail}") from exc
+                raise
 
         return with_retries(once, channel=self.channel, retries=self.retries, quiet_s=0.05,
                             what=f"tapper {command}", counter=self.retry_count)
 
-    def _recover_tap(self, n: int, expected: int | None, exc: Exception) -> None:
-        """The TAP reply was lost or garbled: ask the counter whether the taps were given."""
-        log.warning("tapper: %s; checking the tap counter", exc)
-        self.retry_count[0] += 1
+    def _taps_from_counter(self, n: int, before: int | None, exc: Exception) -> int:
+        """The TAP reply was lost or garbled: the counter says how many taps were given."""
+        self._note_retry(exc, "reading the tap counter")
         self.channel.discard_input(0.05)
         count = self._count_when_idle(n)
-        if expected is None or count != expected:
-            raise ProtocolError(tapr.DEVICE, f"reply to 'TAP {n}' lost; counter reads {count}, "
-                                f"expected {expected}") from exc
+        if before is None or not 0 <= count - before <= tapr.TAPS_MAX:
+            raise ProtocolError(tapr.DEVICE, f"reply to 'TAP {n}' lost and the taps given cannot be told "
+                                f"(counter reads {count}, before {before})") from exc
+        return count - before
+
+    def _note_retry(self, exc: Exception, action: str) -> None:
+        log.warning("tapper: %s; %s", exc, action)
+        self.retry_count[0] += 1
 
     def _count_when_idle(self, n: int) -> int:
         # A reply lost mid-sequence: the controller may still be tapping (ERR 4 busy).

@@ -25,6 +25,7 @@ ERROR_TEXTS = {1: "unknown command", 2: "bad argument", 3: "gauge out of range",
 _IDENT = re.compile(r"^ID (\S+) (\S+) SN=(\S+)$")
 _HEIGHT = re.compile(r"^H (\d+\.\d{2}) mm$")
 _COUNT = re.compile(r"^N (\d+)$")
+_TAPPED = re.compile(r"^OK TAP (\d+)$")
 _ERR = re.compile(r"^ERR (\d+) (.+)$")
 _STOPPED = re.compile(r"^stopped after (\d+)$")
 
@@ -68,11 +69,17 @@ def parse_ident(line: bytes) -> Identity:
     return Identity(*match.groups())
 
 
-def parse_tap(line: bytes, n: int) -> None:
-    """Check the reply to ``TAP <n>`` is ``OK TAP <n>`` (``ERR 5 stopped after <k>`` -> TapperError)."""
-    command = f"TAP {n}"
-    if _text(line, command) != f"OK TAP {n}":
-        raise ProtocolError(DEVICE, f"reply to {command!r} is not 'OK TAP {n}'", line)
+def parse_tap(line: bytes, n: int) -> int:
+    """Parse the reply to ``TAP <n>``, ``OK TAP <k>``, and return ``k``, the taps given.
+
+    ``k`` differs from ``n`` only if the command was corrupted on the way in; the caller
+    decides what to do with that.  ``ERR 5 stopped after <k>`` and other errors raise
+    ``TapperError``.
+    """
+    match = _TAPPED.match(_text(line, f"TAP {n}"))
+    if not match:
+        raise ProtocolError(DEVICE, f"reply to 'TAP {n}' is not 'OK TAP <n>'", line)
+    return int(match.group(1))
 
 
 def parse_height_mm(line: bytes) -> float:

@@ -2,7 +2,8 @@
 
 Every quantity is converted to one canonical unit per dimension, which is also the unit used
 in stored column names: lengths in micrometres (``_um``) or centimetres/millimetres where the
-caller asks, masses in grams (``_g``), angles in degrees (``_deg``), densities in g/cm3.
+caller asks, masses in grams (``_g``), angles in degrees (``_deg``), densities in g/cm3,
+times in seconds (``_s``).
 A number without a unit is an error, never a guess.
 """
 
@@ -15,11 +16,14 @@ import re
 _LENGTH_UM = {"nm": 1e-3, "um": 1.0, "µm": 1.0, "μm": 1.0, "mm": 1e3, "cm": 1e4, "m": 1e6}
 _MASS_G = {"mg": 1e-3, "g": 1.0, "kg": 1e3}
 _ANGLE_DEG = {"deg": 1.0, "°": 1.0, "rad": 180.0 / math.pi}
+_TIME_S = {"ms": 1e-3, "s": 1.0, "min": 60.0, "h": 3600.0}
 _DENSITY_G_CM3 = {"g/cm3": 1.0, "g/cm^3": 1.0, "g/cc": 1.0, "kg/m3": 1e-3, "kg/m^3": 1e-3}
 
-DIMENSIONS = {"length": _LENGTH_UM, "mass": _MASS_G, "angle": _ANGLE_DEG, "density": _DENSITY_G_CM3}
-CANONICAL = {"length": "um", "mass": "g", "angle": "deg", "density": "g/cm3"}
-EXAMPLES = {"length": "30um or 0.03mm", "mass": "120g or 0.12kg", "angle": "22deg", "density": "1.51g/cm3"}
+DIMENSIONS = {"length": _LENGTH_UM, "mass": _MASS_G, "angle": _ANGLE_DEG, "density": _DENSITY_G_CM3,
+              "time": _TIME_S}
+CANONICAL = {"length": "um", "mass": "g", "angle": "deg", "density": "g/cm3", "time": "s"}
+EXAMPLES = {"length": "30um or 0.03mm", "mass": "120g or 0.12kg", "angle": "22deg", "density": "1.51g/cm3",
+            "time": "60s or 1min"}
 
 _NUMBER = re.compile(r"^\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*(.*?)\s*$")
 

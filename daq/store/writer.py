@@ -25,8 +25,8 @@ import socket
 import threading
 import time
 import uuid
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
-from typing import Callable
 
 from sqlalchemy import Engine, insert, select, update
 from sqlalchemy.orm import Session

@@ -98,6 +98,24 @@ def test_stepper_polls_again_when_a_false_idle_is_caught_by_the_dwell():
     port.assert_done()
 
 
+def test_stepper_resends_a_line_rejected_as_malformed_but_not_a_travel_error():
+    drv, port = stepper([(b"?", _idle(0)), (b"$J=G91 G21 Z-0.030 F6\n", b"error:2\r\n"),
+                         (b"$J=G91 G21 Z-0.030 F6\n", b"ok\r\n"), (b"?", _idle(-0.030)),
+                         (b"G4 P0.01\n", b"error:20\r\n"), (b"G4 P0.01\n", b"ok\r\n"), (b"?", _idle(-0.030))])
+    assert drv.move_by_um(-30) == -30.0
+    assert drv.retry_count == [2]
+    port.assert_done()
+
+
+def test_stepper_homes_at_connect_when_asked():
+    welcome = b"Grbl 1.1h ['$' for help]\r\n[MSG:'$H'|'$X' to unlock]\r\n"
+    drv, port = stepper([(b"$I\n", b"ok\r\n"), (b"$$\n", b"ok\r\n"),
+                         (b"?", b"<Alarm|MPos:0.000,0.000,-5.000|FS:0,0>\r\n"), (b"$H\n", b"ok\r\n"),
+                         (b"?", _idle(-1.0)), (b"?", _idle(-1.0))], welcome)
+    assert drv.connect(home=True)["z_um"] == -1000.0
+    port.assert_done()
+
+
 def test_stepper_out_of_travel_jog_is_a_typed_error():
     drv, port = stepper([(b"?", _idle(-0.1)), (b"$J=G91 G21 Z-0.200 F6\n", b"error:15\r\n")])
     with pytest.raises(DeviceError, match="exceeds machine travel") as info:
@@ -142,7 +160,7 @@ def test_stepper_in_alarm_at_connect_is_refused_unless_unlocked():
               (b"?", b"<Alarm|MPos:0.000,0.000,0.000|FS:0,0>\r\n")]
     welcome = b"Grbl 1.1h ['$' for help]\r\n[MSG:'$H'|'$X' to unlock]\r\n"
     drv, _ = stepper(list(script), welcome)
-    with pytest.raises(DeviceError, match=r"unlock it \(\$X\)"):
+    with pytest.raises(DeviceError, match=r"--home .*--unlock"):
         drv.connect()
     drv, port = stepper(script + [(b"$X\n", b"[MSG:Caution: Unlocked]\r\nok\r\n"), (b"?", _idle(0))], welcome)
     assert drv.connect(unlock=True)["state"] == "Idle"
@@ -167,7 +185,7 @@ def test_tapper_step_transcript():
     drv, port = tapper(script, initial)
     assert drv.connect() == {"model": "silolab-tapper", "version": "1.0", "serial": "T0042"}
     drv.reset_count()
-    drv.tap(5)
+    assert drv.tap(5) == 5
     assert drv.height_mm() == 52.31
     assert drv.tap_count() == 5
     port.assert_done()
@@ -187,11 +205,33 @@ def test_tapper_lost_tap_reply_is_checked_against_the_counter_not_retapped():
     port.assert_done()
 
 
-def test_tapper_lost_tap_reply_with_a_wrong_count_fails():
+def test_tapper_garbled_tap_reply_reports_the_taps_the_counter_saw():
     drv, port = tapper([(b"N0\n", b"OK N0\r\n"), (b"TAP 5\n", b"OK T\xffP 5\r\n"), (b"N?\n", b"N 3\r\n")])
     drv.reset_count()
-    with pytest.raises(ProtocolError, match="counter reads 3, expected 5"):
+    assert drv.tap(5) == 3  # what the tube really got, not what was asked
+    port.assert_done()
+
+
+def test_tapper_lost_tap_with_nothing_tapped_is_sent_again():
+    drv, port = tapper([(b"N0\n", b"OK N0\r\n"), (b"TAP 5\n", b""), (b"N?\n", b"N 0\r\n"),
+                        (b"TAP 5\n", b"OK TAP 5\r\n")])
+    drv.reset_count()
+    assert drv.tap(5) == 5
+    port.assert_done()
+
+
+def test_tapper_lost_tap_reply_without_a_known_count_fails():
+    drv, port = tapper([(b"TAP 5\n", b""), (b"N?\n", b"N 17\r\n")])
+    with pytest.raises(ProtocolError, match="cannot be told"):
         drv.tap(5)
+
+
+def test_tapper_command_rejected_as_garbled_is_sent_again():
+    drv, port = tapper([(b"TAP 5\n", b"ERR 1 unknown command\r\n"), (b"TAP 5\n", b"OK TAP 5\r\n"),
+                        (b"H?\n", b"ERR 2 bad argument\r\n"), (b"H?\n", b"H 50.00 mm\r\n")])
+    assert drv.tap(5) == 5
+    assert drv.height_mm() == 50.0
+    port.assert_done()
 
 
 def test_tapper_fault_and_bad_counts():

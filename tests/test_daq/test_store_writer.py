@@ -71,7 +71,8 @@ def test_readings_are_committed_once_a_second_of_wall_time_has_passed(db_url):
     wall = FakeWall()
     writer = RunWriter(make_engine(db_url), wall_clock=wall, heartbeat_interval_s=0)
     run_id = writer.start_run(header())
-    count = lambda: reader(db_url).scalar(select(func.count()).select_from(Reading).where(Reading.run_id == run_id))
+    def count():
+        return reader(db_url).scalar(select(func.count()).select_from(Reading).where(Reading.run_id == run_id))
     for i in range(5):
         writer.add_reading(t_s=i * 0.1, mass_g=50.0, stable=True, phase="relax", step_index=0)
     assert count() == 0  # buffered: less than flush_interval_s has passed

@@ -25,7 +25,8 @@ def test_replies_from_the_table():
     assert tapr.parse_ident(b"ID silolab-tapper 1.0 SN=T0042") == tapr.Identity("silolab-tapper", "1.0", "T0042")
     assert tapr.parse_height_mm(b"H 52.31 mm") == pytest.approx(52.31)
     assert tapr.parse_count(b"N 15") == 15
-    tapr.parse_tap(b"OK TAP 5", 5)
+    assert tapr.parse_tap(b"OK TAP 5", 5) == 5
+    assert tapr.parse_tap(b"OK TAP 4", 5) == 4  # the count the controller reports it executed
     tapr.parse_ok(b"OK N0", "N0")
     assert tapr.is_ready(b"TAPR/1 ready")
 
@@ -42,7 +43,7 @@ def test_error_replies_carry_code_and_command(line, code, taps_done):
 
 
 @pytest.mark.parametrize(("parse", "line"), [
-    (lambda b: tapr.parse_tap(b, 5), b"OK TAP 4"), (tapr.parse_height_mm, b"H 52.3 mm"),
+    (lambda b: tapr.parse_tap(b, 5), b"OK TAP x"), (tapr.parse_height_mm, b"H 52.3 mm"),
     (tapr.parse_height_mm, b"H 52.31"), (tapr.parse_count, b"N x"), (tapr.parse_ident, b"ID tapper"),
     (tapr.parse_height_mm, b"H \xb552.31 mm"),
 ])
