@@ -1,0 +1,308 @@
+"""Weighted fits of any registered model to an ensemble curve, by the seed paper's criterion.
+
+Criterion (seed paper, eq. 4):  E^2 = N^-1 sum_i ((M_e_i - model_i) / Delta_i)^2, minimised over the
+free parameters (scipy ``least_squares``, trust-region reflective, bounded).  Delta_i is the ensemble
+dispersion of point i; tiny Delta_i at small M_t would let the first points dominate, so they are
+floored (default: 2% of the largest Delta, and never below 1 mg, the balance's readability).  If every
+Delta_i is zero the fit is unweighted (Delta := 1 g) and says so.
+
+Standard errors come from the Jacobian at the optimum, cov = (J^T W J)^-1 scaled by the reduced
+chi-square N E^2 / (N - p) (lmfit's default): exact if the Delta_i are right up to a common factor,
+as they are for ensembles of equal size (the error of a mean is Delta/sqrt(n)).  On request they are
+also estimated by a case-resampling bootstrap.  Where the minimum is shallow (OSL's eta2) the fit
+starts from several points and keeps the best.  A fit that fails returns a result that says so; only
+invalid input raises.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.optimize import least_squares
+
+from ._checks import as_finite_array, require_non_negative
+from .predict import broadcast_overload
+from .registry import Column, ModelSpec, Options, get_model
+
+DELTA_FLOOR_FRACTION = 0.02
+DELTA_FLOOR_MIN_G = 1e-3
+DEFAULT_FIT_TOLERANCE = 1e-8
+FIT_ERROR_FRACTION = 0.1  # a model value is good enough for a fit if its error is below 10% of Delta_i
+
+
+@dataclass(frozen=True)
+class FitResult:
+    """Outcome of one fit: parameters with errors, E, residuals, validity, success and message."""
+
+    model: str
+    version: str
+    params: dict[str, float]
+    stderr: dict[str, float | None]
+    bootstrap_stderr: dict[str, float] | None
+    fixed: tuple[str, ...]
+    e: float
+    n: int
+    residuals: tuple[float, ...]  # (M_e_i - model_i) / Delta_i (floored)
+    model_values_g: tuple[float, ...]
+    success: bool
+    message: str
+    m_inf_g: float | None
+    derived: dict[str, float] = field(default_factory=dict)
+    converged: bool = True  # every model value is converged (OSL-3D validity)
+    warnings: tuple[str, ...] = ()
+    delta_floor_g: float = 0.0
+    n_starts: int = 1
+    axis_length_cm: float = 0.0
+
+    def to_dict(self) -> dict[str, Any]:
+        """Return a JSON-able dict (non-finite numbers as None)."""
+        def clean(v: Any) -> Any:
+            if isinstance(v, float) and not math.isfinite(v):
+                return None
+            if isinstance(v, dict):
+                return {k: clean(x) for k, x in v.items()}
+            if isinstance(v, (list, tuple)):
+                return [clean(x) for x in v]
+            return v
+
+        return clean({
+            "model": self.model, "version": self.version, "params": self.params, "stderr": self.stderr,
+            "bootstrap_stderr": self.bootstrap_stderr, "fixed": list(self.fixed), "e": self.e, "n": self.n,
+            "residuals": list(self.residuals), "model_values_g": list(self.model_values_g),
+            "success": self.success, "message": self.message, "m_inf_g": self.m_inf_g,
+            "derived": self.derived, "converged": self.converged, "warnings": list(self.warnings),
+            "delta_floor_g": self.delta_floor_g, "n_starts": self.n_starts, "axis_length_cm": self.axis_length_cm,
+        })
+
+
+@dataclass(frozen=True)
+class _Problem:
+    spec: ModelSpec
+    column: Column
+    m_t: NDArray[np.float64]
+    m_e: NDArray[np.float64]
+    delta: NDArray[np.float64]  # floored
+    q: NDArray[np.float64]
+    free: tuple[str, ...]
+    fixed: dict[str, float]
+    options: Options
+
+    def params(self, theta: NDArray[np.float64]) -> dict[str, float]:
+        return {**self.fixed, **dict(zip(self.free, (float(v) for v in theta)))}
+
+    def model(self, theta: NDArray[np.float64], idx: NDArray[np.int64] | None = None):  # type: ignore[no-untyped-def]
+        sel = slice(None) if idx is None else idx
+        canonical = self.spec.normalise(self.params(theta), self.column)
+        return self.spec.evaluate(canonical, self.column, self.m_t[sel], self.q[sel], self.options)
+
+    def residuals(self, theta: NDArray[np.float64], idx: NDArray[np.int64] | None = None) -> NDArray[np.float64]:
+        sel = slice(None) if idx is None else idx
+        try:
+            values = self.model(theta, idx).mass_apparent_g
+        except ValueError:  # outside the admissible domain (the bounds keep the optimiser out)
+            return np.full(self.m_t[sel].size, 1e6)
+        return (self.m_e[sel] - values) / self.delta[sel] / math.sqrt(self.m_t[sel].size)
+
+
+def fit_model(
+    model: str,
+    mass_total_g: ArrayLike,
+    mass_apparent_g: ArrayLike,
+    delta_g: ArrayLike,
+    *,
+    density_g_cm3: float,
+    diameter_cm: float,
+    phi_w_deg: float,
+    overload_g: ArrayLike = 0.0,
+    dimension: int = 3,
+    fixed: Mapping[str, float] | None = None,
+    free: Sequence[str] | None = None,
+    start: Mapping[str, float] | None = None,
+    bounds: Mapping[str, tuple[float, float]] | None = None,
+    delta_floor_g: float | None = None,
+    bootstrap: int = 0,
+    seed: int | None = None,
+    tolerance: float = DEFAULT_FIT_TOLERANCE,
+    axis_length_cm: float = 0.0,
+    resolution: int | None = None,
+) -> FitResult:
+    """Fit ``model`` to the curve (M_t_i, M_e_i, Delta_i) by minimising the paper's E.
+
+    Raises ValueError only for invalid input (bad arrays, unknown parameter names, bounds that
+    exclude the start); a fit that does not converge returns ``success=False`` with a message.
+    """
+    spec = get_model(model)
+    column = Column(density_g_cm3, diameter_cm, phi_w_deg, dimension)
+    m_t = as_finite_array("mass_total_g", mass_total_g, "g", non_negative=True)
+    m_e = as_finite_array("mass_apparent_g", mass_apparent_g, "g")
+    delta = as_finite_array("delta_g", delta_g, "g", non_negative=True)
+    if not (m_t.size == m_e.size == delta.size) or m_t.size == 0:
+        raise ValueError(f"need equal, non-zero numbers of mass_total_g ({m_t.size}), mass_apparent_g "
+                         f"({m_e.size}) and delta_g ({delta.size})")
+    q = broadcast_overload(overload_g, m_t.size)
+    free_names, fixed_values = _split_parameters(spec, free, fixed or {})
+    floor, floored, floor_note = _floor_delta(delta, delta_floor_g)
+    options = Options(axis_length_cm=axis_length_cm, resolution=resolution or Options.resolution, diagnostics=False)
+    problem = _Problem(spec, column, m_t, m_e, floored, q, free_names, fixed_values, options)
+    lo, hi = _bounds(spec, column, free_names, bounds or {})
+    warnings = [floor_note] if floor_note else []
+    if not free_names:
+        return _result(problem, np.zeros(0), None, True, "no free parameters: model evaluated", 1, floor, warnings,
+                       None)
+    starts = _starts(problem, start or {}, lo, hi)
+    best = None
+    for x0 in starts:
+        try:
+            sol = least_squares(problem.residuals, x0, bounds=(lo, hi), x_scale="jac", method="trf",
+                                xtol=tolerance, ftol=tolerance, gtol=tolerance, max_nfev=200 * (len(x0) + 1))
+        except (ValueError, FloatingPointError) as exc:  # pragma: no cover - defensive
+            warnings.append(f"start {dict(zip(free_names, x0))} failed: {exc}")
+            continue
+        if best is None or sol.cost < best.cost:
+            best = sol
+    if best is None:
+        return _result(problem, np.array(starts[0]), None, False, "every start failed", len(starts), floor,
+                       warnings, None)
+    message = best.message if best.success else f"optimiser did not converge: {best.message}"
+    boot = _bootstrap(problem, best.x, lo, hi, bootstrap, seed, tolerance) if bootstrap else None
+    return _result(problem, best.x, best.jac, bool(best.success), message, len(starts), floor, warnings, boot)
+
+
+def _split_parameters(
+    spec: ModelSpec, free: Sequence[str] | None, fixed: Mapping[str, float]
+) -> tuple[tuple[str, ...], dict[str, float]]:
+    for name in list(fixed) + list(free or ()):
+        spec.param(name)  # raises for unknown names
+    free_names = tuple(free) if free is not None else tuple(n for n in spec.default_free if n not in fixed)
+    both = set(free_names) & set(fixed)
+    if both:
+        raise ValueError(f"parameters {sorted(both)} cannot be both free and fixed")
+    fixed_values = {n: float(v) for n, v in fixed.items()}
+    for p in spec.params:  # parameters neither free nor fixed are held at their start value
+        if p.name not in free_names and p.name not in fixed_values:
+            fixed_values[p.name] = p.start
+    return free_names, fixed_values
+
+
+def _floor_delta(delta: NDArray[np.float64], floor_g: float | None) -> tuple[float, NDArray[np.float64], str]:
+    if not (delta > 0).any() and floor_g is None:
+        return 1.0, np.ones_like(delta), "every Delta is zero: unweighted fit (Delta := 1 g); E is then in grams"
+    floor = (max(DELTA_FLOOR_FRACTION * float(delta.max()), DELTA_FLOOR_MIN_G) if floor_g is None
+             else require_non_negative("delta_floor_g", floor_g, "g"))
+    if floor <= 0.0 and not (delta > 0).all():
+        raise ValueError("delta_floor_g=0 g with some Delta_i = 0 would divide by zero; give a positive floor")
+    raised = int((delta < floor).sum())
+    note = f"{raised} of {delta.size} error bars raised to the floor {floor:.3g} g" if raised else ""
+    return floor, np.maximum(delta, floor), note
+
+
+def _bounds(spec: ModelSpec, column: Column, free: tuple[str, ...],
+            given: Mapping[str, tuple[float, float]]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    dynamic = spec.column_bounds(column) if spec.column_bounds else {}
+    lo, hi = [], []
+    for name in free:
+        b = given.get(name, dynamic.get(name, spec.param(name).bounds))
+        base = dynamic.get(name, spec.param(name).bounds)
+        low, high = max(float(b[0]), base[0]), min(float(b[1]), base[1])
+        if not low < high:
+            raise ValueError(f"bounds for {name} are empty: ({b[0]}, {b[1]}) within the admissible "
+                             f"({base[0]}, {base[1]})")
+        lo.append(low)
+        hi.append(high)
+    return np.array(lo), np.array(hi)
+
+
+def _starts(problem: _Problem, start: Mapping[str, float], lo: NDArray[np.float64],
+            hi: NDArray[np.float64]) -> list[NDArray[np.float64]]:
+    """Starting points: the user's, else a data-based guess; OSL adds a spread in eta2."""
+    guess = {p.name: p.start for p in problem.spec.params}
+    guess.update(_data_guess(problem))
+    guess.update(start)
+    x0 = np.clip([guess[n] for n in problem.free], lo + 1e-9 * (hi - lo), hi - 1e-9 * (hi - lo))
+    starts = [x0]
+    if "eta2" in problem.free and "eta2" not in start:
+        i = problem.free.index("eta2")
+        j = problem.free.index("eta1") if "eta1" in problem.free else None
+        for eta2 in (0.0, 0.9 * min(hi[i], 1.2)):
+            x = x0.copy()
+            x[i] = np.clip(eta2, lo[i], hi[i])
+            if j is not None:  # keep the deep asymptote of the guess: eta1 ~ K_eff (1 - 2/3 mu_w eta2)
+                x[j] = np.clip(guess["eta1"] * (1.0 - 2.0 / 3.0 * problem.column.mu_w * x[i]), lo[j], hi[j])
+            if not any(np.allclose(x, s) for s in starts):
+                starts.append(x)
+    return starts
+
+
+def _data_guess(problem: _Problem) -> dict[str, float]:
+    """Rough parameters from the data: a saturation mass, and the K it implies."""
+    base = problem.m_e - problem.q  # gravity part, roughly
+    m_inf = float(max(np.max(base), 1e-3)) * 1.05
+    k = (problem.column.density_g_cm3 * math.pi * problem.column.diameter_cm**3 / 16.0) / (m_inf * problem.column.mu_w)
+    return {"m_inf_g": m_inf, "eta1": float(np.clip(k, 0.05, 5.0)), "m_b_g": 0.1 * m_inf}
+
+
+def _bootstrap(problem: _Problem, best: NDArray[np.float64], lo, hi, n_boot: int, seed: int | None,  # type: ignore[no-untyped-def]
+               tolerance: float) -> dict[str, float]:
+    rng = np.random.default_rng(seed)
+    n = problem.m_t.size
+    samples = []
+    for _ in range(int(n_boot)):
+        idx = rng.integers(0, n, n)
+        sol = least_squares(problem.residuals, best, args=(idx,), bounds=(lo, hi), x_scale="jac",
+                            method="trf", xtol=tolerance, ftol=tolerance, gtol=tolerance)
+        samples.append(sol.x)
+    arr = np.array(samples)
+    return {name: float(np.std(arr[:, i], ddof=1)) if len(samples) > 1 else 0.0 for i, name in enumerate(problem.free)}
+
+
+def _result(problem: _Problem, theta, jac, success, message, n_starts, floor, warnings, boot) -> FitResult:  # type: ignore[no-untyped-def]
+    n = problem.m_t.size
+    try:
+        ev = problem.model(theta)
+    except ValueError as exc:
+        return FitResult(problem.spec.name, problem.spec.version, problem.params(theta), {}, boot,
+                         tuple(problem.fixed), math.inf, n, (), (), False, f"model not evaluable: {exc}", None,
+                         warnings=tuple(warnings), delta_floor_g=floor, n_starts=n_starts,
+                         axis_length_cm=problem.options.axis_length_cm)
+    residuals = (problem.m_e - ev.mass_apparent_g) / problem.delta
+    e = float(math.sqrt(np.mean(residuals**2)))
+    # a model value counts as converged for the fit if its numerical error is small against the data's
+    # error bar (and it is inside the model's trustworthy range)
+    converged = ev.converged
+    if ev.error_g is not None:
+        converged = ev.in_range & (ev.error_g <= FIT_ERROR_FRACTION * problem.delta)
+    stderr: dict[str, float | None] = {name: None for name in problem.fixed}
+    stderr.update(_stderr(problem.free, jac, e, n))
+    if not converged.all():
+        warnings = [*warnings, f"{int((~converged).sum())} of {n} model values are not converged to "
+                               f"{FIT_ERROR_FRACTION:g} of their error bar (OSL-3D beyond its trustworthy depth?)"]
+    if len(problem.free) >= n:
+        warnings = [*warnings, f"{n} points for {len(problem.free)} free parameters: no error estimate"]
+    canonical = problem.spec.normalise(problem.params(theta), problem.column)
+    return FitResult(
+        model=problem.spec.name, version=problem.spec.version, params=canonical, stderr=stderr,
+        bootstrap_stderr=boot, fixed=tuple(sorted(problem.fixed)), e=e, n=n,
+        residuals=tuple(float(r) for r in residuals), model_values_g=tuple(float(v) for v in ev.mass_apparent_g),
+        success=success, message=message, m_inf_g=float(ev.m_inf_g), derived=dict(ev.derived),
+        converged=bool(converged.all()), warnings=tuple(warnings) + tuple(ev.warnings), delta_floor_g=floor,
+        n_starts=n_starts, axis_length_cm=problem.options.axis_length_cm,
+    )
+
+
+def _stderr(free: tuple[str, ...], jac, e: float, n: int) -> dict[str, float | None]:  # type: ignore[no-untyped-def]
+    """Standard errors from the Jacobian of the residuals (which carry a 1/sqrt(N) factor)."""
+    p = len(free)
+    if jac is None or p == 0 or n <= p:
+        return {name: None for name in free}
+    jtj = n * (jac.T @ jac)  # = sum_i (d model_i / d theta)^2 / Delta_i^2
+    try:
+        cov = np.linalg.inv(jtj) * (n * e * e / (n - p))
+    except np.linalg.LinAlgError:
+        return {name: None for name in free}
+    diag = np.diag(cov)
+    return {name: (float(math.sqrt(v)) if v >= 0 and math.isfinite(v) else None) for name, v in zip(free, diag)}

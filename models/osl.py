@@ -1,0 +1,320 @@
+"""OSL ("oriented stress linearity") model of a granular column: f0(x), fQ(x), fields, diagnostics.
+
+Equations (seed paper; physics.md sections 4-6, 17).  z points down from the free surface, stresses
+are compressive-positive, wall friction is fully mobilised and acts upward on the grains:
+
+    equilibrium   d_z sigma_zz + d_r sigma_rz + sigma_rz / r = rho g          (no 1/r term in 2D)
+                  d_z sigma_rz + d_r sigma_rr + (sigma_rr - sigma_tt) / r = 0
+    closure       sigma_rr = eta1 sigma_zz + eta2 sigma_rz,   sigma_tt = sigma_rr (3D)
+    boundaries    top z = 0: sigma_zz = q = Q g / (pi R^2), sigma_rz = 0;  axis: sigma_rz = 0;
+                  wall r = R: sigma_rz = +mu_w sigma_rr  (mu_w = tan phi_w).
+
+The system is hyperbolic with z as "time"; it is linear, so the base load is
+
+    M_e = M_inf f0(x) + Q fQ(x),   x = M_t / M_inf,
+
+with M_inf the model's own deep asymptote (``osl_params``).  f0 and fQ depend only on
+(x; eta1, eta2, mu_w).  Only the gravity problem is marched: because the coefficients do not depend
+on z, d_z of the gravity solution solves the overload problem with q = rho g, hence exactly
+
+    fQ = f0' = 1 - 2 sigma_rz(R, H) / (rho g R)   (3D;  1 - sigma_rz(R, H)/(rho g R) in 2D),
+    M_e(H) = M_t + Q - (2 pi R / g) int_0^H sigma_rz(R, z) dz   (global balance, used to get f0).
+
+The march (``_osl_lattice``) runs on the characteristic lattice, second order; two resolutions N
+and 2N are Richardson-extrapolated, and a third (N/2) gives the observed order for the error estimate.  A
+direct base integral of sigma_zz at a few depths gives the global mass-balance residual.
+
+The 3D model with eta2 > 0 (all of the paper's fits) is ill-posed past known depths (the corner
+front focuses on the axis; ``osl_params.singular_depths``).  Nothing is hidden: every value carries
+an error estimate and a converged flag, and the curve says up to which x it is converged.  Past
+the depth where M_e is undefined the deep asymptote (f0 = 1, fQ = 0) is returned, flagged
+unconverged.  An axis regularisation length (off by default) switches to the regularised solver
+of ``_osl_grid`` and is recorded in the result.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from . import _osl_lattice
+from ._checks import as_finite_array, require_in_range, require_non_negative
+from .osl_params import (
+    SingularDepths,
+    characteristics,
+    m_inf_unit,
+    require_admissible,
+    singular_depths,
+)
+
+DEFAULT_RESOLUTION = 64  # radial cells of the coarse march; the fine one has twice as many
+DEFAULT_TOLERANCE = 1e-4  # on f0 and fQ (dimensionless): "converged" means estimated error below this
+X_CAP = 60.0  # deepest x ever marched; beyond it the deep asymptote is returned
+_N_PROBES = 6
+
+
+@dataclass(frozen=True)
+class TensionCheck:
+    """Minimum sigma_zz of the combined (gravity + overload) field, in units of rho g R.
+
+    Two regions are reported apart: near the axis (r < 0.1 R) the corner front focuses, so any
+    Q > 0 produces some tension there in the continuum limit and the value depends on the
+    resolution (physics.md section 9); tension in the rest of the column means the overload is
+    not a compatible load for the model at all.
+    """
+
+    overload_over_m_inf: float  # Q / M_inf
+    axis_min_sigma_zz: float  # min over r < 0.1 R
+    axis_at_r: float
+    axis_at_x: float
+    bulk_min_sigma_zz: float  # min over r >= 0.1 R
+    bulk_at_r: float  # r / R
+    bulk_at_x: float  # depth, as x = M_t / M_inf
+
+    @property
+    def incompatible(self) -> bool:
+        """True if the bulk of the column (r >= 0.1 R) goes into tension."""
+        return self.bulk_min_sigma_zz < 0.0
+
+    @property
+    def axis_tension(self) -> bool:
+        return self.axis_min_sigma_zz < 0.0
+
+
+@dataclass(frozen=True)
+class OslCurve:
+    """f0 and fQ at the requested x, with error estimates, flags and diagnostics."""
+
+    x: NDArray[np.float64]
+    f0: NDArray[np.float64]
+    fq: NDArray[np.float64]
+    f0_error: NDArray[np.float64]  # estimated absolute error (conservative: that of the finer march)
+    fq_error: NDArray[np.float64]
+    f0_converged: NDArray[np.bool_]
+    fq_converged: NDArray[np.bool_]
+    f0_converged_to_x: float  # every x below this is converged for f0 (first failure on the march)
+    fq_converged_to_x: float
+    eta1: float
+    eta2: float
+    mu_w: float
+    dimension: int
+    resolution: int
+    tolerance: float
+    m_inf_unit: float  # M_inf / (rho pi R^3) in 3D, M_inf / (2 rho R^2) in 2D
+    singular: SingularDepths
+    balance_residual: float | None  # max |M_e(base integral) - M_e(wall balance)| / M_inf (None: not run)
+    axis_length_r: float = 0.0  # regularisation length / R (0: the model as stated)
+    solver: str = "lattice"
+    tension: tuple[TensionCheck, ...] = field(default_factory=tuple)
+    warnings: tuple[str, ...] = field(default_factory=tuple)
+
+
+@dataclass(frozen=True)
+class _Trace:
+    """Wall trace of one march: nodes at depth k h (units of R)."""
+
+    h: float
+    s: NDArray[np.float64]  # sigma_rz at the wall / (rho g R)
+    m: NDArray[np.float64]  # M_e / mass unit, by the wall balance
+    probe_z: NDArray[np.float64]
+    probe_p: NDArray[np.float64]
+    probe_s: NDArray[np.float64]
+    tension: NDArray[np.float64]  # (min, r, z) x overload x (axis region, bulk)
+
+
+def _march(
+    eta1: float, eta2: float, mu_w: float, dimension: int, n: int, z_max: float,
+    probe_z: NDArray[np.float64], q_tension: NDArray[np.float64], z_tension_max: NDArray[np.float64],
+) -> _Trace:
+    ch = characteristics(eta1, eta2)
+    h, s, pp, ps, tmin, tr, tz = _osl_lattice.march(
+        eta1, ch.c_plus, ch.c_minus_abs, mu_w, dimension == 3, n, z_max, probe_z, q_tension, z_tension_max
+    )
+    c_d = 2.0 if dimension == 3 else 1.0
+    m = np.empty_like(s)
+    m[0] = 0.0
+    np.cumsum(h * (1.0 - 0.5 * c_d * (s[1:] + s[:-1])), out=m[1:])
+    return _Trace(h, s, m, probe_z, pp, ps, np.stack([tmin, tr, tz]))
+
+
+def _base_mass(trace: _Trace, n: int, dimension: int) -> NDArray[np.float64]:
+    """M_e at the probe depths by integrating sigma_zz over the base (trapezoid in r)."""
+    r = np.arange(n + 1) / n
+    weight = 2.0 * r if dimension == 3 else np.ones_like(r)  # 2 int P r dr, or int P dx
+    return np.trapezoid(trace.probe_p * weight, r, axis=1)
+
+
+def _hermite(z: NDArray[np.float64], h: float, y: NDArray[np.float64], dy: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Cubic Hermite interpolation of nodal values y with slopes dy (nodes at k h)."""
+    return _osl_lattice.interpolate(z, h, y, dy, max(y.size, 4))[0]
+
+
+def _first_failure_x(
+    z: NDArray[np.float64], err: NDArray[np.float64], tol: float, m_inf: float, z_limit: float
+) -> float:
+    """Return the x (= z / m_inf) of the first scanned depth whose error exceeds tol."""
+    bad = np.flatnonzero(err > tol)
+    z_bad = z[bad[0]] if bad.size else math.inf
+    return min(z_bad, z_limit) / m_inf
+
+
+def _interpolate(
+    z: NDArray[np.float64], trace: _Trace, n: int, c_d: float
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Return (M_e / mass unit, fQ) of a wall trace at depths z (see _osl_lattice.interpolate)."""
+    return _osl_lattice.interpolate(z, trace.h, trace.m, 1.0 - c_d * trace.s, n)
+
+
+def osl_curve(
+    x: ArrayLike,
+    *,
+    eta1: float,
+    eta2: float,
+    mu_w: float,
+    dimension: int = 3,
+    resolution: int = DEFAULT_RESOLUTION,
+    tolerance: float = DEFAULT_TOLERANCE,
+    overloads_over_m_inf: Sequence[float] | Sequence[tuple[float, float]] = (),
+    axis_length_r: float = 0.0,
+    diagnostics: bool = True,
+) -> OslCurve:
+    """Return f0(x) and fQ(x) of the OSL model with error estimates and validity flags.
+
+    Parameters
+    ----------
+    x : poured mass over M_inf, >= 0.
+    eta1, eta2 : closure coefficients (eta1 > 0; mu_w eta2 < 1 else InadmissibleParameters).
+    mu_w : wall friction coefficient tan(phi_w), in (0, 10].
+    dimension : 3 (cylinder, closure sigma_tt = sigma_rr) or 2 (slab).
+    resolution : radial cells N of the coarse march (the fine one has 2N, the estimate also uses N/2), 16..4096.
+    tolerance : absolute error on f0 and fQ below which a value counts as converged.
+    overloads_over_m_inf : Q/M_inf values, or (Q/M_inf, x_max) pairs, for which the minimum sigma_zz
+        of the combined field (gravity + overload) is checked down to x_max (default: the deepest
+        requested x; never past the depth where the overload field is unbounded): the tension flag.
+    axis_length_r : axis regularisation length / R; 0 (default) solves the model as stated.
+    diagnostics : if False (fits), skip the mass-balance probes and the scan that finds the
+        converged depth range between the requested points (per-point flags are still exact).
+    """
+    xs = as_finite_array("x", x, non_negative=True)
+    mu_w = require_in_range("mu_w", mu_w, 0.0, 10.0, open_low=True)
+    if dimension not in (2, 3):
+        raise ValueError(f"dimension={dimension!r} must be 2 or 3")
+    e1, e2 = require_admissible(eta1, eta2, mu_w, dimension)
+    n = int(require_in_range("resolution", resolution, 16, 4096))
+    tol = require_in_range("tolerance", tolerance, 1e-14, 1.0, open_low=True)
+    ell = require_non_negative("axis_length_r", axis_length_r)
+    if ell > 0.0:
+        from . import _osl_grid  # the regularised solver
+
+        return _osl_grid.regularised_curve(xs, e1, e2, mu_w, dimension, n, tol, tuple(overloads_over_m_inf), ell)
+    return _lattice_curve(xs, e1, e2, mu_w, dimension, n, tol, tuple(overloads_over_m_inf), diagnostics)
+
+
+def _lattice_curve(
+    xs: NDArray[np.float64], e1: float, e2: float, mu_w: float, dimension: int, n: int, tol: float,
+    overloads: tuple, diagnostics: bool = True,  # type: ignore[type-arg]
+) -> OslCurve:
+    m_inf = m_inf_unit(e1, e2, mu_w, dimension)
+    sing = singular_depths(e1, e2, mu_w, dimension)
+    x_limit = min(sing.undefined_from_x, X_CAP)
+    z_req = float(xs.max(initial=0.0)) * m_inf
+    z_march = min(z_req, x_limit * m_inf)
+    ch = characteristics(e1, e2)
+    h_coarse = ch.round_trip_depth / n
+    z_run = z_march + 4.0 * h_coarse
+    z_field = min(z_march, sing.field_unbounded_from_x * m_inf)  # where the fields are bounded
+    probe_z = np.linspace(0.0, z_field, _N_PROBES + 1)[1:] if z_field > 0 and diagnostics else np.zeros(0)
+    pairs = [q if isinstance(q, tuple) else (q, z_req / m_inf) for q in overloads]
+    q_t = np.array([require_non_negative("overload", q) for q, _ in pairs], dtype=np.float64) * m_inf
+    z_t = np.array([min(x_q * m_inf, z_field) for _, x_q in pairs], dtype=np.float64)
+    coarsest = _march(e1, e2, mu_w, dimension, n // 2, z_run + 2 * h_coarse, np.zeros(0), np.zeros(0), np.zeros(0))
+    coarse = _march(e1, e2, mu_w, dimension, n, z_run, probe_z, np.zeros(0), np.zeros(0))
+    fine = _march(e1, e2, mu_w, dimension, 2 * n, z_run, probe_z, q_t, z_t)
+
+    c_d = 2.0 if dimension == 3 else 1.0
+    k = min(coarse.s.size, (fine.s.size + 1) // 2)
+    s_r = (4.0 * fine.s[:k * 2:2] - coarse.s[:k]) / 3.0
+    m_r = (4.0 * fine.m[:k * 2:2] - coarse.m[:k]) / 3.0
+    fq_nodes = 1.0 - c_d * s_r
+    richardson = _Trace(coarse.h, s_r, m_r, probe_z, coarse.probe_p, coarse.probe_s, coarse.tension)
+
+    def estimate(z: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Error estimates of the reported values from the three marches interpolated at z.
+
+        With d1 = f(N/2) - f(N) and d2 = f(N) - f(2N), the observed order p = log2(|d1|/|d2|) (clipped
+        to [0.3, 2]; the low end where convergence is not monotone) gives |d2| / (2^p - 1): |d2|/3 in
+        smooth parts, about 3 |d2| next to the cusps at the singular depths, where p drops to 1 - k delta.
+        Being interpolated, the three curves also see the interpolation error near those cusps.
+        """
+        out = []
+        for k in (0, 1):
+            a, b, c = (_interpolate(z, t, nn, c_d)[k] for t, nn in ((coarsest, n // 2), (coarse, n), (fine, 2 * n)))
+            d1, d2 = a - b, b - c
+            with np.errstate(divide="ignore", invalid="ignore"):
+                p = np.log2(np.abs(d1) / np.abs(d2))
+            p = np.where((d1 * d2 > 0) & np.isfinite(p), np.clip(p, 0.3, 2.0), 0.3)
+            out.append(np.abs(d2) / (2.0**p - 1.0))
+        return out[0] / m_inf, out[1]
+
+    z = np.minimum(xs * m_inf, z_march)
+    f0, fq = _interpolate(z, richardson, n, c_d)
+    f0 = f0 / m_inf
+    f0_err, fq_err = estimate(z)
+    # scan between the requested points too (nodes and mid-cells), to find the first failure
+    z_scan = np.linspace(0.0, z_march, max(2, int(2 * z_march / coarse.h) + 1)) if diagnostics else z
+    e0_scan, eq_scan = estimate(z_scan) if diagnostics else (f0_err, fq_err)
+    f0_to_x = _first_failure_x(z_scan, e0_scan, tol, m_inf, x_limit * m_inf)
+    fq_to_x = min(_first_failure_x(z_scan, eq_scan, tol, m_inf, x_limit * m_inf), sing.field_unbounded_from_x)
+    f0_ok = (f0_err <= tol) & (xs <= x_limit)
+    fq_ok = (fq_err <= tol) & (xs < sing.field_unbounded_from_x) & (xs <= x_limit)
+
+    beyond = xs > x_limit
+    warnings: list[str] = []
+    if beyond.any():
+        f0 = np.where(beyond, 1.0, f0)
+        fq = np.where(beyond, 0.0, fq)
+        if x_limit >= X_CAP and sing.undefined_from_x == math.inf and _settled(m_r, fq_nodes, m_inf, tol):
+            f0_ok, fq_ok = f0_ok | beyond, fq_ok | beyond
+        else:
+            f0_ok, fq_ok = f0_ok & ~beyond, fq_ok & ~beyond
+            warnings.append(
+                f"x > {x_limit:.3g}: "
+                + ("M_e is undefined in this model (ill-posed, physics.md section 17)"
+                   if sing.undefined_from_x <= X_CAP else "beyond the deepest marched column")
+                + "; the deep asymptote f0 = 1, fQ = 0 is returned, flagged unconverged")
+    residual = _balance_residual(fine, 2 * n, dimension, m_inf) if diagnostics else None
+    t = fine.tension
+    tension = tuple(
+        TensionCheck(q / m_inf, *(float(v) for v in _finite_or_inf(t[:, i, 0], m_inf)),
+                     *(float(v) for v in _finite_or_inf(t[:, i, 1], m_inf)))
+        for i, q in enumerate(q_t)
+    )
+    return OslCurve(
+        x=xs, f0=f0, fq=fq, f0_error=f0_err, fq_error=fq_err, f0_converged=f0_ok, fq_converged=fq_ok,
+        f0_converged_to_x=f0_to_x, fq_converged_to_x=fq_to_x, eta1=e1, eta2=e2, mu_w=mu_w,
+        dimension=dimension, resolution=n, tolerance=tol, m_inf_unit=m_inf, singular=sing,
+        balance_residual=residual, tension=tension, warnings=tuple(warnings),
+    )
+
+
+def _finite_or_inf(col: NDArray[np.float64], m_inf: float) -> tuple[float, float, float]:
+    """(min, r, x) of one tension region; a region with no node reports +inf (no tension)."""
+    return (float(col[0]), float(col[1]), float(col[2]) / m_inf) if np.isfinite(col[0]) else (math.inf, 0.0, 0.0)
+
+
+def _settled(m_r: NDArray[np.float64], fq_nodes: NDArray[np.float64], m_inf: float, tol: float) -> bool:
+    """True if the marched curve has reached the deep asymptote within tol at its end."""
+    return bool(abs(m_r[-1] / m_inf - 1.0) <= tol and abs(fq_nodes[-1]) <= tol)
+
+
+def _balance_residual(trace: _Trace, n: int, dimension: int, m_inf: float) -> float | None:
+    if trace.probe_z.size == 0:
+        return 0.0
+    base = _base_mass(trace, n, dimension)
+    c_d = 2.0 if dimension == 3 else 1.0
+    wall = _hermite(trace.probe_z, trace.h, trace.m, 1.0 - c_d * trace.s)
+    return float(np.max(np.abs(base - wall)) / m_inf)

@@ -1,0 +1,241 @@
+"""The models by name: parameters (units, bounds, start), defaults, and one evaluator each.
+
+Every evaluator has the same shape: ``evaluate(params, column, mass_total_g, overload_g, options)``
+returns an :class:`Evaluation` in grams, with per-point ``converged`` flags.  ``predict`` and
+``fit_model`` go through this table only, so a new model is one entry here.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from . import empirical, janssen, osl, osl_params
+from ._checks import require_in_range, require_non_negative, require_positive
+
+
+@dataclass(frozen=True)
+class Column:
+    """The rig and packing a model is evaluated for (units in the names)."""
+
+    density_g_cm3: float
+    diameter_cm: float
+    phi_w_deg: float
+    dimension: int = 3
+
+    def __post_init__(self) -> None:
+        require_positive("density_g_cm3", self.density_g_cm3, "g/cm3")
+        require_positive("diameter_cm", self.diameter_cm, "cm")
+        require_in_range("phi_w_deg", self.phi_w_deg, 0.0, 90.0, "deg", open_low=True, open_high=True)
+        if self.dimension not in (2, 3):
+            raise ValueError(f"dimension={self.dimension!r} must be 2 or 3")
+
+    @property
+    def mu_w(self) -> float:
+        return janssen.wall_friction(self.phi_w_deg)
+
+
+@dataclass(frozen=True)
+class Options:
+    """Numerical options (OSL-3D only; ignored by the closed-form models)."""
+
+    axis_length_cm: float = 0.0
+    resolution: int = osl.DEFAULT_RESOLUTION
+    tolerance: float = osl.DEFAULT_TOLERANCE
+    diagnostics: bool = True  # fits switch the OSL diagnostics off (they only need the values)
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """A model's apparent masses for given poured masses and overloads, with validity."""
+
+    mass_apparent_g: NDArray[np.float64]
+    converged: NDArray[np.bool_]
+    m_inf_g: float
+    valid_up_to_mass_total_g: float = math.inf
+    derived: Mapping[str, float] = field(default_factory=dict)
+    warnings: tuple[str, ...] = ()
+    error_g: NDArray[np.float64] | None = None  # estimated numerical error of each value (None: exact)
+    in_range: NDArray[np.bool_] | None = None  # inside the model's trustworthy range (None: everywhere)
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """One parameter: name (with unit suffix where it has one), unit, meaning, fit bounds, start."""
+
+    name: str
+    unit: str
+    description: str
+    bounds: tuple[float, float]
+    start: float
+
+
+Evaluator = Callable[[dict[str, float], Column, NDArray[np.float64], NDArray[np.float64], Options], Evaluation]
+Normaliser = Callable[[Mapping[str, float], Column], dict[str, float]]
+
+
+@dataclass(frozen=True)
+class ModelSpec:
+    """A model: its parameters, which are fitted by default, and how to evaluate it."""
+
+    name: str
+    version: str
+    description: str
+    params: tuple[ParamSpec, ...]
+    default_free: tuple[str, ...]
+    evaluate: Evaluator
+    normalise: Normaliser  # accepts alternative parametrisations, returns the canonical params
+    column_bounds: Callable[[Column], dict[str, tuple[float, float]]] | None = None  # e.g. mu_w eta2 < 1
+
+    @property
+    def param_names(self) -> tuple[str, ...]:
+        return tuple(p.name for p in self.params)
+
+    def param(self, name: str) -> ParamSpec:
+        for p in self.params:
+            if p.name == name:
+                return p
+        raise ValueError(f"model {self.name!r} has no parameter {name!r}; its parameters are {self.param_names}")
+
+
+def _exactly(given: Mapping[str, float], names: tuple[str, ...], model: str, alternatives: str = "") -> None:
+    unknown = sorted(set(given) - set(names))
+    if unknown:
+        hint = f" (or {alternatives})" if alternatives else ""
+        raise ValueError(f"{model}: unknown parameter(s) {unknown}; expected {list(names)}{hint}")
+
+
+# --- Janssen -------------------------------------------------------------------------------
+
+def _janssen_normalise(given: Mapping[str, float], column: Column) -> dict[str, float]:
+    if "k" in given and "m_inf_g" not in given:
+        _exactly(given, ("k",), "janssen", "m_inf_g")
+        m_inf = janssen.janssen_m_inf_g(k=given["k"], density_g_cm3=column.density_g_cm3,
+                                        diameter_cm=column.diameter_cm, phi_w_deg=column.phi_w_deg,
+                                        dimension=column.dimension)
+        return {"m_inf_g": m_inf}
+    _exactly(given, ("m_inf_g",), "janssen", "k")
+    if "m_inf_g" not in given:
+        raise ValueError("janssen needs m_inf_g (g) or k")
+    return {"m_inf_g": require_positive("m_inf_g", given["m_inf_g"], "g")}
+
+
+def _janssen_evaluate(params, column, m_t, q, options) -> Evaluation:  # type: ignore[no-untyped-def]
+    m_inf = params["m_inf_g"]
+    m_e = janssen.janssen_apparent_mass_g(m_t, m_inf_g=m_inf) + q * janssen.janssen_fq(m_t / m_inf)
+    k = janssen.janssen_k(m_inf_g=m_inf, density_g_cm3=column.density_g_cm3, diameter_cm=column.diameter_cm,
+                          phi_w_deg=column.phi_w_deg, dimension=column.dimension)
+    return Evaluation(m_e, np.ones(m_t.size, dtype=bool), m_inf, derived={"k": k})
+
+
+# --- OSL -----------------------------------------------------------------------------------
+
+def _osl_normalise(given: Mapping[str, float], column: Column) -> dict[str, float]:
+    if "tau_deg" in given or "psi_deg" in given:
+        _exactly(given, ("tau_deg", "psi_deg"), "osl", "eta1, eta2")
+        if not {"tau_deg", "psi_deg"} <= set(given):
+            raise ValueError("osl: give both tau_deg and psi_deg (or eta1 and eta2)")
+        eta1, eta2 = osl_params.eta_from_angles(given["tau_deg"], given["psi_deg"])
+    else:
+        _exactly(given, ("eta1", "eta2"), "osl", "tau_deg, psi_deg")
+        if not {"eta1", "eta2"} <= set(given):
+            raise ValueError("osl needs eta1 and eta2 (or tau_deg and psi_deg)")
+        eta1, eta2 = given["eta1"], given["eta2"]
+    eta1, eta2 = osl_params.require_admissible(eta1, eta2, column.mu_w, column.dimension)
+    return {"eta1": eta1, "eta2": eta2}
+
+
+def _osl_evaluate(params, column, m_t, q, options) -> Evaluation:  # type: ignore[no-untyped-def]
+    eta1, eta2 = params["eta1"], params["eta2"]
+    mu_w = column.mu_w
+    unit = osl_params.mass_unit_g(column.density_g_cm3, column.diameter_cm, column.dimension)
+    m_inf = unit * osl_params.m_inf_unit(eta1, eta2, mu_w, column.dimension)
+    # tension check for each overload down to its deepest point
+    loads = sorted({float(v) for v in q if v > 0.0})
+    deepest = {v: float(m_t[q == v].max()) for v in loads}
+    ell_r = require_non_negative("axis_length_cm", options.axis_length_cm, "cm") / (column.diameter_cm / 2.0)
+    curve = osl.osl_curve(m_t / m_inf, eta1=eta1, eta2=eta2, mu_w=mu_w, dimension=column.dimension,
+                          resolution=options.resolution, tolerance=options.tolerance,
+                          overloads_over_m_inf=[(v / m_inf, deepest[v] / m_inf) for v in loads],
+                          axis_length_r=ell_r, diagnostics=options.diagnostics)
+    m_e = m_inf * curve.f0 + q * curve.fq
+    loaded = q > 0.0
+    converged = curve.f0_converged & (~loaded | curve.fq_converged)
+    limit_x = min(curve.f0_converged_to_x, curve.fq_converged_to_x) if loaded.any() else curve.f0_converged_to_x
+    tau, psi = osl_params.angles_from_eta(eta1, eta2)
+    warnings = list(curve.warnings)
+    for t in curve.tension:
+        q_g = t.overload_over_m_inf * m_inf
+        if t.incompatible:
+            warnings.append(
+                f"incompatible load: Q = {q_g:.4g} g puts the column in tension (min sigma_zz = "
+                f"{t.bulk_min_sigma_zz:.3g} rho g R at r = {t.bulk_at_r:.2f} R, M_t = {t.bulk_at_x * m_inf:.4g} g)")
+        elif t.axis_tension:
+            warnings.append(
+                f"Q = {q_g:.4g} g: tension near the axis where the corner front focuses (min sigma_zz = "
+                f"{t.axis_min_sigma_zz:.3g} rho g R at M_t = {t.axis_at_x * m_inf:.4g} g); in this model any "
+                f"Q > 0 does this in the continuum limit (physics.md section 9); M_e is unaffected")
+    if options.diagnostics and not converged.all():
+        warnings.append(f"{int((~converged).sum())} of {converged.size} values not converged to "
+                        f"{options.tolerance:g} (see converged flags)")
+    derived = {"m_inf_g": m_inf, "k_eff": eta1 / (1.0 - (2.0 / 3.0 if column.dimension == 3 else 0.5) * mu_w * eta2),
+               "tau_deg": tau, "psi_deg": psi, "resolution": float(curve.resolution),
+               "axis_length_cm": float(options.axis_length_cm)}
+    if curve.balance_residual is not None:
+        derived["balance_residual"] = curve.balance_residual
+    error = m_inf * curve.f0_error + q * curve.fq_error
+    x = m_t / m_inf
+    in_range = (x <= curve.singular.undefined_from_x) & (~loaded | (x < curve.singular.field_unbounded_from_x))
+    in_range &= x <= osl.X_CAP
+    return Evaluation(m_e, converged, m_inf, limit_x * m_inf, derived, tuple(warnings), error, in_range)
+
+
+# --- empirical -----------------------------------------------------------------------------
+
+def _empirical_normalise(given: Mapping[str, float], column: Column) -> dict[str, float]:
+    _exactly(given, ("m_inf_g", "m_b_g"), "empirical")
+    if not {"m_inf_g", "m_b_g"} <= set(given):
+        raise ValueError("empirical needs m_inf_g and m_b_g (g)")
+    return {"m_inf_g": require_positive("m_inf_g", given["m_inf_g"], "g"),
+            "m_b_g": require_non_negative("m_b_g", given["m_b_g"], "g")}
+
+
+def _empirical_evaluate(params, column, m_t, q, options) -> Evaluation:  # type: ignore[no-untyped-def]
+    m_inf, m_b = params["m_inf_g"], params["m_b_g"]
+    y = np.maximum(m_t - m_b, 0.0) / m_inf
+    m_e = np.where(m_t <= m_b, m_t + q, m_b + m_inf * -np.expm1(-y) + q * np.exp(-y))
+    return Evaluation(m_e, np.ones(m_t.size, dtype=bool), empirical.empirical_m_inf_g(m_inf_g=m_inf, m_b_g=m_b))
+
+
+MODELS: dict[str, ModelSpec] = {
+    "janssen": ModelSpec(
+        "janssen", janssen.VERSION,
+        "Janssen: M_e = M_inf (1 - exp(-x)) + Q exp(-x), x = M_t/M_inf; K = rho pi D^3/(16 M_inf mu_w)",
+        (ParamSpec("m_inf_g", "g", "saturation mass M_inf", (1e-3, 1e6), 50.0),),
+        ("m_inf_g",), _janssen_evaluate, _janssen_normalise),
+    "osl": ModelSpec(
+        "osl", "osl/1",
+        "OSL: sigma_rr = eta1 sigma_zz + eta2 sigma_rz (3D: sigma_tt = sigma_rr), solved on its characteristics",
+        (ParamSpec("eta1", "", "closure coefficient of sigma_zz (> 0)", (1e-3, 20.0), 0.6),
+         ParamSpec("eta2", "", "closure coefficient of sigma_rz (mu_w eta2 < 1)", (-3.0, 3.0), 0.5)),
+        ("eta1", "eta2"), _osl_evaluate, _osl_normalise,
+        lambda column: {"eta2": (-3.0, min(3.0, (1.0 - 1e-3) / column.mu_w))}),
+    "empirical": ModelSpec(
+        "empirical", empirical.VERSION,
+        "Janssen above an unscreened bottom mass M_b (candidate reading of Vanel & Clement 1999)",
+        (ParamSpec("m_inf_g", "g", "Janssen saturation mass of the screened part", (1e-3, 1e6), 50.0),
+         ParamSpec("m_b_g", "g", "unscreened bottom mass M_b", (0.0, 1e6), 5.0)),
+        ("m_inf_g", "m_b_g"), _empirical_evaluate, _empirical_normalise),
+}
+
+
+def get_model(name: str) -> ModelSpec:
+    """Return the ModelSpec called ``name`` or raise ValueError listing the known models."""
+    try:
+        return MODELS[name]
+    except KeyError:
+        raise ValueError(f"unknown model {name!r}; known models: {', '.join(sorted(MODELS))}") from None
