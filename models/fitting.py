@@ -184,7 +184,7 @@ def _split_parameters(
         raise ValueError(f"parameters {sorted(both)} cannot be both free and fixed")
     fixed_values = {n: float(v) for n, v in fixed.items()}
     for p in spec.params:  # parameters neither free nor fixed are held at their start value
-        if p.name not in free_names and p.name not in fixed_values:
+        if p.name not in free_names and p.name not in fixed_values and p.start is not None:
             fixed_values[p.name] = p.start
     return free_names, fixed_values
 
@@ -220,7 +220,7 @@ def _bounds(spec: ModelSpec, column: Column, free: tuple[str, ...],
 def _starts(problem: _Problem, start: Mapping[str, float], lo: NDArray[np.float64],
             hi: NDArray[np.float64]) -> list[NDArray[np.float64]]:
     """Starting points: the user's, else a data-based guess; OSL adds a spread in eta2."""
-    guess = {p.name: p.start for p in problem.spec.params}
+    guess = {p.name: (p.start if p.start is not None else problem.column.phi_w_deg) for p in problem.spec.params}
     guess.update(_data_guess(problem))
     guess.update(start)
     x0 = np.clip([guess[n] for n in problem.free], lo + 1e-9 * (hi - lo), hi - 1e-9 * (hi - lo))

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from . import empirical, janssen, osl, osl_params
+from . import empirical, ife, janssen, osl, osl_params
 from ._checks import require_in_range, require_non_negative, require_positive
 
 
@@ -71,7 +71,7 @@ class ParamSpec:
     unit: str
     description: str
     bounds: tuple[float, float]
-    start: float
+    start: float | None  # None: taken from the column when not given (IFE's phi_w_deg)
 
 
 Evaluator = Callable[[dict[str, float], Column, NDArray[np.float64], NDArray[np.float64], Options], Evaluation]
@@ -194,6 +194,34 @@ def _osl_evaluate(params, column, m_t, q, options) -> Evaluation:  # type: ignor
     return Evaluation(m_e, converged, m_inf, limit_x * m_inf, derived, tuple(warnings), error, in_range)
 
 
+# --- IFE ----------------------------------------------------------------------------------
+
+def _ife_normalise(given: Mapping[str, float], column: Column) -> dict[str, float]:
+    _exactly(given, ("phi_deg", "phi_w_deg"), "ife")
+    if "phi_deg" not in given:
+        raise ValueError("ife needs phi_deg, the internal friction angle (deg)")
+    if column.dimension != 3:
+        raise ValueError("ife is implemented for the 3D tube only (dimension=3)")
+    phi_w = given.get("phi_w_deg", column.phi_w_deg)
+    ife.ife_wall_ratio(given["phi_deg"], phi_w)  # validates both angles
+    return {"phi_deg": float(given["phi_deg"]), "phi_w_deg": float(phi_w)}
+
+
+def _ife_evaluate(params, column, m_t, q, options) -> Evaluation:  # type: ignore[no-untyped-def]
+    phi, phi_w = params["phi_deg"], params["phi_w_deg"]
+    wall = ife.ife_wall_ratio(phi, phi_w)
+    rig = dict(density_g_cm3=column.density_g_cm3, diameter_cm=column.diameter_cm)
+    m_inf = ife.ife_m_inf_g(phi_deg=phi, phi_w_deg=phi_w, form="slice", **rig)
+    m_e = janssen.janssen_apparent_mass_g(m_t, m_inf_g=m_inf) + q * janssen.janssen_fq(m_t / m_inf)
+    warnings = ()
+    if wall.clamped:
+        warnings = (f"phi_w = {phi_w:g} deg >= phi = {phi:g} deg: the wall is rougher than the grains, slip is "
+                    f"inside the packing; phi_w_eff = {wall.phi_w_effective_deg:g} deg used",)
+    derived = {"k_w": wall.k_active, "m_inf_deep_g": ife.ife_m_inf_g(phi_deg=phi, phi_w_deg=phi_w, form="deep", **rig),
+               "phi_w_effective_deg": wall.phi_w_effective_deg, "clamped": float(wall.clamped)}
+    return Evaluation(m_e, np.ones(m_t.size, dtype=bool), m_inf, derived=derived, warnings=warnings)
+
+
 # --- empirical -----------------------------------------------------------------------------
 
 def _empirical_normalise(given: Mapping[str, float], column: Column) -> dict[str, float]:
@@ -224,6 +252,13 @@ MODELS: dict[str, ModelSpec] = {
          ParamSpec("eta2", "", "closure coefficient of sigma_rz (mu_w eta2 < 1)", (-3.0, 3.0), 0.5)),
         ("eta1", "eta2"), _osl_evaluate, _osl_normalise,
         lambda column: {"eta2": (-3.0, min(3.0, (1.0 - 1e-3) / column.mu_w))}),
+    "ife": ModelSpec(
+        "ife", ife.VERSION,
+        "IFE (active, incipient failure everywhere), Janssen-slice form with K = K_w(phi, phi_w)",
+        (ParamSpec("phi_deg", "deg", "internal friction angle phi (measured: 25 deg for the paper's beads)",
+                   (1.0, 89.0), 25.0),
+         ParamSpec("phi_w_deg", "deg", "wall friction angle (default: the rig's measured phi_w)", (1.0, 89.0), None)),
+        (), _ife_evaluate, _ife_normalise),
     "empirical": ModelSpec(
         "empirical", empirical.VERSION,
         "Janssen above an unscreened bottom mass M_b (candidate reading of Vanel & Clement 1999)",

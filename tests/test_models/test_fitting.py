@@ -125,3 +125,12 @@ def test_a_fit_that_cannot_succeed_says_so_instead_of_raising() -> None:
     assert isinstance(fit.success, bool) and isinstance(fit.message, str) and fit.message
     assert math.isfinite(fit.e)
     assert fit.to_dict()["model"] == "osl"
+
+
+def test_ife_is_parameter_free_by_default_and_can_free_its_angles() -> None:
+    m_e, delta = _data("osl", {"eta1": 0.55, "eta2": 1.03}, seed=4)
+    measured = fit_model("ife", M_T, m_e, delta, fixed={"phi_deg": 25.0}, **RIG)
+    assert measured.success and measured.params == {"phi_deg": 25.0, "phi_w_deg": 22.0}
+    free = fit_model("ife", M_T, m_e, delta, free=("phi_deg", "phi_w_deg"), **RIG)
+    # IFE over-predicts M_inf: freeing the angles pushes the wall friction up, to the clamp phi_w = phi
+    assert free.e < measured.e and free.params["phi_w_deg"] > 22.0

@@ -15,7 +15,7 @@ RIG = dict(density_g_cm3=1.51, diameter_cm=3.8, phi_w_deg=22.0)
 
 @pytest.mark.parametrize("name", sorted(MODELS))
 def test_every_model_predicts_finite_values_and_serialises(name: str) -> None:
-    params = {p.name: p.start for p in MODELS[name].params}
+    params = {p.name: p.start for p in MODELS[name].params if p.start is not None}
     pred = predict(name, params, mass_total_g=[0.0, 1.0, 50.0, 500.0], overload_g=20.0, **RIG)
     assert np.isfinite(pred.mass_apparent_g).all()
     assert pred.mass_apparent_g[0] == pytest.approx(20.0, abs=1e-9)  # M_e(0) = Q for every model
@@ -42,7 +42,7 @@ def test_osl_tension_is_inadmissible_with_the_reason() -> None:
 
 
 def test_unknown_model_and_parameters_are_named() -> None:
-    with pytest.raises(ValueError, match="unknown model 'nope'; known models: empirical, janssen, osl"):
+    with pytest.raises(ValueError, match="unknown model 'nope'; known models: empirical, ife, janssen, osl"):
         predict("nope", {}, mass_total_g=[1.0], **RIG)
     with pytest.raises(ValueError, match=r"unknown parameter\(s\) \['eta3'\]"):
         predict("osl", {"eta1": 0.5, "eta3": 1.0}, mass_total_g=[1.0], **RIG)
@@ -93,3 +93,20 @@ def test_large_overload_up_to_ten_m_inf_stays_finite() -> None:
     assert np.isfinite(pred.mass_apparent_g).all()
     assert any("incompatible load" in w for w in pred.warnings)
     assert math.isfinite(pred.m_inf_g)
+
+
+def test_ife_through_predict_matches_the_physics_numbers() -> None:
+    # physics.md 10.2: K_w(active) = 0.5132 at (25, 22) deg; slice M_inf = rho pi D^3 / (16 K_w mu_w)
+    pred = predict("ife", {"phi_deg": 25.0}, mass_total_g=[0.0, 1e4], **RIG)
+    assert pred.derived["k_w"] == pytest.approx(0.5132, abs=1e-4)
+    expected = 1.51 * math.pi * 3.8**3 / (16 * 0.5132 * math.tan(math.radians(22)))
+    assert pred.m_inf_g == pytest.approx(expected, rel=2e-4)
+    assert pred.mass_apparent_g[1] == pytest.approx(pred.m_inf_g, rel=1e-9)
+    with pytest.raises(ValueError, match="ife needs phi_deg"):
+        predict("ife", {}, mass_total_g=[1.0], **RIG)
+
+
+def test_ife_rough_wall_is_clamped_with_a_warning() -> None:
+    pred = predict("ife", {"phi_deg": 25.0, "phi_w_deg": 30.0}, mass_total_g=[50.0], **RIG)
+    assert np.isfinite(pred.mass_apparent_g).all() and pred.derived["clamped"] == 1.0
+    assert any("rougher than the grains" in w for w in pred.warnings)
