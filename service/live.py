@@ -84,7 +84,8 @@ class StoreWatcher:
     async def run(self) -> None:
         """Watch until cancelled; errors reading the store are logged and retried."""
         self._loop, self._wake = asyncio.get_running_loop(), asyncio.Event()
-        self._last = await asyncio.to_thread(self._fingerprint)
+        with contextlib.suppress(Exception):  # an unreadable store at start-up counts as a change later
+            self._last = await asyncio.to_thread(self._fingerprint)
         while True:
             with contextlib.suppress(TimeoutError):
                 await asyncio.wait_for(self._wake.wait(), self._poll_s)

@@ -22,7 +22,7 @@ class StepCreate(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
 
-    density_g_cm3: float = Field(gt=0.0, le=30.0, allow_inf_nan=False, description="bulk density after the taps")
+    density_g_cm3: float = Field(ge=0.01, le=30.0, allow_inf_nan=False, description="bulk density after the taps")
     mass_apparent_g: float = Field(ge=-1.0e6, le=1.0e6, allow_inf_nan=False, description="relaxed M_e")
     taps: int = Field(default=0, ge=0, le=1_000_000, description="taps in this step")
     taps_total: int | None = Field(default=None, ge=0, le=100_000_000, description="default: running sum of taps")
@@ -44,9 +44,9 @@ class RunCreate(BaseModel):
 
     client_id: str = Field(min_length=1, max_length=100, pattern=r"^[A-Za-z0-9._:@/+-]+$",
                            description="unique id chosen by the client; re-posting the same run is a no-op")
-    mass_total_g: float = Field(gt=0.0, le=1.0e6, allow_inf_nan=False, description="poured mass M_t")
+    mass_total_g: float = Field(ge=1.0e-3, le=1.0e6, allow_inf_nan=False, description="poured mass M_t")
     overload_g: Mass = Field(default=0.0, description="piston mass Q")
-    diameter_cm: float = Field(gt=0.0, le=1000.0, allow_inf_nan=False)
+    diameter_cm: float = Field(ge=0.1, le=1000.0, allow_inf_nan=False)
     phi_w_deg: float | None = Field(default=None, gt=0.0, lt=90.0, allow_inf_nan=False)
     phi_deg: float | None = Field(default=None, gt=0.0, lt=90.0, allow_inf_nan=False)
     bead_type: Annotated[str, Field(max_length=200)] | None = None

@@ -39,7 +39,7 @@ class Target:
 
 
 def target(
-    density_g_cm3: Annotated[float | None, Query(gt=0.0, le=30.0, allow_inf_nan=False,
+    density_g_cm3: Annotated[float | None, Query(ge=0.01, le=30.0, allow_inf_nan=False,
                                                  description="target density rho*; default: the density "
                                                              "bracketed by the most runs")] = None,
     overload_g: Annotated[float, Query(ge=0.0, le=1.0e6, allow_inf_nan=False, description="overload Q")] = 0.0,

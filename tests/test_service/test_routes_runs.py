@@ -74,7 +74,7 @@ def test_bad_step_is_422_with_its_index(client):
     r = client.post("/runs", json=body, headers=AUTH)
     assert r.status_code == 422
     err = r.json()["detail"][0]
-    assert err["loc"] == ["body", "steps", 1, "density_g_cm3"] and "greater than 0" in err["msg"]
+    assert err["loc"] == ["body", "steps", 1, "density_g_cm3"] and "greater than or equal to 0.01" in err["msg"]
 
 
 def test_writes_need_the_token(client):
