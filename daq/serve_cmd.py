@@ -44,5 +44,7 @@ def run(args: argparse.Namespace) -> int:
     if not os.environ.get("SILOLAB_TOKEN"):
         print("daq serve: writes are disabled; set SILOLAB_TOKEN=<secret> to accept POST /runs and exclusions",
               file=sys.stderr)
-    uvicorn.run(create_app(settings), host=args.host, port=args.port, log_level=args.log_level)
+    # Open /events streams (live pages) never end by themselves; give them 3 s on Ctrl-C, then close.
+    uvicorn.run(create_app(settings), host=args.host, port=args.port, log_level=args.log_level,
+                timeout_graceful_shutdown=3)
     return EXIT_OK

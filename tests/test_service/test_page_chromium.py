@@ -1,0 +1,86 @@
+"""The live page in the system's headless Chromium: it renders, the plots appear, and an update
+arrives after a run lands (no reload: the page listens to /events).
+
+Needs Debian's ``chromium`` and ``chromium-driver`` (.ci/run installs them).  Chromium is
+started offline with a fresh profile; nothing is downloaded.
+"""
+
+from __future__ import annotations
+
+import shutil
+
+import httpx
+import pytest
+from sqlalchemy.orm import Session
+
+from daq.store import make_engine
+from service.main import create_app
+from service.settings import Settings
+from tests.test_service.conftest import AUTH, TOKEN
+from tests.test_service.factories import janssen_campaign, janssen_me
+from tests.test_service.livesrv import serving
+
+CHROMIUM, DRIVER = shutil.which("chromium"), shutil.which("chromedriver")
+pytestmark = pytest.mark.skipif(not (CHROMIUM and DRIVER), reason="needs Debian's chromium and chromium-driver")
+FLAGS = ("--headless", "--no-sandbox", "--disable-gpu", "--no-first-run", "--disable-background-networking",
+         "--disable-component-update", "--disable-sync", "--window-size=1300,1400")
+WAIT_S = 60  # guards against a hang; the test asserts what appears, not how fast
+
+
+@pytest.fixture
+def browser(tmp_path):
+    from selenium import webdriver
+    from selenium.webdriver.chrome.service import Service
+
+    options = webdriver.ChromeOptions()
+    options.binary_location = CHROMIUM
+    for flag in (*FLAGS, f"--user-data-dir={tmp_path / 'profile'}"):
+        options.add_argument(flag)
+    driver = webdriver.Chrome(service=Service(executable_path=DRIVER), options=options)
+    try:
+        yield driver
+    finally:
+        driver.quit()
+
+
+def _images_loaded(driver) -> bool:  # type: ignore[no-untyped-def]
+    return driver.execute_script(
+        "return ['fig-ensemble', 'fig-overload'].every(id => { const i = document.getElementById(id);"
+        " return i.complete && i.naturalWidth > 0 && i.src.includes('/plots/'); })")
+
+
+def _janssen_n(driver) -> str:  # type: ignore[no-untyped-def]
+    from selenium.webdriver.common.by import By
+
+    rows = driver.find_elements(By.CSS_SELECTOR, "#fit-table tbody tr[data-model='janssen'] td")
+    return rows[2].text if len(rows) > 2 else ""
+
+
+def test_page_renders_plots_and_updates_live(tmp_path, browser):
+    from selenium.webdriver.common.by import By
+    from selenium.webdriver.support.ui import WebDriverWait
+
+    url = f"sqlite:///{tmp_path / 'silolab.db'}"
+    with Session(make_engine(url)) as session:
+        janssen_campaign(session, masses_g=(10, 25, 50, 100))
+        janssen_campaign(session, masses_g=(10, 25, 50, 100), overload_g=30.0)
+        session.commit()
+    app = create_app(Settings(db_url=url, token=TOKEN, poll_s=0.1))
+    with serving(app) as base:
+        browser.get(base + "/")
+        wait = WebDriverWait(browser, WAIT_S)
+        wait.until(lambda d: _janssen_n(d) == "4")
+        wait.until(_images_loaded)
+        assert browser.find_element(By.ID, "status").text == "live"
+        generation = browser.find_element(By.ID, "generation").text
+        browser.save_screenshot(str(tmp_path / "page.png"))
+
+        run = {"client_id": "page-test-1", "mass_total_g": 200.0, "diameter_cm": 3.8, "phi_w_deg": 22.0,
+               "steps": [{"density_g_cm3": d, "mass_apparent_g": janssen_me(200.0, 60.0)} for d in (1.50, 1.58)]}
+        assert httpx.post(f"{base}/runs", json=run, headers=AUTH, timeout=30).status_code == 201
+
+        wait.until(lambda d: _janssen_n(d) == "5")  # a fifth M_t: the table was refreshed by the event
+        assert browser.find_element(By.ID, "generation").text != generation
+        wait.until(_images_loaded)
+        assert "g=" + browser.find_element(By.ID, "generation").text in browser.find_element(
+            By.ID, "fig-ensemble").get_attribute("src")
