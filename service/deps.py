@@ -41,7 +41,7 @@ def _check_token(settings: Settings, request: Request) -> None:
         raise NotAuthorised("the bearer token is not valid")
 
 
-def require_writer(request: Request) -> None:
+async def require_writer(request: Request) -> None:
     """Allow a write only with the configured token; with no token configured, refuse (403)."""
     settings: Settings = request.app.state.settings
     if not settings.token:
@@ -49,7 +49,7 @@ def require_writer(request: Request) -> None:
     _check_token(settings, request)
 
 
-def require_reader(request: Request) -> None:
+async def require_reader(request: Request) -> None:
     """Allow reads freely unless the operator closed them (``SILOLAB_OPEN_READS=0``)."""
     settings: Settings = request.app.state.settings
     if settings.open_reads:
@@ -59,7 +59,8 @@ def require_reader(request: Request) -> None:
     _check_token(settings, request)
 
 
-def get_cache(request: Request) -> AnalysisCache:
+async def get_cache(request: Request) -> AnalysisCache:
+    # async: no I/O, and a sync dependency would cost a worker-thread hop per request
     return request.app.state.cache
 
 

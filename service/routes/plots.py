@@ -29,7 +29,7 @@ async def _cached_plot(cache: AnalysisCache, key: tuple, compute, fmt: str) -> R
             responses={200: {"content": {"image/svg+xml": {}, "image/png": {}}}})
 async def ensemble_plot(fmt: Fmt, cache: CacheDep, t: TargetDep) -> Response:
     """Fig. 1: ensemble M_e(M_t) with fits; insets (a) dispersion Delta and (b) residuals / Delta."""
-    sel = await run_in_threadpool(t.selection, cache)
+    sel = await t.resolve(cache)
     names = analysis.available_models()
 
     def draw(c: AnalysisCache) -> bytes:
@@ -48,7 +48,7 @@ async def overload_plot(fmt: Fmt, cache: CacheDep, t: TargetDep,
     chosen = model or ("osl" if "osl" in names else "janssen")
     if chosen not in names:
         raise AnalysisInputError(f"model={chosen!r} is unknown; allowed: {', '.join(names)}")
-    sel = await run_in_threadpool(t.selection, cache)
+    sel = await t.resolve(cache)
     q0 = analysis.Selection(sel.density_g_cm3, 0.0, sel.mass_tolerance_g, sel.phi_w_deg)
 
     def draw(c: AnalysisCache) -> bytes:

@@ -27,10 +27,16 @@ class Target:
     mass_tolerance_g: float
     phi_w_deg: float | None
 
+    async def resolve(self, cache: AnalysisCache) -> analysis.Selection:
+        """Return the selection; only a missing density needs the (cached) campaign summary."""
+        if self.density_g_cm3 is None and cache.peek(("campaign",)) is None:
+            return await run_in_threadpool(self.selection, cache)
+        return self.selection(cache)
+
     def selection(self, cache: AnalysisCache) -> analysis.Selection:
         density = self.density_g_cm3
         if density is None:
-            density = campaign(cache)["suggested_density_g_cm3"]
+            density = (cache.peek(("campaign",)) or campaign(cache))["suggested_density_g_cm3"]
             if density is None:
                 raise AnalysisInputError("the store has no run with two or more steps yet; "
                                          "give density_g_cm3 explicitly or acquire runs first")
@@ -38,7 +44,7 @@ class Target:
                                   None if self.phi_w_deg is None else round(self.phi_w_deg, 9))
 
 
-def target(
+async def target(
     density_g_cm3: Annotated[float | None, Query(ge=0.01, le=30.0, allow_inf_nan=False,
                                                  description="target density rho*; default: the density "
                                                              "bracketed by the most runs")] = None,
@@ -93,7 +99,7 @@ async def get_campaign(cache: CacheDep) -> Response:
 @router.get("/ensemble")
 async def get_ensemble(cache: CacheDep, t: TargetDep) -> Response:
     """The ensemble at rho* and Q: per M_t group the mean M_e, Delta (std), sem, n and run ids."""
-    sel = await run_in_threadpool(t.selection, cache)
+    sel = await t.resolve(cache)
     return await cached_json(cache, ("ensemble", sel), lambda c: ensemble_of(c, sel))
 
 
@@ -101,7 +107,7 @@ async def get_ensemble(cache: CacheDep, t: TargetDep) -> Response:
 async def get_fits(cache: CacheDep, t: TargetDep, models: ModelsQuery = None) -> Response:
     """Each model fitted to the ensemble at rho* and Q: parameters +- errors, E, N, residuals, flags."""
     names = analysis.parse_models(models)
-    sel = await run_in_threadpool(t.selection, cache)
+    sel = await t.resolve(cache)
     return await cached_json(cache, ("fits", sel, names), lambda c: fits_of(c, sel, names))
 
 
@@ -115,7 +121,7 @@ async def get_predictions(
     """The Q = 0 fits' predictions at overload Q, compared point by point with the measured ensemble at Q."""
     names = analysis.parse_models(models)
     masses = tuple(_check_masses(mass_total_g or []))
-    sel = await run_in_threadpool(t.selection, cache)
+    sel = await t.resolve(cache)
     key = ("predictions", sel, names, masses)
     return await cached_json(cache, key, lambda c: predictions_of(c, sel, names, masses))
 
