@@ -40,6 +40,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy.ndimage import maximum_filter1d
 
 from . import _osl_lattice
 from ._checks import as_finite_array, require_in_range, require_non_negative
@@ -263,10 +264,22 @@ def _lattice_curve(
     z = np.minimum(xs * m_inf, z_march)
     f0, fq = _interpolate(z, richardson, n, c_d)
     f0 = f0 / m_inf
-    f0_err, fq_err = estimate(z)
-    # scan between the requested points too (nodes and mid-cells), to find the first failure
-    z_scan = np.linspace(0.0, z_march, max(2, int(2 * z_march / coarse.h) + 1)) if diagnostics else z
-    e0_scan, eq_scan = estimate(z_scan) if diagnostics else (f0_err, fq_err)
+    if diagnostics:
+        # Estimate on a scan at h/4 and take, for each point, the largest estimate within two coarse
+        # cells: next to the cusps at the front-return depths the three marches are not yet in their
+        # asymptotic regime, and a pointwise estimate can miss a sharp local error by a large factor.
+        z_scan = np.linspace(0.0, z_march, max(2, int(4 * z_march / coarse.h) + 1))
+        e0_scan, eq_scan = estimate(z_scan)
+        dz_scan = z_scan[1] - z_scan[0]
+        width = 2 * int(math.ceil(2.0 * coarse.h / dz_scan)) + 1 if dz_scan > 0 else 1
+        e0_scan = maximum_filter1d(e0_scan, size=width, mode="nearest")
+        eq_scan = maximum_filter1d(eq_scan, size=width, mode="nearest")
+        e0_here, eq_here = estimate(z)
+        f0_err = np.maximum(np.interp(z, z_scan, e0_scan), e0_here)
+        fq_err = np.maximum(np.interp(z, z_scan, eq_scan), eq_here)
+    else:
+        f0_err, fq_err = estimate(z)
+        z_scan, e0_scan, eq_scan = z, f0_err, fq_err
     f0_to_x = _first_failure_x(z_scan, e0_scan, tol, m_inf, x_limit * m_inf)
     fq_to_x = min(_first_failure_x(z_scan, eq_scan, tol, m_inf, x_limit * m_inf), sing.field_unbounded_from_x)
     f0_ok = (f0_err <= tol) & (xs <= x_limit)
