@@ -2,8 +2,7 @@
 
 Every numerical step is done by ``models`` (ensemble, fits, predictions, collapse, validity);
 this module only selects runs, passes the rig constants and turns results into plain dicts
-with units in their keys.  ``numerics`` is the one switch between the full models API and the
-interim stand-in used until ``models.fit_model`` lands on main.
+with units in their keys.  ``numerics`` is the one name through which the service reaches them.
 """
 
 from __future__ import annotations
@@ -17,11 +16,10 @@ import numpy as np
 
 import models
 
-from . import interim_models
 from .errors import AnalysisInputError
 from .repository import RunData
 
-numerics: Any = models if hasattr(models, "fit_model") else interim_models
+numerics: Any = models
 
 DEFAULT_PHI_W_DEG = 22.0  # the paper's measured wall friction, used when runs do not record one
 PAPER_ORDER = ("ife", "janssen", "osl", "empirical")
@@ -141,25 +139,36 @@ def fit_one(name: str, m_t: np.ndarray, m_e: np.ndarray, delta: np.ndarray, *, r
                                  **rig.kwargs(sel.density_g_cm3))
     except ValueError as exc:  # the models reject this input (message names value and range)
         return {**head, "success": False, "n": len(m_t), "message": str(exc)}
-    return {**head, **_fit_dict(fit, spec, fixed or {}), **_validity(name, fit, m_t, rig, sel)}
+    doc = {**head, **_fit_dict(fit, spec), **_validity(name, fit, m_t, rig, sel)}
+    doc["converged"] = _converged_per_point(doc, m_t, rig, sel)
+    return doc
 
 
 def _param_names(spec: Any) -> tuple[str, ...]:
     return tuple(p.name for p in spec.params)
 
 
-def _fit_dict(fit: Any, spec: Any, fixed: dict) -> dict:
+def _fit_dict(fit: Any, spec: Any) -> dict:
     units = {p.name: p.unit for p in spec.params}
-    boot = getattr(fit, "bootstrap_stderr", None) or {}
+    boot = fit.bootstrap_stderr or {}
     params = {k: {"value": v, "stderr": (fit.stderr or {}).get(k), "bootstrap_stderr": boot.get(k),
-                  "unit": units.get(k, ""), "fixed": k in fixed or (fit.stderr or {}).get(k) is None}
-              for k, v in fit.params.items()}
-    converged = fit.converged
-    per_point = [bool(c) for c in converged] if np.ndim(converged) else None
+                  "unit": units.get(k, ""), "fixed": k in fit.fixed} for k, v in fit.params.items()}
     return {"success": bool(fit.success), "message": str(fit.message), "e": fit.e, "n": int(fit.n),
             "params": params, "m_inf_g": fit.m_inf_g, "derived": dict(fit.derived or {}),
             "residuals": list(fit.residuals), "model_values_g": list(fit.model_values_g),
-            "converged": per_point, "all_converged": bool(np.all(converged)), "warnings": list(fit.warnings)}
+            "delta_floor_g": fit.delta_floor_g, "all_converged": bool(fit.converged), "warnings": list(fit.warnings)}
+
+
+def _converged_per_point(doc: dict, m_t: np.ndarray, rig: Rig, sel: Selection) -> list[bool] | None:
+    """Return, per ensemble point, whether the fitted model vouches for its value there."""
+    if not doc.get("success") or not len(m_t):
+        return None
+    try:
+        _, ok = curve(doc, {"density_g_cm3": sel.density_g_cm3, "diameter_cm": rig.diameter_cm,
+                            "phi_w_deg": rig.phi_w_deg}, m_t, sel.overload_g)
+    except ValueError:
+        return None
+    return [bool(c) for c in ok]
 
 
 def _validity(name: str, fit: Any, m_t: np.ndarray, rig: Rig, sel: Selection) -> dict:
