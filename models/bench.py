@@ -24,7 +24,9 @@ import numpy as np
 from .fitting import fit_model
 from .osl import osl_curve
 from .osl_params import characteristics, m_inf_unit
+from .osl_validity import osl_validity
 from .predict import predict
+from .table1 import TABLE1
 
 MU_W = math.tan(math.radians(22.0))
 RIG = dict(density_g_cm3=1.51, diameter_cm=3.8, phi_w_deg=22.0)
@@ -82,11 +84,28 @@ def fit_table(repeat: int) -> str:
     return "\n".join(rows)
 
 
+def validity_table() -> str:
+    """The closed-form validity limits of OSL-3D for the paper's Table 1 (no timing)."""
+    rows = ["| rho (g/cm3) | eta1, eta2 | M_inf (g) | delta | front returns x_k (M_t) | overload field unbounded "
+            "from | M_e undefined from |", "|---|---|---|---|---|---|---|"]
+    for r in TABLE1:
+        v = osl_validity(r.eta1, r.eta2, phi_w_deg=22.0, density_g_cm3=r.density_g_cm3, diameter_cm=3.8)
+        returns = ", ".join(f"{m / v.m_inf_g:.2f} ({m:.0f} g)" for m in v.singular_mass_total_g)
+        rows.append(f"| {r.density_g_cm3} | {r.eta1}, {r.eta2} | {v.m_inf_g:.1f} | {v.delta:.3f} | {returns} | "
+                    f"x = {v.field_unbounded_from_mass_total_g / v.m_inf_g:.2f} "
+                    f"({v.field_unbounded_from_mass_total_g:.0f} g) | "
+                    f"x = {v.undefined_from_mass_total_g / v.m_inf_g:.2f} ({v.undefined_from_mass_total_g:.0f} g) |")
+    return "\n".join(rows)
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(prog="python -m models.bench", description=__doc__.split("\n")[0])
     parser.add_argument("--quick", action="store_true", help="fewer repetitions (rougher medians)")
     args = parser.parse_args(argv)
     repeat = 5 if args.quick else 25
+    print("### OSL-3D validity for the paper's Table 1 (closed form, physics.md section 17)\n")
+    print(validity_table())
+    print()
     print("### OSL-3D: f0 and fQ on 200 x-points in [0, 4] (reference: N = 2048)\n")
     print(curve_table(repeat, (32, 64, 128, 256)))
     print("\n### OSL fit of (eta1, eta2) to a 30-point noise-free curve (M_t 5..190 g)\n")
