@@ -9,7 +9,6 @@ from typing import Annotated
 from fastapi import Depends, Request
 from sqlalchemy.orm import Session
 
-from .cache import AnalysisCache
 from .errors import NotAuthorised, WritesDisabled
 from .settings import Settings
 
@@ -59,12 +58,6 @@ async def require_reader(request: Request) -> None:
     _check_token(settings, request)
 
 
-async def get_cache(request: Request) -> AnalysisCache:
-    # async: no I/O, and a sync dependency would cost a worker-thread hop per request
-    return request.app.state.cache
-
-
 SessionDep = Annotated[Session, Depends(get_session, scope="function")]
-CacheDep = Annotated[AnalysisCache, Depends(get_cache)]
 Writer = Depends(require_writer)
 Reader = Depends(require_reader)

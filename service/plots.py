@@ -44,8 +44,10 @@ def ensemble_figure(fits_doc: dict) -> Figure:
     for fit in fits_doc["fits"]:
         _model_line(ax, fit, fits_doc, grid, fits_doc["overload_g"], _label(fit))
     ax.set_xlim(0.0, None)
-    ax.set_ylim(0.0, None)
-    ax.legend(loc="center right", fontsize=8)
+    # Head-room above the plateau for the legend; the insets sit in the empty corners
+    # (above the steep start, and below the plateau).
+    ax.set_ylim(0.0, 1.5 * float(np.max(m_e + delta)))
+    ax.legend(loc="upper right", fontsize=8, ncol=2)
     _dispersion_inset(ax, m_t, delta)
     _residual_inset(ax, fits_doc, m_t)
     return fig
@@ -70,19 +72,21 @@ def _model_line(ax, fit: dict, doc: dict, grid: np.ndarray, overload_g: float, l
     color = color or default
     ax.plot(grid, np.where(ok, me, np.nan), dash, color=color, lw=1.4, label=label)
     if not ok.all():  # never hide where the model cannot vouch for its values
+        label = f"{fit['model']}: not converged (model cannot vouch)"
+        shown = {t.get_label() for t in ax.get_lines()}
         ax.plot(grid, np.where(~ok, me, np.nan), ":", color="0.6", lw=1.0,
-                label=f"{fit['model']}: not converged (model cannot vouch)")
+                label=label if label not in shown else "_nolegend_")
 
 
 def _dispersion_inset(ax, m_t: np.ndarray, delta: np.ndarray) -> None:  # type: ignore[no-untyped-def]
-    inset = ax.inset_axes((0.08, 0.62, 0.3, 0.3))
+    inset = ax.inset_axes((0.07, 0.66, 0.28, 0.27))
     inset.plot(m_t, delta, "o", ms=3, color="k")
     inset.set_title("(a) dispersion $\\Delta$ (g)", fontsize=7)
     inset.tick_params(labelsize=6)
 
 
 def _residual_inset(ax, doc: dict, m_t: np.ndarray) -> None:  # type: ignore[no-untyped-def]
-    inset = ax.inset_axes((0.6, 0.1, 0.36, 0.3))
+    inset = ax.inset_axes((0.58, 0.08, 0.38, 0.3))
     for fit in doc["fits"]:
         if fit.get("success") and fit.get("residuals"):
             color, _ = STYLE.get(fit["model"], ("tab:gray", "-"))
@@ -112,7 +116,8 @@ def overload_figure(fits_q0: dict, by_q: list[tuple[float, dict]], model: str) -
     inset.set_title("$(M_e - M_\\infty f_0)/Q$", fontsize=7)
     inset.tick_params(labelsize=6)
     ax.set_xlim(0.0, None)
-    ax.set_ylim(0.0, None)
+    top = max(p["mass_apparent_g"] + p["delta_g"] for _, e in by_q for p in e["points"])
+    ax.set_ylim(0.0, 1.45 * top)  # head-room for the legend; unconverged spikes are clipped, not hidden
     ax.legend(loc="upper left", fontsize=7, ncol=2)
     return fig
 

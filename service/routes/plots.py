@@ -4,12 +4,12 @@ from __future__ import annotations
 
 from typing import Annotated, Literal
 
-from fastapi import APIRouter, Query, Response
+from fastapi import APIRouter, Query, Request, Response
 from fastapi.concurrency import run_in_threadpool
 
 from .. import analysis, plots
 from ..cache import AnalysisCache
-from ..deps import CacheDep, Reader
+from ..deps import Reader
 from ..errors import AnalysisInputError
 from .results import TargetDep, campaign, ensemble_of, fits_of
 
@@ -27,8 +27,9 @@ async def _cached_plot(cache: AnalysisCache, key: tuple, compute, fmt: str) -> R
 
 @router.get("/plots/ensemble.{fmt}", response_class=Response,
             responses={200: {"content": {"image/svg+xml": {}, "image/png": {}}}})
-async def ensemble_plot(fmt: Fmt, cache: CacheDep, t: TargetDep) -> Response:
+async def ensemble_plot(fmt: Fmt, request: Request, t: TargetDep) -> Response:
     """Fig. 1: ensemble M_e(M_t) with fits; insets (a) dispersion Delta and (b) residuals / Delta."""
+    cache: AnalysisCache = request.app.state.cache  # no dependency: cached GETs stay cheap
     sel = await t.resolve(cache)
     names = analysis.available_models()
 
@@ -40,10 +41,11 @@ async def ensemble_plot(fmt: Fmt, cache: CacheDep, t: TargetDep) -> Response:
 
 @router.get("/plots/overload.{fmt}", response_class=Response,
             responses={200: {"content": {"image/svg+xml": {}, "image/png": {}}}})
-async def overload_plot(fmt: Fmt, cache: CacheDep, t: TargetDep,
+async def overload_plot(fmt: Fmt, request: Request, t: TargetDep,
                         model: Annotated[str | None, Query(max_length=40, description="default osl")] = None
                         ) -> Response:
     """Fig. 2: M_e(M_t) for every overload Q with data, the Q = 0 fit's predictions, and the collapse inset."""
+    cache: AnalysisCache = request.app.state.cache  # no dependency: cached GETs stay cheap
     names = analysis.available_models()
     chosen = model or ("osl" if "osl" in names else "janssen")
     if chosen not in names:

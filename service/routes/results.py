@@ -5,12 +5,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Annotated
 
-from fastapi import APIRouter, Depends, Query, Response
+from fastapi import APIRouter, Depends, Query, Request, Response
 from fastapi.concurrency import run_in_threadpool
 
 from .. import analysis, overload
 from ..cache import AnalysisCache
-from ..deps import CacheDep, Reader
+from ..deps import Reader
 from ..errors import AnalysisInputError
 
 router = APIRouter(tags=["analysis"], dependencies=[Reader])
@@ -91,21 +91,24 @@ async def cached_json(cache: AnalysisCache, key: tuple, compute) -> Response:  #
 
 
 @router.get("/campaign")
-async def get_campaign(cache: CacheDep) -> Response:
+async def get_campaign(request: Request) -> Response:
     """What the store holds: run counts, overloads with data, density span, suggested rho*."""
+    cache: AnalysisCache = request.app.state.cache  # no dependency: cached GETs stay cheap
     return await cached_json(cache, ("campaign",), lambda c: campaign(c))
 
 
 @router.get("/ensemble")
-async def get_ensemble(cache: CacheDep, t: TargetDep) -> Response:
+async def get_ensemble(request: Request, t: TargetDep) -> Response:
     """The ensemble at rho* and Q: per M_t group the mean M_e, Delta (std), sem, n and run ids."""
+    cache: AnalysisCache = request.app.state.cache  # no dependency: cached GETs stay cheap
     sel = await t.resolve(cache)
     return await cached_json(cache, ("ensemble", sel), lambda c: ensemble_of(c, sel))
 
 
 @router.get("/fits")
-async def get_fits(cache: CacheDep, t: TargetDep, models: ModelsQuery = None) -> Response:
+async def get_fits(request: Request, t: TargetDep, models: ModelsQuery = None) -> Response:
     """Each model fitted to the ensemble at rho* and Q: parameters +- errors, E, N, residuals, flags."""
+    cache: AnalysisCache = request.app.state.cache  # no dependency: cached GETs stay cheap
     names = analysis.parse_models(models)
     sel = await t.resolve(cache)
     return await cached_json(cache, ("fits", sel, names), lambda c: fits_of(c, sel, names))
@@ -113,12 +116,13 @@ async def get_fits(cache: CacheDep, t: TargetDep, models: ModelsQuery = None) ->
 
 @router.get("/predictions")
 async def get_predictions(
-    cache: CacheDep, t: TargetDep, models: ModelsQuery = None,
+    request: Request, t: TargetDep, models: ModelsQuery = None,
     mass_total_g: Annotated[list[float] | None, Query(max_length=MAX_PREDICTION_POINTS,
                                                       description="poured masses M_t (repeat the parameter)")]
     = None,
 ) -> Response:
     """The Q = 0 fits' predictions at overload Q, compared point by point with the measured ensemble at Q."""
+    cache: AnalysisCache = request.app.state.cache
     names = analysis.parse_models(models)
     masses = tuple(_check_masses(mass_total_g or []))
     sel = await t.resolve(cache)
