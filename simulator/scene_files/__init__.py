@@ -1,0 +1,1 @@
+"""Built-in scene files (``ideal``, ``paper``, ``faulty``), read with importlib.resources."""
