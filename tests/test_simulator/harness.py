@@ -1,0 +1,123 @@
+"""Drive simulated devices byte by byte, without pyserial: golden-transcript replay and helpers.
+
+A transcript (tests/data/{mtsics,grbl,tapr}_*.txt) is a list of steps:
+
+* ``> TEXT``  send TEXT plus the device's terminator (CR LF for MT-SICS, LF otherwise);
+* ``>> TEXT`` send TEXT as raw bytes, ``\\xNN`` escapes, no terminator (GRBL real-time bytes);
+* ``< TEXT``  expect the line TEXT (CR LF stripped); ``<`` alone expects an empty line;
+* ``#! scene NAME`` / ``#! pour MT_G Q_G`` / ``#! wait SECONDS``  set up the simulated rig;
+* ``# ...`` comments.
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass
+from pathlib import Path
+
+import simulator
+from simulator.link import Link
+from simulator.rig import Rig
+
+DATA = Path(__file__).resolve().parents[1] / "data"
+PROTOCOLS = {"mtsics": ("balance", b"\r\n"), "grbl": ("stepper", b"\n"), "tapr": ("tapper", b"\n")}
+_names = itertools.count()
+
+
+@dataclass(frozen=True)
+class Step:
+    kind: str  # "send", "raw", "expect", "scene", "pour", "wait"
+    text: str
+    line_no: int
+
+
+def load_transcript(path: Path) -> list[Step]:
+    """Parse a transcript file into steps."""
+    steps = []
+    for no, raw in enumerate(path.read_text(encoding="utf-8").splitlines(), start=1):
+        if raw.startswith("#!"):
+            word, _, rest = raw[2:].strip().partition(" ")
+            steps.append(Step(word, rest.strip(), no))
+        elif raw.startswith("#") or not raw.strip():
+            continue
+        elif raw.startswith(">>"):
+            steps.append(Step("raw", raw[2:].strip(), no))
+        elif raw.startswith(">"):
+            steps.append(Step("send", raw[2:] if raw.startswith("> ") else raw[1:], no))
+        elif raw.startswith("<"):
+            steps.append(Step("expect", raw[2:] if raw.startswith("< ") else raw[1:], no))
+        else:
+            raise ValueError(f"{path.name}:{no}: cannot parse {raw!r}")
+    return steps
+
+
+def unescape(text: str) -> bytes:
+    """Turn ``\\xNN``, ``\\r``, ``\\n`` escapes into bytes."""
+    return text.encode("ascii").decode("unicode_escape").encode("latin-1")
+
+
+def new_rig(scene: object = "ideal", seed: int = 0) -> Rig:
+    """A fresh rig with a unique name."""
+    return simulator.open_rig(f"test-{next(_names)}", scene=scene, seed=seed)
+
+
+def connect(rig: Rig, device: str, *, baudrate: int | None = None, dtr: bool = True) -> Link:
+    """Attach a stand-in host port to a device of the rig and return its Link."""
+    link = rig.links[device]
+    link.attach(object(), baudrate or link.device.baudrate, dtr=dtr)
+    return link
+
+
+def read_line(rig: Rig, link: Link, timeout_s: float = 60.0) -> bytes | None:
+    """Advance simulated time until a CR LF line has arrived; None after ``timeout_s``."""
+    clock = rig.sim_clock
+    deadline = clock.now_s + timeout_s
+    while True:
+        end = link.rx.find(b"\r\n")
+        if end >= 0:
+            return link.take(end + 2)
+        nxt = clock.next_event_s()
+        if nxt is None or nxt > deadline:
+            clock.advance_to(deadline)
+            return None
+        clock.advance_to(nxt)
+
+
+def exchange(rig: Rig, link: Link, command: bytes, n_lines: int = 1) -> list[str]:
+    """Send ``command`` and return the next ``n_lines`` lines (CR LF stripped)."""
+    link.host_write(command)
+    return [_strip(read_line(rig, link)) for _ in range(n_lines)]
+
+
+def _strip(line: bytes | None) -> str:
+    assert line is not None, "no reply within the timeout"
+    return line[:-2].decode("latin-1")
+
+
+def replay(path: Path) -> list[tuple[int, str, str | None]]:
+    """Replay a transcript against a fresh rig; return (line, expected, got) for every mismatch."""
+    device, terminator = PROTOCOLS[path.name.split("_")[0]]
+    steps = load_transcript(path)
+    scene = next((s.text for s in steps if s.kind == "scene"), "ideal")
+    rig = new_rig(scene)
+    link = connect(rig, device)
+    problems = []
+    for step in steps:
+        if step.kind == "pour":
+            rig.pour(*(float(v) for v in step.text.split()))
+        elif step.kind == "wait":
+            rig.clock.sleep(float(step.text))
+        elif step.kind == "send":
+            link.host_write(step.text.encode("ascii") + terminator)
+        elif step.kind == "raw":
+            link.host_write(unescape(step.text))
+        elif step.kind == "expect":
+            line = read_line(rig, link)
+            got = None if line is None else line[:-2].decode("latin-1")
+            if got != step.text:
+                problems.append((step.line_no, step.text, got))
+    rig.clock.sleep(1.0)
+    if link.rx:
+        problems.append((0, "<nothing more>", bytes(link.rx).decode("latin-1")))
+    simulator.close_rig(rig.name)
+    return problems

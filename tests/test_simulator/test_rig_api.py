@@ -1,0 +1,101 @@
+"""The Python side of a simulated rig: open/get/close, pour, truth, clock."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import pytest
+
+import simulator
+
+from .harness import new_rig
+
+
+def test_open_rig_returns_the_same_rig_for_the_same_scene_and_seed() -> None:
+    rig = simulator.open_rig("api-same", scene="paper", seed=3)
+    assert simulator.open_rig("api-same", scene="paper", seed=3) is rig
+    assert simulator.get_rig("api-same") is rig
+    simulator.close_rig("api-same")
+    with pytest.raises(KeyError, match="no simulated rig 'api-same'"):
+        simulator.get_rig("api-same")
+    simulator.close_rig("api-same")  # closing twice is harmless
+
+
+def test_urls_name_each_device_of_the_rig() -> None:
+    rig = new_rig("paper", seed=4)
+    assert set(rig.urls) == {"balance", "stepper", "tapper"}
+    for device, url in rig.urls.items():
+        parts = simulator.parse_sim_url(url)
+        assert (parts.rig, parts.device, parts.scene, parts.seed) == (rig.name, device, "paper", 4)
+
+
+@pytest.mark.parametrize("kwargs, words", [
+    ({"mass_total_g": -1.0}, ["mass_total_g=-1.0", "[0, 180]", "g"]),
+    ({"mass_total_g": 500.0}, ["mass_total_g=500.0", "[0, 180]"]),
+    ({"mass_total_g": 50.0, "overload_g": 250.0}, ["overload_g=250.0", "[0, 100]"]),
+    ({"mass_total_g": "lots"}, ["mass_total_g='lots'", "not a number"]),
+    ({"mass_total_g": math.nan}, ["mass_total_g=nan"]),
+])
+def test_pour_rejects_bad_values_naming_value_range_and_unit(kwargs: dict, words: list[str]) -> None:
+    rig = new_rig("ideal")
+    with pytest.raises(ValueError) as info:
+        rig.pour(**kwargs)
+    for word in words:
+        assert word in str(info.value)
+
+
+def test_truth_at_gives_model_parameters_and_m_inf() -> None:
+    rig = new_rig("ideal")
+    truth = rig.truth_at(1.51)
+    assert truth["model"] == "osl"
+    assert truth["params"] == {"eta1": 0.55, "eta2": 1.03}  # Table 1, row 1
+    # physics.md section 6.3: M_inf^OSL = 52.9 g at 1.51 g/cm3, D = 3.8 cm, phi_w = 22 deg
+    assert truth["m_inf_g"] == pytest.approx(52.9, abs=0.05)
+
+
+def test_janssen_truth_is_the_closed_form(tmp_path) -> None:
+    scene = tmp_path / "janssen.toml"
+    scene.write_text('[truth]\nmodel = "janssen"\nparams = {k = 0.65}\n')
+    rig = new_rig(str(scene))
+    mu = math.tan(math.radians(22.0))
+    m_inf = 1.51 * math.pi * 3.8**3 / (16 * 0.65 * mu)  # Janssen, 3D
+    assert m_inf == pytest.approx(61.9, abs=0.05)  # Table 1
+    for m_t, q in [(10.0, 0.0), (100.0, 0.0), (150.0, 60.0)]:
+        x = m_t / m_inf
+        expected = m_inf * (1 - math.exp(-x)) + q * math.exp(-x)
+        assert rig.true_apparent_mass_g(m_t, q, 1.51) == pytest.approx(expected, rel=1e-12)
+
+
+def test_ideal_balance_reads_the_truth_after_pouring_and_tapping() -> None:
+    from .harness import connect, exchange
+
+    rig = new_rig("ideal")
+    balance, tapper = connect(rig, "balance"), connect(rig, "tapper")
+    rig.pour(120.0, 0.0)
+    exchange(rig, tapper, b"TAP 5\n", 2)  # banner, OK TAP 5
+    rho = rig.world.density_g_cm3()
+    expected = rig.true_apparent_mass_g(120.0, 0.0, rho)
+    line = exchange(rig, balance, b"S\r\n")[0]
+    assert line == f"S S {expected:10.3f} g"
+
+
+def test_scene_is_frozen() -> None:
+    rig = new_rig("paper")
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        rig.scene.name = "other"
+
+
+def test_clock_sleep_rejects_negative_durations() -> None:
+    rig = new_rig("ideal")
+    with pytest.raises(ValueError, match="seconds=-1"):
+        rig.clock.sleep(-1)
+    t0 = rig.clock.monotonic()
+    rig.clock.sleep(3600.0)  # an hour of simulated time, instantly
+    assert rig.clock.monotonic() - t0 == 3600.0
+
+
+def test_bad_rig_names_are_rejected() -> None:
+    for name in ("", "a/b", "x?y"):
+        with pytest.raises(ValueError, match="rig name"):
+            simulator.open_rig(name)
