@@ -75,7 +75,7 @@ def check_truth_range(scene: Scene, truth: TruthModel) -> None:
     n = max(2, math.ceil((c.max_density_g_cm3 - low) / DENSITY_STEP_G_CM3) + 1)
     densities = [low + i * (c.max_density_g_cm3 - low) / (n - 1) for i in range(n)]
     try:
-        truth.check_range(scene.rig.mass_total_max_g, scene.rig.overload_max_g, densities)
+        truth.check_range(densities)
     except SceneError as exc:
         raise SceneError(f"scene {scene.name!r}: {exc}") from None
 
@@ -125,9 +125,7 @@ class Rig:
         The plate and the stepper are left where they are. Raises ValueError naming the value,
         the allowed range and the unit.
         """
-        rig = self.scene.rig
-        m = require_range("mass_total_g", mass_total_g, 0.0, rig.mass_total_max_g, "g")
-        q = require_range("overload_g", overload_g, 0.0, rig.overload_max_g, "g")
+        m, q = self._checked_load(mass_total_g, overload_g)
         with self.lock:
             self.sim_clock.catch_up()
             self.world.pour(m, q)
@@ -139,11 +137,24 @@ class Rig:
 
     def true_apparent_mass_g(self, mass_total_g: float, overload_g: float, density_g_cm3: float) -> float:
         """Return the noise-free M_e (g) the truth model gives for M_t, Q (g) at a density (g/cm3)."""
-        rig = self.scene.rig
-        m = require_range("mass_total_g", mass_total_g, 0.0, rig.mass_total_max_g, "g")
-        q = require_range("overload_g", overload_g, 0.0, rig.overload_max_g, "g")
-        rho = require_range("density_g_cm3", density_g_cm3, 0.1, rig.grain_density_g_cm3, "g/cm3")
+        m, q = self._checked_load(mass_total_g, overload_g)
+        rho = require_range("density_g_cm3", density_g_cm3, 0.1, self.scene.rig.grain_density_g_cm3, "g/cm3")
         return self.truth.apparent_mass_g(m, q, rho)
+
+    def _checked_load(self, mass_total_g: float, overload_g: float) -> tuple[float, float]:
+        """Validate (M_t, Q) against the scene's limits, which the truth model vouches for."""
+        rig = self.scene.rig
+        q = require_range("overload_g", overload_g, 0.0, rig.overload_max_g, "g")
+        if q > 0.0:
+            limit = min(rig.overload_mass_total_max_g, rig.mass_total_max_g)
+            why = f"under an overload of {q:g} g (scene {self.scene.name!r}, rig.overload_mass_total_max_g)"
+        else:
+            limit, why = rig.mass_total_max_g, f"(scene {self.scene.name!r}, rig.mass_total_max_g)"
+        try:
+            m = require_range("mass_total_g", mass_total_g, 0.0, limit, "g")
+        except ValueError as exc:
+            raise ValueError(f"{exc} {why}: the truth model vouches for no more") from None
+        return m, q
 
     def attach(self, device: str, port: object, *, baudrate: int, dtr: bool) -> Link:
         """Connect a host port to ``device``; raises OSError-like RuntimeError if it is in use."""

@@ -48,6 +48,8 @@ class RigSpec:
     plate_stiffness_n_m: float = param(2.0e4, unit="N/m", low=1.0, high=1e9, doc="balance spring under the plate")
     mass_total_max_g: float = param(180.0, unit="g", low=0.0, high=1e5, open_low=True, doc="largest pour allowed")
     overload_max_g: float = param(100.0, unit="g", low=0.0, high=1e5, doc="largest overload piston allowed")
+    overload_mass_total_max_g: float = param(40.0, unit="g", low=0.0, high=1e5,
+                                             doc="largest pour allowed under an overload piston")
 
 
 @dataclass(frozen=True)

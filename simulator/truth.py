@@ -4,23 +4,30 @@
 column reads. Parameters come from the scene (fixed) or from the paper's Table 1 at the
 current density (``models.osl_parameters_at`` / ``models.janssen_k_at``, ends held).
 
-Evaluation. Janssen is a closed form and is evaluated exactly. OSL-3D is a numerical march,
-so it is evaluated once per density node (every ``DENSITY_STEP_G_CM3``) on a grid of poured
-masses (every ``MASS_STEP_G``) and interpolated bilinearly; the tables are cached for the
-process, so a campaign of hundreds of fills costs a few dozen solver calls. M_e is linear in
-Q (``M_e = M_inf f0 + Q fQ``), so two solver calls per node (Q = 0 and Q = Q_ref) cover every
-overload.
+Evaluation. Janssen is a closed form, evaluated exactly. OSL-3D is a numerical march, so
+``models.predict`` is called once per density node (every ``DENSITY_STEP_G_CM3``; Table 1's
+rows fall on nodes) on a grid of poured masses (every ``MASS_STEP_G``), and the result is
+interpolated bilinearly (error below 1e-3 g). M_e is linear in Q (``M_inf f0 + Q fQ``), so two
+calls per node (Q = 0 and Q = ``overload_max_g``) cover every overload. The tables are cached
+for the whole process: a campaign of hundreds of fills costs the few dozen calls of its first
+rig.
 
-Validity. OSL-3D with eta2 > 0 is ill-posed past known depths (physics.md sections 9 and 17):
-a scene whose masses leave the range the model can vouch for is refused when it is loaded
-(:meth:`TruthModel.check_range`). Until ``models.predict`` (with its ``converged`` flags) is
-available, the limit is the closed form of physics.md section 17: the first front-return
-depth x_k = k Z / H_inf at which dM_e/dM_t = fQ diverges (k delta >= 1), for Q = 0 and Q > 0.
+What the truth vouches for. ``predict`` flags every value whose estimated error exceeds a
+tolerance; the simulator asks for ``TRUTH_TOLERANCE`` = 1e-3 of M_inf (about 0.05 g, 60 times
+below the paper's packing dispersion at saturation; the default 1e-4 flags f0 from the first
+front return x_1 ~ 2 on). A scene is refused at load time (:meth:`TruthModel.check_range`)
+unless, at every density it can reach,
+
+* pours without overload up to ``rig.mass_total_max_g`` are converged, and
+* pours under the piston up to ``rig.overload_mass_total_max_g`` are converged with
+  Q = ``rig.overload_max_g`` and the load is compatible (no tension in the bulk of the column,
+  which OSL-3D predicts once the corner front has focused on the axis, physics.md section 9).
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Any
 
 import models
@@ -28,34 +35,45 @@ import models
 from .scenes import Scene
 from .spec import SceneError
 
-# The one switch: once models.predict lands, OSL is evaluated with it (and its converged
-# flags set the limits); until then a Janssen curve with the OSL deep asymptote stands in.
-USE_MODELS_PREDICT = hasattr(models, "predict")
-
-DENSITY_STEP_G_CM3 = 0.0025
+TRUTH_TOLERANCE = 1e-3  # predict's tolerance on f0 and fQ (fraction of M_inf)
+DENSITY_STEP_G_CM3 = 0.005
 MASS_STEP_G = 0.5
-_TABLES: dict[tuple, tuple[list[float], list[float]]] = {}  # process-wide cache of OSL nodes
+
+
+@dataclass(frozen=True)
+class _Node:
+    """OSL tables at one density node: M_e(Q=0) and dM_e/dQ on the mass grid, and their limits."""
+
+    gravity_g: tuple[float, ...]
+    per_overload: tuple[float, ...]
+    gravity_ok_to_g: float  # largest grid mass up to which Q = 0 values are converged
+    loaded_ok_to_g: float  # same with Q = overload_max_g
+    incompatible: str | None  # predict's warning if that overload puts the bulk in tension
+
+
+_TABLES: dict[tuple, _Node] = {}  # process-wide cache, keyed by truth setup and node
 
 
 class TruthModel:
-    """Noise-free apparent mass of the scene's column, cached per density node.
+    """Noise-free apparent mass of the scene's column (see the module docstring).
 
     Parameters
     ----------
     scene : Scene
-        Uses ``scene.truth`` (model, fixed parameters) and ``scene.rig`` (D, phi_w, max mass).
+        Uses ``scene.truth`` (model, fixed parameters) and ``scene.rig`` (D, phi_w, mass limits).
     """
 
     def __init__(self, scene: Scene) -> None:
+        rig = scene.rig
         self.model = scene.truth.model
         self._fixed = dict(scene.truth.params) if scene.truth.params else None
-        self.diameter_cm = scene.rig.diameter_cm
-        self.phi_w_deg = scene.rig.phi_w_deg
-        self._mu_w = math.tan(math.radians(self.phi_w_deg))
-        self._mass_max_g = scene.rig.mass_total_max_g
-        self._q_ref_g = max(scene.rig.overload_max_g, 1.0)
+        self.diameter_cm = rig.diameter_cm
+        self.phi_w_deg = rig.phi_w_deg
+        self._mass_max_g = rig.mass_total_max_g
+        self._overload_max_g = rig.overload_max_g
+        self._overload_mass_max_g = min(rig.overload_mass_total_max_g, rig.mass_total_max_g)
         if self._fixed is not None:
-            self._check_admissible(self._fixed)
+            self._check_admissible()
 
     # -- parameters ---------------------------------------------------------------------
     def parameters_at(self, density_g_cm3: float) -> dict[str, float]:
@@ -70,15 +88,13 @@ class TruthModel:
     def m_inf_g(self, density_g_cm3: float) -> float:
         """Return the model's own deep asymptote M_inf (g) at a density."""
         p = self.parameters_at(density_g_cm3)
-        if self.model == "janssen":
-            if "m_inf_g" in p:
-                return p["m_inf_g"]
-            return models.janssen_m_inf_g(k=p["k"], density_g_cm3=density_g_cm3,
-                                          diameter_cm=self.diameter_cm, phi_w_deg=self.phi_w_deg)
-        return osl_m_inf_g(p["eta1"], p["eta2"], density_g_cm3, self.diameter_cm, self._mu_w)
+        column = {"density_g_cm3": density_g_cm3, "diameter_cm": self.diameter_cm, "phi_w_deg": self.phi_w_deg}
+        if self.model == "osl":
+            return models.osl_m_inf_g(eta1=p["eta1"], eta2=p["eta2"], **column)
+        return p["m_inf_g"] if "m_inf_g" in p else models.janssen_m_inf_g(k=p["k"], **column)
 
     def describe(self, density_g_cm3: float) -> dict[str, Any]:
-        """Return the truth at a density: model, parameters, M_inf and how it is evaluated."""
+        """Return the truth at a density: model, parameters, M_inf, limits and how it is evaluated."""
         return {
             "model": self.model,
             "params": self.parameters_at(density_g_cm3),
@@ -86,128 +102,123 @@ class TruthModel:
             "density_g_cm3": float(density_g_cm3),
             "diameter_cm": self.diameter_cm,
             "phi_w_deg": self.phi_w_deg,
+            "mass_total_max_g": self._mass_max_g,
+            "overload_max_g": self._overload_max_g,
+            "overload_mass_total_max_g": self._overload_mass_max_g,
             "evaluation": self._evaluation(),
         }
-
-    # -- values ------------------------------------------------------------------------
-    def apparent_mass_g(self, mass_total_g: float, overload_g: float, density_g_cm3: float) -> float:
-        """Return the noise-free M_e (g) of a column of M_t (g) under Q (g) at a density."""
-        if mass_total_g <= 0.0:
-            return float(overload_g)  # no grains: the piston rests on the plate
-        if self.model == "osl" and USE_MODELS_PREDICT:
-            return self._interpolated(mass_total_g, overload_g, density_g_cm3)
-        m_inf = self.m_inf_g(density_g_cm3)
-        return float(models.janssen_apparent_mass_g(mass_total_g, m_inf_g=m_inf, overload_g=overload_g)[0])
 
     def _evaluation(self) -> str:
         if self.model == "janssen":
             return "models.janssen_apparent_mass_g (closed form)"
-        if USE_MODELS_PREDICT:
-            return (f"models.predict, tabulated every {DENSITY_STEP_G_CM3} g/cm3 and {MASS_STEP_G} g, "
-                    "bilinear interpolation")
-        return "stand-in until models.predict lands: Janssen curve with the OSL deep asymptote M_inf"
+        return (f"models.predict (tolerance {TRUTH_TOLERANCE:g} of M_inf) tabulated every "
+                f"{DENSITY_STEP_G_CM3} g/cm3 and {MASS_STEP_G} g, bilinear interpolation")
 
-    # -- validity ------------------------------------------------------------------------
-    def vouched_mass_total_g(self, density_g_cm3: float, overload_g: float) -> tuple[float, str]:
-        """Return (largest M_t the model vouches for, why) at a density and overload."""
+    # -- values ------------------------------------------------------------------------
+    def apparent_mass_g(self, mass_total_g: float, overload_g: float, density_g_cm3: float) -> float:
+        """Return the noise-free M_e (g) of a column of M_t (g) under Q (g) at a density (g/cm3)."""
+        if mass_total_g <= 0.0:
+            return float(overload_g)  # no grains: the piston rests on the plate
         if self.model == "janssen":
-            return math.inf, "Janssen is valid at every depth"
-        if USE_MODELS_PREDICT:
-            return self._predict_limit(density_g_cm3, overload_g)
-        p = self.parameters_at(density_g_cm3)
-        x_k, k = first_divergent_depth(p["eta1"], p["eta2"], self._mu_w)
-        if math.isinf(x_k):
-            return math.inf, "eta2 <= 0: well posed"
-        limit = x_k * self.m_inf_g(density_g_cm3)
-        return limit, (f"OSL-3D (eta1={p['eta1']:.3g}, eta2={p['eta2']:.3g} at {density_g_cm3:.4g} g/cm3) is "
-                       f"ill-posed from the front-return depth x_{k} = {x_k:.3f} (M_t = {limit:.1f} g), where "
-                       "dM_e/dM_t diverges (physics.md section 17)")
-
-    def check_range(self, mass_total_max_g: float, overload_max_g: float, densities: list[float]) -> None:
-        """Raise SceneError if some density/overload leaves M_t <= mass_total_max_g unvouched for."""
-        overloads = [0.0] + ([overload_max_g] if overload_max_g > 0.0 else [])
-        worst = min((self.vouched_mass_total_g(rho, q) for rho in densities for q in overloads),
-                    key=lambda item: item[0])
-        if mass_total_max_g > worst[0]:
-            raise SceneError(f"rig.mass_total_max_g={mass_total_max_g:g} g is beyond the truth model's "
-                             f"converged range (limit {worst[0]:.1f} g): {worst[1]}")
-
-    def _check_admissible(self, p: dict[str, float]) -> None:
-        if self.model == "osl":
-            if p["eta1"] <= 0.0:
-                raise SceneError(f"truth.params.eta1={p['eta1']:g} must be > 0")
-            if self._mu_w * p["eta2"] >= 1.0:
-                raise SceneError(f"truth.params: inadmissible, tension at the wall "
-                                 f"(mu_w*eta2 = {self._mu_w * p['eta2']:.3g} >= 1)")
-        elif p.get("k", 1.0) <= 0.0 or p.get("m_inf_g", 1.0) <= 0.0:
-            raise SceneError(f"truth.params={p!r}: Janssen's k or m_inf_g must be > 0")
-
-    # -- models.predict path (tabulated) ---------------------------------------------------
-    def _interpolated(self, mass_total_g: float, overload_g: float, density_g_cm3: float) -> float:
+            m_inf = self.m_inf_g(density_g_cm3)
+            return float(models.janssen_apparent_mass_g(mass_total_g, m_inf_g=m_inf, overload_g=overload_g)[0])
         pos = density_g_cm3 / DENSITY_STEP_G_CM3
-        i = math.floor(pos)
-        w = pos - i
-        lo = self._node_value(i, mass_total_g, overload_g)
-        if w == 0.0:
-            return lo
-        return (1.0 - w) * lo + w * self._node_value(i + 1, mass_total_g, overload_g)
+        i = math.floor(pos + 1e-9)
+        w = max(pos - i, 0.0)
+        value = self._node_value(i, mass_total_g, overload_g)
+        if w > 1e-9:
+            value += w * (self._node_value(i + 1, mass_total_g, overload_g) - value)
+        return value
 
     def _node_value(self, node: int, mass_total_g: float, overload_g: float) -> float:
-        gravity, overload = self._table(node)
-        pos = min(mass_total_g / MASS_STEP_G, len(gravity) - 1.000001)
-        j = int(pos)
-        w = pos - j
-        a = gravity[j] + w * (gravity[j + 1] - gravity[j])
-        b = overload[j] + w * (overload[j + 1] - overload[j])
-        return a + overload_g * b
+        table = self.node(node)
+        value = _interpolate(table.gravity_g, mass_total_g)
+        if overload_g > 0.0:
+            value += overload_g * _interpolate(table.per_overload, mass_total_g)
+        return value
 
-    def _table(self, node: int) -> tuple[list[float], list[float]]:
-        n_mass = int(math.ceil(self._mass_max_g / MASS_STEP_G)) + 2
-        key = (self.model, tuple(sorted((self._fixed or {}).items())), self.diameter_cm, self.phi_w_deg, n_mass, node)
+    # -- validity ------------------------------------------------------------------------
+    def check_range(self, densities: list[float]) -> None:
+        """Raise SceneError unless every density keeps the scene's pours in the converged range."""
+        if self.model == "janssen":
+            return
+        for rho in sorted({math.floor(r / DENSITY_STEP_G_CM3 + 1e-9) for r in densities} |
+                          {math.floor(r / DENSITY_STEP_G_CM3 + 1e-9) + 1 for r in densities}):
+            self._check_node(rho)
+
+    def _check_node(self, node: int) -> None:
+        table = self.node(node)
+        where = self._where(node)
+        if table.gravity_ok_to_g < self._mass_max_g:
+            raise SceneError(f"rig.mass_total_max_g={self._mass_max_g:g} g is beyond the truth model's converged "
+                             f"range: {where}, Q = 0: converged up to M_t = {table.gravity_ok_to_g:g} g")
+        if self._overload_max_g <= 0.0:
+            return
+        if table.incompatible is not None:
+            raise SceneError(f"rig.overload_mass_total_max_g={self._overload_mass_max_g:g} g with "
+                             f"rig.overload_max_g={self._overload_max_g:g} g: {where}: {table.incompatible}")
+        if table.loaded_ok_to_g < self._overload_mass_max_g:
+            raise SceneError(f"rig.overload_mass_total_max_g={self._overload_mass_max_g:g} g is beyond the truth "
+                             f"model's converged range: {where}, Q = {self._overload_max_g:g} g: converged up to "
+                             f"M_t = {table.loaded_ok_to_g:g} g")
+
+    def _where(self, node: int) -> str:
+        rho = node * DENSITY_STEP_G_CM3
+        p = ", ".join(f"{k}={v:.3g}" for k, v in self.parameters_at(rho).items())
+        return f"{self.model.upper()} ({p}) at {rho:.3f} g/cm3"
+
+    def _check_admissible(self) -> None:
+        try:
+            self.m_inf_g(1.5)
+        except ValueError as exc:  # models.InadmissibleParameters is a ValueError
+            raise SceneError(f"truth.params={self._fixed!r}: {exc}") from None
+
+    # -- tables ------------------------------------------------------------------------------
+    def node(self, node: int) -> _Node:
+        """The OSL tables at density ``node * DENSITY_STEP_G_CM3`` (computed once per process)."""
+        rho = node * DENSITY_STEP_G_CM3
+        key = (self.model, tuple(sorted(self.parameters_at(rho).items())), self.diameter_cm, self.phi_w_deg,
+               self._mass_max_g, self._overload_max_g, self._overload_mass_max_g, node)
         table = _TABLES.get(key)
         if table is None:
-            rho = node * DENSITY_STEP_G_CM3
-            masses = [j * MASS_STEP_G for j in range(n_mass)]
-            gravity = self._predict(masses, 0.0, rho)
-            loaded = self._predict(masses, self._q_ref_g, rho)
-            pairs = zip(gravity.mass_apparent_g, loaded.mass_apparent_g, strict=True)
-            per_q = [(b - a) / self._q_ref_g for a, b in pairs]
-            table = _TABLES[key] = ([float(v) for v in gravity.mass_apparent_g], per_q)
+            table = _TABLES[key] = self._compute_node(rho)
         return table
+
+    def _compute_node(self, rho: float) -> _Node:
+        masses = _grid(self._mass_max_g)
+        gravity = self._predict(masses, 0.0, rho)
+        per_q: tuple[float, ...] = ()
+        loaded_ok, incompatible = math.inf, None
+        if self._overload_max_g > 0.0:
+            loaded_masses = _grid(self._overload_mass_max_g)
+            loaded = self._predict(loaded_masses, self._overload_max_g, rho)
+            per_q = tuple((b - a) / self._overload_max_g
+                          for a, b in zip(gravity.mass_apparent_g, loaded.mass_apparent_g, strict=False))
+            loaded_ok = _converged_to(loaded_masses, loaded.converged)
+            incompatible = next((w for w in loaded.warnings if w.startswith("incompatible")), None)
+        return _Node(tuple(float(v) for v in gravity.mass_apparent_g), per_q,
+                     _converged_to(masses, gravity.converged), loaded_ok, incompatible)
 
     def _predict(self, masses: list[float], overload_g: float, density_g_cm3: float) -> Any:
         return models.predict(self.model, self.parameters_at(density_g_cm3), mass_total_g=masses,
-                              overload_g=overload_g, density_g_cm3=density_g_cm3,
-                              diameter_cm=self.diameter_cm, phi_w_deg=self.phi_w_deg)
-
-    def _predict_limit(self, density_g_cm3: float, overload_g: float) -> tuple[float, str]:
-        n_mass = int(math.ceil(self._mass_max_g / MASS_STEP_G)) + 2
-        masses = [j * MASS_STEP_G for j in range(n_mass)]
-        pred = self._predict(masses, overload_g, density_g_cm3)
-        bad = [m for m, ok in zip(masses, pred.converged, strict=True) if not ok]
-        limit = min([float(pred.valid_up_to_mass_total_g)] + [m - MASS_STEP_G for m in bad[:1]])
-        why = "; ".join(pred.warnings) or "models.predict flags the values beyond it as not converged"
-        return limit, f"{self.model} at {density_g_cm3:.4g} g/cm3, Q = {overload_g:g} g: {why}"
+                              overload_g=overload_g, density_g_cm3=density_g_cm3, diameter_cm=self.diameter_cm,
+                              phi_w_deg=self.phi_w_deg, tolerance=TRUTH_TOLERANCE)
 
 
-def osl_m_inf_g(eta1: float, eta2: float, density_g_cm3: float, diameter_cm: float, mu_w: float) -> float:
-    """Return the OSL-3D deep asymptote rho pi D^3 (1 - 2 mu_w eta2 / 3) / (16 mu_w eta1) in g."""
-    return density_g_cm3 * math.pi * diameter_cm**3 * (1.0 - 2.0 * mu_w * eta2 / 3.0) / (16.0 * mu_w * eta1)
+def _grid(mass_max_g: float) -> list[float]:
+    """Masses 0, step, 2 step, ... reaching one step past ``mass_max_g`` (for interpolation)."""
+    return [j * MASS_STEP_G for j in range(math.ceil(mass_max_g / MASS_STEP_G + 1e-9) + 2)]
 
 
-def first_divergent_depth(eta1: float, eta2: float, mu_w: float) -> tuple[float, int]:
-    """Return (x_k, k): the first front-return depth where fQ = dM_e/dM_t diverges (OSL-3D).
+def _converged_to(masses: list[float], converged: Any) -> float:
+    """Largest mass below the first unconverged point (inf if all are converged)."""
+    for j, ok in enumerate(converged):
+        if not ok:
+            return masses[j - 1] if j else 0.0
+    return math.inf
 
-    physics.md section 17: fQ ~ |x - x_k|^(1 - k delta), delta = eta2 / sqrt(eta2^2 + 4 eta1),
-    x_k = k Z / H_inf with Z = R (1/c+ + 1/|c-|), H_inf = R (1 - 2 mu_w eta2 / 3) / (2 mu_w eta1)
-    (so x_k does not depend on R or rho). Returns (inf, 0) when eta2 <= 0 (well posed).
-    """
-    if eta2 <= 0.0:
-        return math.inf, 0
-    root = math.sqrt(eta2 * eta2 + 4.0 * eta1)
-    delta = eta2 / root
-    c_plus, c_minus = 0.5 * (eta2 + root), 0.5 * (eta2 - root)
-    z_over_r = 1.0 / c_plus + 1.0 / abs(c_minus)
-    h_inf_over_r = (1.0 - 2.0 * mu_w * eta2 / 3.0) / (2.0 * mu_w * eta1)
-    k = math.ceil(1.0 / delta - 1e-12)
-    return k * z_over_r / h_inf_over_r, k
+
+def _interpolate(values: tuple[float, ...], mass_total_g: float) -> float:
+    pos = min(mass_total_g / MASS_STEP_G, len(values) - 1.000001)
+    j = int(pos)
+    return values[j] + (pos - j) * (values[j + 1] - values[j])

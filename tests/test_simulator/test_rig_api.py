@@ -34,6 +34,7 @@ def test_urls_name_each_device_of_the_rig() -> None:
     ({"mass_total_g": -1.0}, ["mass_total_g=-1.0", "[0, 180]", "g"]),
     ({"mass_total_g": 500.0}, ["mass_total_g=500.0", "[0, 180]"]),
     ({"mass_total_g": 50.0, "overload_g": 250.0}, ["overload_g=250.0", "[0, 100]"]),
+    ({"mass_total_g": 50.0, "overload_g": 20.0}, ["mass_total_g=50.0", "[0, 40]", "overload_mass_total_max_g"]),
     ({"mass_total_g": "lots"}, ["mass_total_g='lots'", "not a number"]),
     ({"mass_total_g": math.nan}, ["mass_total_g=nan"]),
 ])
@@ -56,7 +57,7 @@ def test_truth_at_gives_model_parameters_and_m_inf() -> None:
 
 def test_janssen_truth_is_the_closed_form(tmp_path) -> None:
     scene = tmp_path / "janssen.toml"
-    scene.write_text('[truth]\nmodel = "janssen"\nparams = {k = 0.65}\n')
+    scene.write_text('[truth]\nmodel = "janssen"\nparams = {k = 0.65}\n[rig]\noverload_mass_total_max_g = 180.0\n')
     rig = new_rig(str(scene))
     mu = math.tan(math.radians(22.0))
     m_inf = 1.51 * math.pi * 3.8**3 / (16 * 0.65 * mu)  # Janssen, 3D

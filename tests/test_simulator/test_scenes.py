@@ -79,13 +79,22 @@ def test_effect_true_switches_it_on_with_defaults(tmp_path) -> None:
 
 
 def test_masses_beyond_the_osl_converged_range_are_refused_at_load(tmp_path) -> None:
-    # physics.md section 17: for the 1.53 g/cm3 row dM_e/dM_t diverges at x_2 = 4.093,
-    # i.e. M_t = 4.093 * 47.09 g = 192.7 g: a scene pouring 250 g is refused...
+    # physics.md section 17 / models.osl_validity: for the 1.53 g/cm3 row the second front
+    # return is at x_2 = 4.09, M_t = 193 g, where fQ = dM_e/dM_t diverges: 250 g is refused...
     with pytest.raises(SceneError) as info:
         load_scene(write(tmp_path, "[rig]\nmass_total_max_g = 250.0\n"))
-    assert "250 g" in str(info.value) and "converged range" in str(info.value)
+    assert "mass_total_max_g=250 g" in str(info.value) and "converged" in str(info.value)
     # ...but the same masses are fine for Janssen, valid at every depth
     load_scene(write(tmp_path, "[rig]\nmass_total_max_g = 250.0\n[truth]\nmodel = 'janssen'\n", "j.toml"))
+
+
+def test_overloads_that_put_the_column_in_tension_are_refused_at_load(tmp_path) -> None:
+    # OSL-3D: past the first axis focus (x ~ 1.1-1.6, physics.md section 9) a large piston puts
+    # the bulk of the column in tension: the model cannot vouch for those pours.
+    with pytest.raises(SceneError) as info:
+        load_scene(write(tmp_path, "[rig]\noverload_max_g = 100.0\noverload_mass_total_max_g = 80.0\n"))
+    assert "overload_mass_total_max_g=80 g" in str(info.value)
+    assert "tension" in str(info.value) or "converged" in str(info.value)
 
 
 def test_every_effect_parameter_is_documented() -> None:
