@@ -17,7 +17,7 @@ from .janssen import (
     janssen_m_inf_g,
     wall_friction,
 )
-from .osl import OslCurve, TensionCheck, osl_curve
+from .osl import OslCurve, OslField, TensionCheck, osl_curve, osl_field
 from .osl2d_exact import osl2d_exact_f
 from .osl_params import angles_from_eta, eta_from_angles, osl_m_inf_g
 from .osl_validity import OslValidity, osl_validity
@@ -36,6 +36,7 @@ __all__ = [
     "InadmissibleParameters",
     "ModelSpec",
     "OslCurve",
+    "OslField",
     "OslValidity",
     "Overshoot",
     "ParamSpec",
@@ -59,6 +60,7 @@ __all__ = [
     "janssen_m_inf_g",
     "osl2d_exact_f",
     "osl_curve",
+    "osl_field",
     "osl_m_inf_g",
     "osl_parameters_at",
     "osl_validity",

@@ -331,3 +331,67 @@ def _balance_residual(trace: _Trace, n: int, dimension: int, m_inf: float) -> fl
     c_d = 2.0 if dimension == 3 else 1.0
     wall = _hermite(trace.probe_z, trace.h, trace.m, 1.0 - c_d * trace.s)
     return float(np.max(np.abs(base - wall)) / m_inf)
+
+
+@dataclass(frozen=True)
+class OslField:
+    """Stresses on the grid r_j = j/N (units of R) x requested depths (units of R).
+
+    Stresses are in units of rho g R (multiply by rho R in g/cm2 to get sigma/g in g/cm2).  With an
+    overload, the combined field is gravity + (Q/M_inf) m_inf * d/dz(gravity field), the exact
+    overload response (the depth derivative is taken by central differences at half a fine cell, so
+    jumps carried by the overload field appear smeared over one cell).
+    """
+
+    r: NDArray[np.float64]
+    z: NDArray[np.float64]
+    sigma_zz: NDArray[np.float64]  # shape (len(z), len(r))
+    sigma_rz: NDArray[np.float64]
+    sigma_rr: NDArray[np.float64]
+    overload_over_m_inf: float
+    resolution: int
+    warnings: tuple[str, ...] = ()
+
+
+def osl_field(
+    depths_over_r: ArrayLike,
+    *,
+    eta1: float,
+    eta2: float,
+    mu_w: float,
+    dimension: int = 3,
+    resolution: int = 128,
+    overload_over_m_inf: float = 0.0,
+) -> OslField:
+    """Return sigma_zz, sigma_rz and sigma_rr (= eta1 sigma_zz + eta2 sigma_rz) at the given depths.
+
+    Pointwise stresses near the axis do not converge past the first focus when eta2 > 0 (physics.md
+    section 9); depths past the field-unbounded depth are refused with a warning and left out.
+    """
+    z_req = as_finite_array("depths_over_r", depths_over_r, non_negative=True)
+    mu_w = require_in_range("mu_w", mu_w, 0.0, 10.0, open_low=True)
+    e1, e2 = require_admissible(eta1, eta2, mu_w, dimension)
+    n = int(require_in_range("resolution", resolution, 8, 8192))
+    q = require_non_negative("overload_over_m_inf", overload_over_m_inf)
+    m_inf = m_inf_unit(e1, e2, mu_w, dimension)
+    sing = singular_depths(e1, e2, mu_w, dimension)
+    z_limit = sing.field_unbounded_from_x * m_inf
+    warnings = []
+    if (z_req >= z_limit).any():
+        warnings.append(f"depths >= {z_limit:.4g} R left out: the stress field is unbounded there (physics.md 17)")
+    z = np.sort(z_req[z_req < z_limit])
+    h = characteristics(e1, e2).round_trip_depth / n
+    delta = 0.25 * h
+    probes = np.unique(np.concatenate([z, z + delta, np.maximum(z - delta, 0.0)])) if q > 0 else z
+    trace = _march(e1, e2, mu_w, dimension, n, float(probes.max(initial=0.0)) + 2 * h, probes,
+                   np.zeros(0), np.zeros(0))
+    at = {float(v): i for i, v in enumerate(probes)}
+    p = trace.probe_p[[at[float(v)] for v in z]]
+    s = trace.probe_s[[at[float(v)] for v in z]]
+    if q > 0:
+        hi = [at[float(v + delta)] for v in z]
+        lo = [at[float(max(v - delta, 0.0))] for v in z]
+        span = (z + delta - np.maximum(z - delta, 0.0))[:, None]
+        p = p + q * m_inf * (trace.probe_p[hi] - trace.probe_p[lo]) / span
+        s = s + q * m_inf * (trace.probe_s[hi] - trace.probe_s[lo]) / span
+    return OslField(np.arange(n + 1) / n, z, p, s, e1 * p + e2 * s, q, n, tuple(warnings))

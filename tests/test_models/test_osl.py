@@ -339,3 +339,36 @@ def test_property_finite_and_physical_over_the_admissible_domain(eta1, eta2_frac
     # with the friction pointing up the wall only ever carries weight: M_e <= M_t
     ok = c.f0_converged
     assert np.all(c.f0[ok] <= x[ok] + 1e-6)
+
+
+# --- the stress field -----------------------------------------------------------------------
+
+@pytest.mark.parametrize("eta2", [-0.5, 0.0])
+def test_field_reaches_the_closed_form_deep_state(eta2: float) -> None:
+    # physics.md 6.1: sigma_zz = (R/mu_w - eta2 r)/(2 eta1), sigma_rz = r/2, sigma_rr = R/(2 mu_w) (rho g = R = 1)
+    from models import osl_field
+
+    f = osl_field([80.0], eta1=0.55, eta2=eta2, mu_w=MU, resolution=64)
+    np.testing.assert_allclose(f.sigma_zz[0], (1 / MU - eta2 * f.r) / (2 * 0.55), rtol=2e-4)
+    np.testing.assert_allclose(f.sigma_rz[0], f.r / 2, atol=2e-4)
+    np.testing.assert_allclose(f.sigma_rr[0], 1 / (2 * MU), rtol=2e-4)
+
+
+def test_field_above_the_corner_characteristic_is_hydrostatic() -> None:
+    # the top corner's influence travels inward along c-: above r = 1 - |c-| z nothing has felt the wall
+    from models import osl_field
+
+    ch = characteristics(0.55, 1.03)
+    z = 0.4
+    f = osl_field([z], **SET1, mu_w=MU, resolution=128, overload_over_m_inf=0.7)
+    inside = f.r < 1 - ch.c_minus_abs * z - 0.02
+    m_inf = (0.5 / MU - 1.03 / 3) / 0.55
+    np.testing.assert_allclose(f.sigma_zz[0, inside], z + 0.7 * m_inf, rtol=1e-10)  # rho g z + q
+    np.testing.assert_allclose(f.sigma_rz[0, inside], 0.0, atol=1e-10)
+
+
+def test_field_is_refused_where_it_is_unbounded() -> None:
+    from models import osl_field
+
+    f = osl_field([1.0, 80.0], eta1=0.55, eta2=0.3, mu_w=MU, resolution=32)
+    assert list(f.z) == [1.0] and any("unbounded" in w for w in f.warnings)
