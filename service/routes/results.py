@@ -12,10 +12,16 @@ from .. import analysis, overload
 from ..cache import AnalysisCache
 from ..deps import Reader
 from ..errors import AnalysisInputError
+from ..schemas_results import CampaignRead, EnsembleRead, FitsRead, PredictionsRead
 
 router = APIRouter(tags=["analysis"], dependencies=[Reader])
 
 MAX_PREDICTION_POINTS = 2000
+
+
+def _doc(model: type) -> dict:
+    """OpenAPI entry for a route that serves cached JSON bytes shaped like ``model``."""
+    return {200: {"model": model}, 422: {"description": "bad query, unknown model, or no data to choose rho*"}}
 
 
 @dataclass(frozen=True)
@@ -90,14 +96,14 @@ async def cached_json(cache: AnalysisCache, key: tuple, compute) -> Response:  #
     return Response(body, media_type="application/json")
 
 
-@router.get("/campaign")
+@router.get("/campaign", responses=_doc(CampaignRead))
 async def get_campaign(request: Request) -> Response:
     """What the store holds: run counts, overloads with data, density span, suggested rho*."""
     cache: AnalysisCache = request.app.state.cache  # no dependency: cached GETs stay cheap
     return await cached_json(cache, ("campaign",), lambda c: campaign(c))
 
 
-@router.get("/ensemble")
+@router.get("/ensemble", responses=_doc(EnsembleRead))
 async def get_ensemble(request: Request, t: TargetDep) -> Response:
     """The ensemble at rho* and Q: per M_t group the mean M_e, Delta (std), sem, n and run ids."""
     cache: AnalysisCache = request.app.state.cache  # no dependency: cached GETs stay cheap
@@ -105,7 +111,7 @@ async def get_ensemble(request: Request, t: TargetDep) -> Response:
     return await cached_json(cache, ("ensemble", sel), lambda c: ensemble_of(c, sel))
 
 
-@router.get("/fits")
+@router.get("/fits", responses=_doc(FitsRead))
 async def get_fits(request: Request, t: TargetDep, models: ModelsQuery = None) -> Response:
     """Each model fitted to the ensemble at rho* and Q: parameters +- errors, E, N, residuals, flags."""
     cache: AnalysisCache = request.app.state.cache  # no dependency: cached GETs stay cheap
@@ -114,7 +120,7 @@ async def get_fits(request: Request, t: TargetDep, models: ModelsQuery = None) -
     return await cached_json(cache, ("fits", sel, names), lambda c: fits_of(c, sel, names))
 
 
-@router.get("/predictions")
+@router.get("/predictions", responses=_doc(PredictionsRead))
 async def get_predictions(
     request: Request, t: TargetDep, models: ModelsQuery = None,
     mass_total_g: Annotated[list[float] | None, Query(max_length=MAX_PREDICTION_POINTS,
