@@ -52,6 +52,9 @@ class Selection:
     overload_g: float = 0.0
     mass_tolerance_g: float = 0.5
     phi_w_deg: float | None = None  # None: from the runs, else the paper's 22 deg
+    # Steps whose relaxation timed out did not reach the asymptotic M_e the protocol records;
+    # they are left out (and counted) unless asked for.
+    include_unrelaxed: bool = False
 
 
 @dataclass(frozen=True)
@@ -97,18 +100,25 @@ def rig_of(runs: Sequence[RunData], phi_w_override: float | None) -> Rig:
 def ensemble(runs: Sequence[RunData], sel: Selection) -> dict:
     """Return the ensemble at (rho*, Q): mean M_e, Delta, sem and n per M_t group."""
     used, excluded = select_runs(runs, sel)
-    curves = [numerics.RunCurve(run_id=r.run_id, mass_total_g=r.mass_total_g, overload_g=r.overload_g,
-                                density_g_cm3=list(r.density_g_cm3), mass_apparent_g=list(r.mass_apparent_g))
-              for r in used]
+    curves = [_curve(r, sel.include_unrelaxed) for r in used]
     ens = numerics.build_ensemble(curves, density_g_cm3=sel.density_g_cm3, mass_tolerance_g=sel.mass_tolerance_g)
+    unrelaxed = sum(r.relaxed.count(False) for r in used)
     points = [{"mass_total_g": p.mass_total_g, "overload_g": p.overload_g, "mass_apparent_g": p.mass_apparent_g,
                "delta_g": p.delta_g, "sem_g": p.sem_g, "n": p.n, "run_ids": list(p.run_ids)} for p in ens.points]
     return clean({
         "density_g_cm3": sel.density_g_cm3, "overload_g": sel.overload_g,
         "mass_tolerance_g": sel.mass_tolerance_g, "n_runs_used": sum(p["n"] for p in points),
         "points": points, "skipped": [{"run_id": rid, "reason": why} for rid, why in ens.skipped],
-        "excluded": excluded,
+        "excluded": excluded, "include_unrelaxed": sel.include_unrelaxed,
+        "unrelaxed_steps": unrelaxed, "unrelaxed_steps_left_out": 0 if sel.include_unrelaxed else unrelaxed,
     })
+
+
+def _curve(run: RunData, include_unrelaxed: bool) -> Any:
+    keep = [include_unrelaxed or ok for ok in run.relaxed]
+    return numerics.RunCurve(run_id=run.run_id, mass_total_g=run.mass_total_g, overload_g=run.overload_g,
+                             density_g_cm3=[d for d, k in zip(run.density_g_cm3, keep) if k],
+                             mass_apparent_g=[m for m, k in zip(run.mass_apparent_g, keep) if k])
 
 
 def fits(runs: Sequence[RunData], sel: Selection, model_names: Sequence[str]) -> dict:
@@ -119,8 +129,12 @@ def fits(runs: Sequence[RunData], sel: Selection, model_names: Sequence[str]) ->
     pts = ens["points"]
     arrays = [np.array([p[k] for p in pts], float) for k in ("mass_total_g", "mass_apparent_g", "delta_g")]
     results = [fit_one(name, *arrays, rig=rig, sel=sel) for name in model_names]
+    warnings = list(rig.warnings)
+    if ens["unrelaxed_steps_left_out"]:
+        warnings.append(f"{ens['unrelaxed_steps_left_out']} step(s) whose relaxation timed out were left out "
+                        "(include_unrelaxed=true to use them)")
     return clean({"density_g_cm3": sel.density_g_cm3, "overload_g": sel.overload_g,
-                  "diameter_cm": rig.diameter_cm, "phi_w_deg": rig.phi_w_deg, "warnings": list(rig.warnings),
+                  "diameter_cm": rig.diameter_cm, "phi_w_deg": rig.phi_w_deg, "warnings": warnings,
                   "ensemble": ens, "fits": results})
 
 

@@ -36,6 +36,7 @@ class RunData:
     exclusion_reason: str | None
     density_g_cm3: tuple[float, ...]
     mass_apparent_g: tuple[float, ...]
+    relaxed: tuple[bool, ...]  # per step: the relaxation criterion was met (False: timed out)
 
 
 def fingerprint(session: Session) -> tuple:
@@ -52,31 +53,27 @@ def fingerprint(session: Session) -> tuple:
 
 
 def load_runs(session: Session) -> tuple[RunData, ...]:
-    """Return every run with its relaxed steps (two queries, no per-run round trips).
-
-    Steps whose relaxation timed out (``relaxed`` false) are left out: the protocol records
-    the *asymptotic* M_e, which such a step did not reach.
-    """
-    curves: dict[int, tuple[list[float], list[float]]] = defaultdict(lambda: ([], []))
+    """Return every run with all its steps in order (two queries, no per-run round trips)."""
+    curves: dict[int, tuple[list[float], list[float], list[bool]]] = defaultdict(lambda: ([], [], []))
     rows = session.execute(
-        select(Step.run_id, Step.density_g_cm3, Step.mass_apparent_g)
-        .where(Step.relaxed.is_(True))
+        select(Step.run_id, Step.density_g_cm3, Step.mass_apparent_g, Step.relaxed)
         .order_by(Step.run_id, Step.step_index)
     )
-    for run_id, density, mass in rows:
+    for run_id, density, mass, relaxed in rows:
         curve = curves[run_id]
         curve[0].append(density)
         curve[1].append(mass)
+        curve[2].append(bool(relaxed))
     runs = session.execute(select(Run).order_by(Run.id)).scalars()
-    return tuple(_run_data(run, curves.get(run.id, ([], []))) for run in runs)
+    return tuple(_run_data(run, curves.get(run.id, ([], [], []))) for run in runs)
 
 
-def _run_data(run: Run, curve: tuple[list[float], list[float]]) -> RunData:
+def _run_data(run: Run, curve: tuple[list[float], list[float], list[bool]]) -> RunData:
     return RunData(
         run_id=run.id, mass_total_g=run.mass_total_g, overload_g=run.overload_g or 0.0,
         diameter_cm=run.diameter_cm, phi_w_deg=run.phi_w_deg, phi_deg=run.phi_deg,
         status=run.status, excluded=bool(run.excluded), exclusion_reason=run.exclusion_reason,
-        density_g_cm3=tuple(curve[0]), mass_apparent_g=tuple(curve[1]),
+        density_g_cm3=tuple(curve[0]), mass_apparent_g=tuple(curve[1]), relaxed=tuple(curve[2]),
     )
 
 

@@ -38,6 +38,9 @@ class EnsembleRead(_Strict):
     points: list[EnsemblePointRead]
     skipped: list[RunReason]  # runs that do not bracket rho*
     excluded: list[RunReason]
+    include_unrelaxed: bool
+    unrelaxed_steps: int  # steps of the selected runs whose relaxation timed out
+    unrelaxed_steps_left_out: int
     generation: int | None = None
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Annotated, Literal
 
 from fastapi import APIRouter, Query, Request, Response
@@ -51,10 +52,10 @@ async def overload_plot(fmt: Fmt, request: Request, t: TargetDep,
     if chosen not in names:
         raise AnalysisInputError(f"model={chosen!r} is unknown; allowed: {', '.join(names)}")
     sel = await t.resolve(cache)
-    q0 = analysis.Selection(sel.density_g_cm3, 0.0, sel.mass_tolerance_g, sel.phi_w_deg)
+    q0 = dataclasses.replace(sel, overload_g=0.0)
 
     def draw(c: AnalysisCache) -> bytes:
-        by_q = [(q, ensemble_of(c, analysis.Selection(sel.density_g_cm3, q, sel.mass_tolerance_g, sel.phi_w_deg)))
+        by_q = [(q, ensemble_of(c, dataclasses.replace(sel, overload_g=q)))
                 for q in campaign(c)["overloads_g"]]
         return plots.render(plots.overload_figure(fits_of(c, q0, names), by_q, chosen), fmt)
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import Annotated
 
@@ -32,6 +33,7 @@ class Target:
     overload_g: float
     mass_tolerance_g: float
     phi_w_deg: float | None
+    include_unrelaxed: bool = False
 
     async def resolve(self, cache: AnalysisCache) -> analysis.Selection:
         """Return the selection; only a missing density needs the (cached) campaign summary."""
@@ -47,7 +49,7 @@ class Target:
                 raise AnalysisInputError("the store has no run with two or more steps yet; "
                                          "give density_g_cm3 explicitly or acquire runs first")
         return analysis.Selection(round(density, 9), round(self.overload_g, 9), round(self.mass_tolerance_g, 9),
-                                  None if self.phi_w_deg is None else round(self.phi_w_deg, 9))
+                                  None if self.phi_w_deg is None else round(self.phi_w_deg, 9), self.include_unrelaxed)
 
 
 async def target(
@@ -61,8 +63,9 @@ async def target(
     phi_w_deg: Annotated[float | None, Query(gt=0.0, lt=90.0, allow_inf_nan=False,
                                              description="wall friction; default: as recorded with the runs")]
     = None,
+    include_unrelaxed: Annotated[bool, Query(description="also use steps whose relaxation timed out")] = False,
 ) -> Target:
-    return Target(density_g_cm3, overload_g, mass_tolerance_g, phi_w_deg)
+    return Target(density_g_cm3, overload_g, mass_tolerance_g, phi_w_deg, include_unrelaxed)
 
 
 TargetDep = Annotated[Target, Depends(target)]
@@ -83,7 +86,7 @@ def fits_of(cache: AnalysisCache, sel: analysis.Selection, names: tuple[str, ...
 
 def predictions_of(cache: AnalysisCache, sel: analysis.Selection, names: tuple[str, ...],
                    masses: tuple[float, ...]) -> dict:
-    q0 = analysis.Selection(sel.density_g_cm3, 0.0, sel.mass_tolerance_g, sel.phi_w_deg)
+    q0 = dataclasses.replace(sel, overload_g=0.0)
     return cache.get(("predictions", sel, names, masses), lambda c: overload.predictions(
         fits_of(c, q0, names), ensemble_of(c, sel), masses, sel.overload_g))
 

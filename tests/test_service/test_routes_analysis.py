@@ -39,6 +39,13 @@ def test_excluded_and_unrelaxed_data_stay_out(client, store):
     doc = client.get("/ensemble", params={"density_g_cm3": 1.53}).json()
     assert [(p["n"], p["mass_apparent_g"]) for p in doc["points"]] == [(1, pytest.approx(28.5))]
     assert doc["excluded"] == [{"run_id": spilled.id, "reason": "beads spilled"}]
+    assert doc["unrelaxed_steps_left_out"] == 1  # said, not silent
+    fits = client.get("/fits", params={"density_g_cm3": 1.53}).json()
+    assert any("relaxation timed out" in w for w in fits["warnings"])
+    # asked for: the 99 g step is used, 30 + 0.75 (99 - 30) = 81.75 between 1.50 and 1.54
+    everything = client.get("/ensemble", params={"density_g_cm3": 1.53, "include_unrelaxed": True}).json()
+    assert everything["points"][0]["mass_apparent_g"] == pytest.approx(81.75)
+    assert everything["unrelaxed_steps_left_out"] == 0
 
 
 def test_janssen_fit_recovers_the_generating_m_inf(client, store):
