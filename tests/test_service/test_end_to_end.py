@@ -2,8 +2,9 @@
 
 The OSL fit served by /fits must recover the simulator's true (eta1, eta2) at rho* within the
 errors it reports, and Janssen's E must exceed OSL's (the paper's finding).  The truth comes
-from ``Rig.truth_at``, not from the service.  The scene (tests/test_service/data) is the
-paper's packing noise on the poured-mass range that the OSL truth model vouches for.
+from ``Rig.truth_at``, not from the service.  Scene ``paper``: the paper's rig and noise.
+"Within the errors" means within two of the standard errors the fit reports (a 1-sigma band
+would fail one time in three on honest data).
 
 Steps are used with ``include_unrelaxed=true``: on this scene daq's relaxation criterion times
 out on every step (reported to the daq/simulator owners), and the service's default leaves
@@ -11,8 +12,6 @@ such steps out.
 """
 
 from __future__ import annotations
-
-from pathlib import Path
 
 import pytest
 from fastapi.testclient import TestClient
@@ -25,8 +24,8 @@ from daq.cli import main  # noqa: E402
 from service.main import create_app  # noqa: E402
 from service.settings import Settings  # noqa: E402
 
-SCENE = Path(__file__).with_name("data") / "e2e_scene.toml"
-MASSES_G = (20, 32, 44, 56, 68)
+SCENE = "paper"
+MASSES_G = (15, 40, 70, 100, 140)  # 0 to ~3 M_inf, as in the paper
 FILLS = 4
 
 
@@ -37,7 +36,7 @@ def campaign_db(tmp_path_factory) -> str:
     for mass in MASSES_G:
         for _ in range(FILLS):
             seed += 1
-            rc = main(["run", "--sim", str(SCENE), "--seed", str(seed), "--rig", f"e2e-{seed}", "--taps", "5",
+            rc = main(["run", "--sim", SCENE, "--seed", str(seed), "--rig", f"e2e-{seed}", "--taps", "5",
                        "--lower", "30um", "--steps", "12", "--mass", f"{mass}g", "--db", url, "--quiet"])
             assert rc == 0, f"daq run failed for M_t = {mass} g, seed {seed}"
     return url
@@ -47,7 +46,7 @@ def test_osl_recovers_the_true_parameters_and_beats_janssen(campaign_db):
     with TestClient(create_app(Settings(db_url=campaign_db))) as client:
         rho = client.get("/campaign").json()["suggested_density_g_cm3"]
         doc = client.get("/fits", params={"density_g_cm3": rho, "include_unrelaxed": True}).json()
-    truth = simulator.open_rig("e2e-truth", scene=str(SCENE)).truth_at(rho)
+    truth = simulator.open_rig("e2e-truth", scene=SCENE).truth_at(rho)
     assert truth["model"] == "osl"
     fits = {f["model"]: f for f in doc["fits"]}
     assert [p["n"] for p in doc["ensemble"]["points"]] == [FILLS] * len(MASSES_G)
