@@ -9,10 +9,12 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import signal
 import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
@@ -21,8 +23,9 @@ from .errors import PlanError
 from .plan import FillMetadata, FillPlan, RelaxCriterion, RigLimits
 from .procedure import FillResult, StopToken, run_fill
 from .progress import ProgressDisplay
+from .rawlog import RawLog, default_raw_log_dir
 from .rig import Bench, BenchOperator, open_bench, open_sim_bench
-from .store import RunStatus
+from .store import RunStatus, resolve_db_url
 from .store.recovery import mark_interrupted_runs
 from .store.writer import RunWriter
 
@@ -47,6 +50,10 @@ def add_parser(sub) -> None:  # type: ignore[no-untyped-def]
     _add_limits_and_relaxation(p)
     _add_metadata(p)
     p.add_argument("--db", metavar="URL", help="database URL (default $SILOLAB_DB, else sqlite:///silolab.db)")
+    raw = p.add_mutually_exclusive_group()
+    raw.add_argument("--raw-log", metavar="DIR", help="directory for the JSON Lines log of all serial traffic "
+                     "(default: <db file>.raw/ beside a SQLite database)")
+    raw.add_argument("--no-raw-log", action="store_true", help="do not write the raw traffic log")
     out = p.add_mutually_exclusive_group()
     out.add_argument("--json", action="store_true", help="print one JSON object with the run's outcome")
     out.add_argument("--quiet", action="store_true", help="no progress display, only the final line")
@@ -111,13 +118,19 @@ def run(args: argparse.Namespace) -> int:
     if recovered:
         print(f"daq: marked run(s) {', '.join(map(str, recovered))} interrupted (their writer is gone)",
               file=sys.stderr)
-    bench, config, diameter_cm, closer = _open(args)
+    raw_log = _raw_log(args)
     try:
-        plan = _plan(args, diameter_cm)
-        result = _acquire(args, plan, bench, engine, config)
+        bench, config, diameter_cm, closer = _open(args, raw_log)
+        try:
+            plan = _plan(args, diameter_cm)
+            config["raw_log"] = str(raw_log.path) if raw_log else None
+            result = _acquire(args, plan, bench, engine, config)
+        finally:
+            bench.devices.close()
+            closer()
     finally:
-        bench.devices.close()
-        closer()
+        if raw_log:
+            raw_log.close()
     _report(args, result, engine.url.render_as_string(hide_password=True))
     return EXIT_OK if result.status is RunStatus.COMPLETED else EXIT_FAILURE
 
@@ -167,18 +180,31 @@ def _flag_names(message: str) -> str:
         "total-travel limit of", "total-travel limit (--max-travel) of")
 
 
-def _open(args: argparse.Namespace) -> tuple[Bench, dict[str, Any], float, Any]:
+def _raw_log(args: argparse.Namespace) -> RawLog | None:
+    if args.no_raw_log:
+        return None
+    where = Path(args.raw_log) if args.raw_log else default_raw_log_dir(resolve_db_url(args.db))
+    if where is None:
+        return None
+    name = f"{datetime.now(UTC):%Y%m%dT%H%M%S}-{os.getpid()}.jsonl"
+    try:
+        return RawLog(where / name)
+    except OSError as exc:
+        raise UsageError(f"--raw-log {str(where)!r}: cannot write there ({exc.strerror})") from None
+
+
+def _open(args: argparse.Namespace, raw_log: RawLog | None) -> tuple[Bench, dict[str, Any], float, Any]:
     """Open the rig; return the bench, the config to store, the tube diameter and a closer."""
     if args.sim:
-        return _open_sim(args)
+        return _open_sim(args, raw_log)
     urls = {"balance": args.balance, "stepper": args.stepper, "tapper": args.tapper}
     bench = open_bench(urls, rig_name=args.rig or "bench1", operator=BenchOperator(assume_yes=args.yes),
-                       home=args.home, unlock=args.unlock, max_move_um=args.max_move)
+                       home=args.home, unlock=args.unlock, max_move_um=args.max_move, traffic=raw_log)
     diameter_cm = 3.8 if args.diameter is None else args.diameter / 1e4
     return bench, {"urls": urls}, diameter_cm, lambda: None
 
 
-def _open_sim(args: argparse.Namespace) -> tuple[Bench, dict[str, Any], float, Any]:
+def _open_sim(args: argparse.Namespace, raw_log: RawLog | None) -> tuple[Bench, dict[str, Any], float, Any]:
     import simulator  # lazily: only simulated rigs load the simulator (and the models behind it)
 
     if not hasattr(simulator, "open_rig"):
@@ -191,7 +217,7 @@ def _open_sim(args: argparse.Namespace) -> tuple[Bench, dict[str, Any], float, A
         if args.diameter is not None and abs(args.diameter / 1e4 - diameter_cm) > 1e-9:
             raise UsageError(f"--diameter {args.diameter / 1e4:g}cm disagrees with scene {args.sim!r} "
                              f"({diameter_cm:g} cm); leave --diameter out for a simulated rig")
-        bench = open_sim_bench(rig, max_move_um=args.max_move)
+        bench = open_sim_bench(rig, max_move_um=args.max_move, traffic=raw_log)
     except BaseException:
         simulator.close_rig(name)
         raise

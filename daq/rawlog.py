@@ -1,0 +1,75 @@
+"""A JSON Lines log of every byte exchanged with the devices: the backup beside the database.
+
+protocols.md 7.3.4: every line sent or received, timestamped, appended to a file that is
+flushed to the operating system at every line (so it survives a crash or kill -9 of the
+process) and fsync'ed at least every ``fsync_interval_s`` (so at most that much is lost on a
+power cut).  From it a run can be rebuilt if the database is lost, and tests check that
+the database holds a prefix of it.  One object per line::
+
+    {"t_utc": "2026-12-13T10:00:00.123456", "dev": "balance", "dir": "<", "data": "S S      52.104 g"}
+
+``dir`` is ``>`` for host to device, ``<`` for device to host; ``data`` is the bytes
+decoded as Latin-1 (so every byte, even a corrupted one, round-trips), without the line
+terminator for received lines.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from collections.abc import Callable
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any, TextIO
+
+
+class RawLog:
+    """Append-only raw traffic log; use the instance as a ``LineChannel`` traffic hook.
+
+    Parameters
+    ----------
+    path : Path
+        The file (created with its parent directory; appended to if it exists).
+    fsync_interval_s : float
+        Longest wall-clock time between fsyncs.
+    """
+
+    def __init__(self, path: Path, *, fsync_interval_s: float = 1.0,
+                 wall_clock: Callable[[], float] = time.monotonic) -> None:
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._file: TextIO | None = None  # opened at the first record: no empty files
+        self.fsync_interval_s, self._wall = fsync_interval_s, wall_clock
+        self._last_sync = wall_clock()
+
+    def __call__(self, device: str, direction: str, data: bytes) -> None:
+        """Record one exchange (the ``TrafficHook`` signature)."""
+        self.note({"dev": device, "dir": direction, "data": data.decode("latin-1")})
+
+    def note(self, record: dict[str, Any]) -> None:
+        """Append any JSON-able record (e.g. ``{"event": "run", "run_id": 12}``), timestamped."""
+        stamp = datetime.now(UTC).replace(tzinfo=None).isoformat()
+        if self._file is None:
+            self._file = open(self.path, "a", encoding="utf-8")  # kept open for the life of the log
+        self._file.write(json.dumps({"t_utc": stamp, **record}) + "\n")
+        self._file.flush()
+        if self._wall() - self._last_sync >= self.fsync_interval_s:
+            os.fsync(self._file.fileno())
+            self._last_sync = self._wall()
+
+    def close(self) -> None:
+        """Sync and close the file."""
+        if self._file is not None and not self._file.closed:
+            self._file.flush()
+            os.fsync(self._file.fileno())
+            self._file.close()
+
+
+def default_raw_log_dir(db_url: str) -> Path | None:
+    """Return ``<db file>.raw/`` beside a SQLite file database, else None (no obvious place)."""
+    prefix = "sqlite:///"
+    if not db_url.startswith(prefix) or db_url in (prefix, "sqlite://") or ":memory:" in db_url:
+        return None
+    db_path = Path(db_url[len(prefix):].split("?", 1)[0])
+    return db_path.with_name(db_path.name + ".raw")
