@@ -30,11 +30,13 @@ class MtSicsBalance:
     stable_timeout_s : float
         Longest wait for ``S`` / ``Z`` / ``T``, which wait for stability on the balance.
     retries : int
-        Resends after a link fault, for idempotent commands.
+        Resends after a link fault, for idempotent commands.  A relaxation reads the balance
+        hundreds of times per fill, so a link that loses a few per cent of its lines must
+        not end the fill: five tries make a lost reading rarer than one in a million.
     """
 
     def __init__(self, channel: LineChannel, *, reply_timeout_s: float = 2.0, stable_timeout_s: float = 10.0,
-                 retries: int = 2) -> None:
+                 retries: int = 4) -> None:
         self.channel, self.reply_timeout_s, self.stable_timeout_s = channel, reply_timeout_s, stable_timeout_s
         self.retries = retries
         self.retry_count = [0]  # link faults recovered by a resend (reported with the run)

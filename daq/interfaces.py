@@ -52,6 +52,14 @@ class Stage(Protocol):
         """Stop any motion now and leave the stage in a safe, idle state."""
         ...
 
+    def needs_homing(self) -> bool:
+        """Measure whether the stage has lost its position (e.g. after a limit alarm)."""
+        ...
+
+    def reset_and_home(self) -> float:
+        """Recover from an alarm by resetting and homing; return the position (um)."""
+        ...
+
 
 class TapperGauge(Protocol):
     """The tapper solenoid and the column-height gauge (one controller)."""

@@ -56,7 +56,7 @@ class RelaxCriterion:
     window_s: float = 2.0
     tolerance_g: float = 0.05
     timeout_s: float = 60.0
-    sample_period_s: float = 0.25
+    sample_period_s: float = 0.5
     min_wait_s: float = 0.5
 
     def __post_init__(self) -> None:

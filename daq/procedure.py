@@ -3,7 +3,8 @@
 ``run_fill(plan, devices, writer, clock=..., operator=...)`` does, in order:
 
 1. commit the run row (status ``running``) with the plan and the device identities;
-2. bring the stage back to its home position if a previous fill left it lowered;
+2. bring the stage back to its home position if a previous fill left it lowered (homing it
+   first if it lost its position in an alarm and the rig allows it);
 3. have the operator pour M_t (and put the overload Q on top); reset the tap counter;
    record a short baseline of balance readings;
 4. up to K steps of: tap N times -> read the column height H -> density
@@ -30,7 +31,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from .errors import DaqError, ProtocolError, SafetyLimitError
+from .errors import DaqError, DeviceAlarm, ProtocolError, SafetyLimitError
 from .interfaces import Clock, Operator
 from .plan import FillPlan
 from .relax import RelaxTracker
@@ -206,6 +207,13 @@ class _Fill:
             return [f"could not return the plate to {target_um:g} um: {exc}"]
 
     def _go_home(self) -> None:
+        if self.dev.stage.needs_homing():
+            if not self.dev.may_home:
+                raise DeviceAlarm("stepper", "?", "Alarm", "stage is in Alarm (position lost); home it before "
+                                  "the next fill (daq run --home)", "<Alarm|...>")
+            self._phase("home", -1)
+            log.info("stage in Alarm before the fill: resetting and homing")
+            self.dev.stage.reset_and_home()
         where = self.dev.stage.position_um()
         if abs(where - self.dev.home_um) > 1.5:
             log.info("stage at %.3f um, home %.3f um: returning before the fill", where, self.dev.home_um)

@@ -45,7 +45,9 @@ class RelaxTracker:
     def add(self, t_s: float, mass_g: float) -> RelaxState:
         """Add one reading and return the state of the window ending at it."""
         self._window.append((t_s, mass_g))
-        while self._window and self._window[0][0] < t_s - self.criterion.window_s:
+        # Keep the newest reading at or before the window's start, so that the window spans
+        # the full window_s as soon as readings cover it (samples rarely fall on its edge).
+        while len(self._window) >= 2 and self._window[1][0] <= t_s - self.criterion.window_s:
             self._window.popleft()
         return self.state()
 
@@ -55,7 +57,7 @@ class RelaxTracker:
         masses = [m for _, m in self._window]
         mean = sum(masses) / len(masses) if masses else float("nan")
         drift = abs(_slope(times, masses)) * self.criterion.window_s if len(times) >= 3 else float("inf")
-        full = bool(times) and times[-1] - times[0] >= self.criterion.window_s * 0.999
+        full = bool(times) and times[-1] - times[0] >= self.criterion.window_s - 1e-9
         waited = bool(times) and times[-1] - self.t0_s >= self.criterion.min_wait_s
         return RelaxState(relaxed=full and waited and drift <= self.criterion.tolerance_g,
                           mass_g=mean, drift_g=drift, n=len(masses))

@@ -47,6 +47,7 @@ class Devices:
     is_simulated: bool = False
     identities: dict[str, Any] = field(default_factory=dict)
     home_um: float = 0.0  # stage position at connect: every completed fill returns here
+    may_home: bool = False  # re-home a stage found in Alarm before a fill (opened with home=True)
 
     def link_retries(self) -> dict[str, int]:
         """Return the link faults each driver recovered from by a resend or a check."""
@@ -128,7 +129,7 @@ def open_bench(urls: dict[str, str], *, rig_name: str, clock: Clock | None = Non
         identities = {"balance": balance.identify(), "stepper": stage.connect(home=home, unlock=unlock),
                       "tapper": tapper.connect(), "urls": dict(urls)}
         devices = Devices(balance, stage, tapper, rig_name=rig_name, is_simulated=is_simulated,
-                          identities=identities, home_um=stage.position_um())
+                          identities=identities, home_um=stage.position_um(), may_home=home)
     except (DaqError, ValueError):
         for driver in opened:
             driver.close()

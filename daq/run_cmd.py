@@ -89,8 +89,8 @@ def _add_limits_and_relaxation(p: argparse.ArgumentParser) -> None:
                    help="window of the relaxation criterion (default 2s)")
     g.add_argument("--relax-tolerance", type=quantity("mass", "--relax-tolerance"), default=0.05, metavar="M",
                    help="largest drift over the window still counted as relaxed (default 0.05g)")
-    g.add_argument("--sample-period", type=quantity("time", "--sample-period"), default=0.25, metavar="T",
-                   help="balance reading period while relaxing (default 0.25s)")
+    g.add_argument("--sample-period", type=quantity("time", "--sample-period"), default=0.5, metavar="T",
+                   help="balance reading period while relaxing (default 0.5s)")
     g.add_argument("--plateau", type=quantity("density", "--plateau", "g/cm3"), default=0.0005, metavar="RHO",
                    help="stop when the density rose less than this over 2 steps (default 0.0005 g/cm3; 0 = off)")
 

@@ -42,7 +42,7 @@ class GrblStepper:
     """
 
     def __init__(self, channel: LineChannel, *, clock: Clock, feed_mm_min: float = 6.0, max_move_um: float = 200.0,
-                 reply_timeout_s: float = 2.0, poll_interval_s: float = 0.2, retries: int = 2) -> None:
+                 reply_timeout_s: float = 2.0, poll_interval_s: float = 0.2, retries: int = 3) -> None:
         self.channel, self.clock = channel, clock
         self.feed_mm_min, self.max_move_um = feed_mm_min, max_move_um
         self.reply_timeout_s, self.poll_interval_s, self.retries = reply_timeout_s, poll_interval_s, retries
@@ -67,8 +67,8 @@ class GrblStepper:
         otherwise connecting is refused, since its position is unknown.
         """
         version = self._await_welcome(welcome_timeout_s)
-        info = self._command("$I")
-        settings = self._command("$$")
+        info = self._query("$I")
+        settings = self._query("$$")
         self.settings = {m.number: m.value for m in settings if isinstance(m, grbl.Setting)}
         status = self.status()
         if status.state == "Alarm":
@@ -76,7 +76,10 @@ class GrblStepper:
                 raise DeviceError(grbl.DEVICE, "?", "Alarm", "controller is in Alarm (position unknown): pass "
                                   "--home to run its homing cycle ($H), or --unlock ($X) if the position is known",
                                   "<Alarm|...>")
-            self.home() if home else self._command("$X")
+            if home:
+                self.home()
+            else:
+                self._query("$X")
             status = self.status()
         feedback = {m.kind: m.text for m in info if isinstance(m, grbl.Feedback)}
         return {"version": version or feedback.get("VER", ""), "build": feedback.get("VER", ""),
@@ -84,9 +87,34 @@ class GrblStepper:
                 "state": status.state, "z_um": round(status.z_mm * 1000.0, 3)}
 
     def home(self, *, timeout_s: float = 120.0) -> float:
-        """Run the homing cycle (``$H``; its ``ok`` comes when the cycle is over); return Z in um."""
-        self._command("$H", timeout_s=timeout_s)
-        return self.position_um()
+        """Run the homing cycle (``$H``; its ``ok`` comes when the cycle is over); return Z in um.
+
+        The controller must be Idle afterwards: an ``ok`` to a corrupted ``$H`` (GRBL may
+        read it as another ``$`` command) is caught here, and homing is tried again.
+        """
+        for _ in range(self.retries + 1):
+            self._query("$H", timeout_s=timeout_s)  # homing again is harmless: same switch, same zero
+            status = self.status()
+            if status.state == "Idle":
+                return round(status.z_mm * 1000.0, 3)
+            log.warning("stepper: %s after $H; homing again", status.state)
+            self.retry_count[0] += 1
+        raise DeviceError(grbl.DEVICE, "$H", status.state, f"still {status.state} after homing",
+                          f"<{status.state}|...>")
+
+    def needs_homing(self) -> bool:
+        """Measure whether the controller is in Alarm (position unknown until homed)."""
+        return self.status().state == "Alarm"
+
+    def reset_and_home(self, *, welcome_timeout_s: float = 2.5) -> float:
+        """Recover from an alarm: soft reset (0x18), wait for the start-up line, home; return Z in um.
+
+        After a hard-limit alarm GRBL waits for a reset before it accepts ``$H``.
+        """
+        self.channel.send_bytes(grbl.SOFT_RESET)
+        self._await_welcome(welcome_timeout_s)
+        self.channel.discard_input(0.05)  # the [MSG:...] lines that follow the welcome
+        return self.home()
 
     def status(self) -> grbl.Status:
         """Measure the controller state and Z position (``?``), retrying link faults."""
@@ -136,11 +164,21 @@ class GrblStepper:
     def _await_welcome(self, timeout_s: float) -> str | None:
         try:
             while True:
-                message = grbl.parse(self.channel.read_line(timeout_s, waiting_for="GRBL start-up line"))
+                line = self.channel.read_line(timeout_s, waiting_for="GRBL start-up line")
+                try:
+                    message = grbl.parse(line)
+                except ProtocolError:
+                    log.warning("stepper: skipped unreadable start-up line %r", line)
+                    continue
                 if isinstance(message, grbl.Welcome):
                     return message.version
         except DeviceTimeout:
-            return None  # no reset on open (DTR disabled): the controller kept its state
+            return None  # no reset on open (DTR disabled), or a garbled banner: $I tells the version
+
+    def _query(self, text: str, timeout_s: float | None = None) -> list[grbl.Message]:
+        """``_command`` for lines that are safe to repeat: a garbled or lost reply is retried."""
+        return with_retries(lambda: self._command(text, timeout_s), channel=self.channel, retries=self.retries,
+                            quiet_s=0.05, what=f"stepper {text}", counter=self.retry_count)
 
     def _command(self, text: str, timeout_s: float | None = None) -> list[grbl.Message]:
         """Send one line and collect messages up to its ``ok`` (``error:N``/``ALARM:N`` raise).
@@ -230,7 +268,7 @@ class GrblStepper:
 
     def _dwell_accepted(self) -> bool:
         try:
-            self._command(grbl.DWELL_SYNC)
+            self._query(grbl.DWELL_SYNC)
             return True
         except DeviceError as exc:
             if exc.code == "9":  # still in Jog state: GRBL locks G-code out until the jog ends

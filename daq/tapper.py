@@ -40,7 +40,7 @@ class TaprTapper:
     """
 
     def __init__(self, channel: LineChannel, *, clock: Clock, reply_timeout_s: float = 2.0, max_tap_s: float = 1.0,
-                 retries: int = 2, gauge_retries: int = 3) -> None:
+                 retries: int = 3, gauge_retries: int = 3) -> None:
         self.channel, self.clock = channel, clock
         self.reply_timeout_s, self.max_tap_s = reply_timeout_s, max_tap_s
         self.retries, self.gauge_retries = retries, gauge_retries

@@ -24,7 +24,7 @@ from daq.store import make_engine
 from daq.store.schema import RunStatus
 from daq.store.writer import RigInfo, RunHeader, RunWriter, StepRecord
 
-READINGS_PER_STEP = 40  # a step of the paper scene relaxes over ~10 s of readings at 4 Hz
+READINGS_PER_STEP = 40  # a step of the paper scene: ~20 s of relaxation read at 2 Hz
 
 
 def _engine(path: Path, synchronous: str):  # type: ignore[no-untyped-def]
@@ -57,7 +57,7 @@ def one_run(n: int, *, synchronous: str, every_reading: bool) -> tuple[float, in
         start = time.perf_counter()
         for i in range(n):
             before = writer.readings_written
-            writer.add_reading(t_s=i * 0.25, mass_g=50.0 + 1e-3 * (i % 7), stable=True, phase="relax",
+            writer.add_reading(t_s=i * 0.5, mass_g=50.0 + 1e-3 * (i % 7), stable=True, phase="relax",
                                step_index=i // READINGS_PER_STEP)
             commits += writer.readings_written != before
             if not every_reading and (i + 1) % READINGS_PER_STEP == 0:

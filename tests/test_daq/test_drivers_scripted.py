@@ -58,10 +58,10 @@ def test_balance_resends_a_reading_after_a_link_fault(fault):
 
 
 def test_balance_gives_up_after_bounded_retries():
-    drv, port = balance([(b"SI\r\n", b"ET\r\n")] * 3)
+    drv, port = balance([(b"SI\r\n", b"ET\r\n")] * 5)
     with pytest.raises(TransmissionError):
         drv.read_mass()
-    port.assert_done()  # exactly 1 + 2 tries, no more
+    port.assert_done()  # exactly 1 + 4 tries, no more
 
 
 @pytest.mark.parametrize(("reply", "code"), [(b"S I\r\n", "I"), (b"S +\r\n", "+"), (b"S -\r\n", "-")])

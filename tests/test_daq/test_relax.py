@@ -1,0 +1,63 @@
+"""The relaxation criterion, against numpy's least-squares fit as the second method."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from daq.plan import RelaxCriterion
+from daq.relax import RelaxTracker
+
+C = RelaxCriterion(window_s=2.0, tolerance_g=0.05, timeout_s=60.0, sample_period_s=0.25, min_wait_s=0.5)
+
+
+def feed(tracker, times, masses):
+    return [tracker.add(t, m) for t, m in zip(times, masses, strict=True)]
+
+
+def test_flat_readings_relax_once_the_window_is_full_and_not_before():
+    times = np.arange(0.0, 5.0, 0.25)
+    states = feed(RelaxTracker(C, t0_s=0.0), times, np.full_like(times, 40.701))
+    first = next(i for i, s in enumerate(states) if s.relaxed)
+    assert times[first] == 2.0  # the first reading whose window spans 2 s
+    assert states[first].mass_g == 40.701
+
+
+def test_min_wait_after_the_move_is_respected():
+    c = RelaxCriterion(window_s=1.0, tolerance_g=0.05, min_wait_s=3.0)
+    times = np.arange(0.0, 6.0, 0.25)
+    states = feed(RelaxTracker(c, t0_s=0.0), times, np.full_like(times, 10.0))
+    assert times[next(i for i, s in enumerate(states) if s.relaxed)] == 3.0
+
+
+def test_exponential_decay_relaxes_exactly_when_the_fitted_drift_meets_the_tolerance():
+    tau, amp = 5.0, 21.0
+    times = np.arange(0.0, 60.0, 0.25)
+    masses = 40.0 + amp * np.exp(-times / tau)
+    states = feed(RelaxTracker(C, t0_s=0.0), times, masses)
+    first = next(i for i, s in enumerate(states) if s.relaxed)
+
+    def drift(i):  # the same window, fitted by numpy: slope x window length
+        sel = (times >= times[i] - C.window_s - 1e-9) & (times <= times[i])
+        return abs(np.polyfit(times[sel], masses[sel], 1)[0]) * C.window_s
+
+    assert drift(first) <= C.tolerance_g < drift(first - 1)
+    # closed form: the window-centre slope amp/tau e^{-t/tau} times W meets the tolerance near
+    t_star = tau * math.log(amp * C.window_s / (tau * C.tolerance_g)) + C.window_s / 2
+    assert abs(times[first] - t_star) < 0.5
+
+
+def test_reading_noise_alone_does_not_prevent_relaxation():
+    rng = np.random.default_rng(4)
+    times = np.arange(0.0, 20.0, 0.25)
+    states = feed(RelaxTracker(C, t0_s=0.0), times, 50.0 + rng.normal(0.0, 0.002, times.size))
+    assert any(s.relaxed for s in states[:12])
+
+
+def test_a_slow_decay_buried_in_noise_is_not_called_relaxed():
+    # 0.5 g/s of decay under 0.01 g noise: drift over 2 s is ~1 g, far above the tolerance
+    times = np.arange(0.0, 10.0, 0.25)
+    rng = np.random.default_rng(5)
+    states = feed(RelaxTracker(C, t0_s=0.0), times, 50.0 - 0.5 * times + rng.normal(0.0, 0.01, times.size))
+    assert not any(s.relaxed for s in states)
