@@ -174,7 +174,9 @@ def _flag_names(message: str) -> str:
                         ("max_move_um", "--max-move"), ("max_travel_um", "--max-travel"),
                         ("timeout_s", "--relax-timeout"), ("window_s", "--relax-window"),
                         ("tolerance_g", "--relax-tolerance"), ("sample_period_s", "--sample-period"),
-                        ("diameter_cm", "--diameter"), ("density_plateau_g_cm3", "--plateau")):
+                        ("diameter_cm", "--diameter"), ("density_plateau_g_cm3", "--plateau"),
+                        ("bead_density_g_cm3", "--bead-density"), ("bead_diameter_mm", "--bead-diameter"),
+                        ("phi_w_deg", "--phi-w"), ("phi_deg", "--phi")):
         message = message.replace(f"{field}=", f"{flag} {field}=")
     return message.replace("per-move limit of", "per-move limit (--max-move) of").replace(
         "total-travel limit of", "total-travel limit (--max-travel) of")
@@ -214,6 +216,7 @@ def _open_sim(args: argparse.Namespace, raw_log: RawLog | None) -> tuple[Bench, 
     rig = simulator.open_rig(name, scene=args.sim, seed=seed, realtime=args.realtime)
     try:
         diameter_cm = _scene_diameter_cm(rig)
+        _check_pour(rig, args)
         if args.diameter is not None and abs(args.diameter / 1e4 - diameter_cm) > 1e-9:
             raise UsageError(f"--diameter {args.diameter / 1e4:g}cm disagrees with scene {args.sim!r} "
                              f"({diameter_cm:g} cm); leave --diameter out for a simulated rig")
@@ -228,6 +231,15 @@ def _open_sim(args: argparse.Namespace, raw_log: RawLog | None) -> tuple[Bench, 
 
 def _scene_diameter_cm(rig: Any) -> float:
     return float(rig.scene.rig.diameter_cm)
+
+
+def _check_pour(rig: Any, args: argparse.Namespace) -> None:
+    """Refuse, before any run row exists, a fill the scene's truth model cannot vouch for."""
+    mass_g = args.mass if args.mass is not None else SIM_DEFAULT_MASS_G
+    try:  # the same check Rig.pour makes, through the public API
+        rig.true_apparent_mass_g(mass_g, args.overload, rig.scene.compaction.loose_density_g_cm3)
+    except ValueError as exc:
+        raise UsageError(f"--mass/--overload: {exc}") from None
 
 
 def _acquire(args: argparse.Namespace, plan: FillPlan, bench: Bench, engine: Any, config: dict[str, Any]) -> FillResult:

@@ -45,15 +45,16 @@ def test_ideal_fill_records_the_true_apparent_mass_at_the_measured_density(sim_r
 def test_everything_is_in_the_store_as_the_procedure_reported_it(sim_rig, store):
     _, bench = sim_rig("ideal")
     engine, writer, _ = store
-    result = fill(bench, writer, FillPlan(mass_total_g=80.0, overload_g=10.0, lower_um=25, steps=3))
+    result = fill(bench, writer, FillPlan(mass_total_g=30.0, overload_g=10.0, lower_um=25, steps=3))
     with Session(engine) as s:
         run = s.get(Run, result.run_id)
-        assert (run.status, run.mass_total_g, run.overload_g, run.lower_um) == ("completed", 80.0, 10.0, 25.0)
+        assert (run.status, run.mass_total_g, run.overload_g, run.lower_um) == ("completed", 30.0, 10.0, 25.0)
         assert "XS603S" in run.devices_json and "silolab-tapper" in run.devices_json
         stored = s.scalars(select(Step.mass_apparent_g).where(Step.run_id == run.id).order_by(Step.step_index))
         assert list(stored) == [st.mass_apparent_g for st in result.steps]
         n = s.scalar(select(func.count()).select_from(Reading).where(Reading.run_id == run.id))
-        assert n == result.readings > 3 * 8  # every raw reading, baseline and relaxation
+        # every raw reading: 4 baseline + per step at least a full window (2 s at 0.5 s = 5 readings)
+        assert n == result.readings >= 4 + 3 * 5
         phases = set(s.scalars(select(Reading.phase).where(Reading.run_id == run.id)))
         assert phases == {"baseline", "relax"}
 

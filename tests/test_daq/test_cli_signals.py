@@ -1,0 +1,129 @@
+"""``daq run`` as a real process: SIGKILL at random points, SIGINT once and twice.
+
+The data-safety plan of protocols.md 7.3.7: kill the writer at random points; the database
+must pass ``PRAGMA integrity_check``, hold whole steps only (every committed step with its
+readings), hold a prefix of the readings in the raw JSONL log, and the next start must mark
+the run interrupted.  Kill points come from a seeded generator, so a failure can be replayed.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import signal
+import sqlite3
+import subprocess
+import sys
+import time
+from contextlib import closing
+from pathlib import Path
+
+import pytest
+
+LONG_RUN = ["run", "--taps", "5", "--lower", "30um", "--steps", "150", "--max-travel", "6mm", "--plateau", "0",
+            "--quiet"]
+
+
+def start(tmp_path: Path, *extra: str) -> tuple[subprocess.Popen, Path]:
+    db = tmp_path / "kill.db"
+    argv = [sys.executable, "-m", "daq", *LONG_RUN, "--db", f"sqlite:///{db}", *extra]
+    proc = subprocess.Popen(argv, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    return proc, db
+
+
+def query(db: Path, sql: str, *args):  # type: ignore[no-untyped-def]
+    with closing(sqlite3.connect(db, timeout=10)) as conn:
+        return conn.execute(sql, args).fetchall()
+
+
+def wait_for(db: Path, sql: str, at_least: int, proc: subprocess.Popen, timeout_s: float = 60.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if proc.poll() is not None:
+            pytest.fail(f"daq exited early ({proc.returncode}): {proc.communicate()[1]}")
+        try:
+            if db.exists() and query(db, sql)[0][0] >= at_least:
+                return
+        except sqlite3.OperationalError:
+            pass  # tables not created yet
+        time.sleep(0.01)
+    pytest.fail(f"timed out waiting for {sql} >= {at_least}")
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_sigkill_at_a_random_point_leaves_a_consistent_store_and_is_marked_interrupted(tmp_path, seed):
+    proc, db = start(tmp_path, "--sim", "paper", "--seed", str(seed))
+    wait_for(db, "select count(*) from runs", 1, proc)
+    time.sleep(random.Random(seed).uniform(0.0, 1.5))
+    proc.send_signal(signal.SIGKILL)
+    proc.communicate()
+
+    assert query(db, "PRAGMA integrity_check") == [("ok",)]
+    [(run_id, status)] = query(db, "select id, status from runs")
+    assert status == "running"  # killed: nobody could write the final status
+    steps = [k for (k,) in query(db, "select step_index from steps where run_id = ? order by step_index", run_id)]
+    assert steps == list(range(len(steps)))  # whole steps, in order, none missing
+    for k in steps:  # each committed step came with its readings
+        assert query(db, "select count(*) from readings where run_id = ? and step_index = ?", run_id, k)[0][0] >= 5
+    # the committed readings are a prefix of what the balance sent (the raw log is written first)
+    [log] = list((tmp_path / "kill.db.raw").glob("*.jsonl"))
+    sent = []
+    for line in log.read_text(encoding="utf-8").splitlines():
+        try:
+            record = json.loads(line)
+        except json.JSONDecodeError:  # the very last line may have been cut by the kill
+            continue
+        if record.get("dev") == "balance" and record.get("dir") == "<" and record["data"].startswith("S "):
+            sent.append(float(record["data"].split()[2]))
+    stored = [m for (m,) in query(db, "select mass_g from readings where run_id = ? order by id", run_id)]
+    assert stored == sent[: len(stored)]
+
+    marked = subprocess.run([sys.executable, "-m", "daq", "runs", "--db", f"sqlite:///{db}", "--json"],
+                            capture_output=True, text=True, cwd=tmp_path, check=True)
+    assert json.loads(marked.stdout)[0]["status"] == "interrupted"
+    [(reason,)] = query(db, "select status_reason from runs")
+    assert f"writer pid {proc.pid}" in reason and f"{len(steps)} step(s) committed" in reason
+    assert query(db, "select count(*) from steps")[0][0] == len(steps)  # recovery deleted nothing
+
+
+def test_sigint_once_finishes_the_reading_marks_aborted_and_keeps_everything(tmp_path):
+    proc, db = start(tmp_path, "--sim", "paper")
+    wait_for(db, "select count(*) from steps", 2, proc)
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 1
+    assert "stopping after the current reading" in err and "Traceback" not in err
+    [(status, reason)] = query(db, "select status, status_reason from runs")
+    assert status == "aborted" and "SIGINT" in reason and "after the current reading" in reason
+    n_steps = query(db, "select count(*) from steps")[0][0]
+    assert n_steps >= 2
+    # the readings of the step that was interrupted are kept too
+    assert query(db, "select max(step_index) from readings")[0][0] in (n_steps - 1, n_steps)
+    assert query(db, "PRAGMA integrity_check") == [("ok",)]
+
+
+def test_sigint_twice_stops_at_once_and_still_keeps_everything(tmp_path):
+    # On the wall clock (--realtime) a reading is followed by a 1 s wait, so the second
+    # signal lands before the first has been acted on.
+    proc, db = start(tmp_path, "--sim", "ideal", "--realtime", "--sample-period", "1s", "--relax-window", "3s")
+    wait_for(db, "select count(*) from readings", 1, proc, timeout_s=120)
+    proc.send_signal(signal.SIGINT)
+    time.sleep(0.05)
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 1 and "Traceback" not in err
+    [(status, reason)] = query(db, "select status, status_reason from runs")
+    assert status == "aborted" and "stopped immediately" in reason
+    assert query(db, "select count(*) from readings")[0][0] >= 1
+    assert query(db, "PRAGMA integrity_check") == [("ok",)]
+
+
+def test_sigterm_is_a_graceful_stop(tmp_path):
+    proc, db = start(tmp_path, "--sim", "ideal")
+    wait_for(db, "select count(*) from steps", 1, proc)
+    proc.send_signal(signal.SIGTERM)
+    proc.communicate(timeout=60)
+    assert proc.returncode == 1
+    assert query(db, "select status from runs") == [("aborted",)]
