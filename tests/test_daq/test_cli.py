@@ -13,6 +13,7 @@ import pytest
 from daq.cli import main
 
 RUN = ["run", "--taps", "5", "--lower", "30um"]
+REAL = ["--balance", "a", "--stepper", "b", "--tapper", "c"]
 SIM = ["--sim", "ideal", "--steps", "3"]
 
 
@@ -44,8 +45,8 @@ BAD_RUNS = {
     "unknown-scene": ([*RUN, "--sim", "no-such-scene"], "no-such-scene"),
     "sim-and-urls": ([*RUN, *SIM, "--balance", "/dev/ttyUSB0"], "not both"),
     "missing-urls": ([*RUN, "--balance", "/dev/ttyUSB0"], "needs --stepper, --tapper"),
-    "real-rig-without-mass": ([*RUN, "--balance", "a", "--stepper", "b", "--tapper", "c", "--yes"], "--mass is required"),
-    "seed-on-real-rig": ([*RUN, "--balance", "a", "--stepper", "b", "--tapper", "c", "--seed", "1"], "--seed only"),
+    "real-rig-without-mass": ([*RUN, *REAL, "--yes"], "--mass is required"),
+    "seed-on-real-rig": ([*RUN, *REAL, "--seed", "1"], "--seed only"),
     "zero-max-move": ([*RUN, *SIM, "--max-move", "0um"], "--max-move max_move_um=0.0 is outside (0"),
     "relax-timeout-below-window": ([*RUN, *SIM, "--relax-timeout", "1s"], "--relax-timeout timeout_s=1.0"),
     "sample-period-too-short": ([*RUN, *SIM, "--sample-period", "1ms"], "--sample-period sample_period_s=0.001"),
