@@ -36,8 +36,9 @@ requested poured mass M_t = rho pi R^2 H, and diagnostics that say how far to tr
   and underestimates it before (where convergence is still irregular), so it is combined with
   the balance residual, an independent measure of the same discretisation error, and doubled.
   Against runs at 4N this bounded the true error at every converged point we checked;
-* ``converged`` -- error_estimate_g <= rtol * M_e, and ``converged_up_to_mass_total_g``, the
-  largest requested M_t up to which every result is converged;
+* ``converged`` -- error_estimate_g <= rtol * max(M_e, M_inf), with M_inf the closed-form deep
+  asymptote (``m_inf_deep_g``; an absolute floor where M_e -> 0, as OSL measures against M_inf),
+  and ``converged_up_to_mass_total_g``, the largest requested M_t up to which all are converged;
 * ``valid`` / ``status`` / ``message`` -- where the march stops: "tension" (no active Coulomb
   state with p > 0), "not-hyperbolic" (|psi| reached 45 deg - phi/2 off the wall, which happens
   next to a clamped wall, phi_w >= phi, under large overloads), "not-finite", or "depth-limit"
@@ -57,7 +58,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from . import _ife_march as kernel
 from ._checks import as_finite_array, require_non_negative, require_positive
-from .ife import ife_wall_ratio
+from .ife import ife_m_inf_g, ife_wall_ratio
 
 VERSION = "ife-moc/1"
 HOOP_CLOSURES = ("rr", "hvk")
@@ -103,7 +104,9 @@ class IfeMocResult:
         Error estimate and global-balance residual of each M_e, in g.
     valid, converged : ndarray of bool
         valid: the march reached this depth (otherwise M_e is 0.0 and must not be used);
-        converged: valid and error_estimate_g <= rtol * M_e.
+        converged: valid and error_estimate_g <= rtol * max(M_e, m_inf_deep_g).
+    m_inf_deep_g : float
+        Closed-form deep asymptote (sigma_tt = sigma_rr closure), the scale of the tolerance.
     converged_up_to_mass_total_g : float
         Largest requested M_t such that it and every smaller request are converged (0 if none).
     status, message : str
@@ -134,6 +137,7 @@ class IfeMocResult:
     status: str
     message: str
     stationary_from_mass_total_g: float | None
+    m_inf_deep_g: float
     field: IfeMocField | None
     version: str = VERSION
 
@@ -192,7 +196,7 @@ def ife_moc_apparent_mass(
     n_radial : int
         Radial cells of the fine run (the check run uses n_radial // 2), in [16, 4096].
     rtol : float
-        Relative tolerance on M_e for the ``converged`` flags, > 0.
+        Tolerance of the ``converged`` flags relative to max(M_e, M_inf_deep), > 0.
     field : bool
         Also return the stress field at each requested depth.
     """
@@ -205,7 +209,9 @@ def ife_moc_apparent_mass(
     marched = (depth > 0.0) & (depth <= MAX_DEPTH_RADII * problem.radius_cm)  # a contiguous run
     fine = _march(problem, n, depth[marched], keep_field=field)
     coarse = _march(problem, n // 2, depth[marched], keep_field=False)
-    table = _Table.build(m_unique, marched, fine, coarse, problem, rtol)
+    m_inf = ife_m_inf_g(phi_deg=phi_deg, phi_w_deg=phi_w_deg, density_g_cm3=density_g_cm3,
+                        diameter_cm=diameter_cm, form="deep")
+    table = _Table.build(m_unique, marched, fine, coarse, problem, rtol, m_inf)
     status, message = _status_message(fine, coarse, depth, marched, problem)
     return IfeMocResult(
         mass_total_g=m_t, apparent_mass_g=table.m_e_g[inverse],
@@ -215,7 +221,7 @@ def ife_moc_apparent_mass(
         overload_g=problem.overload_g, phi_deg=float(phi_deg), phi_w_deg=float(phi_w_deg),
         phi_w_effective_deg=wall.phi_w_effective_deg, clamped=wall.clamped, hoop=hoop,
         n_radial=n, rtol=rtol, status=status, message=message,
-        stationary_from_mass_total_g=_stationary_mass_g(fine, problem),
+        stationary_from_mass_total_g=_stationary_mass_g(fine, problem), m_inf_deep_g=m_inf,
         field=_field(fine, problem, depth, marched, inverse) if field else None,
     )
 
@@ -264,7 +270,8 @@ class _Table:
     converged: NDArray[np.bool_]
 
     @classmethod
-    def build(cls, m_unique, marched, fine: _Run, coarse: _Run, problem: _Problem, rtol: float):
+    def build(cls, m_unique, marched, fine: _Run, coarse: _Run, problem: _Problem, rtol: float,
+              scale_g: float):
         size = m_unique.size
         m_e, error, balance = np.zeros(size), np.zeros(size), np.zeros(size)
         valid, converged = m_unique == 0.0, m_unique == 0.0  # the top: sigma_zz = q exactly
@@ -280,7 +287,7 @@ class _Table:
         error[got] = 2.0 * np.abs(balance[got])
         difference = np.abs(fine.m_e_g[: both.size] - coarse.m_e_g[: both.size])
         error[both] = np.maximum(error[both], 2.0 * difference)
-        converged[both] = error[both] <= rtol * np.abs(m_e[both])
+        converged[both] = error[both] <= rtol * np.maximum(np.abs(m_e[both]), scale_g)
         return cls(m_e, error, balance, valid, converged)
 
     def converged_up_to_g(self, m_unique) -> float:

@@ -125,7 +125,8 @@ def test_deep_column_approaches_the_closed_form_asymptote(n) -> None:
     r = ife_moc_apparent_mass([30 * m_deep], n_radial=n, **RIG)
     # second order: ~7e-4 at n = 50, 4x smaller per doubling
     assert abs(r.apparent_mass_g[0] / m_deep - 1) < 2e-3 * (50 / n) ** 2
-    assert r.converged[0] == (r.error_estimate_g[0] <= 1e-3 * r.apparent_mass_g[0])
+    assert r.m_inf_deep_g == m_deep
+    assert r.converged[0] == (r.error_estimate_g[0] <= 1e-3 * m_deep)  # tolerance scale: M_inf
 
 
 def _hvk_deep_m_inf_g(phi_deg: float, phi_w_deg: float, rho: float, radius: float) -> float:
