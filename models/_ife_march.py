@@ -32,6 +32,7 @@ STATUS_OK = 0
 STATUS_TENSION = 1  # a or b <= 0: no active Coulomb state with p > 0 (tension)
 STATUS_NOT_FINITE = 2
 STATUS_NOT_HYPERBOLIC = 3  # |psi| >= eps off the wall: both families lean the same way in z
+STATUS_DEPTH_LIMIT = 4  # max_depth reached before the field became stationary
 
 
 @numba.njit(cache=True)
@@ -174,8 +175,8 @@ def top_state(n_radial, q, phi, psi_w):
 
 
 @numba.njit(cache=True)
-def march(a, b, z0, radius, rho_g, phi, psi_w, hvk, depths, cfl, stationary_tol, field_p,
-          field_psi, base_out, wall_out):
+def march(a, b, z0, radius, rho_g, phi, psi_w, hvk, depths, cfl, stationary_tol, max_depth,
+          field_p, field_psi, base_out, wall_out):
     """March the IFE field from (a, b) at depth z0 to each depth in ``depths`` (ascending, >= z0).
 
     Writes, for each depth k reached: base_out[k] = int_0^R sigma_zz r dr (g/cm),
@@ -183,7 +184,8 @@ def march(a, b, z0, radius, rho_g, phi, psi_w, hvk, depths, cfl, stationary_tol,
     field_psi when those have rows.  Stress units are those of rho_g * length.
     Every 2R of depth the state is compared with the previous check; once max|change| is
     below stationary_tol * max(a) the field is stationary (a fixed point of the march) and
-    the remaining depths get that field, with the wall integral continued linearly.
+    the remaining depths get that field, with the wall integral continued linearly.  Marching
+    stops at max_depth if the field is not stationary by then.
     Returns (status, number of depths reached, depth at which stationarity was declared or -1).
     """
     n = a.size - 1
@@ -204,9 +206,12 @@ def march(a, b, z0, radius, rho_g, phi, psi_w, hvk, depths, cfl, stationary_tol,
     max_slope = math.tan(psi_w + eps)  # refreshed every step
     for kd in range(depths.size):
         while z < depths[kd] and z_stationary < 0.0:
-            h = min(cfl * dr / max_slope, depths[kd] - z)
-            if depths[kd] - z - h < 1e-9 * h:
-                h = depths[kd] - z
+            if z >= max_depth:
+                return STATUS_DEPTH_LIMIT, kd, z_stationary
+            target = min(depths[kd], max_depth)
+            h = min(cfl * dr / max_slope, target - z)
+            if target - z - h < 1e-9 * h:
+                h = target - z
             _trace(a, b, ga, gb, psi, a1, b1, ga1, gb1, psi1, h, dr, eps, False)
             _apply_boundaries(a1, b1, wall_factor)
             _derive(a1, b1, dr, rho_g, sin_phi, cos_phi, k, sin_eps, cos_eps, psi_w, hvk,

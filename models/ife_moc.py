@@ -30,19 +30,23 @@ requested poured mass M_t = rho pi R^2 H, and diagnostics that say how far to tr
 
 * ``balance_residual_g`` -- M_e - [M_t + Q - 2 pi R int_0^H sigma_rz(R, z) dz], the exact global
   balance (physics.md 3.1); it tends to 0 under refinement (the scheme is not conservative);
-* ``error_estimate_g`` -- 2 max(|M_e(N) - M_e(N/2)|, |balance residual|).  The scheme is second
-  order for Q = 0 but only first order for Q > 0: the corner fan starts as a one-cell jump.  For
-  a first-order result the two-resolution difference alone *equals* the error asymptotically
-  and underestimates it before (where convergence is still irregular), so it is combined with
-  the balance residual, an independent measure of the same discretisation error, and doubled.
-  Against runs at 4N this bounded the true error at every converged point we checked;
+* ``error_estimate_g`` -- 2 max(|M_e(N) - M_e(N/2)|, |balance residual over the last 5 M_inf of
+  poured mass|).  The scheme is second order for Q = 0 but only first order for Q > 0: the
+  corner fan starts as a one-cell jump.  For a first-order result the two-resolution difference
+  alone *equals* the error asymptotically and underestimates it before (where convergence is
+  still irregular), so it is combined with the balance residual, an independent measure of the
+  same discretisation error, and doubled.  The balance is taken over a trailing window of
+  5 screening lengths (the global one for M_t <= 5 M_inf) because the solution forgets older
+  errors while the global residual keeps accumulating them.  Against runs at 4N this bounded
+  the true error at every point we checked;
 * ``converged`` -- error_estimate_g <= rtol * max(M_e, M_inf), with M_inf the closed-form deep
   asymptote (``m_inf_deep_g``; an absolute floor where M_e -> 0, as OSL measures against M_inf),
   and ``converged_up_to_mass_total_g``, the largest requested M_t up to which all are converged;
 * ``valid`` / ``status`` / ``message`` -- where the march stops: "tension" (no active Coulomb
   state with p > 0), "not-hyperbolic" (|psi| reached 45 deg - phi/2 off the wall, which happens
-  next to a clamped wall, phi_w >= phi, under large overloads), "not-finite", or "depth-limit"
-  (beyond ``MAX_DEPTH_RADII`` radii).  Entries with valid=False carry 0.0: never use them.
+  next to a clamped wall, phi_w >= phi, and under large overloads), "not-finite", or
+  "depth-limit" (``MAX_DEPTH_RADII`` radii marched and the field still not stationary).
+  Entries with valid=False carry 0.0: never use them.
 
 Once the field stops changing (a fixed point of the march, checked every 2R of depth) deeper
 requests reuse it; that is exact for a stationary field.
@@ -67,6 +71,7 @@ MIN_N_RADIAL, MAX_N_RADIAL = 16, 4096
 MAX_DEPTH_RADII = 1000.0  # work limit of one march: ~3e5 steps, ~10-20 s at N = 200 here
 CFL = 0.9  # of the steepest characteristic: feet stay inside one cell
 STATIONARY_TOL = 1e-11  # relative change per 2R below which the field is a fixed point
+BALANCE_WINDOW_M_INF = 5.0  # the error estimate's balance covers the last 5 M_inf of poured mass
 
 _STATUS = {
     kernel.STATUS_OK: ("ok", ""),
@@ -76,6 +81,9 @@ _STATUS = {
         "not-hyperbolic",
         "psi reached 45 deg - phi/2 inside the column: both characteristic families lean the "
         "same way and marching in z is no longer well posed (clamped wall, large overload)"),
+    kernel.STATUS_DEPTH_LIMIT: (
+        "depth-limit",
+        f"the field was still not stationary after {MAX_DEPTH_RADII:g} radii of depth (the work limit)"),
 }
 
 
@@ -204,20 +212,23 @@ def ife_moc_apparent_mass(
     problem, wall = _problem(phi_deg, phi_w_deg, density_g_cm3, diameter_cm, overload_g, hoop)
     n = _n_radial(n_radial)
     rtol = require_positive("rtol", rtol)
-    m_unique, inverse = np.unique(m_t, return_inverse=True)
-    depth = m_unique / (problem.density_g_cm3 * math.pi * problem.radius_cm**2)
-    marched = (depth > 0.0) & (depth <= MAX_DEPTH_RADII * problem.radius_cm)  # a contiguous run
-    fine = _march(problem, n, depth[marched], keep_field=field)
-    coarse = _march(problem, n // 2, depth[marched], keep_field=False)
     m_inf = ife_m_inf_g(phi_deg=phi_deg, phi_w_deg=phi_w_deg, density_g_cm3=density_g_cm3,
                         diameter_cm=diameter_cm, form="deep")
-    table = _Table.build(m_unique, marched, fine, coarse, problem, rtol, m_inf)
-    status, message = _status_message(fine, coarse, depth, marched, problem)
+    window_g = BALANCE_WINDOW_M_INF * m_inf
+    starts = m_t - window_g  # where each request's balance window begins (marched as well)
+    m_unique, inverse = np.unique(np.concatenate([m_t, starts[starts > 0.0]]), return_inverse=True)
+    inverse = inverse[: m_t.size]
+    depth = m_unique / (problem.density_g_cm3 * math.pi * problem.radius_cm**2)
+    marched = depth > 0.0
+    fine = _march(problem, n, depth[marched], keep_field=field)
+    coarse = _march(problem, n // 2, depth[marched], keep_field=False)
+    table = _Table.build(m_unique, marched, fine, coarse, problem, rtol, m_inf, window_g)
+    status, message = _status_message(fine, coarse, depth, marched)
     return IfeMocResult(
         mass_total_g=m_t, apparent_mass_g=table.m_e_g[inverse],
         error_estimate_g=table.error_g[inverse], balance_residual_g=table.balance_g[inverse],
         valid=table.valid[inverse], converged=table.converged[inverse],
-        converged_up_to_mass_total_g=table.converged_up_to_g(m_unique),
+        converged_up_to_mass_total_g=table.converged_up_to_g(m_unique, np.unique(inverse)),
         overload_g=problem.overload_g, phi_deg=float(phi_deg), phi_w_deg=float(phi_w_deg),
         phi_w_effective_deg=wall.phi_w_effective_deg, clamped=wall.clamped, hoop=hoop,
         n_radial=n, rtol=rtol, status=status, message=message,
@@ -255,7 +266,7 @@ def _march(problem: _Problem, n: int, depths: NDArray[np.float64], *, keep_field
     base, wall = np.zeros(depths.size), np.zeros(depths.size)
     status, reached, z_stat = kernel.march(
         a, b, 0.0, problem.radius_cm, problem.density_g_cm3, problem.phi_rad, problem.psi_w_rad,
-        problem.hvk, depths, CFL, STATIONARY_TOL, p, psi, base, wall)
+        problem.hvk, depths, CFL, STATIONARY_TOL, MAX_DEPTH_RADII * problem.radius_cm, p, psi, base, wall)
     return _Run(int(status), int(reached), 2.0 * math.pi * base, wall, p, psi, float(z_stat))
 
 
@@ -271,7 +282,7 @@ class _Table:
 
     @classmethod
     def build(cls, m_unique, marched, fine: _Run, coarse: _Run, problem: _Problem, rtol: float,
-              scale_g: float):
+              scale_g: float, window_g: float):
         size = m_unique.size
         m_e, error, balance = np.zeros(size), np.zeros(size), np.zeros(size)
         valid, converged = m_unique == 0.0, m_unique == 0.0  # the top: sigma_zz = q exactly
@@ -284,20 +295,24 @@ class _Table:
         balance[got] = m_e[got] - (m_unique[got] + problem.overload_g - wall_g)
         # Twice the larger of two independent error measures (module docstring); where the
         # N/2 run did not get through, only the balance is left and nothing counts as converged.
-        error[got] = 2.0 * np.abs(balance[got])
+        windowed = balance.copy()
+        opened = m_unique - window_g > 0.0  # exactly a marched entry for every request
+        windowed[opened] -= balance[np.searchsorted(m_unique, m_unique[opened] - window_g)]
+        error[got] = 2.0 * np.abs(windowed[got])
         difference = np.abs(fine.m_e_g[: both.size] - coarse.m_e_g[: both.size])
         error[both] = np.maximum(error[both], 2.0 * difference)
         converged[both] = error[both] <= rtol * np.maximum(np.abs(m_e[both]), scale_g)
         return cls(m_e, error, balance, valid, converged)
 
-    def converged_up_to_g(self, m_unique) -> float:
+    def converged_up_to_g(self, m_unique, requested) -> float:
         """Largest requested M_t such that it and every smaller request are converged."""
-        bad = np.flatnonzero(~self.converged)
-        last = (bad[0] if bad.size else m_unique.size) - 1
-        return float(m_unique[last]) if last >= 0 else 0.0
+        ok = self.converged[requested]
+        bad = np.flatnonzero(~ok)
+        last = (bad[0] if bad.size else ok.size) - 1
+        return float(m_unique[requested[last]]) if last >= 0 else 0.0
 
 
-def _status_message(fine: _Run, coarse: _Run, depth, marched, problem: _Problem) -> tuple[str, str]:
+def _status_message(fine: _Run, coarse: _Run, depth, marched) -> tuple[str, str]:
     if fine.status != kernel.STATUS_OK:
         name, why = _STATUS[fine.status]
         z = depth[marched][fine.reached]
@@ -306,10 +321,6 @@ def _status_message(fine: _Run, coarse: _Run, depth, marched, problem: _Problem)
         z = depth[marched][coarse.reached]
         return "ok", (f"the N/2 check run stopped before depth {z:.4g} cm ({_STATUS[coarse.status][0]}): "
                       "no convergence estimate from there on")
-    if not marched[depth > 0.0].all():
-        limit = MAX_DEPTH_RADII * problem.radius_cm
-        return "depth-limit", (f"depths beyond {limit:.4g} cm ({MAX_DEPTH_RADII:g} radii) are not "
-                               "marched (entries there are invalid)")
     return "ok", ""
 
 

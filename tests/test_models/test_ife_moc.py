@@ -47,7 +47,7 @@ def test_frictionless_wall_gives_the_rankine_state_exactly() -> None:
     p, psi = np.zeros((3, n + 1)), np.zeros((3, n + 1))
     base, wall = np.zeros(3), np.zeros(3)
     status, reached, _ = kernel.march(a, b, 0.0, RADIUS, rho, phi, 0.0, False, depths, 0.9, 1e-11,
-                                      p, psi, base, wall)
+                                      1e3, p, psi, base, wall)
     assert (status, reached) == (kernel.STATUS_OK, 3)
     expected_p = (q + rho * depths[:, None]) / (1 + math.sin(phi))
     np.testing.assert_allclose(p, np.broadcast_to(expected_p, p.shape), rtol=1e-12)
@@ -110,7 +110,7 @@ def test_closed_form_deep_state_is_a_fixed_point_of_the_march() -> None:
     depths = np.array([RADIUS, 4 * RADIUS])
     fp, fpsi, base, wall_int = np.zeros((2, n + 1)), np.zeros((2, n + 1)), np.zeros(2), np.zeros(2)
     status, _, _ = kernel.march(a, b, 0.0, RADIUS, rho, math.radians(phi), math.radians(wall.psi_wall_deg),
-                                False, depths, 0.9, 0.0, fp, fpsi, base, wall_int)
+                                False, depths, 0.9, 0.0, 1e3, fp, fpsi, base, wall_int)
     assert status == kernel.STATUS_OK
     m_deep = ife_m_inf_g(form="deep", **RIG)
     np.testing.assert_allclose(2 * math.pi * base, m_deep, rtol=3e-4)
@@ -291,11 +291,23 @@ def test_x_up_to_50_stays_finite_and_saturates() -> None:
 
 
 def test_beyond_the_depth_limit_entries_are_flagged_invalid() -> None:
+    # A nearly smooth wall screens so slowly that 1000 R of march is not enough to be stationary.
     huge = 1.51 * AREA * RADIUS * 2000.0
     r = ife_moc_apparent_mass([10.0, huge], phi_deg=25.0, phi_w_deg=0.01, density_g_cm3=1.51,
                               diameter_cm=3.8, n_radial=16)
     assert r.status == "depth-limit" and "1000 radii" in r.message
     assert r.valid.tolist() == [True, False] and r.apparent_mass_g[1] == 0.0
+
+
+def test_a_stationary_field_answers_any_depth() -> None:
+    m_deep = ife_m_inf_g(form="deep", **RIG)
+    r = ife_moc_apparent_mass([1000.0, 1e9], n_radial=64, **RIG)
+    assert r.status == "ok" and r.valid.all() and r.stationary_from_mass_total_g < 1e9
+    assert r.apparent_mass_g[1] == pytest.approx(m_deep, rel=2e-3)
+    # The global balance drifts linearly in a stationary discrete state (its wall shear is off
+    # by O(dr^2)); the error estimate uses a trailing window and does not grow with depth.
+    assert abs(r.balance_residual_g[1]) < 2e-3 * 1e9
+    assert r.error_estimate_g[1] <= 1.01 * r.error_estimate_g[0]
 
 
 @settings(derandomize=True, max_examples=25, deadline=None)
