@@ -68,6 +68,14 @@ def connect(rig: Rig, device: str, *, baudrate: int | None = None, dtr: bool = T
     return link
 
 
+def ready(rig: Rig, device: str) -> Link:
+    """Connect to a device and let it finish booting; its banner is discarded."""
+    link = connect(rig, device)
+    rig.clock.sleep(0.2)
+    link.rx.clear()
+    return link
+
+
 def read_line(rig: Rig, link: Link, timeout_s: float = 60.0) -> bytes | None:
     """Advance simulated time until a CR LF line has arrived; None after ``timeout_s``."""
     clock = rig.sim_clock
