@@ -64,6 +64,7 @@ class BalanceDevice(Device):
         self._drift = ctx.scene.effect("drift")
         self._walk: list[float] = [0.0]
         self._readings: dict[int, float] = {}
+        self._stable: dict[int, bool] = {}
         self._lines = LineBuffer(cr_ends_line=True, swallow_lf_after_cr=True)
         self._queue: deque[tuple[bytes, bool]] = deque()
         self._pending: _Wait | None = None
@@ -142,9 +143,14 @@ class BalanceDevice(Device):
         return value
 
     def is_stable(self, k: int) -> bool:
-        """True if readings k-window+1 .. k span at most the stability band."""
-        values = [self.gross_g(i) for i in range(k - self._window + 1, k + 1)]
-        return max(values) - min(values) <= self.spec.stability_band_g
+        """True if readings k-window+1 .. k span at most the stability band (cached per reading)."""
+        stable = self._stable.get(k)
+        if stable is None:
+            values = [self.gross_g(i) for i in range(k - self._window + 1, k + 1)]
+            stable = self._stable[k] = max(values) - min(values) <= self.spec.stability_band_g
+            if len(self._stable) > _READINGS_KEPT:
+                self._stable.clear()
+        return stable
 
     def _drift_g(self, t_s: float) -> float:
         fx = self._drift
@@ -164,6 +170,7 @@ class BalanceDevice(Device):
         first = math.ceil(t_s / self._dt - 1e-9)
         keep_from = self.tick_now() - self._window - 2  # older readings are never asked again
         self._readings = {k: v for k, v in self._readings.items() if keep_from <= k < first}
+        self._stable = {k: v for k, v in self._stable.items() if keep_from <= k < first}
         if self._pending is not None:
             self._pending.timer.cancel()
             self._schedule_wait(self._pending, max(first, self._pending.next_tick))
@@ -173,10 +180,10 @@ class BalanceDevice(Device):
 
     def _range_status(self, k: int) -> str | None:
         """'+' above capacity, '-' below the underload limit, else None."""
-        above_zero = self.gross_g(k) - self._zero_g
-        if above_zero > self.spec.capacity_g:
+        gross = self.gross_g(k)
+        if gross - self._zero_g > self.spec.capacity_g:
             return "+"
-        if self.gross_g(k) < -self._zero_range_g:
+        if gross < -self._zero_range_g:
             return "-"
         return None
 
