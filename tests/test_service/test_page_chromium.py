@@ -50,10 +50,10 @@ def _images_loaded(driver) -> bool:  # type: ignore[no-untyped-def]
 
 
 def _janssen_n(driver) -> str:  # type: ignore[no-untyped-def]
-    from selenium.webdriver.common.by import By
-
-    rows = driver.find_elements(By.CSS_SELECTOR, "#fit-table tbody tr[data-model='janssen'] td")
-    return rows[2].text if len(rows) > 2 else ""
+    # Read in one script: the table is re-rendered on every update, so element handles go stale.
+    return driver.execute_script(
+        "const c = document.querySelectorAll(\"#fit-table tbody tr[data-model='janssen'] td\");"
+        " return c.length > 2 ? c[2].textContent : '';")
 
 
 def test_page_renders_plots_and_updates_live(tmp_path, browser):
@@ -82,5 +82,6 @@ def test_page_renders_plots_and_updates_live(tmp_path, browser):
         wait.until(lambda d: _janssen_n(d) == "5")  # a fifth M_t: the table was refreshed by the event
         assert browser.find_element(By.ID, "generation").text != generation
         wait.until(_images_loaded)
-        assert "g=" + browser.find_element(By.ID, "generation").text in browser.find_element(
-            By.ID, "fig-ensemble").get_attribute("src")
+        assert browser.execute_script("return document.getElementById('fig-ensemble').src.endsWith("
+                                      "'g=' + document.getElementById('generation').textContent)")
+        browser.get("about:blank")  # close the page's EventSource so the server stops cleanly
