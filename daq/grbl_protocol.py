@@ -118,6 +118,7 @@ Message = Ok | ErrorReply | Alarm | Status | Welcome | Feedback | Setting
 
 _WELCOME = re.compile(r"^Grbl (\S+) \['\$' for help\]$")
 _SETTING = re.compile(r"^\$(\d+)=(\S*)$")
+_STARTUP_BLOCK = re.compile(r"^\$N(\d)=(.*)$")  # $N listing: the blocks run at start-up
 _CODE = re.compile(r"^(error|ALARM):(\d+)$")
 _STATES = {"Idle", "Run", "Hold", "Jog", "Alarm", "Door", "Check", "Home", "Sleep"}
 
@@ -163,7 +164,8 @@ def parse(line: bytes) -> Message:
         kind, _, rest = text[1:-1].partition(":")
         return Feedback(kind=kind, text=rest)
     for pattern, build in ((_CODE, _code_message), (_WELCOME, lambda m: Welcome(m.group(1))),
-                           (_SETTING, lambda m: Setting(int(m.group(1)), m.group(2)))):
+                           (_SETTING, lambda m: Setting(int(m.group(1)), m.group(2))),
+                           (_STARTUP_BLOCK, lambda m: Feedback(f"N{m.group(1)}", m.group(2)))):
         match = pattern.match(text)
         if match:
             return build(match)
