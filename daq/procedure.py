@@ -234,8 +234,8 @@ class _Fill:
         mass_g, relaxed, relax_s = self._relax(k, density)
         step = StepRecord(step_index=k, taps=taps, taps_total=self.taps_total,
                           height_mm=height_mm, density_g_cm3=density, lower_um=self.plan.lower_um,
-                          plate_position_um=round(self.position_um, 3), mass_apparent_g=mass_g, relaxed=relaxed,
-                          relax_time_s=relax_s, t_start_s=t_start, t_end_s=self._t())
+                          plate_position_um=round(self.position_um, 3), mass_apparent_g=round(mass_g, 6),
+                          relaxed=relaxed, relax_time_s=round(relax_s, 6), t_start_s=t_start, t_end_s=self._t())
         self.writer.add_step(step)
         self.report(Progress("step", k, self.plan.steps, self.taps_total, density, mass_g, self.position_um,
                              relaxed, relax_s))
