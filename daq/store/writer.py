@@ -28,7 +28,7 @@ import uuid
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 
-from sqlalchemy import Engine, insert, select, update
+from sqlalchemy import Connection, Engine, insert, select, update
 from sqlalchemy.orm import Session
 
 from .engine import utc_now
@@ -149,16 +149,18 @@ class RunWriter:
     def add_step(self, step: StepRecord) -> None:
         """Commit a completed step together with the readings buffered so far."""
         run_id = self._open_run()
-        with Session(self.engine) as session, session.begin():
-            self._write_pending(session)
-            session.add(Step(run_id=run_id, completed_at_utc=utc_now(), **asdict(step)))
+        # Core statements on one connection: the ORM's unit of work would cost more than the
+        # fsync for these append-only rows.
+        with self.engine.begin() as conn:
+            self._write_pending(conn)
+            conn.execute(insert(Step), [{"run_id": run_id, "completed_at_utc": utc_now(), **asdict(step)}])
 
     def flush(self) -> None:
         """Commit the buffered readings (and refresh the heartbeat) now."""
         if self.run_id is None:
             return
-        with Session(self.engine) as session, session.begin():
-            self._write_pending(session)
+        with self.engine.begin() as conn:
+            self._write_pending(conn)
 
     def finish(self, status: RunStatus, reason: str) -> None:
         """Commit what is buffered, then the final ``status`` and ``reason``; close the run."""
@@ -167,18 +169,19 @@ class RunWriter:
             self._heartbeat.stop()
             self._heartbeat = None
         now = utc_now()
-        with Session(self.engine) as session, session.begin():
-            self._write_pending(session)
-            session.execute(update(Run).where(Run.id == run_id).values(
+        with self.engine.begin() as conn:
+            self._write_pending(conn)
+            conn.execute(update(Run).where(Run.id == run_id).values(
                 status=status.value, status_reason=reason, ended_at_utc=now, heartbeat_at_utc=now))
-            session.add(RunEvent(run_id=run_id, at_utc=now, kind="status", detail=f"{status.value}: {reason}"))
+            conn.execute(insert(RunEvent), [{"run_id": run_id, "at_utc": now, "kind": "status",
+                                             "detail": f"{status.value}: {reason}"}])
         self.run_id = None
 
-    def _write_pending(self, session: Session) -> None:
+    def _write_pending(self, conn: Connection) -> None:
         if self._pending:
-            session.execute(insert(Reading), self._pending)
+            conn.execute(insert(Reading), self._pending)
             self.readings_written += len(self._pending)
-        session.execute(update(Run).where(Run.id == self.run_id).values(heartbeat_at_utc=utc_now()))
+        conn.execute(update(Run).where(Run.id == self.run_id).values(heartbeat_at_utc=utc_now()))
         self._pending, self._last_flush = [], self._wall()
 
     def _open_run(self) -> int:
@@ -203,9 +206,9 @@ class _Heartbeat:
     def _beat(self) -> None:
         while not self._stop.wait(self.interval_s):
             try:
-                with Session(self.engine) as session, session.begin():
-                    session.execute(update(Run).where(Run.id == self.run_id, Run.status == RunStatus.RUNNING.value)
-                                    .values(heartbeat_at_utc=utc_now()))
+                with self.engine.begin() as conn:
+                    conn.execute(update(Run).where(Run.id == self.run_id, Run.status == RunStatus.RUNNING.value)
+                                 .values(heartbeat_at_utc=utc_now()))
             except Exception as exc:  # a missed beat must never take the acquisition down
                 log.warning("heartbeat for run %s failed: %s", self.run_id, exc)
 
