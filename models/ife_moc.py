@@ -43,8 +43,9 @@ requested poured mass M_t = rho pi R^2 H, and diagnostics that say how far to tr
   asymptote (``m_inf_deep_g``; an absolute floor where M_e -> 0, as OSL measures against M_inf),
   and ``converged_up_to_mass_total_g``, the largest requested M_t up to which all are converged;
 * ``valid`` / ``status`` / ``message`` -- where the march stops: "tension" (no active Coulomb
-  state with p > 0), "not-hyperbolic" (|psi| reached 45 deg - phi/2 off the wall, which happens
-  next to a clamped wall, phi_w >= phi, and under large overloads), "not-finite", or
+  state with p > 0), "not-hyperbolic" (|psi| reached 45 deg - phi/2 off the wall: under large
+  overloads, Q >~ 4.3 M_inf at 25/22 deg, near r = 0.8 R, z = 1.4-1.9 R; with smaller ones
+  next to a clamped wall, phi_w >= phi), "not-finite", or
   "depth-limit" (``MAX_DEPTH_RADII`` radii marched and the field still not stationary).
   Entries with valid=False carry 0.0: never use them.
 
