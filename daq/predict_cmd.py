@@ -13,7 +13,7 @@ import json
 
 from .cli_common import EXIT_OK, UsageError, quantity
 
-MODEL_NAMES = ("janssen", "osl", "ife", "empirical")
+MODEL_NAMES = ("janssen", "osl", "ife", "ife_moc", "empirical")
 _PARAMS = {  # command-line flag -> (model parameter, which models take it)
     "K": ("k", {"janssen"}),
     "m_inf": ("m_inf_g", {"janssen", "empirical"}),
@@ -22,7 +22,7 @@ _PARAMS = {  # command-line flag -> (model parameter, which models take it)
     "eta2": ("eta2", {"osl"}),
     "tau": ("tau_deg", {"osl"}),
     "psi": ("psi_deg", {"osl"}),
-    "phi": ("phi_deg", {"ife"}),
+    "phi": ("phi_deg", {"ife", "ife_moc"}),
 }
 
 
@@ -33,7 +33,8 @@ def add_parser(sub) -> None:  # type: ignore[no-untyped-def]
         description=(
             "Print a model's apparent mass M_e(M_t, Q). Masses, lengths and angles need units "
             "(120g, 3.8cm, 22deg); density is in g/cm3 with or without the unit. "
-            "Parameters: janssen --K or --m-inf; osl --eta1 --eta2 or --tau --psi; ife --phi; "
+            "Parameters: janssen --K or --m-inf; osl --eta1 --eta2 or --tau --psi; ife (slice form) and "
+            "ife_moc (full field by characteristics, ~0.2 s) --phi; "
             "empirical --m-inf --m-b. Values the model cannot vouch for are marked unconverged."),
         epilog="example: daq predict --model osl --eta1 0.55 --eta2 1.03 --phi-w 22deg --density 1.51 "
                "--diameter 3.8cm --mass 10g 50g 120g --json",
@@ -59,7 +60,7 @@ def add_parser(sub) -> None:  # type: ignore[no-untyped-def]
     p.add_argument("--eta2", type=float, help="OSL closure coefficient eta2 (mu_w eta2 < 1)")
     p.add_argument("--tau", type=quantity("angle", "--tau"), help="OSL chain angle tau (instead of eta1, eta2)")
     p.add_argument("--psi", type=quantity("angle", "--psi"), help="OSL effective friction angle psi")
-    p.add_argument("--phi", type=quantity("angle", "--phi"), help="internal friction angle (ife)")
+    p.add_argument("--phi", type=quantity("angle", "--phi"), help="internal friction angle (ife, ife_moc)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(handler=run)
 

@@ -21,6 +21,7 @@ from functools import partial
 
 import numpy as np
 
+from ._ife_bench import ife_moc_table
 from .fitting import fit_model
 from .osl import osl_curve
 from .osl_params import characteristics, m_inf_unit
@@ -110,6 +111,8 @@ def main(argv: list[str] | None = None) -> None:
     print(curve_table(repeat, (32, 64, 128, 256)))
     print("\n### OSL fit of (eta1, eta2) to a 30-point noise-free curve (M_t 5..190 g)\n")
     print(fit_table(max(3, repeat // 5)))
+    print("\n### IFE by the method of characteristics: 30 points to 300 g (25/22 deg, 1.51 g/cm3)\n")
+    print(ife_moc_table(partial(_median_time_s, repeat=max(3, repeat // 5))))
 
 
 if __name__ == "__main__":

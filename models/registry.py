@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from . import empirical, ife, janssen, osl, osl_params
+from . import empirical, ife, ife_moc, janssen, osl, osl_params
 from ._checks import require_in_range, require_non_negative, require_positive
 
 
@@ -222,6 +222,30 @@ def _ife_evaluate(params, column, m_t, q, options) -> Evaluation:  # type: ignor
     return Evaluation(m_e, np.ones(m_t.size, dtype=bool), m_inf, derived=derived, warnings=warnings)
 
 
+def _ife_moc_evaluate(params, column, m_t, q, options) -> Evaluation:  # type: ignore[no-untyped-def]
+    """The full IFE stress field by characteristics (non-linear in Q: one march per overload)."""
+    m_e = np.zeros(m_t.size)
+    converged = np.zeros(m_t.size, dtype=bool)
+    error = np.zeros(m_t.size)
+    warnings: list[str] = []
+    m_inf = math.nan
+    for load in np.unique(q):
+        sel = q == load
+        res = ife_moc.ife_moc_apparent_mass(m_t[sel], phi_deg=params["phi_deg"], phi_w_deg=params["phi_w_deg"],
+                                            density_g_cm3=column.density_g_cm3, diameter_cm=column.diameter_cm,
+                                            overload_g=float(load))
+        m_e[sel], converged[sel], error[sel] = res.apparent_mass_g, res.converged, res.error_estimate_g
+        m_inf = res.m_inf_deep_g
+        if res.status != "ok":
+            warnings.append(f"Q = {load:g} g: {res.status}: {res.message}")
+        if (~res.valid).any():
+            warnings.append(f"Q = {load:g} g: {int((~res.valid).sum())} depth(s) not reached by the march "
+                            f"(M_e reported as 0, flagged unconverged)")
+    valid_to = float(m_t[~converged].min()) if (~converged).any() else math.inf
+    return Evaluation(m_e, converged, m_inf, valid_to, {"m_inf_deep_g": m_inf}, tuple(warnings), error,
+                      converged.copy())
+
+
 # --- empirical -----------------------------------------------------------------------------
 
 def _empirical_normalise(given: Mapping[str, float], column: Column) -> dict[str, float]:
@@ -259,6 +283,13 @@ MODELS: dict[str, ModelSpec] = {
                    (1.0, 89.0), 25.0),
          ParamSpec("phi_w_deg", "deg", "wall friction angle (default: the rig's measured phi_w)", (1.0, 89.0), None)),
         (), _ife_evaluate, _ife_normalise),
+    "ife_moc": ModelSpec(
+        "ife_moc", ife_moc.VERSION,
+        "IFE (active) full axisymmetric stress field by the method of characteristics (slow: ~0.2 s)",
+        (ParamSpec("phi_deg", "deg", "internal friction angle phi (measured: 25 deg for the paper's beads)",
+                   (1.0, 89.0), 25.0),
+         ParamSpec("phi_w_deg", "deg", "wall friction angle (default: the rig's measured phi_w)", (1.0, 89.0), None)),
+        (), _ife_moc_evaluate, _ife_normalise),
     "empirical": ModelSpec(
         "empirical", empirical.VERSION,
         "Janssen above an unscreened bottom mass M_b (candidate reading of Vanel & Clement 1999)",
