@@ -94,6 +94,13 @@ class SimClock:
         else:
             self._run_until(time_s)
 
+    def wait_until(self, time_s: float) -> None:
+        """Realtime mode: sleep on the wall clock until ``time_s`` (runs no events)."""
+        if self.realtime:
+            left = time_s - (time.monotonic() - self._wall0)
+            if left > 0.0:
+                time.sleep(left)
+
     def catch_up(self) -> None:
         """Realtime mode: run the events that the wall clock has reached."""
         if self.realtime:

@@ -84,8 +84,8 @@ class Serial(SerialBase):
     def read(self, size: int = 1) -> bytes:
         """Read up to ``size`` bytes, waiting at most ``timeout`` simulated seconds."""
         link = self._live_link()
+        self._wait_for(lambda: len(link.rx) >= size, link)
         with self._rig.lock:
-            self._wait_for(lambda: len(link.rx) >= size, link)
             return link.take(size)
 
     def read_until(self, expected: bytes = LF, size: int | None = None) -> bytes:
@@ -96,8 +96,8 @@ class Serial(SerialBase):
         def ready() -> bool:
             return link.rx.find(expected) >= 0 or (size is not None and len(link.rx) >= size)
 
+        self._wait_for(ready, link)
         with self._rig.lock:
-            self._wait_for(ready, link)
             end = link.rx.find(expected)
             n = len(link.rx) if end < 0 else end + len(expected)
             return link.take(n if size is None else min(n, size))
@@ -137,25 +137,36 @@ class Serial(SerialBase):
         return 0
 
     def _wait_for(self, ready: Callable[[], bool], link: Link) -> None:
-        clock = self._rig.sim_clock
-        clock.catch_up()
-        self._check(link)
-        if ready() or self._timeout == 0:
-            return
-        deadline = clock.now_s + (FOREVER_S if self._timeout is None else self._timeout)
-        while True:
-            nxt = clock.next_event_s()
-            if nxt is None or nxt > deadline:
-                clock.advance_to(deadline)
-                self._check(link)
-                if self._timeout is None and not ready():
-                    raise SerialException(f"{self._port}: nothing arrived in {FOREVER_S:g} s of simulated time "
-                                          "(timeout=None would wait forever)")
-                return
-            clock.advance_to(nxt)
+        """Advance the rig's clock event by event until ``ready()`` or the port's timeout.
+
+        The rig lock is held for each step only, never across a wall-clock sleep (realtime
+        rigs), so other threads can use the rig's other ports meanwhile.
+        """
+        rig, clock = self._rig, self._rig.sim_clock
+        with rig.lock:
+            clock.catch_up()
             self._check(link)
-            if ready():
+            if ready() or self._timeout == 0:
                 return
+            deadline = clock.now_s + (FOREVER_S if self._timeout is None else self._timeout)
+        while True:
+            with rig.lock:
+                nxt = clock.next_event_s()
+                target = deadline if nxt is None or nxt > deadline else nxt
+                if not clock.realtime:
+                    clock.advance_to(target)
+            if clock.realtime:
+                clock.wait_until(target)  # outside the lock
+            with rig.lock:
+                clock.catch_up()
+                self._check(link)
+                if ready():
+                    return
+                if target >= deadline:
+                    if self._timeout is None:
+                        raise SerialException(f"{self._port}: nothing arrived in {FOREVER_S:g} s of simulated "
+                                              "time (timeout=None would wait forever)")
+                    return
 
     def _check(self, link: Link) -> None:
         try:

@@ -47,9 +47,27 @@ class RigClock:
             return self._clock.monotonic()
 
     def sleep(self, seconds: float) -> None:
-        """Let ``seconds`` of simulated time pass (the devices and the world run meanwhile)."""
+        """Let ``seconds`` of simulated time pass (the devices and the world run meanwhile).
+
+        On a realtime rig the wall-clock wait happens outside the rig lock, so that other
+        threads can use the rig's ports meanwhile; the due events then run in order.
+        """
+        if not self._clock.realtime:
+            with self._lock:
+                self._clock.sleep(seconds)
+            return
         with self._lock:
-            self._clock.sleep(seconds)
+            target = self._clock.monotonic() + _checked_seconds(seconds)
+        self._clock.wait_until(target)
+        with self._lock:
+            self._clock.advance_to(target)
+
+
+def _checked_seconds(seconds: float) -> float:
+    s = float(seconds)
+    if not (math.isfinite(s) and s >= 0.0):
+        raise ValueError(f"seconds={seconds!r} s must be finite and >= 0 s")
+    return s
 
 
 def load_scene(scene: str | Path | Scene) -> Scene:

@@ -170,3 +170,27 @@ def test_realtime_rig_follows_the_wall_clock() -> None:
     rig.clock.sleep(0.05)
     assert rig.clock.monotonic() - t0 >= 0.05
     simulator.close_rig(rig.name)
+
+
+def test_realtime_waits_do_not_block_the_rigs_other_ports() -> None:
+    import threading
+
+    rig = simulator.open_rig(rig_name(), realtime=True)
+    tapper = serial.serial_for_url(rig.urls["tapper"], baudrate=115200, timeout=10)
+    balance = serial.serial_for_url(rig.urls["balance"], timeout=10)
+    assert tapper.readline() == b"TAPR/1 ready\r\n"
+    done: list[str] = []
+
+    def tap() -> None:
+        tapper.write(b"TAP 4\n")  # 2 s of taps on the wall clock
+        done.append(tapper.readline().decode().strip())
+
+    worker = threading.Thread(target=tap)
+    worker.start()
+    balance.write(b"SI\r\n")  # answered while the other thread is still waiting for the taps
+    done.append(balance.readline().decode().strip())
+    worker.join(timeout=20)
+    assert done == ["S S      0.000 g", "OK TAP 4"]
+    tapper.close()
+    balance.close()
+    simulator.close_rig(rig.name)
