@@ -91,3 +91,24 @@ def test_a_bad_scene_is_one_line_and_exit_code_2() -> None:
                           timeout=60)
     assert done.returncode == 2
     assert done.stderr.count("\n") == 1 and "nosuch" in done.stderr and "Traceback" not in done.stderr
+
+
+def test_list_effects_names_every_effect_and_parameter(capsys) -> None:
+    from simulator.__main__ import main
+    from simulator.effects import EFFECTS
+
+    assert main(["--list-effects"]) == 0
+    out = capsys.readouterr().out
+    for name, cls in EFFECTS.items():
+        assert f"{name}: " in out
+        for field in cls.__dataclass_fields__:
+            assert f"    {field} = " in out
+
+
+def test_show_scene_and_bad_seed(capsys) -> None:
+    from simulator.__main__ import main
+
+    assert main(["--scene", "faulty", "--show-scene"]) == 0
+    assert "serial_faults" in capsys.readouterr().out
+    assert main(["--seed", "-3"]) == 2
+    assert "--seed=-3 must be >= 0" in capsys.readouterr().err
