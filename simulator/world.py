@@ -287,20 +287,20 @@ class World:
 
     def _ringing(self, t_s: float) -> float:
         fx = self._fx["settling"]
-        return sum(settling_g(jump, t_s - t0, fx) for t0, jump in _recent(self._jumps, t_s, 12.0 * fx.tau_s))
+        return _sum_recent(self._jumps, t_s, 12.0 * fx.tau_s, lambda jump, dt: settling_g(jump, dt, fx))
 
     def _shaking(self, t_s: float) -> float:
         fx = self._fx["tap_vibration"]
-        return sum(vibration_g(a, t_s - t0, fx) for t0, a in _recent(self._shakes, t_s, 12.0 * fx.decay_s))
+        return _sum_recent(self._shakes, t_s, 12.0 * fx.decay_s, lambda a, dt: vibration_g(a, dt, fx))
 
 
-def _recent(events: list[tuple[float, float]], t_s: float, span_s: float) -> list[tuple[float, float]]:
-    """Events (time-ordered) that happened in [t_s - span_s, t_s]; walks back from the newest."""
-    out = []
-    for event in reversed(events):
-        if event[0] > t_s:
+def _sum_recent(events: list[tuple[float, float]], t_s: float, span_s: float, term) -> float:
+    """Sum ``term(value, t_s - t0)`` over time-ordered events in [t_s - span_s, t_s], newest first."""
+    total = 0.0
+    for t0, value in reversed(events):
+        if t0 > t_s:
             continue
-        if event[0] < t_s - span_s:
+        if t0 < t_s - span_s:
             break
-        out.append(event)
-    return out
+        total += term(value, t_s - t0)
+    return total
