@@ -110,8 +110,9 @@ class FillPlan:
     limits, relax, metadata
         See ``RigLimits``, ``RelaxCriterion``, ``FillMetadata``.
     density_plateau_g_cm3 : float
-        Stop (completed) when the density rose by less than this over ``plateau_steps``
-        consecutive steps; 0 disables the criterion.
+        Stop (completed) when the density's least-squares rise over the last
+        ``plateau_steps`` steps is, within two standard errors, below this
+        (``daq.relax.density_has_plateaued``); 0 disables the criterion.
     return_to_start : bool
         Move the plate back to where the fill started once the fill has completed.
     """
@@ -126,7 +127,7 @@ class FillPlan:
     relax: RelaxCriterion = field(default_factory=RelaxCriterion)
     metadata: FillMetadata = field(default_factory=FillMetadata)
     density_plateau_g_cm3: float = 0.0005
-    plateau_steps: int = 2
+    plateau_steps: int = 4
     return_to_start: bool = True
 
     def __post_init__(self) -> None:
@@ -134,7 +135,7 @@ class FillPlan:
         _check("overload_g", self.overload_g, 0.0, 100000.0, "g")
         _check_int("taps_per_step", self.taps_per_step, 1, TAPS_MAX, "taps")
         _check_int("steps", self.steps, 1, 10000, "steps")
-        _check_int("plateau_steps", self.plateau_steps, 1, 100, "steps")
+        _check_int("plateau_steps", self.plateau_steps, 2, 100, "steps")
         _check("diameter_cm", self.diameter_cm, 0.0, 100.0, "cm", low_open=True)
         _check("density_plateau_g_cm3", self.density_plateau_g_cm3, 0.0, 1.0, "g/cm3")
         self._check_lowering()

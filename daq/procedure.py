@@ -34,7 +34,7 @@ from typing import Any
 from .errors import DaqError, DeviceAlarm, ProtocolError, SafetyLimitError
 from .interfaces import Clock, Operator
 from .plan import FillPlan
-from .relax import RelaxTracker
+from .relax import RelaxTracker, density_has_plateaued
 from .rig import Devices
 from .store.schema import RunStatus
 from .store.writer import RigInfo, RunHeader, RunWriter, StepRecord
@@ -50,10 +50,16 @@ class StopRequested(Exception):
 
 @dataclass
 class StopToken:
-    """Set by whoever wants the run to stop (signal handler, GUI, campaign loop)."""
+    """Set by whoever wants the run to stop (signal handler, GUI, campaign loop).
+
+    ``waiting_for_operator`` is true while the procedure is blocked on the operator (a
+    prompt that waits for Enter): a signal handler should then raise ``StopRequested``
+    itself, since there is no "current reading" to finish.
+    """
 
     requested: bool = False
     reason: str = ""
+    waiting_for_operator: bool = False
 
     def request(self, reason: str) -> None:
         """Ask the procedure to stop after the current reading."""
@@ -127,7 +133,7 @@ def run_fill(plan: FillPlan, devices: Devices, writer: RunWriter, *, clock: Cloc
         result.reason = fill.acquire(operator)
         result.status = RunStatus.COMPLETED
     except StopRequested as exc:
-        result.status, result.reason = RunStatus.ABORTED, f"{exc}; stopped after the current reading"
+        result.status, result.reason = RunStatus.ABORTED, str(exc)
     except KeyboardInterrupt:
         result.status, result.reason = RunStatus.ABORTED, "stopped immediately (interrupted twice)"
     except (DaqError, ValueError) as exc:
@@ -165,7 +171,11 @@ class _Fill:
         """Run the fill; return why it ended normally (raises on faults and stop requests)."""
         self._go_home()
         self._phase("pour", -1)
-        operator.prepare_fill(self.plan.mass_total_g, self.plan.overload_g)
+        self.stop.waiting_for_operator = True
+        try:
+            operator.prepare_fill(self.plan.mass_total_g, self.plan.overload_g)
+        finally:
+            self.stop.waiting_for_operator = False
         self.dev.tapper.reset_count()
         for _ in range(BASELINE_READINGS):
             self._read("baseline", None)
@@ -176,8 +186,8 @@ class _Fill:
                        f"{self.plan.limits.max_travel_um:g} um used"
             self.steps.append(self._step(k))
             if self._density_plateau():
-                return f"density plateau: rose less than {self.plan.density_plateau_g_cm3:g} g/cm3 over " \
-                       f"{self.plan.plateau_steps} step(s) ({len(self.steps)} step(s) done)"
+                return (f"density plateau: fitted rise surely below {self.plan.density_plateau_g_cm3:g} g/cm3 "
+                        f"over the last {self.plan.plateau_steps} step(s) ({len(self.steps)} step(s) done)")
         return f"{len(self.steps)} step(s) done as planned"
 
     def make_safe(self, status: RunStatus) -> list[str]:
@@ -270,11 +280,8 @@ class _Fill:
         return self.plan.mass_total_g / (math.pi * radius_cm**2 * height_mm / 10.0)
 
     def _density_plateau(self) -> bool:
-        n = self.plan.plateau_steps
-        if self.plan.density_plateau_g_cm3 <= 0 or len(self.steps) <= n:
-            return False
-        rise = self.steps[-1].density_g_cm3 - self.steps[-1 - n].density_g_cm3
-        return rise < self.plan.density_plateau_g_cm3
+        return density_has_plateaued([s.density_g_cm3 for s in self.steps], rises=self.plan.plateau_steps,
+                                     threshold_g_cm3=self.plan.density_plateau_g_cm3)
 
     def _check_move(self) -> None:
         # The plan was checked when built; check again against where the stage really is.
@@ -286,7 +293,7 @@ class _Fill:
 
     def _check_stop(self) -> None:
         if self.stop.requested:
-            raise StopRequested(self.stop.reason or "stop requested")
+            raise StopRequested(f"{self.stop.reason or 'stop requested'}; stopped after the current reading")
 
     def _phase(self, phase: str, k: int, density: float | None = None) -> None:
         self.phase = phase

@@ -1,4 +1,4 @@
-"""The stability criterion for the apparent mass after a lowering (pure; no I/O, no clock).
+"""Stop criteria of the procedure (pure; no I/O, no clock): relaxed mass, saturated density.
 
 After the plate is lowered, the apparent mass decreases monotonically to an asymptote
 (physics.md section 2).  We call it relaxed when the readings of the last ``window_s``
@@ -61,6 +61,28 @@ class RelaxTracker:
         waited = bool(times) and times[-1] - self.t0_s >= self.criterion.min_wait_s
         return RelaxState(relaxed=full and waited and drift <= self.criterion.tolerance_g,
                           mass_g=mean, drift_g=drift, n=len(masses))
+
+
+def density_has_plateaued(densities_g_cm3: list[float], *, rises: int, threshold_g_cm3: float) -> bool:
+    """Return whether compaction has, with confidence, stopped raising the density.
+
+    Fit a line to the last ``rises + 1`` step densities; the fitted rise over the window is
+    ``slope * rises``.  True when even its upper bound, ``(slope + 2 se) * rises`` with ``se``
+    the slope's standard error from the fit residuals, is below ``threshold_g_cm3``.  A fit,
+    not the difference of two steps, and a bound, not the estimate: the gauge's noise on a
+    short column can exceed the late rise per step, and a noisy low reading must not end a
+    fill that is still compacting (a column too short to tell runs its K steps).
+    """
+    if threshold_g_cm3 <= 0 or rises < 2 or len(densities_g_cm3) < rises + 1:
+        return False
+    y = densities_g_cm3[-(rises + 1):]
+    x = [float(i) for i in range(len(y))]
+    slope = _slope(x, y)
+    mx, my = sum(x) / len(x), sum(y) / len(y)
+    sxx = sum((xi - mx) ** 2 for xi in x)
+    residual = sum((yi - my - slope * (xi - mx)) ** 2 for xi, yi in zip(x, y, strict=True))
+    se = (residual / (len(x) - 2) / sxx) ** 0.5
+    return (slope + 2.0 * se) * rises < threshold_g_cm3
 
 
 def _slope(x: list[float], y: list[float]) -> float:

@@ -21,7 +21,7 @@ from typing import Any
 from .cli_common import EXIT_FAILURE, EXIT_OK, UsageError, integer, open_store, quantity
 from .errors import PlanError
 from .plan import FillMetadata, FillPlan, RelaxCriterion, RigLimits
-from .procedure import FillResult, StopToken, run_fill
+from .procedure import FillResult, StopRequested, StopToken, run_fill
 from .progress import ProgressDisplay
 from .rawlog import RawLog, default_raw_log_dir
 from .rig import Bench, BenchOperator, open_bench, open_sim_bench
@@ -92,7 +92,8 @@ def _add_limits_and_relaxation(p: argparse.ArgumentParser) -> None:
     g.add_argument("--sample-period", type=quantity("time", "--sample-period"), default=0.5, metavar="T",
                    help="balance reading period while relaxing (default 0.5s)")
     g.add_argument("--plateau", type=quantity("density", "--plateau", "g/cm3"), default=0.0005, metavar="RHO",
-                   help="stop when the density rose less than this over 2 steps (default 0.0005 g/cm3; 0 = off)")
+                   help="stop when the density's fitted rise over the last 4 steps is surely below this "
+                   "(default 0.0005 g/cm3; 0 = off)")
 
 
 def _add_metadata(p: argparse.ArgumentParser) -> None:
@@ -262,6 +263,8 @@ def _interrupts(token: StopToken) -> Iterator[None]:
     def handler(signum: int, _frame: object) -> None:
         if not token.requested:
             token.request(f"stopped by operator ({signal.Signals(signum).name})")
+            if token.waiting_for_operator:  # blocked on a prompt: nothing to finish first
+                raise StopRequested(f"{token.reason} while waiting for the fill")
             print("\ndaq: stopping after the current reading (Ctrl-C again to stop now)", file=sys.stderr)
             return
         signal.signal(signal.SIGINT, signal.SIG_IGN)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
@@ -87,11 +88,12 @@ def test_travel_budget_ends_the_fill_completed(sim_rig, store):
 
 def test_density_plateau_ends_the_fill_completed(sim_rig, store):
     _, bench = sim_rig("ideal")
-    plan = FillPlan(mass_total_g=60.0, taps_per_step=200, steps=50, density_plateau_g_cm3=0.002, plateau_steps=2)
+    plan = FillPlan(mass_total_g=60.0, taps_per_step=200, steps=50, density_plateau_g_cm3=0.002, plateau_steps=4)
     result = fill(bench, store[1], plan)
     assert result.status is RunStatus.COMPLETED and "density plateau" in result.reason
     rho = [s.density_g_cm3 for s in result.steps]
-    assert rho[-1] - rho[-3] < 0.002 and len(rho) < 50
+    assert 5 <= len(rho) < 50
+    assert np.polyfit(range(5), rho[-5:], 1)[0] * 4 < 0.002  # the stopping window barely rises (numpy fit)
 
 
 def test_stop_request_aborts_after_the_current_reading_and_keeps_everything(sim_rig, store):
@@ -145,3 +147,24 @@ def test_faulty_scene_link_faults_are_recovered(sim_rig, store):
     results = [fill(bench, store[1], FillPlan(mass_total_g=100.0, steps=4)) for _ in range(4)]
     assert sum(sum(r.link_retries.values()) for r in results[-1:]) > 0
     assert any(r.status is RunStatus.COMPLETED for r in results)
+
+
+def test_ctrl_c_while_the_operator_is_asked_to_pour_aborts_at_once(sim_rig, store):
+    import signal
+
+    from daq.run_cmd import _interrupts
+
+    _, bench = sim_rig("ideal")
+
+    class PromptedOperator:  # a person at the prompt who presses Ctrl-C instead of Enter
+        def prepare_fill(self, mass_total_g, overload_g):
+            signal.raise_signal(signal.SIGINT)
+            raise AssertionError("the prompt should have been interrupted")
+
+    token = StopToken()
+    with _interrupts(token):
+        result = run_fill(FillPlan(mass_total_g=50.0, steps=3), bench.devices, store[1], clock=bench.clock,
+                          operator=PromptedOperator(), stop=token)
+    assert result.status is RunStatus.ABORTED
+    assert result.reason == "stopped by operator (SIGINT) while waiting for the fill"
+    assert result.steps == [] and signal.getsignal(signal.SIGINT) is signal.default_int_handler

@@ -61,3 +61,27 @@ def test_a_slow_decay_buried_in_noise_is_not_called_relaxed():
     rng = np.random.default_rng(5)
     states = feed(RelaxTracker(C, t0_s=0.0), times, 50.0 - 0.5 * times + rng.normal(0.0, 0.01, times.size))
     assert not any(s.relaxed for s in states)
+
+
+def _upper_rise(window):
+    """Second method: numpy's fit with its covariance, fitted rise + 2 se over the window."""
+    (slope, _), cov = np.polyfit(range(len(window)), window, 1, cov="unscaled")
+    residual = np.sum((np.polyval((slope, _), range(len(window))) - window) ** 2)
+    se = np.sqrt(cov[0, 0] * residual / (len(window) - 2))
+    return (slope + 2 * se) * (len(window) - 1)
+
+
+def test_density_plateau_is_a_confident_fitted_rise_not_two_noisy_steps():
+    from daq.relax import density_has_plateaued
+
+    still_rising = [1.560, 1.566, 1.562, 1.571, 1.574]  # one low gauge reading among rising ones
+    assert _upper_rise(still_rising) > 0.0005
+    assert not density_has_plateaued(still_rising, rises=4, threshold_g_cm3=0.0005)
+    saturated = [1.5900, 1.5901, 1.5901, 1.5902, 1.5902]
+    assert _upper_rise(saturated) < 0.0005
+    assert density_has_plateaued(saturated, rises=4, threshold_g_cm3=0.0005)
+    noisy_flat = [1.590, 1.594, 1.589, 1.593, 1.590]  # flat on average, but too noisy to be sure
+    assert _upper_rise(noisy_flat) > 0.0005
+    assert not density_has_plateaued(noisy_flat, rises=4, threshold_g_cm3=0.0005)
+    assert not density_has_plateaued(saturated[:4], rises=4, threshold_g_cm3=0.0005)  # too few steps yet
+    assert not density_has_plateaued(saturated, rises=4, threshold_g_cm3=0.0)  # 0 = off
