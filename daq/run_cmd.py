@@ -281,13 +281,15 @@ def _interrupts(token: StopToken) -> Iterator[None]:
 
 def _report(args: argparse.Namespace, result: FillResult, db_url: str) -> None:
     steps = result.steps
+    ok = result.status is RunStatus.COMPLETED
+    line = f"run {result.run_id} {result.status.value}: {result.reason.splitlines()[0]}"
     if args.json:
         print(json.dumps({"run_id": result.run_id, "status": result.status.value, "reason": result.reason,
                           "db": db_url, "steps": [s.__dict__ for s in steps], "readings": result.readings,
                           "link_retries": result.link_retries, "warnings": result.warnings}))
+        if not ok:
+            print(f"daq: {line}", file=sys.stderr)
         return
-    ok = result.status is RunStatus.COMPLETED
-    line = f"run {result.run_id} {result.status.value}: {result.reason.splitlines()[0]}"
     print(line if ok else f"daq: {line}", file=sys.stdout if ok else sys.stderr)
     if steps and not args.quiet:
         print(f"  {len(steps)} step(s): rho {steps[0].density_g_cm3:.4f} -> {steps[-1].density_g_cm3:.4f} g/cm3, "
