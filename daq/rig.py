@@ -12,6 +12,7 @@ the rig's simulated clock and an operator that pours through ``rig.pour``::
 
     rig = simulator.open_rig("demo", scene="paper", seed=1)
     bench = open_sim_bench(rig)
+    plan = FillPlan(mass_total_g=120.0, diameter_cm=rig.scene.rig.diameter_cm, metadata=sim_fill_metadata(rig))
     result = run_fill(plan, bench.devices, writer, clock=bench.clock, operator=bench.operator)
 """
 
@@ -27,6 +28,7 @@ from .balance import MtSicsBalance
 from .clock import WallClock
 from .errors import DaqError
 from .interfaces import Clock, Operator
+from .plan import FillMetadata
 from .stepper import GrblStepper
 from .tapper import TaprTapper
 from .transport import TrafficHook
@@ -100,6 +102,21 @@ class BenchOperator:
             return
         print(text, end="", file=self.stream, flush=True)
         self.read()
+
+
+def sim_fill_metadata(rig: Any, **overrides: Any) -> FillMetadata:
+    """Return what a simulated rig's scene says about its beads and wall, as fill metadata.
+
+    A real lab measures these separately (bead material, size, wall friction) and records
+    them with every run; a simulated rig knows them from its scene.  ``overrides`` (any
+    ``FillMetadata`` field) win over the scene.
+    """
+    spec = rig.scene.rig
+    scene_values = {"bead_type": f"simulated beads (scene {rig.scene.name!r})",
+                    "bead_density_g_cm3": spec.grain_density_g_cm3, "bead_diameter_mm": spec.grain_diameter_mm,
+                    "phi_w_deg": spec.phi_w_deg}
+    given = {key: value for key, value in overrides.items() if value is not None}
+    return FillMetadata(**{**scene_values, **given})
 
 
 def open_bench(urls: dict[str, str], *, rig_name: str, clock: Clock | None = None, operator: Operator | None = None,

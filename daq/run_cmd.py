@@ -12,11 +12,11 @@ import json
 import os
 import signal
 import sys
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 from .cli_common import EXIT_FAILURE, EXIT_OK, UsageError, integer, open_store, quantity
 from .errors import PlanError
@@ -24,7 +24,7 @@ from .plan import FillMetadata, FillPlan, RelaxCriterion, RigLimits
 from .procedure import FillResult, StopRequested, StopToken, run_fill
 from .progress import ProgressDisplay
 from .rawlog import RawLog, default_raw_log_dir
-from .rig import Bench, BenchOperator, open_bench, open_sim_bench
+from .rig import Bench, BenchOperator, open_bench, open_sim_bench, sim_fill_metadata
 from .store import RunStatus, resolve_db_url
 from .store.recovery import mark_interrupted_runs
 from .store.writer import RunWriter
@@ -121,14 +121,14 @@ def run(args: argparse.Namespace) -> int:
               file=sys.stderr)
     raw_log = _raw_log(args)
     try:
-        bench, config, diameter_cm, closer = _open(args, raw_log)
+        rig = _open(args, raw_log)
         try:
-            plan = _plan(args, diameter_cm)
-            config["raw_log"] = str(raw_log.path) if raw_log else None
-            result = _acquire(args, plan, bench, engine, config)
+            plan = _plan(args, rig.diameter_cm, rig.sim_rig)
+            rig.config["raw_log"] = str(raw_log.path) if raw_log else None
+            result = _acquire(args, plan, rig.bench, engine, rig.config)
         finally:
-            bench.devices.close()
-            closer()
+            rig.bench.devices.close()
+            rig.close()
     finally:
         if raw_log:
             raw_log.close()
@@ -153,18 +153,20 @@ def _check_rig_choice(args: argparse.Namespace) -> None:
             raise UsageError("no terminal to ask the operator to pour: run interactively, or pass --yes")
 
 
-def _plan(args: argparse.Namespace, diameter_cm: float) -> FillPlan:
+def _plan(args: argparse.Namespace, diameter_cm: float, rig: Any = None) -> FillPlan:
+    """Build the plan from the flags; a simulated ``rig`` fills in the metadata its scene knows."""
+    given = dict(bead_type=args.bead_type, bead_density_g_cm3=args.bead_density,
+                 bead_diameter_mm=None if args.bead_diameter is None else args.bead_diameter / 1000,
+                 phi_w_deg=args.phi_w, phi_deg=args.phi, operator=args.operator, note=args.note)
     try:
+        metadata = sim_fill_metadata(rig, **given) if rig is not None else FillMetadata(**given)
         return FillPlan(
             mass_total_g=args.mass if args.mass is not None else SIM_DEFAULT_MASS_G, overload_g=args.overload,
             taps_per_step=args.taps, lower_um=args.lower, steps=args.steps, diameter_cm=diameter_cm,
             limits=RigLimits(max_move_um=args.max_move, max_travel_um=args.max_travel),
             relax=RelaxCriterion(window_s=args.relax_window, tolerance_g=args.relax_tolerance,
                                  timeout_s=args.relax_timeout, sample_period_s=args.sample_period),
-            metadata=FillMetadata(bead_type=args.bead_type, bead_density_g_cm3=args.bead_density,
-                                  bead_diameter_mm=None if args.bead_diameter is None else args.bead_diameter / 1000,
-                                  phi_w_deg=args.phi_w, phi_deg=args.phi, operator=args.operator, note=args.note),
-            density_plateau_g_cm3=args.plateau)
+            metadata=metadata, density_plateau_g_cm3=args.plateau)
     except PlanError as exc:
         raise UsageError(_flag_names(str(exc))) from None
 
@@ -196,18 +198,26 @@ def _raw_log(args: argparse.Namespace) -> RawLog | None:
         raise UsageError(f"--raw-log {str(where)!r}: cannot write there ({exc.strerror})") from None
 
 
-def _open(args: argparse.Namespace, raw_log: RawLog | None) -> tuple[Bench, dict[str, Any], float, Any]:
-    """Open the rig; return the bench, the config to store, the tube diameter and a closer."""
+class _OpenRig(NamedTuple):
+    bench: Bench
+    config: dict[str, Any]  # stored with the run
+    diameter_cm: float
+    close: Callable[[], None]
+    sim_rig: Any = None  # the simulator's Rig, for a simulated rig
+
+
+def _open(args: argparse.Namespace, raw_log: RawLog | None) -> _OpenRig:
+    """Open the rig named by the flags."""
     if args.sim:
         return _open_sim(args, raw_log)
     urls = {"balance": args.balance, "stepper": args.stepper, "tapper": args.tapper}
     bench = open_bench(urls, rig_name=args.rig or "bench1", operator=BenchOperator(assume_yes=args.yes),
                        home=args.home, unlock=args.unlock, max_move_um=args.max_move, traffic=raw_log)
     diameter_cm = 3.8 if args.diameter is None else args.diameter / 1e4
-    return bench, {"urls": urls}, diameter_cm, lambda: None
+    return _OpenRig(bench, {"urls": urls}, diameter_cm, lambda: None)
 
 
-def _open_sim(args: argparse.Namespace, raw_log: RawLog | None) -> tuple[Bench, dict[str, Any], float, Any]:
+def _open_sim(args: argparse.Namespace, raw_log: RawLog | None) -> _OpenRig:
     import simulator  # lazily: only simulated rigs load the simulator (and the models behind it)
 
     if not hasattr(simulator, "open_rig"):
@@ -227,7 +237,7 @@ def _open_sim(args: argparse.Namespace, raw_log: RawLog | None) -> tuple[Bench, 
         raise
     bench.devices.rig_name = args.rig or f"sim-{Path(args.sim).stem}"
     config = {"sim": {"scene": args.sim, "seed": seed, "realtime": args.realtime, "urls": rig.urls}}
-    return bench, config, diameter_cm, lambda: simulator.close_rig(name)
+    return _OpenRig(bench, config, diameter_cm, lambda: simulator.close_rig(name), rig)
 
 
 def _scene_diameter_cm(rig: Any) -> float:

@@ -111,6 +111,8 @@ def test_run_json_then_runs_show_export_exclude_include(capsys, db, sim_run_id, 
     record = json.loads(out)
     assert [s["step_index"] for s in record["steps"]] == [0, 1, 2]
     assert record["rig"]["is_simulated"] and record["config"]["sim"]["scene"] == "ideal"
+    # what the scene knows of beads and wall is recorded (the paper's rig: 2.6 g/cm3, 2 mm, 22 deg)
+    assert (record["bead_density_g_cm3"], record["bead_diameter_mm"], record["phi_w_deg"]) == (2.6, 2.0, 22.0)
 
     code, out, _ = daq(capsys, "export", str(sim_run_id), "--db", db)
     rows = list(csv.DictReader(io.StringIO(out)))
