@@ -54,6 +54,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise
         print(f"daq: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
+    except KeyboardInterrupt:  # outside a run (connecting, a query): nothing to keep but the store
+        if debug:
+            raise
+        print("daq: interrupted", file=sys.stderr)
+        return EXIT_FAILURE
 
 
 if __name__ == "__main__":

@@ -143,7 +143,7 @@ def run_fill(plan: FillPlan, devices: Devices, writer: RunWriter, *, clock: Cloc
         result.reason = f"internal error: {exc!r}\n{traceback.format_exc()}"
     finally:
         result.warnings += fill.make_safe(result.status)
-        writer.finish(result.status, result.reason + "".join(f"; {w}" for w in result.warnings))
+        _finish(writer, result)
     if unexpected is not None:
         raise unexpected
     if result.status is RunStatus.COMPLETED and plan.return_to_start:
@@ -302,6 +302,20 @@ class _Fill:
 
     def _t(self) -> float:
         return round(self.clock.monotonic() - self.t0, 6)
+
+
+def _finish(writer: RunWriter, result: FillResult) -> None:
+    """Commit the final status and reason.
+
+    A KeyboardInterrupt (the second Ctrl-C; the CLI ignores any later one) landing in this
+    commit rolls it back, so it is tried once more: the status says what the data is (a run
+    whose steps were all done is completed), whenever the operator pressed the key.
+    """
+    reason = result.reason + "".join(f"; {w}" for w in result.warnings)
+    try:
+        writer.finish(result.status, reason)
+    except KeyboardInterrupt:
+        writer.finish(result.status, reason)
 
 
 def _header(plan: FillPlan, devices: Devices, campaign: str | None, config: dict[str, Any],

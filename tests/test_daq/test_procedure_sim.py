@@ -168,3 +168,27 @@ def test_ctrl_c_while_the_operator_is_asked_to_pour_aborts_at_once(sim_rig, stor
     assert result.status is RunStatus.ABORTED
     assert result.reason == "stopped by operator (SIGINT) while waiting for the fill"
     assert result.steps == [] and signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+def test_a_second_ctrl_c_during_the_final_commit_still_records_the_run(sim_rig, store):
+    from daq.store.writer import RunWriter
+
+    engine, _, _ = store
+    _, bench = sim_rig("ideal")
+
+    class InterruptedOnce(RunWriter):  # the real writer, with a Ctrl-C landing in its first finish()
+        hits = 0
+
+        def finish(self, status, reason):
+            InterruptedOnce.hits += 1
+            if InterruptedOnce.hits == 1:
+                raise KeyboardInterrupt
+            super().finish(status, reason)
+
+    writer = InterruptedOnce(engine, heartbeat_interval_s=0)
+    result = run_fill(FillPlan(mass_total_g=50.0, steps=2), bench.devices, writer, clock=bench.clock,
+                      operator=bench.operator)
+    assert result.status is RunStatus.COMPLETED and InterruptedOnce.hits == 2
+    with Session(engine) as s:
+        assert s.get(Run, result.run_id).status == "completed"  # all steps were done: that is what it is
+        assert s.scalar(select(func.count()).select_from(Step).where(Step.run_id == result.run_id)) == 2
