@@ -177,6 +177,7 @@ class _Fill:
         finally:
             self.stop.waiting_for_operator = False
         self.dev.tapper.reset_count()
+        self._phase("baseline", -1)
         for _ in range(BASELINE_READINGS):
             self._read("baseline", None)
             self.clock.sleep(self.plan.relax.sample_period_s)

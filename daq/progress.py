@@ -2,7 +2,7 @@
 
 Fed ``daq.procedure.Progress`` events.  On a terminal the status line (step k of K, taps,
 density, the relaxing M_e) is redrawn in place, at most ``max_rate_hz`` times per second of
-wall time; every completed step also prints a permanent line.  Off a terminal (a log
+wall time (a new phase is always shown); every completed step also prints a permanent line.  Off a terminal (a log
 file) only the per-step lines are written.
 """
 
@@ -13,7 +13,8 @@ from typing import TextIO
 
 from .procedure import Progress
 
-_PHASE_TEXT = {"home": "returning the plate", "pour": "waiting for the fill", "tap": "tapping",
+_PHASE_TEXT = {"home": "returning the plate", "pour": "waiting for the fill", "baseline": "reading the poured fill",
+               "tap": "tapping",
                "height": "reading the height", "lower": "lowering the plate", "relax": "relaxing"}
 
 
@@ -24,6 +25,7 @@ class ProgressDisplay:
         self.stream, self.live, self.run_label = stream, live, run_label
         self.min_interval_s = 1.0 / max_rate_hz
         self._last_draw = 0.0
+        self._last_phase = ""
         self._drawn = False
 
     def __call__(self, event: Progress) -> None:
@@ -32,8 +34,9 @@ class ProgressDisplay:
             self._clear()
             self.stream.write(self._step_line(event) + "\n")
             self.stream.flush()
-        elif self.live and (time.monotonic() - self._last_draw >= self.min_interval_s or event.phase != "relax"):
+        elif self.live and (event.phase != self._last_phase or self._due()):
             self._draw(self._status_line(event))
+            self._last_phase = event.phase
 
     def close(self) -> None:
         """Remove the status line (before the final summary is printed)."""
@@ -53,6 +56,9 @@ class ProgressDisplay:
         return (f"{self.run_label}  step {e.step_index + 1}/{e.steps}: taps {e.taps_total}, "
                 f"rho {e.density_g_cm3:.4f} g/cm3, plate {e.plate_position_um:+.0f} um, "
                 f"M_e {e.mass_g:.3f} g ({how})").lstrip()
+
+    def _due(self) -> bool:
+        return time.monotonic() - self._last_draw >= self.min_interval_s
 
     def _draw(self, line: str) -> None:
         self.stream.write("\r\x1b[K" + line)
