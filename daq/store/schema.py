@@ -141,7 +141,7 @@ class Step(Base):
     height_mm: Mapped[float] = mapped_column(Float)  # column height from the gauge
     density_g_cm3: Mapped[float] = mapped_column(Float)  # M_t / (pi R^2 H)
     lower_um: Mapped[float] = mapped_column(Float)  # commanded lowering in this step
-    plate_position_um: Mapped[float] = mapped_column(Float)  # reported, negative = lowered
+    plate_position_um: Mapped[float] = mapped_column(Float)  # reported, from the fill start; negative = lowered
     mass_apparent_g: Mapped[float] = mapped_column(Float)  # relaxed M_e
     relaxed: Mapped[bool] = mapped_column(Boolean)  # stability criterion met (False: timeout)
     relax_time_s: Mapped[float] = mapped_column(Float)
