@@ -189,13 +189,16 @@ def regularised_curve(xs, e1, e2, mu_w, dimension, n, tol, overloads, ell):  # t
     beyond = xs > x_max
     f0, fq = np.where(beyond, 1.0, f0), np.where(beyond, 0.0, fq)
     f0_ok, fq_ok = (f0_err <= tol) & ~beyond, (fq_err <= tol) & ~beyond
-    bad0, badq = np.flatnonzero(~f0_ok), np.flatnonzero(~fq_ok)
+    warnings = [f"axis regularisation length {ell:g} R (ray broadening near the axis) was used"]
+    if overloads:
+        warnings.append("the regularised solver does not check the combined field for tension: no "
+                        "compatibility verdict for the overloads")
+    examined = float(xs.max(initial=0.0))
     return OslCurve(
         x=xs, f0=f0, fq=fq, f0_error=f0_err, fq_error=fq_err, f0_converged=f0_ok, fq_converged=fq_ok,
-        f0_converged_to_x=float(xs[bad0[0]]) if bad0.size else math.inf,
-        fq_converged_to_x=float(xs[badq[0]]) if badq.size else math.inf,
+        f0_converged_to_x=float(xs[~f0_ok].min()) if (~f0_ok).any() else examined,
+        fq_converged_to_x=float(xs[~fq_ok].min()) if (~fq_ok).any() else examined,
         eta1=e1, eta2=e2, mu_w=mu_w, dimension=dimension, resolution=n, tolerance=tol, m_inf_unit=m_inf,
         singular=singular_depths(e1, e2, mu_w, dimension), balance_residual=None, axis_length_r=ell,
-        solver="grid-regularised", tension=(),
-        warnings=(f"axis regularisation length {ell:g} R (ray broadening near the axis) was used",),
+        solver="grid-regularised", tension=(), warnings=tuple(warnings),
     )

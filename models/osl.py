@@ -56,16 +56,21 @@ DEFAULT_RESOLUTION = 64  # radial cells of the coarse march; the fine one has tw
 DEFAULT_TOLERANCE = 1e-4  # on f0 and fQ (dimensionless): "converged" means estimated error below this
 X_CAP = 60.0  # deepest x ever marched; beyond it the deep asymptote is returned
 _N_PROBES = 6
+_NODE_BUDGET = 4.0e7  # lattice nodes of the fine march (~0.3 s); deeper columns are flagged, not marched
+_JANSSEN_LIMIT_RATIO = 0.01  # a front round trip below 1% of H_inf: the curve is Janssen's to 5e-6
 
 
 @dataclass(frozen=True)
 class TensionCheck:
     """Minimum sigma_zz of the combined (gravity + overload) field, in units of rho g R.
 
-    Two regions are reported apart: near the axis (r < 0.1 R) the corner front focuses, so any
-    Q > 0 produces some tension there in the continuum limit and the value depends on the
-    resolution (physics.md section 9); tension in the rest of the column means the overload is
-    not a compatible load for the model at all.
+    The check covers depths down to the first focus of the corner front on the axis (R/|c-|):
+    from there on the overload field is unbounded near the reflected fronts in the continuum limit,
+    so a minimum would only measure the resolution; a load reaching past it is called incompatible
+    outright.  Above it, two regions are reported apart: the bulk (r >= 0.1 R), where tension means
+    the overload is not a compatible load for the model, and the axis region (r < 0.1 R), whose
+    minimum grows as the front closes in on its focus and so depends on the resolution (kept as data,
+    not a verdict).
     """
 
     overload_over_m_inf: float  # Q / M_inf
@@ -75,11 +80,14 @@ class TensionCheck:
     bulk_min_sigma_zz: float  # min over r >= 0.1 R
     bulk_at_r: float  # r / R
     bulk_at_x: float  # depth, as x = M_t / M_inf
+    checked_to_x: float = math.inf  # the check covers depths down to here (the first axis focus at most)
+    past_focus: bool = False  # the loaded points reach past the first axis focus
 
     @property
     def incompatible(self) -> bool:
-        """True if the bulk of the column (r >= 0.1 R) goes into tension."""
-        return self.bulk_min_sigma_zz < 0.0
+        """True if the bulk (r >= 0.1 R) goes into tension above the first axis focus, or the loaded
+        points reach past it, where the overload field is unbounded near the axis (physics.md 9)."""
+        return self.bulk_min_sigma_zz < 0.0 or self.past_focus
 
     @property
     def axis_tension(self) -> bool:
@@ -157,9 +165,10 @@ def _hermite(z: NDArray[np.float64], h: float, y: NDArray[np.float64], dy: NDArr
 def _first_failure_x(
     z: NDArray[np.float64], err: NDArray[np.float64], tol: float, m_inf: float, z_limit: float
 ) -> float:
-    """Return the x (= z / m_inf) of the first scanned depth whose error exceeds tol."""
-    bad = np.flatnonzero(err > tol)
-    z_bad = z[bad[0]] if bad.size else math.inf
+    """Return the x (= z / m_inf) up to which every examined depth is within tol: the shallowest
+    failure, else the deepest depth examined (nothing is claimed beyond what was looked at)."""
+    bad = err > tol
+    z_bad = float(z[bad].min()) if bad.any() else float(z.max(initial=0.0))
     return min(z_bad, z_limit) / m_inf
 
 
@@ -221,97 +230,163 @@ def _lattice_curve(
 ) -> OslCurve:
     m_inf = m_inf_unit(e1, e2, mu_w, dimension)
     sing = singular_depths(e1, e2, mu_w, dimension)
-    x_limit = min(sing.undefined_from_x, X_CAP)
+    ch = characteristics(e1, e2)
+    if math.isinf(sing.undefined_from_x) and ch.round_trip_depth / m_inf < _JANSSEN_LIMIT_RATIO:
+        return _janssen_limit(xs, e1, e2, mu_w, dimension, n, tol, ch.round_trip_depth / m_inf, sing)
+    h_coarse = ch.round_trip_depth / n
+    z_budget = _NODE_BUDGET / (2 * n + 1) * (h_coarse / 2.0) - 1.0 / ch.c_plus - 8.0 * h_coarse
+    x_limit = min(sing.undefined_from_x, X_CAP, max(z_budget, 0.0) / m_inf)
     z_req = float(xs.max(initial=0.0)) * m_inf
     z_march = min(z_req, x_limit * m_inf)
-    ch = characteristics(e1, e2)
-    h_coarse = ch.round_trip_depth / n
     z_run = z_march + 4.0 * h_coarse
     z_field = min(z_march, sing.field_unbounded_from_x * m_inf)  # where the fields are bounded
     probe_z = np.linspace(0.0, z_field, _N_PROBES + 1)[1:] if z_field > 0 and diagnostics else np.zeros(0)
+    # overload fields are unbounded near the axis from the first axis focus on (physics.md 9): the
+    # tension check only looks above it (where it converges), and says where it stopped
+    z_focus = 1.0 / ch.c_minus_abs
     pairs = [q if isinstance(q, tuple) else (q, z_req / m_inf) for q in overloads]
     q_t = np.array([require_non_negative("overload", q) for q, _ in pairs], dtype=np.float64) * m_inf
-    z_t = np.array([min(x_q * m_inf, z_field) for _, x_q in pairs], dtype=np.float64)
-    coarsest = _march(e1, e2, mu_w, dimension, n // 2, z_run + 2 * h_coarse, np.zeros(0), np.zeros(0), np.zeros(0))
-    coarse = _march(e1, e2, mu_w, dimension, n, z_run, probe_z, np.zeros(0), np.zeros(0))
-    fine = _march(e1, e2, mu_w, dimension, 2 * n, z_run, probe_z, q_t, z_t)
-
-    c_d = 2.0 if dimension == 3 else 1.0
-    k = min(coarse.s.size, (fine.s.size + 1) // 2)
-    s_r = (4.0 * fine.s[:k * 2:2] - coarse.s[:k]) / 3.0
-    m_r = (4.0 * fine.m[:k * 2:2] - coarse.m[:k]) / 3.0
-    fq_nodes = 1.0 - c_d * s_r
-    richardson = _Trace(coarse.h, s_r, m_r, probe_z, coarse.probe_p, coarse.probe_s, coarse.tension)
-
-    def estimate(z: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """Error estimates of the reported values from the three marches interpolated at z.
-
-        With d1 = f(N/2) - f(N) and d2 = f(N) - f(2N), the observed order p = log2(|d1|/|d2|) (clipped
-        to [0.3, 2]; the low end where convergence is not monotone) gives |d2| / (2^p - 1): |d2|/3 in
-        smooth parts, about 3 |d2| next to the cusps at the singular depths, where p drops to 1 - k delta.
-        Being interpolated, the three curves also see the interpolation error near those cusps.
-        """
-        out = []
-        for k in (0, 1):
-            a, b, c = (_interpolate(z, t, nn, c_d)[k] for t, nn in ((coarsest, n // 2), (coarse, n), (fine, 2 * n)))
-            d1, d2 = a - b, b - c
-            with np.errstate(divide="ignore", invalid="ignore"):
-                p = np.log2(np.abs(d1) / np.abs(d2))
-            p = np.where((d1 * d2 > 0) & np.isfinite(p), np.clip(p, 0.3, 2.0), 0.3)
-            out.append(np.abs(d2) / (2.0**p - 1.0))
-        return out[0] / m_inf, out[1]
+    z_t = np.array([min(x_q * m_inf, z_field, z_focus) for _, x_q in pairs], dtype=np.float64)
+    marches = _Marches(
+        _march(e1, e2, mu_w, dimension, n // 2, z_run + 2 * h_coarse, np.zeros(0), np.zeros(0), np.zeros(0)),
+        _march(e1, e2, mu_w, dimension, n, z_run, probe_z, np.zeros(0), np.zeros(0)),
+        _march(e1, e2, mu_w, dimension, 2 * n, z_run, probe_z, q_t, z_t),
+        n, 2.0 if dimension == 3 else 1.0, m_inf)
 
     z = np.minimum(xs * m_inf, z_march)
-    f0, fq = _interpolate(z, richardson, n, c_d)
+    f0, fq = _interpolate(z, marches.richardson(), n, marches.c_d)
     f0 = f0 / m_inf
+    returns = np.arange(1, int(z_march / ch.round_trip_depth) + 1) * ch.round_trip_depth
     if diagnostics:
-        # Estimate on a scan at h/4 and take, for each point, the largest estimate within two coarse
-        # cells: next to the cusps at the front-return depths the three marches are not yet in their
-        # asymptotic regime, and a pointwise estimate can miss a sharp local error by a large factor.
-        z_scan = np.linspace(0.0, z_march, max(2, int(4 * z_march / coarse.h) + 1))
-        e0_scan, eq_scan = estimate(z_scan)
-        dz_scan = z_scan[1] - z_scan[0]
-        width = 2 * int(math.ceil(2.0 * coarse.h / dz_scan)) + 1 if dz_scan > 0 else 1
-        e0_scan = maximum_filter1d(e0_scan, size=width, mode="nearest")
-        eq_scan = maximum_filter1d(eq_scan, size=width, mode="nearest")
-        e0_here, eq_here = estimate(z)
-        f0_err = np.maximum(np.interp(z, z_scan, e0_scan), e0_here)
-        fq_err = np.maximum(np.interp(z, z_scan, eq_scan), eq_here)
+        f0_err, fq_err, z_scan, e0_scan, eq_scan = marches.scanned_errors(z, z_march)
     else:
-        f0_err, fq_err = estimate(z)
+        f0_err, fq_err = marches.errors_near(z, returns)
         z_scan, e0_scan, eq_scan = z, f0_err, fq_err
     f0_to_x = _first_failure_x(z_scan, e0_scan, tol, m_inf, x_limit * m_inf)
     fq_to_x = min(_first_failure_x(z_scan, eq_scan, tol, m_inf, x_limit * m_inf), sing.field_unbounded_from_x)
     f0_ok = (f0_err <= tol) & (xs <= x_limit)
     fq_ok = (fq_err <= tol) & (xs < sing.field_unbounded_from_x) & (xs <= x_limit)
 
-    beyond = xs > x_limit
     warnings: list[str] = []
+    beyond = xs > x_limit
     if beyond.any():
-        f0 = np.where(beyond, 1.0, f0)
-        fq = np.where(beyond, 0.0, fq)
-        if x_limit >= X_CAP and sing.undefined_from_x == math.inf and _settled(m_r, fq_nodes, m_inf, tol):
+        f0, fq = np.where(beyond, 1.0, f0), np.where(beyond, 0.0, fq)
+        if x_limit >= X_CAP and _settled(marches.richardson(), m_inf, tol):
             f0_ok, fq_ok = f0_ok | beyond, fq_ok | beyond
         else:
             f0_ok, fq_ok = f0_ok & ~beyond, fq_ok & ~beyond
-            warnings.append(
-                f"x > {x_limit:.3g}: "
-                + ("M_e is undefined in this model (ill-posed, physics.md section 17)"
-                   if sing.undefined_from_x <= X_CAP else "beyond the deepest marched column")
-                + "; the deep asymptote f0 = 1, fQ = 0 is returned, flagged unconverged")
-    residual = _balance_residual(fine, 2 * n, dimension, m_inf) if diagnostics else None
-    t = fine.tension
-    tension = tuple(
-        TensionCheck(q / m_inf, *(float(v) for v in _finite_or_inf(t[:, i, 0], m_inf)),
-                     *(float(v) for v in _finite_or_inf(t[:, i, 1], m_inf)))
-        for i, q in enumerate(q_t)
-    )
+            warnings.append(_beyond_warning(x_limit, sing, z_budget / m_inf))
+    tension = tuple(_tension(marches.fine, i, q / m_inf, x_q, z_focus / m_inf, m_inf)
+                    for i, (q, (_, x_q)) in enumerate(zip(q_t, pairs)))
     return OslCurve(
         x=xs, f0=f0, fq=fq, f0_error=f0_err, fq_error=fq_err, f0_converged=f0_ok, fq_converged=fq_ok,
         f0_converged_to_x=f0_to_x, fq_converged_to_x=fq_to_x, eta1=e1, eta2=e2, mu_w=mu_w,
         dimension=dimension, resolution=n, tolerance=tol, m_inf_unit=m_inf, singular=sing,
-        balance_residual=residual, tension=tension, warnings=tuple(warnings),
+        balance_residual=_balance_residual(marches.fine, 2 * n, dimension, m_inf) if diagnostics else None,
+        tension=tension, warnings=tuple(warnings),
     )
+
+
+@dataclass(frozen=True)
+class _Marches:
+    """The three marches (N/2, N, 2N) of one curve and the error estimates built from them."""
+
+    coarsest: _Trace
+    coarse: _Trace
+    fine: _Trace
+    n: int
+    c_d: float
+    m_inf: float
+
+    def richardson(self) -> _Trace:
+        """Wall trace of (4 f(2N) - f(N)) / 3 on the coarse nodes."""
+        k = min(self.coarse.s.size, (self.fine.s.size + 1) // 2)
+        s_r = (4.0 * self.fine.s[:k * 2:2] - self.coarse.s[:k]) / 3.0
+        m_r = (4.0 * self.fine.m[:k * 2:2] - self.coarse.m[:k]) / 3.0
+        return _Trace(self.coarse.h, s_r, m_r, self.coarse.probe_z, self.coarse.probe_p, self.coarse.probe_s,
+                      self.coarse.tension)
+
+    def estimate(self, z: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Pointwise error estimates of the reported (f0, fQ) at depths z.
+
+        With d1 = f(N/2) - f(N) and d2 = f(N) - f(2N), the observed order p = log2(|d1|/|d2|) (clipped
+        to [0.3, 2]; the low end where convergence is not monotone) gives max(|d2|, |d1|/4) / (2^p - 1):
+        |d2|/3 in smooth parts, about 3 |d2| next to the cusps at the singular depths, where p drops to
+        1 - k delta; |d1|/4 keeps the estimate off zero where the error of f(2N) changes sign.  Being
+        interpolated, the three curves also see the interpolation error near those cusps.
+        """
+        out = []
+        for k in (0, 1):
+            a, b, c = (_interpolate(z, t, nn, self.c_d)[k]
+                       for t, nn in ((self.coarsest, self.n // 2), (self.coarse, self.n), (self.fine, 2 * self.n)))
+            d1, d2 = a - b, b - c
+            with np.errstate(divide="ignore", invalid="ignore"):
+                p = np.log2(np.abs(d1) / np.abs(d2))
+            p = np.where((d1 * d2 > 0) & np.isfinite(p), np.clip(p, 0.3, 2.0), 0.3)
+            out.append(np.maximum(np.abs(d2), 0.25 * np.abs(d1)) / (2.0**p - 1.0))
+        return out[0] / self.m_inf, out[1]
+
+    def scanned_errors(self, z: NDArray[np.float64], z_march: float):  # type: ignore[no-untyped-def]
+        """Estimates on a scan at h/4, each point taking the largest within two coarse cells: next to
+        the cusps at the front-return depths the three marches are not yet in their asymptotic regime,
+        and a pointwise estimate can miss a sharp local error by a large factor."""
+        h = self.coarse.h
+        z_scan = np.linspace(0.0, z_march, max(2, int(4 * z_march / h) + 1))
+        e0_scan, eq_scan = self.estimate(z_scan)
+        dz_scan = z_scan[1] - z_scan[0]
+        width = 2 * int(math.ceil(2.0 * h / dz_scan)) + 1 if dz_scan > 0 else 1
+        e0_scan = maximum_filter1d(e0_scan, size=width, mode="nearest")
+        eq_scan = maximum_filter1d(eq_scan, size=width, mode="nearest")
+        e0_here, eq_here = self.estimate(z)
+        return (np.maximum(np.interp(z, z_scan, e0_scan), e0_here),
+                np.maximum(np.interp(z, z_scan, eq_scan), eq_here), z_scan, e0_scan, eq_scan)
+
+    def errors_near(self, z: NDArray[np.float64], returns: NDArray[np.float64]):  # type: ignore[no-untyped-def]
+        """Pointwise estimates, except within two coarse cells of a front return, where a point takes
+        the largest estimate of a scan across the return (the cheap part of ``scanned_errors``)."""
+        e0, eq = self.estimate(z)
+        h = self.coarse.h
+        for z_k in returns:
+            near = np.abs(z - z_k) <= 2.0 * h
+            if near.any():
+                w0, wq = self.estimate(np.linspace(max(z_k - 2.5 * h, 0.0), z_k + 2.5 * h, 21))
+                e0 = np.where(near, np.maximum(e0, w0.max()), e0)
+                eq = np.where(near, np.maximum(eq, wq.max()), eq)
+        return e0, eq
+
+
+def _janssen_limit(xs, e1, e2, mu_w, dimension, n, tol, ratio, sing) -> OslCurve:  # type: ignore[no-untyped-def]
+    """Weak wall friction (or tiny eta1): a round trip of the fronts is a vanishing step in x.
+
+    The curve is then Janssen's exponential; measured deviations scale as 0.03 (Z/H_inf)^2, so the
+    reported error is 0.05 (Z/H_inf)^2.  Marching would need ~x H_inf / Z round trips (millions).
+    """
+    error = np.full(xs.size, 0.05 * ratio * ratio)
+    ok = error <= tol
+    return OslCurve(
+        x=xs, f0=-np.expm1(-xs), fq=np.exp(-xs), f0_error=error, fq_error=error.copy(), f0_converged=ok,
+        fq_converged=ok.copy(), f0_converged_to_x=float(xs.max(initial=0.0)) if ok.all() else 0.0,
+        fq_converged_to_x=float(xs.max(initial=0.0)) if ok.all() else 0.0, eta1=e1, eta2=e2, mu_w=mu_w,
+        dimension=dimension, resolution=n, tolerance=tol, m_inf_unit=m_inf_unit(e1, e2, mu_w, dimension),
+        singular=sing, balance_residual=None, solver="janssen-limit",
+        warnings=(f"a front round trip is {ratio:.2g} of the saturation depth: the Janssen limit is used",),
+    )
+
+
+def _beyond_warning(x_limit: float, sing: SingularDepths, x_budget: float) -> str:
+    if sing.undefined_from_x <= min(X_CAP, x_budget):
+        why = "M_e is undefined in this model (ill-posed, physics.md section 17)"
+    elif x_budget < X_CAP:
+        why = "beyond the march's cost budget for these parameters"
+    else:
+        why = "beyond the deepest marched column"
+    return f"x > {x_limit:.3g}: {why}; the deep asymptote f0 = 1, fQ = 0 is returned, flagged unconverged"
+
+
+def _tension(fine: _Trace, i: int, q: float, x_q: float, x_focus: float, m_inf: float) -> TensionCheck:
+    t = fine.tension
+    return TensionCheck(q, *_finite_or_inf(t[:, i, 0], m_inf), *_finite_or_inf(t[:, i, 1], m_inf),
+                        checked_to_x=min(x_q, x_focus), past_focus=x_q > x_focus)
 
 
 def _finite_or_inf(col: NDArray[np.float64], m_inf: float) -> tuple[float, float, float]:
@@ -319,9 +394,9 @@ def _finite_or_inf(col: NDArray[np.float64], m_inf: float) -> tuple[float, float
     return (float(col[0]), float(col[1]), float(col[2]) / m_inf) if np.isfinite(col[0]) else (math.inf, 0.0, 0.0)
 
 
-def _settled(m_r: NDArray[np.float64], fq_nodes: NDArray[np.float64], m_inf: float, tol: float) -> bool:
+def _settled(trace: _Trace, m_inf: float, tol: float) -> bool:
     """True if the marched curve has reached the deep asymptote within tol at its end."""
-    return bool(abs(m_r[-1] / m_inf - 1.0) <= tol and abs(fq_nodes[-1]) <= tol)
+    return bool(abs(trace.m[-1] / m_inf - 1.0) <= tol and abs(1.0 - 2.0 * trace.s[-1]) <= tol)
 
 
 def _balance_residual(trace: _Trace, n: int, dimension: int, m_inf: float) -> float | None:

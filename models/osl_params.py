@@ -151,11 +151,12 @@ class SingularDepths:
 def singular_depths(eta1: float, eta2: float, mu_w: float, dimension: int = 3, n_returns: int = 3) -> SingularDepths:
     """Return the closed-form singular depths (physics.md section 17) for validated parameters."""
     ch = characteristics(eta1, eta2)
-    if dimension == 2 or eta2 <= 0.0:
-        return SingularDepths(ch.delta if dimension == 3 else 0.0, (), math.inf, math.inf)
+    delta = eta2 / math.sqrt(eta2 * eta2 + 4.0 * eta1)  # directly: c+ - |c-| cancels for tiny eta2
+    # delta below 1e-9 puts the first unbounded depth past 1e9 round trips: no singular depth in reach
+    if dimension == 2 or delta < 1e-9:
+        return SingularDepths(delta if dimension == 3 else 0.0, (), math.inf, math.inf)
     m_inf = m_inf_unit(eta1, eta2, mu_w, dimension)
     z_round, z_pass = ch.round_trip_depth, 1.0 / ch.c_plus
-    delta = ch.delta
     k1 = math.ceil(1.0 / delta - 1e-12)
     k2 = math.ceil(2.0 / delta - 1e-12)
     returns = tuple(k * z_round / m_inf for k in range(1, n_returns + 1))

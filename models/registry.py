@@ -169,16 +169,7 @@ def _osl_evaluate(params, column, m_t, q, options) -> Evaluation:  # type: ignor
     tau, psi = osl_params.angles_from_eta(eta1, eta2)
     warnings = list(curve.warnings)
     for t in curve.tension:
-        q_g = t.overload_over_m_inf * m_inf
-        if t.incompatible:
-            warnings.append(
-                f"incompatible load: Q = {q_g:.4g} g puts the column in tension (min sigma_zz = "
-                f"{t.bulk_min_sigma_zz:.3g} rho g R at r = {t.bulk_at_r:.2f} R, M_t = {t.bulk_at_x * m_inf:.4g} g)")
-        elif t.axis_tension:
-            warnings.append(
-                f"Q = {q_g:.4g} g: tension near the axis where the corner front focuses (min sigma_zz = "
-                f"{t.axis_min_sigma_zz:.3g} rho g R at M_t = {t.axis_at_x * m_inf:.4g} g); in this model any "
-                f"Q > 0 does this in the continuum limit (physics.md section 9); M_e is unaffected")
+        warnings.extend(_tension_warnings(t, m_inf))
     if options.diagnostics and not converged.all():
         warnings.append(f"{int((~converged).sum())} of {converged.size} values not converged to "
                         f"{options.tolerance:g} (see converged flags)")
@@ -244,6 +235,20 @@ def _ife_moc_evaluate(params, column, m_t, q, options) -> Evaluation:  # type: i
     valid_to = float(m_t[~converged].min()) if (~converged).any() else math.inf
     return Evaluation(m_e, converged, m_inf, valid_to, {"m_inf_deep_g": m_inf}, tuple(warnings), error,
                       converged.copy())
+
+
+def _tension_warnings(t: osl.TensionCheck, m_inf: float) -> list[str]:
+    q_g = t.overload_over_m_inf * m_inf
+    out = []
+    if t.bulk_min_sigma_zz < 0.0:
+        out.append(f"incompatible load: Q = {q_g:.4g} g puts the column in tension (min sigma_zz = "
+                   f"{t.bulk_min_sigma_zz:.3g} rho g R at r = {t.bulk_at_r:.2f} R, M_t = {t.bulk_at_x * m_inf:.4g} g)")
+    if t.past_focus:
+        out.append(f"incompatible load: with Q = {q_g:.4g} g the column reaches past the first axis focus of the "
+                   f"corner front (M_t > {t.checked_to_x * m_inf:.4g} g), where the overload field is unbounded "
+                   f"near the axis in this model, so any Q > 0 puts part of it in tension (physics.md 9); "
+                   f"M_e is still the model's value")
+    return out
 
 
 # --- empirical -----------------------------------------------------------------------------

@@ -12,7 +12,7 @@ Two references written for this review from physics.md alone, sharing no code wi
   and, separately, the overload problem with its corner jump, and gets M_e from the base integral
   of sigma_zz (the project gets fQ from fQ = f0' and M_e from the wall balance instead).
 
-Tests marked xfail(strict=True) encode bugs found by the review; each reason says what is wrong.
+The last group encodes the bugs the review found (each now fixed), as regression tests.
 """
 
 from __future__ import annotations
@@ -269,15 +269,8 @@ def test_lattice_agrees_with_an_independent_semi_lagrangian_march(case: tuple) -
     np.testing.assert_allclose(c.fq[far], fq[far], atol=tol_fq)
 
 
-# --- bugs found by the review (xfail until fixed) ---------------------------------------------
+# --- bugs found by the review (fixed; kept as regression tests) ---------------------------------
 
-@pytest.mark.xfail(strict=True, reason=(
-    "review: the 'incompatible load' verdict depends on the resolution. Past the first axis focus "
-    "(x = R/|c-| / H_inf, 1.59 for row 1) the overload field is unbounded near the reflected fronts in "
-    "the continuum (its Hoelder exponent is that of the gravity field minus 1), so the bulk minimum of "
-    "sigma_zz keeps falling as N grows and every Q > 0 eventually reads 'incompatible'. Row 1, Q = 0.1 "
-    "M_inf, x <= 3: compatible at N = 64, 128; incompatible at 256 and 1024. The tension check uses "
-    "field_unbounded_from_x, which is where the gravity field (and fQ) stop being bounded, not the overload field."))
 def test_the_incompatible_load_verdict_does_not_depend_on_the_resolution() -> None:
     x = np.linspace(0.0, 3.0, 31)
     verdicts = [osl_curve(x, eta1=SET1[0], eta2=SET1[1], mu_w=MU, overloads_over_m_inf=[0.1], resolution=n)
@@ -285,13 +278,6 @@ def test_the_incompatible_load_verdict_does_not_depend_on_the_resolution() -> No
     assert len(set(verdicts)) == 1, verdicts
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "review: valid_up_to_mass_total_g (and OslCurve.f0/fq_converged_to_x) report the closed-form limit "
-    "(M_e undefined from x = 7.64, or the overload field from 3.61, for row 1) or X_CAP when no failure "
-    "was seen, although only the requested depths were examined. predict at M_t = 10, 50 g says 'all "
-    "values converged below 404 g' (190.7 g with Q = 10 g); at that same resolution M_e is off by more "
-    "than the tolerance from 213.5 g (105.5 g with Q = 10 g), and a call that asks for those depths "
-    "itself reports 105.6 g (103.5 g). _first_failure_x should cap at the deepest depth it scanned."))
 @pytest.mark.parametrize("overload_g", [0.0, 10.0])
 def test_the_valid_range_is_not_claimed_beyond_what_was_examined(overload_g: float) -> None:
     params = {"eta1": SET1[0], "eta2": SET1[1]}
@@ -304,12 +290,6 @@ def test_the_valid_range_is_not_claimed_beyond_what_was_examined(overload_g: flo
     assert claimed.valid_up_to_mass_total_g <= first_wrong_g, (claimed.valid_up_to_mass_total_g, first_wrong_g)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "review: with diagnostics=False (the mode fit_model uses) the error estimate is pointwise only and "
-    "does not bound the error next to the front returns, although the docstring says the per-point "
-    "flags are still exact. Row 1, N = 64, tolerance 1e-4: fQ(2.107) is flagged converged with an "
-    "estimate of 9.2e-5 and is off by 2.4e-4 (N = 1024 and 2048 agree to 1e-9 there); at N = 32 f0 "
-    "is off by 1.7e-4 at x = 2.04. diagnostics=True (windowed maximum) gets these right."))
 def test_fit_mode_flags_are_honest_next_to_the_front_returns() -> None:
     x = np.linspace(1.9, 2.5, 601)
     kw = dict(eta1=SET1[0], eta2=SET1[1], mu_w=MU)
@@ -321,12 +301,6 @@ def test_fit_mode_flags_are_honest_next_to_the_front_returns() -> None:
             assert np.all(np.abs(value - r2)[ok & trusted] <= c.tolerance), n
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "review: with tolerance=1e-8 a value is flagged converged that is off by 5.5x the tolerance: the "
-    "three-march estimate passes through zero where the fine march's error changes sign while the "
-    "Richardson value keeps a constant offset left by the first front return (eta2 < 0, well posed). "
-    "eta1 0.171, eta2 -3.417, phi_w 23 deg, N = 64, x = 4.6: error 5.5e-8, estimate 5.9e-9. Common for "
-    "eta2 < 0 (31 of 150 random cases at N = 64, always at the 1e-8 level)."))
 def test_a_tight_tolerance_is_not_met_by_a_flagged_value() -> None:
     kw = dict(eta1=0.171, eta2=-3.417, mu_w=math.tan(math.radians(23.0)), tolerance=1e-8)
     c = osl_curve([4.6], **kw, resolution=64)
@@ -335,13 +309,6 @@ def test_a_tight_tolerance_is_not_met_by_a_flagged_value() -> None:
     assert not c.f0_converged[0] or abs(c.f0[0] - ref.f0[0]) <= 1e-8
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "review: deep columns in units of R are marched without a cost guard. The marched depth is "
-    "x M_inf / (rho pi R^3), about x / (2 mu_w eta1) R: mu_w = 1e-12 (or eta1 = 1e-20 with eta2 = 0) "
-    "raises MemoryError at once, mu_w = 1e-4 takes 14 s and 0.5 GB for x <= 3, eta1 = 1e-10 takes 110 s "
-    "and 2 GB, and eta1 = 1e-300 raises 'negative dimensions not allowed' (a row count that overflowed). "
-    "The limit is Janssen (f0 -> 1 - e^-x, measured to 1e-8 at mu_w = 1e-4); a clear ValueError naming "
-    "the parameter would also do."))
 @pytest.mark.parametrize("eta1, mu_w", [(0.55, 1e-12), (1e-300, MU)])
 def test_extreme_screening_lengths_give_a_value_or_a_clear_error(eta1: float, mu_w: float) -> None:
     try:
@@ -353,11 +320,6 @@ def test_extreme_screening_lengths_give_a_value_or_a_clear_error(eta1: float, mu
     assert c.fq[0] == pytest.approx(math.exp(-1.0), abs=1e-3)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "review: OslCurve.f0/fq_converged_to_x ('every x below this is converged') is taken from the first "
-    "unconverged point in input order, so unsorted x give a wrong answer, in the regularised solver "
-    "(_osl_grid: xs[bad0[0]]) and in the lattice path with diagnostics=False (_first_failure_x on the "
-    "unsorted z). x = [2.5, 0.3, 2.0, 1.0], all unconverged at tolerance 1e-6: converged_to_x = 2.5."))
 @pytest.mark.parametrize("options", [dict(axis_length_r=0.1), dict(diagnostics=False)])
 def test_converged_to_x_does_not_depend_on_the_order_of_x(options: dict) -> None:
     x = np.array([2.5, 0.3, 2.0, 1.0])
@@ -366,22 +328,12 @@ def test_converged_to_x_does_not_depend_on_the_order_of_x(options: dict) -> None
     assert c.fq_converged_to_x <= x[~c.fq_converged].min(initial=math.inf)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "review: with an axis regularisation length the overloads are silently dropped: the grid solver "
-    "returns tension=() and no warning, so predict(..., axis_length_cm > 0, overload_g > 0) gives no "
-    "tension/incompatibility verdict and does not say that it did not check."))
 def test_the_regularised_solver_does_not_drop_the_tension_check_silently() -> None:
     c = osl_curve(np.linspace(0.0, 1.5, 16), eta1=SET1[0], eta2=SET1[1], mu_w=MU, axis_length_r=0.1,
                   overloads_over_m_inf=[10.0])
     assert len(c.tension) == 1 or any("tension" in w for w in c.warnings)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "review: a tiny positive eta2 (1e-16 with eta1 = 0.55, anything that makes c+ - |c-| round to 0) "
-    "raises ZeroDivisionError from singular_depths (k1 = ceil(1/delta)), through osl_curve, osl_validity "
-    "and predict: a traceback for valid input, on the 'eta2 -> 0: nothing should happen' hard case of "
-    "physics.md 11. Treat delta == 0 like eta2 <= 0 (no singular depth), and compute delta as "
-    "eta2 / sqrt(eta2^2 + 4 eta1) rather than from a difference that cancels."))
 @pytest.mark.parametrize("eta2", [1e-16, 1e-300])
 def test_a_tiny_positive_eta2_does_not_crash(eta2: float) -> None:
     c = osl_curve([0.5, 1.0, 3.0], eta1=0.55, eta2=eta2, mu_w=MU)
