@@ -10,6 +10,7 @@ from __future__ import annotations
 import logging
 
 from . import mtsics_protocol as sics
+from .errors import DeviceError
 from .retry import with_retries
 from .transport import LineChannel, TrafficHook, open_port
 
@@ -67,6 +68,15 @@ class MtSicsBalance:
     def zero(self) -> None:
         """Zero the balance once stable (``Z``)."""
         self._once("Z", sics.parse_ack, self.stable_timeout_s)
+
+    def zero_or_tare(self) -> None:
+        """Zero the (bare) balance; beyond the zero range (``Z +`` / ``Z -``) tare instead."""
+        try:
+            self.zero()
+        except DeviceError as exc:
+            if exc.code not in ("+", "-"):
+                raise
+            self.tare()
 
     def tare(self) -> float:
         """Tare once stable (``T``) and return the tare in grams."""

@@ -13,7 +13,7 @@ import logging
 import sys
 from collections.abc import Sequence
 
-from . import predict_cmd, run_cmd, runs_cmd, serve_cmd
+from . import demo_cmd, predict_cmd, run_cmd, runs_cmd, serve_cmd
 from .cli_common import EXIT_FAILURE, EXIT_USAGE, UsageError
 from .errors import DaqError
 
@@ -31,6 +31,7 @@ def build_parser() -> argparse.ArgumentParser:
     runs_cmd.add_parsers(sub)
     predict_cmd.add_parser(sub)
     serve_cmd.add_parser(sub)
+    demo_cmd.add_parser(sub)
     return parser
 
 

@@ -57,3 +57,16 @@ def integer(name: str, low: int, high: int, unit: str) -> Callable[[str], int]:
         return value
 
     return parse
+
+
+def integer_list(name: str, low: int, high: int, unit: str) -> Callable[[str], tuple[int, ...]]:
+    """Return an argparse ``type=`` for ``N`` or a comma-separated ``N1,N2,...`` in ``[low, high]``."""
+    one = integer(name, low, high, unit)
+
+    def parse(text: str) -> tuple[int, ...]:
+        parts = [t.strip() for t in text.split(",")]
+        if not all(parts):
+            raise argparse.ArgumentTypeError(f"{name}={text!r}: write N or N1,N2,... ({unit})")
+        return tuple(one(t) for t in parts)
+
+    return parse

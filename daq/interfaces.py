@@ -84,6 +84,10 @@ class TapperGauge(Protocol):
 class Operator(Protocol):
     """The person at the bench (or, on a simulated rig, the simulator's ``Rig.pour``)."""
 
+    def empty_tube(self) -> None:
+        """Empty the tube (and take the piston off), leaving the bare plate on the balance."""
+        ...
+
     def prepare_fill(self, mass_total_g: float, overload_g: float) -> None:
-        """Empty the tube, pour ``mass_total_g`` loosely, put the overload ``overload_g`` on top."""
+        """Pour ``mass_total_g`` loosely into the empty tube, put the overload ``overload_g`` on top."""
         ...

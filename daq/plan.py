@@ -54,7 +54,7 @@ class RelaxCriterion:
     """
 
     window_s: float = 2.0
-    tolerance_g: float = 0.05
+    tolerance_g: float = 0.01  # leaves ~ tolerance x tau / window above the asymptote (daq/relax.py)
     timeout_s: float = 60.0
     sample_period_s: float = 0.5
     min_wait_s: float = 0.5
@@ -100,6 +100,11 @@ class FillPlan:
         Overload piston mass Q, g (0 = none).
     taps_per_step : int
         Taps before each height reading (1..200).
+    tap_schedule : tuple of int
+        Taps before each step's height reading, one entry per step (each 1..200); when given it
+        replaces ``taps_per_step`` and sets ``steps`` to its length.  Compaction is fastest at the
+        first taps (a logarithmic law), so a growing schedule such as (1, 1, 2, 4, 8, 16) sweeps the
+        density range evenly.
     lower_um : float
         Lowering of the bottom plate per step, um (a whole number; at most the rig's
         ``max_move_um``).
@@ -120,6 +125,7 @@ class FillPlan:
     mass_total_g: float
     overload_g: float = 0.0
     taps_per_step: int = 5
+    tap_schedule: tuple[int, ...] = ()
     lower_um: float = 30.0
     steps: int = 10
     diameter_cm: float = 3.8
@@ -134,6 +140,11 @@ class FillPlan:
         _check("mass_total_g", self.mass_total_g, 0.0, 100000.0, "g", low_open=True)
         _check("overload_g", self.overload_g, 0.0, 100000.0, "g")
         _check_int("taps_per_step", self.taps_per_step, 1, TAPS_MAX, "taps")
+        for k, taps in enumerate(self.tap_schedule):
+            _check_int(f"tap_schedule[{k}]", taps, 1, TAPS_MAX, "taps")
+        if self.tap_schedule:
+            object.__setattr__(self, "tap_schedule", tuple(int(t) for t in self.tap_schedule))
+            object.__setattr__(self, "steps", len(self.tap_schedule))
         _check_int("steps", self.steps, 1, 10000, "steps")
         _check_int("plateau_steps", self.plateau_steps, 2, 100, "steps")
         _check("diameter_cm", self.diameter_cm, 0.0, 100.0, "cm", low_open=True)
@@ -148,6 +159,10 @@ class FillPlan:
             if self.lower_um > limit:
                 raise SafetyLimitError(f"lowering of {self.lower_um:g} um per step exceeds the rig's {limit_name} "
                                        f"limit of {limit:g} um")
+
+    def taps_for_step(self, k: int) -> int:
+        """Return the taps planned before step ``k`` (0-based)."""
+        return self.tap_schedule[k] if self.tap_schedule else self.taps_per_step
 
     def to_dict(self) -> dict[str, object]:
         """Return the plan as plain JSON-able values (stored in the run's ``config_json``)."""

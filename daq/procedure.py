@@ -31,7 +31,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from .errors import DaqError, DeviceAlarm, ProtocolError, SafetyLimitError
+from .errors import DaqError, DeviceAlarm, DeviceError, ProtocolError, SafetyLimitError
 from .interfaces import Clock, Operator
 from .plan import FillPlan
 from .relax import RelaxTracker, density_has_plateaued
@@ -171,11 +171,12 @@ class _Fill:
         """Run the fill; return why it ended normally (raises on faults and stop requests)."""
         self._go_home()
         self._phase("pour", -1)
-        self.stop.waiting_for_operator = True
-        try:
-            operator.prepare_fill(self.plan.mass_total_g, self.plan.overload_g)
-        finally:
-            self.stop.waiting_for_operator = False
+        self._ask(operator.empty_tube)
+        # Zero the bare plate before every fill: the load cell's zero drifts (a campaign lasts days),
+        # and an unzeroed drift goes straight into M_e (measured: +1 g by the end of the demo campaign).
+        self._zero_bare_plate()
+        self._phase("pour", -1)
+        self._ask(lambda: operator.prepare_fill(self.plan.mass_total_g, self.plan.overload_g))
         self.dev.tapper.reset_count()
         self._phase("baseline", -1)
         for _ in range(BASELINE_READINGS):
@@ -190,6 +191,27 @@ class _Fill:
                 return (f"density plateau: fitted rise surely below {self.plan.density_plateau_g_cm3:g} g/cm3 "
                         f"over the last {self.plan.plateau_steps} step(s) ({len(self.steps)} step(s) done)")
         return f"{len(self.steps)} step(s) done as planned"
+
+    def _zero_bare_plate(self, attempts: int = 5, wait_s: float = 2.0) -> None:
+        """Zero the emptied plate; a plate still ringing after the emptying answers ``Z I`` (no stable
+        reading in time), so wait and try again a few times before calling it a fault."""
+        self._phase("zero", -1)
+        for attempt in range(attempts):
+            try:
+                self.dev.balance.zero_or_tare()
+                return
+            except DeviceError as exc:
+                if exc.code != "I" or attempt == attempts - 1:
+                    raise
+                self.clock.sleep(wait_s)
+
+    def _ask(self, action: Callable[[], None]) -> None:
+        """Wait for the operator (a stop request then ends the fill at once: nothing to finish)."""
+        self.stop.waiting_for_operator = True
+        try:
+            action()
+        finally:
+            self.stop.waiting_for_operator = False
 
     def make_safe(self, status: RunStatus) -> list[str]:
         """Leave the rig idle after an abort or a fault; return what could not be done."""
@@ -234,7 +256,7 @@ class _Fill:
     def _step(self, k: int) -> StepRecord:
         t_start = self._t()
         self._phase("tap", k)
-        taps = self.dev.tapper.tap(self.plan.taps_per_step)  # what the tube got (see TaprTapper.tap)
+        taps = self.dev.tapper.tap(self.plan.taps_for_step(k))  # what the tube got (see TaprTapper.tap)
         self.taps_total += taps
         self._phase("height", k)
         height_mm = self.dev.tapper.height_mm()
@@ -325,7 +347,8 @@ def _header(plan: FillPlan, devices: Devices, campaign: str | None, config: dict
     rig = RigInfo(name=devices.rig_name, diameter_cm=plan.diameter_cm, max_move_um=plan.limits.max_move_um,
                   max_travel_um=plan.limits.max_travel_um, is_simulated=devices.is_simulated)
     return RunHeader(rig=rig, mass_total_g=plan.mass_total_g, overload_g=plan.overload_g,
-                     diameter_cm=plan.diameter_cm, taps_per_step=plan.taps_per_step, lower_um=plan.lower_um,
+                     diameter_cm=plan.diameter_cm, lower_um=plan.lower_um,
+                     taps_per_step=None if plan.tap_schedule else plan.taps_per_step,
                      steps_planned=plan.steps, devices=devices.identities,
                      config={**config, "stage_home_um": devices.home_um}, campaign=campaign,
                      bead_type=meta.bead_type, bead_density_g_cm3=meta.bead_density_g_cm3,

@@ -6,7 +6,11 @@ seconds no longer trend: the least-squares slope times the window length (the dr
 window would show without noise) is at most ``tolerance_g``.  A slope, unlike the spread
 max - min, is not fooled by reading noise: its standard error falls as the window fills,
 so noisy but flat readings pass, and a slow decay buried in noise does not.  The relaxed
-value is the mean of the window.
+value is the least-squares line at the window's end (the newest reading's time), not the window
+mean, which lags half a window behind a decay.  Even so, stopping an exponential decay with time
+constant tau when its drift over the window w reaches the tolerance leaves about
+tolerance x tau / w above the asymptote (0.025 g for 0.01 g, tau = 5 s, w = 2 s): keep the
+tolerance small against the error bars of the lightest fills.
 """
 
 from __future__ import annotations
@@ -19,7 +23,7 @@ from .plan import RelaxCriterion
 
 @dataclass(frozen=True)
 class RelaxState:
-    """Where the relaxation stands: ``relaxed``, the window mean ``mass_g``, the window drift."""
+    """Where the relaxation stands: ``relaxed``, the value ``mass_g`` at the window's end, its drift."""
 
     relaxed: bool
     mass_g: float
@@ -56,11 +60,13 @@ class RelaxTracker:
         times = [t for t, _ in self._window]
         masses = [m for _, m in self._window]
         mean = sum(masses) / len(masses) if masses else float("nan")
-        drift = abs(_slope(times, masses)) * self.criterion.window_s if len(times) >= 3 else float("inf")
+        slope = _slope(times, masses) if len(times) >= 3 else 0.0
+        at_end = mean + slope * (times[-1] - sum(times) / len(times)) if masses else mean
+        drift = abs(slope) * self.criterion.window_s if len(times) >= 3 else float("inf")
         full = bool(times) and times[-1] - times[0] >= self.criterion.window_s - 1e-9
         waited = bool(times) and times[-1] - self.t0_s >= self.criterion.min_wait_s
         return RelaxState(relaxed=full and waited and drift <= self.criterion.tolerance_g,
-                          mass_g=mean, drift_g=drift, n=len(masses))
+                          mass_g=at_end, drift_g=drift, n=len(masses))
 
 
 def density_has_plateaued(densities_g_cm3: list[float], *, rises: int, threshold_g_cm3: float) -> bool:

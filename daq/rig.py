@@ -77,8 +77,12 @@ class SimOperator:
     def __init__(self, rig: Any) -> None:
         self.rig = rig
 
+    def empty_tube(self) -> None:
+        """Empty the simulated tube."""
+        self.rig.pour(0.0, 0.0)
+
     def prepare_fill(self, mass_total_g: float, overload_g: float) -> None:
-        """Empty the simulated tube and pour a fresh fill."""
+        """Pour a fresh fill into the simulated tube."""
         self.rig.pour(mass_total_g, overload_g)
 
 
@@ -92,15 +96,22 @@ class BenchOperator:
     def __init__(self, *, assume_yes: bool = False, stream: TextIO | None = None, read=input) -> None:
         self.assume_yes, self.stream, self.read = assume_yes, stream or sys.stderr, read
 
+    def empty_tube(self) -> None:
+        """Ask for the tube to be emptied (the balance is zeroed next), unless ``assume_yes``."""
+        self._ask("Empty the tube and take any piston off (the balance is zeroed next), then press Enter: ",
+                  "daq: assuming the tube is empty")
+
     def prepare_fill(self, mass_total_g: float, overload_g: float) -> None:
         """Ask for the fill, unless ``assume_yes``."""
         overload = f", put the {overload_g:g} g overload piston on top" if overload_g else ""
-        text = f"Empty the tube, pour {mass_total_g:g} g of beads loosely{overload}, then press Enter: "
+        self._ask(f"Pour {mass_total_g:g} g of beads loosely{overload}, then press Enter: ",
+                  f"daq: assuming the fill is ready ({mass_total_g:g} g, overload {overload_g:g} g)")
+
+    def _ask(self, question: str, assumed: str) -> None:
         if self.assume_yes:
-            print(f"daq: assuming the fill is ready ({mass_total_g:g} g, overload {overload_g:g} g)",
-                  file=self.stream)
+            print(assumed, file=self.stream)
             return
-        print(text, end="", file=self.stream, flush=True)
+        print(question, end="", file=self.stream, flush=True)
         self.read()
 
 

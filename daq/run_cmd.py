@@ -10,21 +10,28 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import signal
 import sys
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from collections.abc import Callable
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any, NamedTuple
 
-from .cli_common import EXIT_FAILURE, EXIT_OK, UsageError, integer, open_store, quantity
+from .cli_common import (
+    EXIT_FAILURE,
+    EXIT_OK,
+    UsageError,
+    integer,
+    integer_list,
+    open_store,
+    quantity,
+)
 from .errors import PlanError
 from .plan import FillMetadata, FillPlan, RelaxCriterion, RigLimits
-from .procedure import FillResult, StopRequested, StopToken, run_fill
+from .procedure import FillResult, StopToken, run_fill
 from .progress import ProgressDisplay
 from .rawlog import RawLog, default_raw_log_dir
 from .rig import Bench, BenchOperator, open_bench, open_sim_bench, sim_fill_metadata
+from .signals import stop_on_signals
 from .store import RunStatus, resolve_db_url
 from .store.recovery import mark_interrupted_runs
 from .store.writer import RunWriter
@@ -36,8 +43,9 @@ def add_parser(sub) -> None:  # type: ignore[no-untyped-def]
     p = sub.add_parser("run", help="acquire one fill: K x (tap, height, lower, relax), stored as it goes",
                        description="Acquire one fill of the column. Units are required: --lower 30um, --mass 120g. "
                                    "Ctrl-C once stops after the current reading (run kept, marked aborted).")
-    p.add_argument("--taps", required=True, type=integer("--taps", 1, 200, "taps"), metavar="N",
-                   help="taps before each height reading (1..200)")
+    p.add_argument("--taps", required=True, type=integer_list("--taps", 1, 200, "taps"), metavar="N",
+                   help="taps before each height reading (1..200), or one count per step, e.g. 1,1,2,4,8,16 "
+                        "(then the list sets the number of steps)")
     p.add_argument("--lower", required=True, type=quantity("length", "--lower"), metavar="D",
                    help="plate lowering per step, e.g. 30um (at most --max-move)")
     p.add_argument("--steps", type=integer("--steps", 1, 10000, "steps"), default=10, metavar="K",
@@ -87,8 +95,9 @@ def _add_limits_and_relaxation(p: argparse.ArgumentParser) -> None:
                    help="longest wait for the mass to relax after a lowering (default 60s)")
     g.add_argument("--relax-window", type=quantity("time", "--relax-window"), default=2.0, metavar="T",
                    help="window of the relaxation criterion (default 2s)")
-    g.add_argument("--relax-tolerance", type=quantity("mass", "--relax-tolerance"), default=0.05, metavar="M",
-                   help="largest drift over the window still counted as relaxed (default 0.05g)")
+    g.add_argument("--relax-tolerance", type=quantity("mass", "--relax-tolerance"), default=0.01, metavar="M",
+                   help="largest drift over the window still counted as relaxed (default 0.01g); a decay with "
+                        "time constant tau is stopped about this x tau / window above its asymptote")
     g.add_argument("--sample-period", type=quantity("time", "--sample-period"), default=0.5, metavar="T",
                    help="balance reading period while relaxing (default 0.5s)")
     g.add_argument("--plateau", type=quantity("density", "--plateau", "g/cm3"), default=0.0005, metavar="RHO",
@@ -162,7 +171,8 @@ def _plan(args: argparse.Namespace, diameter_cm: float, rig: Any = None) -> Fill
         metadata = sim_fill_metadata(rig, **given) if rig is not None else FillMetadata(**given)
         return FillPlan(
             mass_total_g=args.mass if args.mass is not None else SIM_DEFAULT_MASS_G, overload_g=args.overload,
-            taps_per_step=args.taps, lower_um=args.lower, steps=args.steps, diameter_cm=diameter_cm,
+            taps_per_step=args.taps[0], tap_schedule=args.taps if len(args.taps) > 1 else (),
+            lower_um=args.lower, steps=args.steps, diameter_cm=diameter_cm,
             limits=RigLimits(max_move_um=args.max_move, max_travel_um=args.max_travel),
             relax=RelaxCriterion(window_s=args.relax_window, tolerance_g=args.relax_tolerance,
                                  timeout_s=args.relax_timeout, sample_period_s=args.sample_period),
@@ -257,36 +267,13 @@ def _acquire(args: argparse.Namespace, plan: FillPlan, bench: Bench, engine: Any
     live = sys.stderr.isatty() and not (args.quiet or args.json)
     display = ProgressDisplay(sys.stderr, live=live) if not (args.quiet or args.json) else None
     token = StopToken()
-    with _interrupts(token):
+    with stop_on_signals(token):
         result = run_fill(plan, bench.devices, RunWriter(engine), clock=bench.clock, operator=bench.operator,
                           stop=token, progress=display, campaign=args.campaign, config=config,
                           software_version=_version())
     if display:
         display.close()
     return result
-
-
-@contextmanager
-def _interrupts(token: StopToken) -> Iterator[None]:
-    """First SIGINT/SIGTERM: ask the procedure to stop; second: KeyboardInterrupt, then ignore more."""
-
-    def handler(signum: int, _frame: object) -> None:
-        if not token.requested:
-            token.request(f"stopped by operator ({signal.Signals(signum).name})")
-            if token.waiting_for_operator:  # blocked on a prompt: nothing to finish first
-                raise StopRequested(f"{token.reason} while waiting for the fill")
-            print("\ndaq: stopping after the current reading (Ctrl-C again to stop now)", file=sys.stderr)
-            return
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
-        signal.signal(signal.SIGTERM, signal.SIG_IGN)
-        raise KeyboardInterrupt
-
-    previous = {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
-    try:
-        yield
-    finally:
-        for sig, old in previous.items():
-            signal.signal(sig, old)
 
 
 def _report(args: argparse.Namespace, result: FillResult, db_url: str) -> None:

@@ -6,10 +6,12 @@ dispersion of point i; tiny Delta_i at small M_t would let the first points domi
 floored (default: 2% of the largest Delta, and never below 1 mg, the balance's readability).  If every
 Delta_i is zero the fit is unweighted (Delta := 1 g) and says so.
 
-Standard errors come from the Jacobian at the optimum, cov = (J^T W J)^-1 scaled by the reduced
-chi-square N E^2 / (N - p) (lmfit's default): exact if the Delta_i are right up to a common factor,
-as they are for ensembles of equal size (the error of a mean is Delta/sqrt(n)).  On request they are
-also estimated by a case-resampling bootstrap.  Where the minimum is shallow (OSL's eta2) the fit
+Standard errors come from the Jacobian at the optimum.  Given each point's standard error sigma_i
+(for an ensemble mean, sem = Delta/sqrt(n)), cov = (J^T diag(1/sigma^2) J)^-1: the errors then do
+not depend on how well the model happens to fit.  Without it, cov = (J^T W J)^-1 with W = 1/Delta^2,
+scaled by the reduced chi-square N E^2 / (N - p) (lmfit's default), which is right when the Delta_i
+are right up to a common factor but noisy when N - p is small.  On request they are also estimated
+by a case-resampling bootstrap.  Where the minimum is shallow (OSL's eta2) the fit
 starts from several points and keeps the best.  A fit that fails returns a result that says so; only
 invalid input raises.
 """
@@ -58,6 +60,9 @@ class FitResult:
     delta_floor_g: float = 0.0
     n_starts: int = 1
     axis_length_cm: float = 0.0
+    error_model: str = "scaled"  # "sigma": from the points' standard errors; "scaled": reduced chi-square
+    covariance: tuple[tuple[float, ...], ...] | None = None  # of the free parameters, in ``free`` order
+    free: tuple[str, ...] = ()
 
     def to_dict(self) -> dict[str, Any]:
         """Return a JSON-able dict (non-finite numbers as None)."""
@@ -77,6 +82,7 @@ class FitResult:
             "success": self.success, "message": self.message, "m_inf_g": self.m_inf_g,
             "derived": self.derived, "converged": self.converged, "warnings": list(self.warnings),
             "delta_floor_g": self.delta_floor_g, "n_starts": self.n_starts, "axis_length_cm": self.axis_length_cm,
+            "error_model": self.error_model, "covariance": self.covariance, "free": list(self.free),
         })
 
 
@@ -91,6 +97,7 @@ class _Problem:
     free: tuple[str, ...]
     fixed: dict[str, float]
     options: Options
+    sigma: NDArray[np.float64] | None = None  # standard error of each point (floored), for the errors
 
     def params(self, theta: NDArray[np.float64]) -> dict[str, float]:
         return {**self.fixed, **dict(zip(self.free, (float(v) for v in theta)))}
@@ -125,6 +132,7 @@ def fit_model(
     start: Mapping[str, float] | None = None,
     bounds: Mapping[str, tuple[float, float]] | None = None,
     delta_floor_g: float | None = None,
+    sigma_g: ArrayLike | None = None,
     bootstrap: int = 0,
     seed: int | None = None,
     tolerance: float = DEFAULT_FIT_TOLERANCE,
@@ -133,8 +141,11 @@ def fit_model(
 ) -> FitResult:
     """Fit ``model`` to the curve (M_t_i, M_e_i, Delta_i) by minimising the paper's E.
 
-    Raises ValueError only for invalid input (bad arrays, unknown parameter names, bounds that
-    exclude the start); a fit that does not converge returns ``success=False`` with a message.
+    ``sigma_g`` (optional) is each point's standard error, e.g. the ensemble's sem = Delta/sqrt(n):
+    the standard errors of the parameters are then computed from it rather than from the scatter of
+    the residuals (see the module docstring).  Raises ValueError only for invalid input (bad arrays,
+    unknown parameter names, bounds that exclude the start); a fit that does not converge returns
+    ``success=False`` with a message.
     """
     spec = get_model(model)
     column = Column(density_g_cm3, diameter_cm, phi_w_deg, dimension)
@@ -148,9 +159,10 @@ def fit_model(
     free_names, fixed_values = _split_parameters(spec, free, fixed or {})
     floor, floored, floor_note = _floor_delta(delta, delta_floor_g)
     options = Options(axis_length_cm=axis_length_cm, resolution=resolution or Options.resolution, diagnostics=False)
-    problem = _Problem(spec, column, m_t, m_e, floored, q, free_names, fixed_values, options)
+    sigma, sigma_note = _sigma(sigma_g, delta, floor, m_t.size)
+    problem = _Problem(spec, column, m_t, m_e, floored, q, free_names, fixed_values, options, sigma)
     lo, hi = _bounds(spec, column, free_names, bounds or {})
-    warnings = [floor_note] if floor_note else []
+    warnings = [w for w in (floor_note, sigma_note) if w]
     if not free_names:
         return _result(problem, np.zeros(0), None, True, "no free parameters: model evaluated", 1, floor, warnings,
                        None)
@@ -199,6 +211,22 @@ def _floor_delta(delta: NDArray[np.float64], floor_g: float | None) -> tuple[flo
     raised = int((delta < floor).sum())
     note = f"{raised} of {delta.size} error bars raised to the floor {floor:.3g} g" if raised else ""
     return floor, np.maximum(delta, floor), note
+
+
+def _sigma(sigma_g: ArrayLike | None, delta: NDArray[np.float64], floor: float,
+           n: int) -> tuple[NDArray[np.float64] | None, str]:
+    """The points' standard errors, floored like Delta: sigma is kept above the Delta floor times the
+    typical sigma/Delta of the points (a single-fill group has Delta = sem = 0)."""
+    if sigma_g is None:
+        return None, ""
+    sigma = as_finite_array("sigma_g", sigma_g, "g", non_negative=True)
+    if sigma.size != n:
+        raise ValueError(f"sigma_g has {sigma.size} values for {n} points")
+    usable = (sigma > 0) & (delta > 0)
+    if not usable.any():
+        return None, "no point has a positive sigma_g: errors scaled by the reduced chi-square instead"
+    ratio = float(np.median(sigma[usable] / delta[usable]))
+    return np.maximum(sigma, ratio * floor), ""
 
 
 def _bounds(spec: ModelSpec, column: Column, free: tuple[str, ...],
@@ -277,7 +305,9 @@ def _result(problem: _Problem, theta, jac, success, message, n_starts, floor, wa
     if ev.error_g is not None:
         converged = ev.in_range & (ev.error_g <= FIT_ERROR_FRACTION * problem.delta)
     stderr: dict[str, float | None] = {name: None for name in problem.fixed}
-    stderr.update(_stderr(problem.free, jac, e, n))
+    cov = _covariance(problem.free, jac, e, n, problem)
+    stderr.update({name: (float(math.sqrt(cov[i, i])) if cov is not None and cov[i, i] >= 0 else None)
+                   for i, name in enumerate(problem.free)})
     if not converged.all():
         warnings = [*warnings, f"{int((~converged).sum())} of {n} model values are not converged to "
                                f"{FIT_ERROR_FRACTION:g} of their error bar (OSL-3D beyond its trustworthy depth?)"]
@@ -291,18 +321,25 @@ def _result(problem: _Problem, theta, jac, success, message, n_starts, floor, wa
         success=success, message=message, m_inf_g=float(ev.m_inf_g), derived=dict(ev.derived),
         converged=bool(converged.all()), warnings=tuple(warnings) + tuple(ev.warnings), delta_floor_g=floor,
         n_starts=n_starts, axis_length_cm=problem.options.axis_length_cm,
+        error_model="sigma" if problem.sigma is not None else "scaled",
+        covariance=None if cov is None else tuple(tuple(float(v) for v in row) for row in cov),
+        free=problem.free,
     )
 
 
-def _stderr(free: tuple[str, ...], jac, e: float, n: int) -> dict[str, float | None]:  # type: ignore[no-untyped-def]
-    """Standard errors from the Jacobian of the residuals (which carry a 1/sqrt(N) factor)."""
+def _covariance(free: tuple[str, ...], jac, e: float, n: int, problem: _Problem):  # type: ignore[no-untyped-def]
+    """Covariance of the free parameters from the Jacobian of the residuals (which carry 1/sqrt(N)),
+    or None when it cannot be had (no Jacobian, too few points, singular, not finite)."""
     p = len(free)
-    if jac is None or p == 0 or n <= p:
-        return {name: None for name in free}
-    jtj = n * (jac.T @ jac)  # = sum_i (d model_i / d theta)^2 / Delta_i^2
+    known = problem.sigma is not None
+    if jac is None or p == 0 or n < p or (n == p and not known):
+        return None
     try:
-        cov = np.linalg.inv(jtj) * (n * e * e / (n - p))
+        if known:  # sum_i (d model_i / d theta)^2 / sigma_i^2
+            weight = (problem.delta / problem.sigma) ** 2
+            cov = np.linalg.inv(n * (jac.T * weight) @ jac)
+        else:  # sum_i (d model_i / d theta)^2 / Delta_i^2, scaled by the reduced chi-square
+            cov = np.linalg.inv(n * (jac.T @ jac)) * (n * e * e / (n - p))
     except np.linalg.LinAlgError:
-        return {name: None for name in free}
-    diag = np.diag(cov)
-    return {name: (float(math.sqrt(v)) if v >= 0 and math.isfinite(v) else None) for name, v in zip(free, diag)}
+        return None
+    return cov if np.all(np.isfinite(cov)) else None

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numpy as np
+from scipy.interpolate import PchipInterpolator
 
 DIAMETER_CM = 3.8
 GRAIN_DENSITY_G_CM3 = 2.6
@@ -41,19 +41,30 @@ TABLE1: tuple[Table1Row, ...] = (
 )
 
 
+def _smooth(values: list[float]) -> PchipInterpolator:
+    return PchipInterpolator([r.density_g_cm3 for r in TABLE1], values, extrapolate=False)
+
+
+# Monotone cubic (PCHIP) through the four rows: it passes through every published value, like a
+# linear interpolation, but without kinks at the rows.  A kink in eta(rho) puts a kink in the true
+# M_e(rho), which the ensemble's linear interpolation between two density steps then misses
+# (measured: +0.33 g, 16 standard errors, at 61 g and 1.53 g/cm3 on a noise-free simulated rig).
+_ETA1, _ETA2 = _smooth([r.eta1 for r in TABLE1]), _smooth([r.eta2 for r in TABLE1])
+_K = _smooth([r.janssen_k for r in TABLE1])
+_RHO_RANGE = (TABLE1[0].density_g_cm3, TABLE1[-1].density_g_cm3)
+
+
 def osl_parameters_at(density_g_cm3: float) -> tuple[float, float]:
-    """Return (eta1, eta2) at a density by linear interpolation in Table 1.
+    """Return (eta1, eta2) at a density: a monotone cubic through Table 1's rows.
 
     Outside [1.51, 1.59] g/cm3 the end rows are held constant (the paper gives no data
     there); callers that care must check the range themselves.
     """
-    rho = np.array([r.density_g_cm3 for r in TABLE1])
-    eta1 = float(np.interp(density_g_cm3, rho, [r.eta1 for r in TABLE1]))
-    eta2 = float(np.interp(density_g_cm3, rho, [r.eta2 for r in TABLE1]))
-    return eta1, eta2
+    rho = min(max(float(density_g_cm3), _RHO_RANGE[0]), _RHO_RANGE[1])
+    return float(_ETA1(rho)), float(_ETA2(rho))
 
 
 def janssen_k_at(density_g_cm3: float) -> float:
-    """Return Janssen's K at a density by linear interpolation in Table 1 (ends held)."""
-    rho = np.array([r.density_g_cm3 for r in TABLE1])
-    return float(np.interp(density_g_cm3, rho, [r.janssen_k for r in TABLE1]))
+    """Return Janssen's K at a density: a monotone cubic through Table 1 (ends held)."""
+    rho = min(max(float(density_g_cm3), _RHO_RANGE[0]), _RHO_RANGE[1])
+    return float(_K(rho))

@@ -25,16 +25,26 @@ DEFAULT_PHI_W_DEG = 22.0  # the paper's measured wall friction, used when runs d
 PAPER_ORDER = ("ife", "janssen", "osl", "empirical")
 
 
+# Models too slow to refit on every landed run (the IFE characteristic field takes ~0.2 s per
+# evaluation); they are served when asked for by name (?models=ife_moc), not by default.
+ON_REQUEST_ONLY = ("ife_moc",)
+
+
 def available_models() -> tuple[str, ...]:
     """Return the model names the numerics provide, in the paper's order."""
     names = tuple(numerics.MODELS)
     return tuple(n for n in PAPER_ORDER if n in names) + tuple(n for n in names if n not in PAPER_ORDER)
 
 
+def default_models() -> tuple[str, ...]:
+    """Return the models fitted when none are named: all but the slow ones."""
+    return tuple(n for n in available_models() if n not in ON_REQUEST_ONLY)
+
+
 def parse_models(text: str | None) -> tuple[str, ...]:
-    """Return the model names in a comma list (None = all), or raise AnalysisInputError."""
+    """Return the model names in a comma list (None = the defaults), or raise AnalysisInputError."""
     if text is None or not text.strip():
-        return available_models()
+        return default_models()
     names = tuple(dict.fromkeys(n.strip().lower() for n in text.split(",") if n.strip()))
     unknown = [n for n in names if n not in numerics.MODELS]
     if unknown or not names:
@@ -114,6 +124,11 @@ def ensemble(runs: Sequence[RunData], sel: Selection) -> dict:
     })
 
 
+def curves_of(runs: Sequence[RunData], include_unrelaxed: bool = False) -> list[Any]:
+    """Return the runs as ``models.RunCurve`` (relaxed steps only unless asked), for the numerics."""
+    return [_curve(r, include_unrelaxed) for r in runs]
+
+
 def _curve(run: RunData, include_unrelaxed: bool) -> Any:
     keep = [include_unrelaxed or ok for ok in run.relaxed]
     return numerics.RunCurve(run_id=run.run_id, mass_total_g=run.mass_total_g, overload_g=run.overload_g,
@@ -128,7 +143,8 @@ def fits(runs: Sequence[RunData], sel: Selection, model_names: Sequence[str]) ->
     ens = ensemble(runs, sel)
     pts = ens["points"]
     arrays = [np.array([p[k] for p in pts], float) for k in ("mass_total_g", "mass_apparent_g", "delta_g")]
-    results = [fit_one(name, *arrays, rig=rig, sel=sel) for name in model_names]
+    sem = np.array([p["sem_g"] for p in pts], float)
+    results = [fit_one(name, *arrays, rig=rig, sel=sel, sem=sem) for name in model_names]
     warnings = list(rig.warnings)
     if ens["unrelaxed_steps_left_out"]:
         warnings.append(f"{ens['unrelaxed_steps_left_out']} step(s) whose relaxation timed out were left out "
@@ -138,8 +154,10 @@ def fits(runs: Sequence[RunData], sel: Selection, model_names: Sequence[str]) ->
                   "ensemble": ens, "fits": results})
 
 
-def fit_one(name: str, m_t: np.ndarray, m_e: np.ndarray, delta: np.ndarray, *, rig: Rig, sel: Selection) -> dict:
-    """Fit one model; a fit that cannot run or fails is reported, never raised."""
+def fit_one(name: str, m_t: np.ndarray, m_e: np.ndarray, delta: np.ndarray, *, rig: Rig, sel: Selection,
+            sem: np.ndarray | None = None) -> dict:
+    """Fit one model by the paper's E (weights 1/Delta^2); parameter errors from the points' standard
+    errors ``sem`` when given.  A fit that cannot run or fails is reported, never raised."""
     spec = numerics.MODELS[name]
     head = {"model": name, "version": spec.version, "description": spec.description}
     n_free = len(spec.default_free)
@@ -149,7 +167,7 @@ def fit_one(name: str, m_t: np.ndarray, m_e: np.ndarray, delta: np.ndarray, *, r
                            f"to fit {n_free} parameter(s)"}
     fixed = {"phi_deg": rig.phi_deg} if rig.phi_deg is not None and "phi_deg" in _param_names(spec) else None
     try:
-        fit = numerics.fit_model(name, m_t, m_e, delta, overload_g=sel.overload_g, fixed=fixed,
+        fit = numerics.fit_model(name, m_t, m_e, delta, overload_g=sel.overload_g, fixed=fixed, sigma_g=sem,
                                  **rig.kwargs(sel.density_g_cm3))
     except ValueError as exc:  # the models reject this input (message names value and range)
         return {**head, "success": False, "n": len(m_t), "message": str(exc)}
@@ -170,7 +188,9 @@ def _fit_dict(fit: Any, spec: Any) -> dict:
     return {"success": bool(fit.success), "message": str(fit.message), "e": fit.e, "n": int(fit.n),
             "params": params, "m_inf_g": fit.m_inf_g, "derived": dict(fit.derived or {}),
             "residuals": list(fit.residuals), "model_values_g": list(fit.model_values_g),
-            "delta_floor_g": fit.delta_floor_g, "all_converged": bool(fit.converged), "warnings": list(fit.warnings)}
+            "delta_floor_g": fit.delta_floor_g, "all_converged": bool(fit.converged), "warnings": list(fit.warnings),
+            "free": list(fit.free), "covariance": None if fit.covariance is None else [list(r) for r in fit.covariance],
+            "error_model": fit.error_model}
 
 
 def _converged_per_point(doc: dict, m_t: np.ndarray, rig: Rig, sel: Selection) -> list[bool] | None:

@@ -78,6 +78,9 @@ class FitRead(_Strict):
     converged: list[bool] | None = None  # per ensemble point
     warnings: list[str] | None = None
     validity: ValidityRead | None = None
+    free: list[str] | None = None  # the fitted parameters, in the order of ``covariance``
+    covariance: list[list[float | None]] | None = None
+    error_model: str | None = None  # "sigma": errors from the points' sem; "scaled": reduced chi-square
 
 
 class FitsRead(_Strict):

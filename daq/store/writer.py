@@ -57,7 +57,7 @@ class RunHeader:
     mass_total_g: float
     overload_g: float
     diameter_cm: float
-    taps_per_step: int
+    taps_per_step: int | None
     lower_um: float
     steps_planned: int
     devices: dict[str, object] = field(default_factory=dict)

@@ -32,7 +32,7 @@ async def ensemble_plot(fmt: Fmt, request: Request, t: TargetDep) -> Response:
     """Fig. 1: ensemble M_e(M_t) with fits; insets (a) dispersion Delta and (b) residuals / Delta."""
     cache: AnalysisCache = request.app.state.cache  # no dependency: cached GETs stay cheap
     sel = await t.resolve(cache)
-    names = analysis.available_models()
+    names = analysis.default_models()
 
     def draw(c: AnalysisCache) -> bytes:
         return plots.render(plots.ensemble_figure(fits_of(c, sel, names)), fmt)
@@ -47,7 +47,7 @@ async def overload_plot(fmt: Fmt, request: Request, t: TargetDep,
                         ) -> Response:
     """Fig. 2: M_e(M_t) for every overload Q with data, the Q = 0 fit's predictions, and the collapse inset."""
     cache: AnalysisCache = request.app.state.cache  # no dependency: cached GETs stay cheap
-    names = analysis.available_models()
+    names = analysis.default_models()
     chosen = model or ("osl" if "osl" in names else "janssen")
     if chosen not in names:
         raise AnalysisInputError(f"model={chosen!r} is unknown; allowed: {', '.join(names)}")

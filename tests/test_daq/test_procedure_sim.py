@@ -152,11 +152,14 @@ def test_faulty_scene_link_faults_are_recovered(sim_rig, store):
 def test_ctrl_c_while_the_operator_is_asked_to_pour_aborts_at_once(sim_rig, store):
     import signal
 
-    from daq.run_cmd import _interrupts
+    from daq.signals import stop_on_signals as _interrupts
 
     _, bench = sim_rig("ideal")
 
     class PromptedOperator:  # a person at the prompt who presses Ctrl-C instead of Enter
+        def empty_tube(self):
+            pass
+
         def prepare_fill(self, mass_total_g, overload_g):
             signal.raise_signal(signal.SIGINT)
             raise AssertionError("the prompt should have been interrupted")

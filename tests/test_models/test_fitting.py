@@ -134,3 +134,24 @@ def test_ife_is_parameter_free_by_default_and_can_free_its_angles() -> None:
     free = fit_model("ife", M_T, m_e, delta, free=("phi_deg", "phi_w_deg"), **RIG)
     # IFE over-predicts M_inf: freeing the angles pushes the wall friction up, to the clamp phi_w = phi
     assert free.e < measured.e and free.params["phi_w_deg"] > 22.0
+
+
+def test_given_point_errors_the_parameter_error_is_the_closed_form() -> None:
+    # Janssen, one parameter: var(M_inf) = 1 / sum_i (dM_e_i/dM_inf)^2 / sigma_i^2, independent of the residuals
+    m_t = np.array([10.0, 40.0, 80.0, 150.0])
+    m_inf = 50.0
+    exact = m_inf * -np.expm1(-m_t / m_inf)  # noise-free: the scaled errors would be ~0
+    delta, sigma = np.array([0.2, 0.8, 1.5, 2.0]), np.array([0.05, 0.1, 0.3, 0.4])
+    fit = fit_model("janssen", m_t, exact, delta, sigma_g=sigma, **RIG)
+    x = m_t / m_inf
+    d_model = -np.expm1(-x) - x * np.exp(-x)
+    assert fit.error_model == "sigma"
+    assert fit.stderr["m_inf_g"] == pytest.approx(1 / math.sqrt(np.sum(d_model**2 / sigma**2)), rel=1e-4)
+    scaled = fit_model("janssen", m_t, exact, delta, **RIG)
+    assert scaled.error_model == "scaled" and scaled.stderr["m_inf_g"] < 1e-4 * fit.stderr["m_inf_g"]
+
+
+def test_point_errors_of_single_fill_groups_follow_the_floor() -> None:
+    fit = fit_model("janssen", [10.0, 50.0, 100.0], [9.0, 30.0, 45.0], [0.0, 1.0, 2.0], sigma_g=[0.0, 0.2, 0.4],
+                    **RIG)
+    assert fit.success and fit.stderr["m_inf_g"] is not None and fit.error_model == "sigma"

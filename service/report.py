@@ -1,0 +1,170 @@
+"""Campaign reports for people: a Table-1-like summary, the lab-time table, the paper's figures.
+
+Used by ``daq demo`` after a campaign (and usable on any run store): every number comes from
+``analysis`` / ``models`` exactly as the REST API serves it; this module only chooses target
+densities, formats text and writes figure files.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from models.planning import accuracy_vs_fills
+
+from . import analysis, plots
+from .repository import RunData
+
+PAPER_DENSITIES_G_CM3 = (1.51, 1.53, 1.56, 1.59)
+MODEL_ORDER = ("ife", "janssen", "osl", "empirical")
+LABELS = {"ife": "IFE", "janssen": "Janssen", "osl": "OSL", "empirical": "empirical"}
+
+
+def bracketing_fraction(runs: Sequence[RunData], density_g_cm3: float) -> float:
+    """Return the share of runs whose steps bracket ``density_g_cm3`` (so they enter its ensemble)."""
+    if not runs:
+        return 0.0
+    hits = sum(1 for r in runs if r.density_g_cm3 and min(r.density_g_cm3) <= density_g_cm3 <= max(r.density_g_cm3))
+    return hits / len(runs)
+
+
+def choose_densities(runs: Sequence[RunData], candidates: Sequence[float] = PAPER_DENSITIES_G_CM3,
+                     min_fraction: float = 0.95) -> tuple[list[float], list[str]]:
+    """Return the candidate densities that at least ``min_fraction`` of the runs bracket, and notes.
+
+    Near the edge of the density range only the fills whose (noisy) densities happen to reach the
+    target enter its ensemble: a selection bias, so edge densities are left out rather than used.
+    """
+    chosen, notes = [], []
+    for rho in candidates:
+        share = bracketing_fraction(runs, rho)
+        if share >= min_fraction:
+            chosen.append(rho)
+        else:
+            notes.append(f"{rho:.2f} g/cm3 left out: only {share:.0%} of the fills' steps bracket it")
+    return chosen, notes
+
+
+def summary(runs: Sequence[RunData], density_g_cm3: float, truth: dict[str, Any] | None = None) -> tuple[str, dict]:
+    """Return the Table-1-like text block for one target density and the fits behind it."""
+    doc = analysis.fits(runs, analysis.Selection(density_g_cm3), _models())
+    ens = doc["ensemble"]
+    head = (f"rho* = {density_g_cm3:.3f} g/cm3: {len(ens['points'])} poured masses, {ens['n_runs_used']} fills "
+            f"(phi_w {doc['phi_w_deg']:g} deg)")
+    if truth:
+        params = ", ".join(f"{k} {v:.3f}" for k, v in truth["params"].items())
+        head += f"; simulated truth: {truth['model'].upper()} {params}, M_inf {truth['m_inf_g']:.1f} g"
+    lines = [head, f"  {'model':<10} {'E':>6}  parameters"]
+    for fit in doc["fits"]:
+        lines.append(f"  {LABELS.get(fit['model'], fit['model']):<10} {_e(fit):>6}  {_params_text(fit, truth)}")
+    return "\n".join(lines), doc
+
+
+def _models() -> tuple[str, ...]:
+    return tuple(m for m in MODEL_ORDER if m in analysis.available_models())
+
+
+def _e(fit: dict) -> str:
+    return f"{fit['e']:.2f}" if fit.get("success") and fit.get("e") is not None else "-"
+
+
+def _params_text(fit: dict, truth: dict[str, Any] | None) -> str:
+    if not fit.get("success"):
+        return f"fit failed: {fit.get('message', '')}"
+    parts = []
+    for name, p in fit["params"].items():
+        unit = {"deg": " deg", "g": " g"}.get(p.get("unit", ""), "")
+        short = name.removesuffix("_g").removesuffix("_deg")
+        if p.get("fixed") or p.get("stderr") is None:
+            parts.append(f"{short} {p['value']:.4g}{unit}" + (" (fixed)" if p.get("fixed") else ""))
+        else:
+            parts.append(f"{short} {p['value']:.4g} +- {p['stderr']:.2g}{unit}")
+    derived = fit.get("derived") or {}
+    if fit["model"] == "janssen" and "k" in derived:
+        parts.append(f"K {derived['k']:.3f}")
+    if fit["model"] in ("osl", "ife", "empirical") and fit.get("m_inf_g"):
+        parts.append(f"M_inf {fit['m_inf_g']:.1f} g")
+    if fit["model"] == "osl" and truth and truth.get("model") == "osl":
+        parts.append(_pulls(fit, truth["params"]))
+    if not fit.get("all_converged", True):
+        parts.append("[some model values not converged]")
+    return ", ".join(parts)
+
+
+_CHI2_95 = {1: 3.841, 2: 5.991, 3: 7.815}  # 95% quantiles of chi-square with k degrees of freedom
+
+
+def _pulls(fit: dict, true: dict[str, float]) -> str:
+    """Compare the fit with the truth jointly: eta1 and eta2 are strongly correlated, so the test is
+    the 95% error ellipse, chi2 = d^T C^-1 d, not each parameter on its own."""
+    free, cov = fit.get("free") or [], fit.get("covariance")
+    names = [n for n in free if n in true]
+    pulls = ", ".join(f"{n} {(fit['params'][n]['value'] - true[n]) / fit['params'][n]['stderr']:+.1f} sigma"
+                      for n in names if fit["params"][n].get("stderr"))
+    if not names or cov is None or len(names) not in _CHI2_95:
+        return f"[truth: {pulls or 'no error to compare with'}]"
+    idx = [free.index(n) for n in names]
+    c = np.array(cov)[np.ix_(idx, idx)]
+    d = np.array([fit["params"][n]["value"] - true[n] for n in names])
+    chi2 = float(d @ np.linalg.solve(c, d))
+    verdict = "within" if chi2 <= _CHI2_95[len(names)] else "OUTSIDE"
+    return f"[truth {verdict} the 95% error ellipse: chi2 {chi2:.1f} for {len(names)} parameters; {pulls}]"
+
+
+def lab_time_table(runs: Sequence[RunData], density_g_cm3: float, time_per_fill_s: float, *,
+                   fills: Sequence[int] = (3, 5, 10, 20, 30), draws: int = 20, seed: int = 0) -> str:
+    """Return the table: fills per mass -> bench time -> OSL parameter spread -> E gap."""
+    rig = analysis.rig_of([r for r in runs if r.overload_g == 0.0], None)
+    curves = analysis.curves_of([r for r in runs if r.overload_g == 0.0 and not r.excluded])
+    rows = accuracy_vs_fills(
+        curves, density_g_cm3=density_g_cm3, diameter_cm=rig.diameter_cm, phi_w_deg=rig.phi_w_deg,
+        time_per_fill_s=time_per_fill_s, fills=fills, draws=draws, seed=seed)
+    out = [f"| fills per mass | bench time ({rows[0].n_masses if rows else 0} masses) | eta1 spread | eta2 spread "
+           f"| E_Janssen - E_OSL (spread) | draws with E_Janssen > E_OSL |",
+           "|---:|---:|---:|---:|---:|---:|"]
+    for r in rows:
+        out.append(f"| {r.fills_per_mass} | {_hours(r.bench_time_h)} | {r.eta1_spread:.3f} | {r.eta2_spread:.3f} "
+                   f"| {r.delta_e_mean:.2f} ({r.delta_e_spread:.2f}) | {r.janssen_worse_fraction:.0%} |")
+    return "\n".join(out)
+
+
+def _hours(h: float) -> str:
+    return f"{h:.1f} h" if h >= 1 else f"{h * 60:.0f} min"
+
+
+def write_figures(runs: Sequence[RunData], out_dir: Path, *, density_g_cm3: float,
+                  overload_density_g_cm3: float | None, overloads_g: Sequence[float]) -> list[Path]:
+    """Write Fig. 1 (ensemble and fits) and, with overload data, Fig. 2 as SVG and PNG."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    written = []
+    fig1 = plots.ensemble_figure(analysis.fits(runs, analysis.Selection(density_g_cm3), _models()))
+    written += _save(fig1, out_dir / f"fig1_ensemble_rho{density_g_cm3:.3f}")
+    if overload_density_g_cm3 is not None and overloads_g:
+        q0 = analysis.fits(runs, analysis.Selection(overload_density_g_cm3), _models())
+        by_q = [(q, analysis.ensemble(runs, analysis.Selection(overload_density_g_cm3, overload_g=q)))
+                for q in overloads_g]
+        fig2 = plots.overload_figure(q0, by_q, "osl")
+        written += _save(fig2, out_dir / f"fig2_overload_rho{overload_density_g_cm3:.3f}")
+    return written
+
+
+def _save(fig: Any, stem: Path) -> list[Path]:
+    paths = []
+    for fmt in ("svg", "png"):
+        path = stem.parent / f"{stem.name}.{fmt}"  # not with_suffix: the stem holds a density's decimal point
+        path.write_bytes(plots.render(fig, fmt))
+        paths.append(path)
+    return paths
+
+
+def truth_for(rig_truth: Callable[[float], dict] | None, density_g_cm3: float) -> dict | None:
+    """Return the simulator's truth at a density, or None for a real rig (or a truth that fails)."""
+    if rig_truth is None:
+        return None
+    try:
+        return rig_truth(density_g_cm3)
+    except ValueError:
+        return None

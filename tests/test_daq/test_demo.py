@@ -1,0 +1,58 @@
+"""`daq demo` end to end on a small campaign, its bad-input paths, and the campaign helpers."""
+
+from __future__ import annotations
+
+import math
+import xml.etree.ElementTree as ET
+
+import pytest
+from sqlalchemy import func, select
+from sqlalchemy.orm import Session
+
+from daq.campaign import FillSpec, series, spread_masses_g
+from daq.cli import main
+from daq.store import Run, make_engine
+
+
+def test_small_demo_acquires_summarises_and_plots(tmp_path, capsys) -> None:
+    db = f"sqlite:///{tmp_path / 'demo.db'}"
+    code = main(["demo", "--masses", "3", "--fills", "3", "--overload-fills", "1", "--no-serve", "--seed", "3",
+                 "--db", db, "--out", str(tmp_path / "figs")])
+    out, err = capsys.readouterr()
+    assert code == 0, err
+    # 3 masses x 3 fills + 3 overloads x 8 small masses x 1 fill, every one a completed run in the store
+    with Session(make_engine(db)) as s:
+        assert s.scalar(select(func.count()).select_from(Run).where(Run.status == "completed")) == 9 + 24
+        assert s.scalar(select(func.count()).select_from(Run).where(Run.overload_g > 0)) == 24
+    assert "## Summary" in out and "simulated truth: OSL" in out
+    for label in ("IFE", "Janssen", "OSL", "empirical"):
+        assert f"\n  {label}" in out
+    assert "error ellipse" in out and "## What accuracy costs in lab time" in out
+    svgs = sorted((tmp_path / "figs").glob("*.svg"))
+    assert [p.name.split("_rho")[0] for p in svgs] == ["fig1_ensemble", "fig2_overload"]
+    for path in svgs:
+        assert ET.parse(path).getroot().tag.endswith("svg")
+    assert all(p.with_suffix(".png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for p in svgs)
+    assert "fills completed, 0 failed" in err
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--masses", "1"], "--masses=1 is outside [3, 40]"),
+    (["--fills", "x"], "--fills='x' is not a whole number"),
+    (["--scene", "no-such-scene"], "--scene 'no-such-scene'"),
+    (["--port", "70000"], "--port 70000 is outside 1..65535"),
+])
+def test_bad_demo_input_is_one_line_exit_2(tmp_path, capsys, argv, message) -> None:
+    code = main(["demo", "--no-serve", "--db", f"sqlite:///{tmp_path / 'x.db'}", *argv])
+    _, err = capsys.readouterr()
+    assert code == 2 and message in err and err.count("\n") == 1
+
+
+def test_masses_are_spread_in_sqrt_mass_between_the_limits() -> None:
+    masses = spread_masses_g(180.0, 12, 11.0)
+    assert masses[0] == 11 and masses[-1] == 180 and len(masses) == 12
+    roots = [math.sqrt(m) for m in masses]
+    steps = [b - a for a, b in zip(roots, roots[1:])]
+    assert max(steps) - min(steps) < 0.1  # even in sqrt(M_t), up to the rounding to 1 g
+    assert series([10.0, 20.0], 2, 5.0) == [FillSpec(10.0, 5.0), FillSpec(10.0, 5.0), FillSpec(20.0, 5.0),
+                                            FillSpec(20.0, 5.0)]
