@@ -11,7 +11,7 @@ from __future__ import annotations
 import os
 from datetime import datetime, timezone
 
-from sqlalchemy import Engine, create_engine, event, select
+from sqlalchemy import Engine, create_engine, event, select, text
 from sqlalchemy.orm import Session
 
 from .schema import SCHEMA_VERSION, Base, Meta
@@ -34,11 +34,27 @@ def make_engine(url: str, *, create: bool = True) -> Engine:
     if engine.dialect.name == "sqlite":
         event.listen(engine, "connect", _sqlite_pragmas)
     if create:
-        Base.metadata.create_all(engine)
-        with Session(engine) as session, session.begin():
+        _create_schema(engine)
+    return engine
+
+
+# Any 64-bit key, the same in every process: serialises schema creation on PostgreSQL.
+_SCHEMA_LOCK_KEY = 0x5110_1AB0
+
+
+def _create_schema(engine: Engine) -> None:
+    """Create missing tables and the schema-version row, once, even with several writers starting
+    together: PostgreSQL does not serialise concurrent CREATE TABLE (two rigs starting at the same
+    moment collide on its catalog), so there a transaction-level advisory lock is taken first.
+    SQLite serialises writers by itself."""
+    with engine.begin() as conn:
+        if engine.dialect.name == "postgresql":
+            conn.execute(text("SELECT pg_advisory_xact_lock(:key)"), {"key": _SCHEMA_LOCK_KEY})
+        Base.metadata.create_all(conn)
+        with Session(bind=conn) as session:
             if session.scalar(select(Meta).where(Meta.key == "schema_version")) is None:
                 session.add(Meta(key="schema_version", value=str(SCHEMA_VERSION)))
-    return engine
+                session.flush()
 
 
 def utc_now() -> datetime:

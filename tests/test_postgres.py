@@ -1,0 +1,74 @@
+"""Several rigs sharing one PostgreSQL database: daq writes, the service reads and accepts uploads.
+
+Needs a real server: ``.ci/run`` starts one and sets SILOLAB_TEST_PG_URL (an admin URL such as
+``postgresql+psycopg://postgres@127.0.0.1:54329/postgres``); each test gets a fresh database.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import uuid
+
+import pytest
+from sqlalchemy import create_engine, func, select, text
+from sqlalchemy.engine import make_url
+from sqlalchemy.orm import Session
+
+from daq.store import Run, make_engine
+from tests.test_service.conftest import make_client
+
+ADMIN_URL = os.environ.get("SILOLAB_TEST_PG_URL")
+pytestmark = pytest.mark.skipif(not ADMIN_URL, reason="SILOLAB_TEST_PG_URL is not set (.ci/run starts a server)")
+
+
+@pytest.fixture
+def pg_url():
+    name = f"silolab_{uuid.uuid4().hex[:12]}"
+    admin = create_engine(ADMIN_URL, isolation_level="AUTOCOMMIT")
+    with admin.connect() as conn:
+        conn.execute(text(f'CREATE DATABASE "{name}"'))
+    yield make_url(ADMIN_URL).set(database=name).render_as_string(hide_password=False)
+    with admin.connect() as conn:
+        conn.execute(text(f'DROP DATABASE "{name}" WITH (FORCE)'))
+    admin.dispose()
+
+
+def _daq(*argv: str) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "daq", *argv], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+
+
+def test_two_rigs_write_at_once_and_the_service_sees_both(pg_url):
+    # two simulated rigs (different scenes, different rig names), acquiring at the same time
+    procs = [_daq("run", "--sim", scene, "--rig", f"bench-{scene}", "--taps", "5", "--lower", "30um",
+                  "--steps", "6", "--mass", "80g", "--db", pg_url, "--quiet") for scene in ("ideal", "paper")]
+    for p in procs:
+        out, err = p.communicate(timeout=300)
+        assert p.returncode == 0, err
+    engine = make_engine(pg_url)
+    with Session(engine) as s:
+        runs = s.scalars(select(Run).order_by(Run.id)).all()
+        assert sorted(r.status for r in runs) == ["completed", "completed"]
+        assert len({r.rig_id for r in runs}) == 2
+    engine.dispose()
+    with make_client(pg_url, token="t0k") as client:
+        listed = client.get("/runs").json()
+        assert len(listed["runs"] if isinstance(listed, dict) else listed) == 2
+        ens = client.get("/ensemble", params={"density_g_cm3": 1.56}).json()
+        assert ens["n_runs_used"] + len(ens["skipped"]) == 2
+
+
+def test_uploads_are_idempotent_on_postgres_too(pg_url):
+    run = {"client_id": "pg-lab-0001", "mass_total_g": 50.0, "diameter_cm": 3.8, "phi_w_deg": 22.0,
+           "steps": [{"density_g_cm3": 1.50, "mass_apparent_g": 34.0, "taps": 5, "lower_um": 30.0},
+                     {"density_g_cm3": 1.55, "mass_apparent_g": 33.0, "taps": 5, "lower_um": 30.0}]}
+    with make_client(pg_url, token="t0k") as client:
+        auth = {"Authorization": "Bearer t0k"}
+        assert client.post("/runs", json=run, headers=auth).status_code == 201
+        assert client.post("/runs", json=run, headers=auth).status_code == 200
+    engine = make_engine(pg_url)
+    with Session(engine) as s:
+        assert s.scalar(select(func.count()).select_from(Run)) == 1
+    engine.dispose()
