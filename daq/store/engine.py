@@ -9,7 +9,7 @@ writes, and foreign keys on.  The pragmas are set on every pooled connection thr
 from __future__ import annotations
 
 import os
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 
 from sqlalchemy import Engine, create_engine, event, select, text
 from sqlalchemy.orm import Session
@@ -59,7 +59,7 @@ def _create_schema(engine: Engine) -> None:
 
 def utc_now() -> datetime:
     """Return the current UTC time as a naive datetime (the store's timestamp convention)."""
-    return datetime.now(timezone.utc).replace(tzinfo=None)
+    return datetime.now(UTC).replace(tzinfo=None)
 
 
 def _sqlite_pragmas(dbapi_connection, _record) -> None:  # type: ignore[no-untyped-def]
