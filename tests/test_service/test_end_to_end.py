@@ -4,11 +4,8 @@ The OSL fit served by /fits must recover the simulator's true (eta1, eta2) at rh
 errors it reports, and Janssen's E must exceed OSL's (the paper's finding).  The truth comes
 from ``Rig.truth_at``, not from the service.  Scene ``paper``: the paper's rig and noise.
 "Within the errors" means within two of the standard errors the fit reports (a 1-sigma band
-would fail one time in three on honest data).
-
-Steps are used with ``include_unrelaxed=true``: on this scene daq's relaxation criterion times
-out on every step (reported to the daq/simulator owners), and the service's default leaves
-such steps out.
+would fail one time in three on honest data).  Every step must have relaxed (the service leaves
+unrelaxed steps out, and here none may be).
 """
 
 from __future__ import annotations
@@ -45,7 +42,8 @@ def campaign_db(tmp_path_factory) -> str:
 def test_osl_recovers_the_true_parameters_and_beats_janssen(campaign_db):
     with TestClient(create_app(Settings(db_url=campaign_db))) as client:
         rho = client.get("/campaign").json()["suggested_density_g_cm3"]
-        doc = client.get("/fits", params={"density_g_cm3": rho, "include_unrelaxed": True}).json()
+        doc = client.get("/fits", params={"density_g_cm3": rho}).json()
+    assert doc["ensemble"]["unrelaxed_steps"] == 0
     truth = simulator.open_rig("e2e-truth", scene=SCENE).truth_at(rho)
     assert truth["model"] == "osl"
     fits = {f["model"]: f for f in doc["fits"]}
