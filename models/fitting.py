@@ -47,7 +47,7 @@ class FitResult:
     stderr: dict[str, float | None]
     bootstrap_stderr: dict[str, float] | None
     fixed: tuple[str, ...]
-    e: float
+    e: float | None  # None only when the model could not be evaluated at all
     n: int
     residuals: tuple[float, ...]  # (M_e_i - model_i) / Delta_i (floored)
     model_values_g: tuple[float, ...]
@@ -294,7 +294,7 @@ def _result(problem: _Problem, theta, jac, success, message, n_starts, floor, wa
         ev = problem.model(theta)
     except ValueError as exc:
         return FitResult(problem.spec.name, problem.spec.version, problem.params(theta), {}, boot,
-                         tuple(problem.fixed), math.inf, n, (), (), False, f"model not evaluable: {exc}", None,
+                         tuple(problem.fixed), None, n, (), (), False, f"model not evaluable: {exc}", None,
                          warnings=tuple(warnings), delta_floor_g=floor, n_starts=n_starts,
                          axis_length_cm=problem.options.axis_length_cm)
     residuals = (problem.m_e - ev.mass_apparent_g) / problem.delta

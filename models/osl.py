@@ -74,24 +74,24 @@ class TensionCheck:
     """
 
     overload_over_m_inf: float  # Q / M_inf
-    axis_min_sigma_zz: float  # min over r < 0.1 R
+    axis_min_sigma_zz: float | None  # min over r < 0.1 R (None: no node there above the focus)
     axis_at_r: float
     axis_at_x: float
-    bulk_min_sigma_zz: float  # min over r >= 0.1 R
+    bulk_min_sigma_zz: float | None  # min over r >= 0.1 R (None: no node there above the focus)
     bulk_at_r: float  # r / R
     bulk_at_x: float  # depth, as x = M_t / M_inf
-    checked_to_x: float = math.inf  # the check covers depths down to here (the first axis focus at most)
+    checked_to_x: float = 0.0  # the check covers depths down to here (the first axis focus at most)
     past_focus: bool = False  # the loaded points reach past the first axis focus
 
     @property
     def incompatible(self) -> bool:
         """True if the bulk (r >= 0.1 R) goes into tension above the first axis focus, or the loaded
         points reach past it, where the overload field is unbounded near the axis (physics.md 9)."""
-        return self.bulk_min_sigma_zz < 0.0 or self.past_focus
+        return (self.bulk_min_sigma_zz is not None and self.bulk_min_sigma_zz < 0.0) or self.past_focus
 
     @property
     def axis_tension(self) -> bool:
-        return self.axis_min_sigma_zz < 0.0
+        return self.axis_min_sigma_zz is not None and self.axis_min_sigma_zz < 0.0
 
 
 @dataclass(frozen=True)
@@ -385,13 +385,13 @@ def _beyond_warning(x_limit: float, sing: SingularDepths, x_budget: float) -> st
 
 def _tension(fine: _Trace, i: int, q: float, x_q: float, x_focus: float, m_inf: float) -> TensionCheck:
     t = fine.tension
-    return TensionCheck(q, *_finite_or_inf(t[:, i, 0], m_inf), *_finite_or_inf(t[:, i, 1], m_inf),
+    return TensionCheck(q, *_region_min(t[:, i, 0], m_inf), *_region_min(t[:, i, 1], m_inf),
                         checked_to_x=min(x_q, x_focus), past_focus=x_q > x_focus)
 
 
-def _finite_or_inf(col: NDArray[np.float64], m_inf: float) -> tuple[float, float, float]:
-    """(min, r, x) of one tension region; a region with no node reports +inf (no tension)."""
-    return (float(col[0]), float(col[1]), float(col[2]) / m_inf) if np.isfinite(col[0]) else (math.inf, 0.0, 0.0)
+def _region_min(col: NDArray[np.float64], m_inf: float) -> tuple[float | None, float, float]:
+    """(min, r, x) of one tension region; a region with no node checked reports None."""
+    return (float(col[0]), float(col[1]), float(col[2]) / m_inf) if np.isfinite(col[0]) else (None, 0.0, 0.0)
 
 
 def _settled(trace: _Trace, m_inf: float, tol: float) -> bool:

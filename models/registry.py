@@ -240,7 +240,7 @@ def _ife_moc_evaluate(params, column, m_t, q, options) -> Evaluation:  # type: i
 def _tension_warnings(t: osl.TensionCheck, m_inf: float) -> list[str]:
     q_g = t.overload_over_m_inf * m_inf
     out = []
-    if t.bulk_min_sigma_zz < 0.0:
+    if t.bulk_min_sigma_zz is not None and t.bulk_min_sigma_zz < 0.0:
         out.append(f"incompatible load: Q = {q_g:.4g} g puts the column in tension (min sigma_zz = "
                    f"{t.bulk_min_sigma_zz:.3g} rho g R at r = {t.bulk_at_r:.2f} R, M_t = {t.bulk_at_x * m_inf:.4g} g)")
     if t.past_focus:
