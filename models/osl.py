@@ -254,7 +254,8 @@ def _lattice_curve(
         n, 2.0 if dimension == 3 else 1.0, m_inf)
 
     z = np.minimum(xs * m_inf, z_march)
-    f0, fq = _interpolate(z, marches.richardson(), n, marches.c_d)
+    richardson = marches.richardson()
+    f0, fq = _interpolate(z, richardson, n, marches.c_d)
     f0 = f0 / m_inf
     returns = np.arange(1, int(z_march / ch.round_trip_depth) + 1) * ch.round_trip_depth
     if diagnostics:
@@ -271,7 +272,7 @@ def _lattice_curve(
     beyond = xs > x_limit
     if beyond.any():
         f0, fq = np.where(beyond, 1.0, f0), np.where(beyond, 0.0, fq)
-        if x_limit >= X_CAP and _settled(marches.richardson(), m_inf, tol):
+        if x_limit >= X_CAP and _settled(richardson, m_inf, tol):
             f0_ok, fq_ok = f0_ok | beyond, fq_ok | beyond
         else:
             f0_ok, fq_ok = f0_ok & ~beyond, fq_ok & ~beyond
@@ -315,10 +316,11 @@ class _Marches:
         1 - k delta; |d1|/4 keeps the estimate off zero where the error of f(2N) changes sign.  Being
         interpolated, the three curves also see the interpolation error near those cusps.
         """
+        traces = ((self.coarsest, self.n // 2), (self.coarse, self.n), (self.fine, 2 * self.n))
+        curves = [_interpolate(z, t, nn, self.c_d) for t, nn in traces]  # each (M_e, fQ), once per trace
         out = []
         for k in (0, 1):
-            a, b, c = (_interpolate(z, t, nn, self.c_d)[k]
-                       for t, nn in ((self.coarsest, self.n // 2), (self.coarse, self.n), (self.fine, 2 * self.n)))
+            a, b, c = (curve[k] for curve in curves)
             d1, d2 = a - b, b - c
             with np.errstate(divide="ignore", invalid="ignore"):
                 p = np.log2(np.abs(d1) / np.abs(d2))

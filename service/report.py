@@ -19,7 +19,6 @@ from . import analysis, plots
 from .repository import RunData
 
 PAPER_DENSITIES_G_CM3 = (1.51, 1.53, 1.56, 1.59)
-MODEL_ORDER = ("ife", "janssen", "osl", "empirical")
 LABELS = {"ife": "IFE", "janssen": "Janssen", "osl": "OSL", "empirical": "empirical"}
 
 
@@ -50,7 +49,7 @@ def choose_densities(runs: Sequence[RunData], candidates: Sequence[float] = PAPE
 
 def summary(runs: Sequence[RunData], density_g_cm3: float, truth: dict[str, Any] | None = None) -> tuple[str, dict]:
     """Return the Table-1-like text block for one target density and the fits behind it."""
-    doc = analysis.fits(runs, analysis.Selection(density_g_cm3), _models())
+    doc = analysis.fits(runs, analysis.Selection(density_g_cm3), analysis.default_models())
     ens = doc["ensemble"]
     head = (f"rho* = {density_g_cm3:.3f} g/cm3: {len(ens['points'])} poured masses, {ens['n_runs_used']} fills "
             f"(phi_w {doc['phi_w_deg']:g} deg)")
@@ -61,10 +60,6 @@ def summary(runs: Sequence[RunData], density_g_cm3: float, truth: dict[str, Any]
     for fit in doc["fits"]:
         lines.append(f"  {LABELS.get(fit['model'], fit['model']):<10} {_e(fit):>6}  {_params_text(fit, truth)}")
     return "\n".join(lines), doc
-
-
-def _models() -> tuple[str, ...]:
-    return tuple(m for m in MODEL_ORDER if m in analysis.available_models())
 
 
 def _e(fit: dict) -> str:
@@ -140,10 +135,10 @@ def write_figures(runs: Sequence[RunData], out_dir: Path, *, density_g_cm3: floa
     """Write Fig. 1 (ensemble and fits) and, with overload data, Fig. 2 as SVG and PNG."""
     out_dir.mkdir(parents=True, exist_ok=True)
     written = []
-    fig1 = plots.ensemble_figure(analysis.fits(runs, analysis.Selection(density_g_cm3), _models()))
+    fig1 = plots.ensemble_figure(analysis.fits(runs, analysis.Selection(density_g_cm3), analysis.default_models()))
     written += _save(fig1, out_dir / f"fig1_ensemble_rho{density_g_cm3:.3f}")
     if overload_density_g_cm3 is not None and overloads_g:
-        q0 = analysis.fits(runs, analysis.Selection(overload_density_g_cm3), _models())
+        q0 = analysis.fits(runs, analysis.Selection(overload_density_g_cm3), analysis.default_models())
         by_q = [(q, analysis.ensemble(runs, analysis.Selection(overload_density_g_cm3, overload_g=q)))
                 for q in overloads_g]
         fig2 = plots.overload_figure(q0, by_q, "osl")
