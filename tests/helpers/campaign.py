@@ -78,3 +78,17 @@ def simulated_runs(
                                 None, dens, tuple(steps), tuple(True for _ in dens)))
             rid += 1
     return runs
+
+
+def offset_fill(mass_g: float, z: float, *, run_id: int, model: str = "osl", params: dict | None = None,
+                noise: PackingNoise | None = None) -> RunData:
+    """One fill of ``mass_g`` that reads the truth + ``z`` packing sd at every density of the grid.
+
+    A fill of known, chosen deviation (z = +-1: a typical fill), so that a test of what one fill does
+    to the fits does not depend on a lucky draw."""
+    noise = noise or PackingNoise()
+    key = tuple(sorted((params or {}).items()))
+    (values,), (grav,) = _table(model, key, (float(mass_g),), 0.0)
+    steps = tuple(float(v + z * packing_sd_g(noise, g, 1.0)) for v, g in zip(values, grav))
+    return RunData(run_id, float(mass_g), 0.0, DIAMETER_CM, PHI_W_DEG, None, "completed", False, None,
+                   DENSITY_GRID, steps, tuple(True for _ in steps))
