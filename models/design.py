@@ -7,11 +7,11 @@ the elastic column, ...), every candidate fill batch c = (M_t, Q, k fills) is sc
 expected gains, both computed from the fits at hand (locally optimal design):
 
 * Precision (D-optimality).  With g_i = d M_e(M_t_i, Q_i) / d theta (central differences of the
-  reference model) and w_i = n_i / Delta_i^2, the Fisher information of the campaign is
-  F = sum_i w_i g_i g_i^T.  k fills at c add k g_c g_c^T / Delta_c^2.  The area of the parameters'
-  error ellipse scales as det(F)^(-1/2), so the batch shrinks it by the factor
-  ``ellipse_area_ratio`` = sqrt(det F / det(F + dF)); ``eta2_stderr_after`` is
-  sqrt((F + dF)^-1)[eta2, eta2]].
+  reference model, taken as the fits' standard errors take them: models.fitting.model_jacobian_g)
+  and w_i = n_i / Delta_i^2, the Fisher information of the campaign is F = sum_i w_i g_i g_i^T.
+  k fills at c add k g_c g_c^T / Delta_c^2.  The area of the parameters' error ellipse scales as
+  det(F)^(-1/2), so the batch shrinks it by the factor ``ellipse_area_ratio`` =
+  sqrt(det F / det(F + dF)); ``eta2_stderr_after`` is sqrt((F + dF)^-1)[eta2, eta2]].
 * Discrimination (T-optimality, Atkinson & Fedorov).  If the reference model is right, the
   expected chi-square gap between a rival r and the reference grows by k d_c^2 / Delta_c^2 with
   d_c = M_ref(c) - M_r(c) (the rival's refit absorbs part of it, so this is an upper bound).
@@ -43,11 +43,12 @@ import numpy as np
 from scipy.optimize import nnls
 
 from ._checks import require_positive
+from .fitting import model_jacobian_g
 from .predict import predict
 
 MIN_FILLS_FOR_OWN_SPREAD = 5  # below this a point's sample std is too noisy (its rel. error > ~35 %)
 DELTA_MIN_G = 1e-3  # the balance's readability
-JACOBIAN_STEP = 1e-3  # relative; measured: OSL standard errors stable to 1 % for steps 1e-6..3e-3, 3 % off at 1e-2
+PREDICT_JACOBIAN_STEP = 1e-3  # relative, for jacobian="predict"; OSL errors stable to 1 % for steps 1e-6..3e-3
 
 
 @dataclass(frozen=True)
@@ -139,12 +140,17 @@ def propose_fills(
     time_per_fill_s: float,
     targets: Targets | None = None,
     count: int = 5,
+    jacobian: str = "solver",
 ) -> Plan:
     """Rank candidate batches of ``fills_per_proposal`` fills at each (M_t, Q) of ``candidates``.
 
     Candidates where the reference model's value is not converged (past its validity depths, or an
     overload the model cannot carry) are left out: a fill there would test nothing.  Raises
-    ValueError for bad input (no points, no free parameters, bad numbers)."""
+    ValueError for bad input (no points, no free parameters, bad numbers).  ``jacobian``: "solver" (default:
+    the derivatives the fits' errors use, see ``_jacobian``) or "predict" (central differences at predict's
+    default resolution, the planner's former ones; for comparison, benchmarks/bench_plan.py)."""
+    if jacobian not in ("solver", "predict"):
+        raise ValueError(f"jacobian={jacobian!r} must be 'solver' or 'predict'")
     require_positive("time_per_fill_s", time_per_fill_s, "s")
     if fills_per_proposal < 1:
         raise ValueError(f"fills_per_proposal {fills_per_proposal} must be >= 1")
@@ -157,8 +163,10 @@ def propose_fills(
 
     m_t = np.array([p.mass_total_g for p in points])
     q = np.array([p.overload_g for p in points])
-    weights = np.array([p.fills / point_delta_g(p, line) ** 2 for p in points])
-    fisher = _fisher(_jacobian(reference, free, m_t, q, column), weights)
+    point_delta = np.array([point_delta_g(p, line) for p in points])
+    fills = np.array([p.fills for p in points], float)
+    weights = fills / point_delta**2
+    fisher = _fisher(_jacobian(reference, free, m_t, q, column, point_delta / np.sqrt(fills), jacobian), weights)
 
     if not candidates:
         raise ValueError("no candidate fills given")
@@ -169,8 +177,8 @@ def propose_fills(
     cand_m, cand_q, ref_me = cand_m[ok], cand_q[ok], ref.mass_apparent_g[ok]
     if cand_m.size == 0:
         raise ValueError("no candidate fill lies where the reference model converges")
-    cand_g = _jacobian(reference, free, cand_m, cand_q, column)
     cand_delta = np.maximum(line[0] + line[1] * np.maximum(ref_me, 0.0), DELTA_MIN_G)
+    cand_g = _jacobian(reference, free, cand_m, cand_q, column, cand_delta / math.sqrt(fills_per_proposal), jacobian)
     rival_me = {r.model: predict(r.model, r.params, mass_total_g=cand_m, overload_g=cand_q, **column).mass_apparent_g
                 for r in rivals}
 
@@ -211,10 +219,18 @@ def candidate_grid(masses_g: Sequence[float], overloads_g: Sequence[float], *,
             if q == 0.0 or m <= overload_mass_total_max_g]
 
 
-def _jacobian(fit: ModelFit, free: Sequence[str], m_t: np.ndarray, q: np.ndarray, column: dict) -> np.ndarray:
+def _jacobian(fit: ModelFit, free: Sequence[str], m_t: np.ndarray, q: np.ndarray, column: dict,
+              error_g: np.ndarray, how: str = "solver") -> np.ndarray:
+    """d M_e / d theta as the fits' standard errors take it (models.fitting.model_jacobian_g): at a solver
+    resolution where the values are accurate to a small share of ``error_g``, the error each point or
+    batch is weighed with.  ``how="predict"``: at predict's default resolution, which leaves the
+    derivatives ~6 % off near front returns though the values are converged (tests/test_models/test_design.py)."""
+    if how == "solver":
+        jac, _ = model_jacobian_g(fit.model, fit.params, free, m_t, error_g, overload_g=q, **column)
+        return jac
     cols = []
     for name in free:
-        h = JACOBIAN_STEP * max(abs(fit.params[name]), 1e-2)
+        h = PREDICT_JACOBIAN_STEP * max(abs(fit.params[name]), 1e-2)
         up = predict(fit.model, {**fit.params, name: fit.params[name] + h}, mass_total_g=m_t, overload_g=q,
                      **column).mass_apparent_g
         down = predict(fit.model, {**fit.params, name: fit.params[name] - h}, mass_total_g=m_t, overload_g=q,

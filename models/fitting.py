@@ -406,7 +406,8 @@ def _profile(problem: _Problem, best: NDArray[np.float64], lo: NDArray[np.float6
 
 
 def _solver_jacobian(problem: _Problem, theta: NDArray[np.float64], ls_jac: NDArray[np.float64] | None,
-                     lo: NDArray[np.float64], hi: NDArray[np.float64]) -> tuple[Any, dict[str, Any] | None, str]:
+                     lo: NDArray[np.float64], hi: NDArray[np.float64],
+                     closed_forms: bool = False) -> tuple[Any, dict[str, Any] | None, str]:
     """The Jacobian of the residuals for the covariance of a numerically solved model.
 
     What varies with the solver's resolution is not the optimiser's differencing: at a fixed resolution
@@ -422,7 +423,8 @@ def _solver_jacobian(problem: _Problem, theta: NDArray[np.float64], ls_jac: NDAr
     differences with the relative step JACOBIAN_STEP.  The optimum itself is the fit's.
 
     Models without a resolution (the elastic table, IFE's characteristics) get the same central
-    differences at their own accuracy.  Closed forms (no error estimate) keep the optimiser's Jacobian.
+    differences at their own accuracy.  Closed forms (no error estimate) keep the optimiser's Jacobian,
+    or with ``closed_forms`` get the same central differences (for callers without an optimiser's).
     Returns (jacobian, how, note): ``how`` names the resolution and steps, the note says when the
     error share could not be reached.
     """
@@ -430,11 +432,13 @@ def _solver_jacobian(problem: _Problem, theta: NDArray[np.float64], ls_jac: NDAr
         ev = problem.model(theta)
     except ValueError:
         return ls_jac, None, ""
-    if ev.error_g is None:
+    if ev.error_g is None and not closed_forms:
         return ls_jac, None, ""
     inside = np.ones(problem.m_t.size, bool) if ev.in_range is None else np.asarray(ev.in_range, bool)
 
     def share(e: Evaluation) -> float:
+        if e.error_g is None:  # a closed form: exact values
+            return 0.0
         ratio = np.asarray(e.error_g) / problem.weight_error
         return float(ratio[inside].max()) if inside.any() else 0.0
 
@@ -452,7 +456,9 @@ def _solver_jacobian(problem: _Problem, theta: NDArray[np.float64], ls_jac: NDAr
     w = problem.weight_error * math.sqrt(n)  # the residuals carry 1/sqrt(N)
     cols, steps = [], {}
     for j, name in enumerate(problem.free):
-        h = JACOBIAN_STEP * max(abs(float(theta[j])), 0.01 * float(hi[j] - lo[j]))
+        # relative to the value; near zero, to a hundredth of the bounds' span (at most 1: a span like
+        # M_inf's (0, 1e6) g says nothing about the scale)
+        h = JACOBIAN_STEP * max(abs(float(theta[j])), min(0.01 * float(hi[j] - lo[j]), 1.0))
 
         def at(v: float, j: int = j) -> NDArray[np.float64]:
             t = theta.copy()
@@ -480,6 +486,48 @@ def _solver_jacobian(problem: _Problem, theta: NDArray[np.float64], ls_jac: NDAr
                     f"values with an estimated error of {worst:.2g} of their point's error (aim: "
                     f"{JACOBIAN_ERROR_SHARE:g}); the errors may be off by several per cent")
     return np.column_stack(cols), how, note
+
+
+def model_jacobian_g(
+    model: str,
+    params: Mapping[str, float],
+    free: Sequence[str],
+    mass_total_g: ArrayLike,
+    error_g: ArrayLike,
+    *,
+    overload_g: ArrayLike = 0.0,
+    density_g_cm3: float,
+    diameter_cm: float,
+    phi_w_deg: float,
+    dimension: int = 3,
+) -> tuple[NDArray[np.float64], dict[str, Any]]:
+    """d M_e / d theta (g per parameter unit; rows: the poured masses, columns: ``free``) as the fits'
+    standard errors take it (``_solver_jacobian``): central differences at a solver resolution where each
+    model value's error is below JACOBIAN_ERROR_SHARE of ``error_g``, the error the point is weighed with.
+
+    For callers that weigh points by these derivatives without fitting them (the planner's Fisher
+    information, models.design).  ``params``: canonical names, as ``fit_model`` returns them; the ones
+    not in ``free`` are held.  Returns (derivatives, how: step per parameter and, for a solver with a
+    resolution, the one used)."""
+    spec = get_model(model)
+    column = Column(density_g_cm3, diameter_cm, phi_w_deg, dimension)
+    m_t = as_finite_array("mass_total_g", mass_total_g, "g", non_negative=True)
+    err = as_finite_array("error_g", error_g, "g", non_negative=True)
+    if err.size != m_t.size or not (err > 0).all():
+        raise ValueError(f"need one positive error_g per mass_total_g ({m_t.size}), got {err.size}")
+    free_names = tuple(free)
+    fixed = {k: float(v) for k, v in params.items() if k not in free_names}
+    free_names, fixed = _split_parameters(spec, free_names, fixed)
+    q = broadcast_overload(overload_g, m_t.size)
+    problem = _Problem(spec, column, m_t, np.zeros_like(m_t), err, q, free_names, fixed,
+                       Options(diagnostics=False), err)
+    lo, hi = _bounds(spec, column, free_names, {})
+    theta = np.array([float(params[n]) for n in free_names])
+    jac, how, note = _solver_jacobian(problem, theta, None, lo, hi, closed_forms=True)
+    if how is None:
+        raise ValueError(f"{model}: no derivatives at {dict(zip(free_names, theta))}: {note or 'model not evaluable'}")
+    weight = (err * math.sqrt(m_t.size))[:, None]  # undo the residuals' scaling: residual = (M_e - model) / weight
+    return -np.asarray(jac) * weight, how
 
 
 def _with(theta: NDArray[np.float64], idx: list[int], values: NDArray[np.float64]) -> NDArray[np.float64]:

@@ -65,14 +65,49 @@ def test_current_osl_error_agrees_with_the_fit_linearised_error() -> None:
     m_e = models.predict("osl", {"eta1": eta1, "eta2": eta2}, mass_total_g=masses, **COLUMN).mass_apparent_g
     points = [DesignPoint(float(m), 0.0, float(v), 10, 0.2 + 0.01 * v) for m, v in zip(masses, m_e)]
     delta = np.array([p.delta_g for p in points])
-    # the fit's covariance Jacobian is its own (central differences at a resolution where the values are
-    # accurate, up to 512); the planner's differences at the resolution predict uses (128) are a second
-    # estimate, within the ~6 % that the derivatives at 128 still carry near front returns
+    # both take the derivatives the same way (models.fitting.model_jacobian_g), the fit with its own
+    # points' errors; test_planner_derivatives_agree_with_a_converged_reference checks them independently
     fit = models.fit_model("osl", masses, m_e, delta, sigma_g=delta / math.sqrt(10), resolution=128, **COLUMN)
     plan = propose_fills(points, reference=ModelFit("osl", fit.params, fit.free), rivals=[],
                          candidates=[(50.0, 0.0)], time_per_fill_s=600.0, **COLUMN)
     for name in ("eta1", "eta2"):
-        assert plan.current[f"{name}_stderr"] == pytest.approx(fit.stderr[name], rel=0.1)
+        assert plan.current[f"{name}_stderr"] == pytest.approx(fit.stderr[name], rel=0.02)
+
+
+def _osl_derivatives_at_1024(params: dict, masses: np.ndarray) -> np.ndarray:
+    """d M_e / d (eta1, eta2) by central differences (step 1e-4) of predict at resolution 1024."""
+    cols = []
+    for name in ("eta1", "eta2"):
+        h = 1e-4 * abs(params[name])
+        up, down = ({**params, name: params[name] + s * h} for s in (1.0, -1.0))
+        cols.append((models.predict("osl", up, mass_total_g=masses, resolution=1024, **COLUMN).mass_apparent_g
+                     - models.predict("osl", down, mass_total_g=masses, resolution=1024, **COLUMN).mass_apparent_g)
+                    / (2.0 * h))
+    return np.column_stack(cols)
+
+
+def test_planner_derivatives_agree_with_a_converged_reference() -> None:
+    # the deepest points sit just past OSL's first and second front returns, where derivatives at
+    # predict's resolution (128) put eta2's error 6 % low (0.0141 against 0.0150) though the values converge
+    params = dict(zip(("eta1", "eta2"), models.osl_parameters_at(COLUMN["density_g_cm3"])))
+    masses = np.array([11.0, 20.0, 35.0, 60.0, 90.0, 130.0, 180.0])
+    m_e = models.predict("osl", params, mass_total_g=masses, **COLUMN).mass_apparent_g
+    points = [DesignPoint(float(m), 0.0, float(v), 10, 0.2 + 0.01 * v) for m, v in zip(masses, m_e)]
+    plan = propose_fills(points, reference=ModelFit("osl", params, ("eta1", "eta2")), rivals=[],
+                         candidates=[(50.0, 0.0), (150.0, 0.0), (200.0, 0.0)], time_per_fill_s=600.0, **COLUMN)
+    jac = _osl_derivatives_at_1024(params, masses)
+    weights = np.array([p.fills / p.delta_g**2 for p in points])
+    fisher = (jac * weights[:, None]).T @ jac
+    ref = np.sqrt(np.diag(np.linalg.inv(fisher)))
+    assert plan.current["eta1_stderr"] == pytest.approx(ref[0], rel=0.01)
+    assert plan.current["eta2_stderr"] == pytest.approx(ref[1], rel=0.01)
+    a, b = plan.spread_line_g
+    for prop in plan.proposals:  # 5 fills at the candidate, its Delta from the dispersion line
+        (g,) = _osl_derivatives_at_1024(params, np.array([prop.mass_total_g]))
+        me = models.predict("osl", params, mass_total_g=[prop.mass_total_g], **COLUMN).mass_apparent_g[0]
+        added = fisher + prop.fills * np.outer(g, g) / (a + b * me) ** 2
+        after = math.sqrt(np.linalg.inv(added)[1, 1])
+        assert prop.expected_gain["eta2_stderr_after"] == pytest.approx(after, rel=0.01)
 
 
 def test_an_identical_rival_gains_nothing_and_a_different_one_gains_where_they_differ() -> None:
