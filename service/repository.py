@@ -16,7 +16,10 @@ from sqlalchemy import case, func, insert, select
 from sqlalchemy.orm import Session
 
 from daq.store import Run, RunEvent, RunStatus, Step, utc_now
-from daq.store.queries import get_run
+
+# re-exported: the routes reach the store through this module
+from daq.store.queries import get_run as get_run
+from daq.store.queries import set_excluded as set_excluded
 
 from .errors import ClientIdConflict
 
@@ -155,17 +158,6 @@ def _same_upload(run: Run, digest: str) -> Run:
     stored = json.loads(run.config_json or "{}").get("payload_sha256")
     if stored != digest:
         raise ClientIdConflict(run.client_id, run.id)
-    return run
-
-
-def set_excluded(session: Session, run_id: int, *, excluded: bool, reason: str) -> Run:
-    """Exclude (or re-include) a run from analysis, with an audit event; nothing is deleted."""
-    run = get_run(session, run_id)
-    run.excluded = excluded
-    run.exclusion_reason = reason if excluded else None
-    session.add(RunEvent(run_id=run.id, at_utc=utc_now(), kind="excluded" if excluded else "included",
-                         detail=reason))
-    session.flush()
     return run
 
 

@@ -134,8 +134,9 @@ class RunCreate(_RecordInput):
 class ExcludeRequest(BaseModel):
     """Body of ``POST /runs/{run_id}/exclude``: why the run is left out of the analysis."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", str_strip_whitespace=True)
 
+    # stripped first, so a reason of blanks is refused here as the CLI refuses it
     reason: str = Field(min_length=1, max_length=2000, description="why the run is left out (kept in the audit)")
 
 

@@ -133,6 +133,20 @@ def test_exclude_keeps_the_run_and_records_the_reason(client, db_url, store):
     engine.dispose()
 
 
+def test_a_blank_exclusion_reason_is_refused_and_nothing_is_recorded(client, db_url, store):
+    run_id = add_run(store, mass_total_g=50.0, densities=[1.5, 1.6], masses=[30.0, 31.0]).id
+    store.commit()
+    r = client.post(f"/runs/{run_id}/exclude", json={"reason": "   "}, headers=AUTH)
+    assert r.status_code == 422 and "reason" in str(r.json()["detail"])
+    r = client.post(f"/runs/{run_id}/exclude", json={"reason": "  bead spill \n"}, headers=AUTH)
+    assert r.json()["exclusion_reason"] == "bead spill"  # stored as the CLI stores it, stripped
+    engine = make_engine(db_url)
+    with engine.connect() as conn:
+        kinds = conn.execute(select(RunEvent.kind).where(RunEvent.run_id == run_id).order_by(RunEvent.id)).scalars()
+        assert list(kinds) == ["status", "excluded"]
+    engine.dispose()
+
+
 def test_list_runs_filters_and_pages(client, store):
     for m in (10.0, 20.0, 30.0):
         add_run(store, mass_total_g=m, densities=[1.5, 1.6], masses=[m * 0.9, m * 0.8])
