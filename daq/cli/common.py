@@ -14,6 +14,17 @@ class UsageError(Exception):
     """Bad command-line input: reported in one line, exit code 2."""
 
 
+class PlateNotChecked(UsageError):
+    """``daq run`` refused: an earlier run left the plate lowered and nobody has said it was checked.
+
+    ``plate_left`` is that run's id and where the plate was left, for ``--json``'s ``plate_left``.
+    """
+
+    def __init__(self, message: str, plate_left: dict[str, object]) -> None:
+        super().__init__(message)
+        self.plate_left = plate_left
+
+
 def quantity(dimension: str, name: str, bare_unit: str | None = None) -> Callable[[str], float]:
     """Return an argparse ``type=`` that parses a quantity into the canonical unit."""
 

@@ -23,6 +23,7 @@ from daq.cli.common import (
     EXIT_FAILURE,
     EXIT_OK,
     EXIT_USAGE,
+    PlateNotChecked,
     UsageError,
     check_store_url,
     integer,
@@ -154,8 +155,10 @@ def run(args: argparse.Namespace) -> int:
         return _run(args)
     try:
         return _run(args)
+    except PlateNotChecked as exc:
+        return _json_failure("refused", exc, EXIT_USAGE, exc.plate_left)
     except UsageError as exc:
-        return _json_failure("refused", exc, EXIT_USAGE, getattr(exc, "plate_left", None))
+        return _json_failure("refused", exc, EXIT_USAGE)
     except (DaqError, ValueError) as exc:  # e.g. a port that will not open, a device that will not connect
         return _json_failure("failed", exc, EXIT_FAILURE)
     except KeyboardInterrupt:  # a first Ctrl-C outside the run (connecting; or after it, once reported)
@@ -241,11 +244,9 @@ def _check_plate(args: argparse.Namespace) -> Any:
     if found is None:
         return None
     if not args.plate_checked:
-        refusal = UsageError(f"run {found.run_id} on rig {found.rig!r} ended with the plate {found.plate.describe()}: "
-                             "check that the tube is empty and the stage free to move, then start again with "
-                             "--plate-checked")
-        refusal.plate_left = {"run_id": found.run_id, **asdict(found.plate)}  # type: ignore[attr-defined]
-        raise refusal
+        raise PlateNotChecked(f"run {found.run_id} on rig {found.rig!r} ended with the plate {found.plate.describe()}: "
+                              "check that the tube is empty and the stage free to move, then start again with "
+                              "--plate-checked", {"run_id": found.run_id, **asdict(found.plate)})
     print(f"daq: run {found.run_id} ended with the plate {found.plate.describe()}; checked (--plate-checked), recorded "
           "with this run", file=sys.stderr)
     return found
