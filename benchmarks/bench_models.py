@@ -14,14 +14,12 @@ from __future__ import annotations
 
 import argparse
 import math
-import statistics
-import time
-from collections.abc import Callable
 from functools import partial
 
 import numpy as np
 
 from benchmarks.ife_moc_table import ife_moc_table
+from benchmarks.timing import median_time_s
 from models.fitting import fit_model
 from models.osl.params import characteristics, m_inf_unit
 from models.osl.solver import osl_curve
@@ -38,16 +36,6 @@ SETS = {
 }
 
 
-def _median_time_s(fn: Callable[[], object], repeat: int) -> float:
-    fn()
-    samples = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        samples.append(time.perf_counter() - t0)
-    return statistics.median(samples)
-
-
 def curve_table(repeat: int, resolutions: tuple[int, ...]) -> str:
     x = np.linspace(0.0, 4.0, 200)
     rows = ["| parameters | N | max err f0 | max err fQ | max err fQ farther than 0.1 from x_k | fQ flagged converged "
@@ -61,7 +49,7 @@ def curve_table(repeat: int, resolutions: tuple[int, ...]) -> str:
             c = osl_curve(x, eta1=e1, eta2=e2, mu_w=MU_W, resolution=n)
             e0, eq = np.abs(c.f0 - ref.f0), np.abs(c.fq - ref.fq)
             bound = bool(np.all(e0 <= c.f0_error + 1e-9) and np.all(eq <= c.fq_error + 1e-9))
-            t = _median_time_s(partial(osl_curve, x, eta1=e1, eta2=e2, mu_w=MU_W, resolution=n), repeat)
+            t = median_time_s(partial(osl_curve, x, eta1=e1, eta2=e2, mu_w=MU_W, resolution=n), repeat)
             rows.append(f"| {label} | {n} | {e0.max():.1e} | {eq.max():.1e} | {eq[far].max():.1e} | "
                         f"{int(c.fq_converged.sum())}/200 | {'yes' if bound else 'NO'} | {t * 1e3:.2f} |")
     return "\n".join(rows)
@@ -79,7 +67,7 @@ def fit_table(repeat: int) -> str:
         for tol, n in ((1e-3, 32), (1e-4, 32), (1e-6, 64), (1e-8, 64), (1e-8, 128)):
             run = partial(fit_model, "osl", m_t, truth, delta, tolerance=tol, resolution=n, **rig)
             fit = run()
-            t = _median_time_s(run, repeat)
+            t = median_time_s(run, repeat)
             rows.append(f"| {label} | {tol:g} | {n} | {abs(fit.params['eta1'] - e1):.1e} | "
                         f"{abs(fit.params['eta2'] - e2):.1e} | {fit.e:.1e} | {t * 1e3:.1f} |")
     return "\n".join(rows)
@@ -112,7 +100,7 @@ def main(argv: list[str] | None = None) -> None:
     print("\n### OSL fit of (eta1, eta2) to a 30-point noise-free curve (M_t 5..190 g)\n")
     print(fit_table(max(3, repeat // 5)))
     print("\n### IFE by the method of characteristics: 30 points to 300 g (25/22 deg, 1.51 g/cm3)\n")
-    print(ife_moc_table(partial(_median_time_s, repeat=max(3, repeat // 5))))
+    print(ife_moc_table(partial(median_time_s, repeat=max(3, repeat // 5))))
 
 
 if __name__ == "__main__":

@@ -12,24 +12,14 @@ after a warm-up; the last line is the whole /fits computation for the default mo
 from __future__ import annotations
 
 import argparse
-import statistics
-import time
 
 import numpy as np
 
+from benchmarks.timing import median_time_s
 from service import analysis
 from tests.helpers.campaign import simulated_runs
 
 RHO = 1.55
-
-
-def _median_s(fn, repeat: int) -> float:  # type: ignore[no-untyped-def]
-    samples = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        samples.append(time.perf_counter() - t0)
-    return statistics.median(samples)
 
 
 def run(repeat: int) -> str:
@@ -47,12 +37,12 @@ def run(repeat: int) -> str:
         def one(profile: bool, name: str = name) -> dict:
             return analysis.fit_one(name, m_t, m_e, delta, rig=rig, sel=sel, sem=sem, profile=profile)
         doc = one(True)  # warm-up (numba, the elastic table)
-        fast, slow = _median_s(lambda: one(False), repeat), _median_s(lambda: one(True), repeat)
+        fast, slow = median_time_s(lambda: one(False), repeat), median_time_s(lambda: one(True), repeat)
         n_free = len(doc.get("free") or [])
         lines.append(f"| {name} | {n_free} | {fast:.2f} | {slow:.2f} | {slow / fast:.1f} |")
     names = analysis.default_models()
-    fast = _median_s(lambda: analysis.fits(runs, sel, names), repeat)
-    slow = _median_s(lambda: analysis.fits(runs, sel, names, "profile"), repeat)
+    fast = median_time_s(lambda: analysis.fits(runs, sel, names), repeat)
+    slow = median_time_s(lambda: analysis.fits(runs, sel, names, "profile"), repeat)
     lines.append(f"| all default models (/fits) | | {fast:.2f} | {slow:.2f} | {slow / fast:.1f} |")
     return "\n".join(lines)
 
