@@ -243,12 +243,12 @@ def _check_plate(args: argparse.Namespace) -> Any:
         engine.dispose()
     if found is None:
         return None
+    ended = "ended" if found.writer_gone is None else f"was cut off ({found.writer_gone}), likely"
+    plate = f"run {found.run_id} on rig {found.rig!r} {ended} with the plate {found.plate.describe()}"
     if not args.plate_checked:
-        raise PlateNotChecked(f"run {found.run_id} on rig {found.rig!r} ended with the plate {found.plate.describe()}: "
-                              "check that the tube is empty and the stage free to move, then start again with "
-                              "--plate-checked", {"run_id": found.run_id, **asdict(found.plate)})
-    print(f"daq: run {found.run_id} ended with the plate {found.plate.describe()}; checked (--plate-checked), recorded "
-          "with this run", file=sys.stderr)
+        raise PlateNotChecked(f"{plate}: check that the tube is empty and the stage free to move, then start again "
+                              "with --plate-checked", {"run_id": found.run_id, **asdict(found.plate)})
+    print(f"daq: {plate}; checked (--plate-checked), recorded with this run", file=sys.stderr)
     return found
 
 

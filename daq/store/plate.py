@@ -11,6 +11,12 @@ lowered; null if it never reported one), ``offset_um`` = position_um - start_um,
 ``stopped`` says whether the stage was seen stopped after the fill ended (false: the stop was
 itself interrupted, so the plate may be anywhere between the last report and the target).
 
+A fill whose writer died (``kill -9``, a crash, a power cut) records nothing at its end.  Its
+run is ``interrupted`` (or still ``running`` with its writer gone, see ``recovery``), and the
+plate was most likely left lowered: it counts as a record too, built from what the store holds,
+the last committed step's ``plate_position_um`` and the run's ``stage_home_um``, with
+``stopped`` false (the plate may have gone on moving towards the next step's target).
+
 ``daq run`` on the same rig then refuses to start until the operator acknowledges it with
 ``--plate-checked``; the new run records that as a ``plate_checked`` event whose detail names
 the earlier run: ``{"run_id": 7, "position_um": -60.0, ...}``.  No table or column is added:
@@ -27,7 +33,8 @@ from typing import Any
 from sqlalchemy import Engine, inspect, select
 from sqlalchemy.orm import Session
 
-from .schema import Rig, Run, RunEvent
+from .recovery import writer_gone
+from .schema import Rig, Run, RunEvent, RunStatus, Step
 
 PLATE_NOT_RETURNED = "plate_not_returned"
 PLATE_CHECKED = "plate_checked"
@@ -68,6 +75,7 @@ class UncheckedPlate:
     run_id: int
     rig: str
     plate: PlateLeft
+    writer_gone: str | None = None  # set when the run recorded nothing at its end: why its writer is gone
 
     def acknowledgement(self) -> str:
         """The ``plate_checked`` event's detail for the run that acknowledges this one."""
@@ -79,22 +87,44 @@ def unchecked_plate(engine: Engine, rig_name: str) -> UncheckedPlate | None:
 
     Only the last run counts: every fill starts by bringing the plate to its home position, so
     a later run that ended at its start (or that left its own record) supersedes an earlier one.
-    A store without the tables yet (a new database) has no record.
+    A run whose writer died left no record and counts as one (see the module's docstring); a
+    run still being written does not.  A store without the tables yet (a new database) has no
+    record.
     """
     if not inspect(engine).has_table(RunEvent.__tablename__):
         return None
     with Session(engine) as session:
-        last = session.scalar(select(Run.id).join(Rig, Run.rig_id == Rig.id).where(Rig.name == rig_name)
+        last = session.scalar(select(Run).join(Rig, Run.rig_id == Rig.id).where(Rig.name == rig_name)
                               .order_by(Run.id.desc()).limit(1))
         if last is None:
             return None
-        detail = session.scalar(select(RunEvent.detail).where(RunEvent.run_id == last,
+        detail = session.scalar(select(RunEvent.detail).where(RunEvent.run_id == last.id,
                                                               RunEvent.kind == PLATE_NOT_RETURNED)
                                 .order_by(RunEvent.id.desc()).limit(1))
-    if detail is None:
-        return None
+        if detail is None:
+            return _left_by_a_dead_writer(session, last, rig_name)
     try:
         plate = PlateLeft.from_detail(detail)
     except (ValueError, TypeError, AttributeError):  # written by hand or by another tool: still a record
         plate = PlateLeft(position_um=None, offset_um=None, start_um=0.0, stopped=False)
-    return UncheckedPlate(run_id=last, rig=rig_name, plate=plate)
+    return UncheckedPlate(run_id=last.id, rig=rig_name, plate=plate)
+
+
+def _left_by_a_dead_writer(session: Session, run: Run, rig_name: str) -> UncheckedPlate | None:
+    why: str | None = None
+    if run.status == RunStatus.INTERRUPTED.value:
+        why = run.status_reason or "interrupted"
+    elif run.status == RunStatus.RUNNING.value:
+        why = writer_gone(run)
+    if why is None:
+        return None  # it ended at its start, or a live writer is writing it now
+    try:
+        start_um = float(json.loads(run.config_json or "{}")["stage_home_um"])
+    except (ValueError, TypeError, KeyError):
+        start_um = 0.0  # written before the run recorded its home: machine zero, where homing puts it
+    offset_um = session.scalar(select(Step.plate_position_um).where(Step.run_id == run.id)
+                               .order_by(Step.step_index.desc()).limit(1))
+    position_um = None if offset_um is None else round(start_um + offset_um, 3)
+    plate = PlateLeft(position_um=position_um, offset_um=None if offset_um is None else round(offset_um, 3),
+                      start_um=round(start_um, 3), stopped=False)
+    return UncheckedPlate(run_id=run.id, rig=rig_name, plate=plate, writer_gone=why)

@@ -97,6 +97,12 @@ def mark_interrupted_runs(engine: Engine, *, host: str | None = None, stale_afte
     return marked
 
 
+def writer_gone(run: Run) -> str | None:
+    """Why the writer of the ``running`` run is gone, by the rules above; None if it may still be writing."""
+    return _why_gone(run, socket.gethostname(), STALE_AFTER_S, pid_alive, utc_now(), process_start_utc,
+                     boot_time_utc())
+
+
 def _why_gone(run: Run, host: str, stale_after_s: float, is_alive: Callable[[int], bool], now: datetime,
               started_at: Callable[[int], datetime | None], booted_at: datetime | None) -> str | None:
     beat = run.heartbeat_at_utc or run.started_at_utc

@@ -8,6 +8,13 @@ Real drivers over sim://; where the plate is comes from the simulator's physical
 from __future__ import annotations
 
 import json
+import os
+import signal
+import sqlite3
+import subprocess
+import sys
+import time
+from dataclasses import asdict
 
 import pytest
 from sqlalchemy import select
@@ -16,7 +23,7 @@ from sqlalchemy.orm import Session
 from daq.cli import main
 from daq.procedure.fill import StopToken, run_fill
 from daq.procedure.plan import FillPlan
-from daq.store import RunEvent, RunStatus, make_engine
+from daq.store import Run, RunEvent, RunStatus, make_engine
 from daq.store.plate import PLATE_CHECKED, PLATE_NOT_RETURNED, unchecked_plate
 from daq.store.rawlog import RawLog
 from daq.store.rebuild import read_journal, rebuild
@@ -141,7 +148,64 @@ def test_a_stop_cut_short_by_a_second_ctrl_c_records_the_plate_as_not_seen_stopp
         conn.exec_driver_sql("DELETE FROM run_events WHERE run_id = ? AND detail NOT LIKE 'running%'",
                              (done.run_id,))
         conn.exec_driver_sql("UPDATE runs SET status = 'interrupted' WHERE id = ?", (done.run_id,))
-    assert unchecked_plate(rebuilt, bench.devices.rig_name) is None
+    cut_off = unchecked_plate(rebuilt, bench.devices.rig_name)  # still refused, from the last step's position
+    assert cut_off.writer_gone is not None and cut_off.plate.stopped is False
+    assert cut_off.plate.offset_um == pytest.approx(record["offset_um"], abs=1.5)
     [again] = rebuild(rebuilt, read_journal(tmp_path / "raw.jsonl"))
     assert again.filled and again.status == "aborted"
     assert _events(rebuilt, done.run_id, PLATE_NOT_RETURNED) == [record]
+    restored = unchecked_plate(rebuilt, bench.devices.rig_name)
+    assert restored.writer_gone is None and asdict(restored.plate) == record
+
+
+@pytest.mark.slow  # a daq run in its own process, killed
+def test_a_run_killed_mid_fill_leaves_a_record_from_its_last_step_and_the_next_run_waits(tmp_path, capsys):
+    # kill -9 records nothing at the end of the fill: the store's last step says where the plate was
+    db = tmp_path / "runs.db"
+    url = f"sqlite:///{db}"
+    proc = subprocess.Popen([sys.executable, "-m", "daq", "run", "--sim", "ideal", "--taps", "1", "--lower", "30um",
+                             "--steps", "400", "--max-travel", "20mm", "--no-raw-log", "--quiet", "--db", url],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    try:
+        deadline = time.monotonic() + 240  # a guard against a hung writer, not a speed assertion
+        while time.monotonic() < deadline and proc.poll() is None and _committed_steps(db) < 2:
+            time.sleep(0.1)
+        assert proc.poll() is None, proc.stderr.read().decode() if proc.stderr else ""
+        os.kill(proc.pid, signal.SIGKILL)
+    finally:
+        proc.kill()
+        proc.wait()
+        if proc.stderr:
+            proc.stderr.close()
+    with sqlite3.connect(db) as conn:  # read independently of daq.store
+        (run_id, status, config), = conn.execute("SELECT id, status, config_json FROM runs").fetchall()
+        (last_offset_um,), = conn.execute("SELECT plate_position_um FROM steps WHERE run_id = ? "
+                                          "ORDER BY step_index DESC LIMIT 1", (run_id,)).fetchall()
+    assert status == "running" and last_offset_um <= -30.0 + 1.5  # killed with the plate lowered
+    start_um = json.loads(config)["stage_home_um"]
+
+    code = main([*CLI_RUN, "--db", url, "--json"])
+    refused = json.loads(capsys.readouterr().out)
+    assert code == 2 and refused["status"] == "refused"
+    assert f"writer pid {proc.pid}" in refused["reason"] and "is gone" in refused["reason"]
+    assert refused["plate_left"] == {"run_id": run_id, "position_um": pytest.approx(start_um + last_offset_um),
+                                     "offset_um": pytest.approx(last_offset_um), "start_um": start_um,
+                                     "stopped": False}
+    code = main([*CLI_RUN, "--db", url, "--json", "--plate-checked"])
+    done = json.loads(capsys.readouterr().out)
+    assert code == 0 and done["status"] == "completed"
+    engine = make_engine(url)
+    [ack] = _events(engine, done["run_id"], PLATE_CHECKED)
+    assert ack["run_id"] == run_id and ack["offset_um"] == pytest.approx(last_offset_um)
+    with Session(engine) as s:  # the killed run was marked interrupted once the rig was connected
+        assert s.get(Run, run_id).status == RunStatus.INTERRUPTED.value
+    assert unchecked_plate(engine, "sim-ideal") is None
+    engine.dispose()
+
+
+def _committed_steps(db) -> int:
+    try:
+        with sqlite3.connect(db, timeout=10) as conn:
+            return conn.execute("SELECT count(*) FROM steps").fetchone()[0]
+    except sqlite3.OperationalError:
+        return 0  # not created yet
