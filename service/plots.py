@@ -5,7 +5,8 @@ the dispersion Delta(M_e) with the campaign's dispersion model, panel (b) the re
 delta M_e / Delta.  Fig. 2: M_e(M_t) for every overload Q with the Q = 0 fit's predictions, and
 beside it the linear collapse (M_e - M_inf f0)/Q.  The paper draws (a), (b) and the collapse as
 insets; here they are panels beside the plot and the legend sits below it, so nothing covers a
-data point.  Points whose Delta comes from the dispersion model (few fills) are drawn open.
+data point, and no legend is wider than the figure.  Points whose Delta comes from the
+dispersion model (few fills, or a model more precise than their own spread) are drawn open.
 Where a model cannot vouch for its values (``converged`` False, e.g. OSL-3D past the first
 singular depth) the curve is drawn dotted and grey and the legend says so.
 """
@@ -75,7 +76,7 @@ def _points(ax, m_t, m_e, delta, sparse, color, marker, label) -> None:
                     label=label)
     if sparse.any():
         ax.errorbar(m_t[sparse], m_e[sparse], yerr=delta[sparse], fmt=marker, ms=5, mfc="white", color=color,
-                    capsize=2, label=f"{label}: few fills ($\\Delta$ from the dispersion model)")
+                    capsize=2, label=f"{label}, $\\Delta$ from the dispersion model")
 
 
 def _label(fit: dict) -> str:
@@ -160,7 +161,7 @@ def overload_figure(fits_q0: dict, by_q: list[tuple[float, dict]], model: str) -
     ax.set_xlim(0.0, None)
     top = max(p["mass_apparent_g"] + _point_delta(p) for _, e in by_q for p in e["points"])
     ax.set_ylim(0.0, 1.1 * top)  # unconverged spikes are clipped, data never
-    fig.legend(*ax.get_legend_handles_labels(), loc="outside lower center", fontsize=7, ncol=4)
+    fig.legend(*ax.get_legend_handles_labels(), loc="outside lower center", fontsize=7, ncol=3)
     return fig
 
 

@@ -67,6 +67,21 @@ def _covered(fig) -> list[str]:
     return problems
 
 
+def _cut_off(fig) -> list[str]:
+    """Every legend, axes or title that reaches past the figure's edge (a legend cut off mid-label)."""
+    FigureCanvasAgg(fig).draw()
+    renderer = fig.canvas.get_renderer()
+    edge = fig.bbox
+    parts = [("legend", lg) for lg in fig.legends] + [(f"axes {a.get_title()!r}", a) for a in fig.get_axes()]
+    parts += [(f"title {a.get_title()!r}", a.title) for a in fig.get_axes()]
+    out = []
+    for name, artist in parts:
+        box = artist.get_window_extent(renderer)
+        if box.x0 < edge.x0 - 0.5 or box.y0 < edge.y0 - 0.5 or box.x1 > edge.x1 + 0.5 or box.y1 > edge.y1 + 0.5:
+            out.append(f"{name} at {box.bounds} outside the figure {edge.bounds}")
+    return out
+
+
 @pytest.fixture(scope="module")
 def runs() -> list[RunData]:
     return _runs()
@@ -77,6 +92,7 @@ def test_no_legend_or_inset_hides_a_data_point_in_fig1(runs) -> None:
     fig = plots.ensemble_figure(doc)
     assert len(_markers_px(fig.get_axes()[0])) >= 9  # every ensemble point is drawn
     assert _covered(fig) == []
+    assert _cut_off(fig) == []
 
 
 def test_no_legend_or_inset_hides_a_data_point_in_fig2(runs) -> None:
@@ -85,6 +101,7 @@ def test_no_legend_or_inset_hides_a_data_point_in_fig2(runs) -> None:
     fig = plots.overload_figure(q0, by_q, "janssen")
     assert len(_markers_px(fig.get_axes()[0])) >= 16
     assert _covered(fig) == []
+    assert _cut_off(fig) == []
 
 
 def test_the_check_sees_a_legend_over_data() -> None:
@@ -96,3 +113,13 @@ def test_the_check_sees_a_legend_over_data() -> None:
     ax.plot(np.linspace(0, 1, 30), np.full(30, 0.5), "o", label="data")
     ax.legend(loc="center", fontsize=20)
     assert _covered(fig)
+
+
+def test_the_check_sees_a_legend_cut_off_at_the_edge() -> None:
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(4, 3), layout="constrained")
+    ax = fig.add_subplot()
+    ax.plot([0, 1], [0, 1], "o", label="a label far too long to fit in the width of this small figure, " * 2)
+    fig.legend(loc="outside lower center")
+    assert _cut_off(fig)
