@@ -15,8 +15,10 @@ from fastapi import FastAPI, Request
 from fastapi.encoders import jsonable_encoder
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
+from sqlalchemy.exc import DatabaseError, OperationalError
 from sqlalchemy.exc import TimeoutError as PoolTimeout
 
+from daq.store.engine import store_error
 from daq.store.errors import RunNotFound, StoreError
 
 log = logging.getLogger(__name__)
@@ -77,6 +79,7 @@ def register_exception_handlers(app: FastAPI) -> None:
     app.add_exception_handler(ValueError, _value_error)
     app.add_exception_handler(StoreError, _store_error)
     app.add_exception_handler(PoolTimeout, _pool_timeout)
+    app.add_exception_handler(DatabaseError, _database_error)
     app.add_exception_handler(RunNotFound, _run_not_found)
 
 
@@ -131,3 +134,16 @@ async def _pool_timeout(_request: Request, exc: Exception) -> JSONResponse:
     log.warning("run store: %s", exc)
     return JSONResponse({"detail": "the server is busy: no database connection came free; retry in 1 s"},
                         status_code=503, headers={"Retry-After": "1"})
+
+
+async def _database_error(request: Request, exc: Exception) -> JSONResponse:
+    # The driver failed under a query after the store was opened: most often a damaged page that
+    # only this query reached ("malformed", sqlite3's plain DatabaseError), or a table gone, a full
+    # disk, a lost server (OperationalError).  The store's fault, not the client's, and not a crash
+    # of the server: 503 with one line (password hidden), one line in the log.  An integrity or
+    # programming error is a bug of ours and stays a 500 with its traceback.
+    if not (isinstance(exc, OperationalError) or type(exc) is DatabaseError):
+        raise exc
+    error = store_error(exc, request.app.state.engine.url)
+    log.error("run store: %s", error)
+    return JSONResponse({"detail": str(error)}, status_code=503)

@@ -107,14 +107,24 @@ class StoreWatcher:
             self._closed = False
         with contextlib.suppress(Exception):  # an unreadable store at start-up counts as a change later
             self._last = await asyncio.to_thread(self._read_store, self._fingerprint)
+        failing: str | None = None  # why the last poll failed: logged once, not at every poll
         while True:
             with contextlib.suppress(TimeoutError):
                 await asyncio.wait_for(self._wake.wait(), self._poll_s)
             self._wake.clear()
             try:
                 await self.check()
-            except Exception:  # a locked or briefly unavailable database must not stop the watcher
-                log.warning("could not read the run store; retrying", exc_info=True)
+            except Exception as exc:  # a locked or briefly unavailable database must not stop the watcher
+                cause = getattr(exc, "orig", None) or exc  # a driver error's own line, without SQLAlchemy's SQL
+                why = " ".join(str(cause).split())[:300] or type(cause).__name__
+                if why != failing:
+                    log.warning("could not read the run store (%s); retrying every %g s", why, self._poll_s)
+                    log.debug("the store read that failed", exc_info=True)
+                failing = why
+            else:
+                if failing is not None:
+                    log.warning("the run store can be read again")
+                failing = None
 
     async def check(self) -> bool:
         """Look at the store once; return True if it changed (and the update was published)."""

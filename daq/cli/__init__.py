@@ -91,6 +91,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Run ``daq`` with ``argv`` (default: the process's arguments); return the exit code."""
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = "--debug" in argv
+    args = None
     logging.basicConfig(level=logging.DEBUG if debug else logging.ERROR, format="%(name)s: %(message)s")
     try:
         command = _command_word(argv)
@@ -106,7 +107,20 @@ def main(argv: Sequence[str] | None = None) -> int:
         print("daq: interrupted", file=sys.stderr)
         return EXIT_FAILURE
     except Exception as exc:
-        return _failure(exc, debug)
+        return _failure(exc if debug else _as_store_error(exc, getattr(args, "db", None)), debug)
+
+
+def _as_store_error(exc: Exception, db: str | None) -> Exception:
+    """A database driver error met after the store was opened (a damaged page found by a query) in one line."""
+    if "sqlalchemy" not in sys.modules:  # then it cannot be one, and importing SQLAlchemy costs start-up time
+        return exc
+    from sqlalchemy.exc import DBAPIError
+
+    if not isinstance(exc, DBAPIError):
+        return exc
+    from daq.store.engine import resolve_db_url, store_error
+
+    return store_error(exc, resolve_db_url(db))
 
 
 def _failure(exc: Exception, debug: bool) -> int:

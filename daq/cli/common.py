@@ -38,13 +38,14 @@ def quantity(dimension: str, name: str, bare_unit: str | None = None) -> Callabl
 
 
 def open_store(db: str | None, *, read_only: bool | None = None, must_exist: bool = False,
-               check: bool = False):
+               check: bool = False, create: bool = True):
     """Return an engine for ``--db`` / $SILOLAB_DB / ./silolab.db, ready to use.
 
     ``read_only`` None: a write-protected SQLite file (an archived copy) is opened read-only,
-    anything else for writing, with its tables created.  A wrong URL or a missing driver is a
-    usage error (exit 2); a store that cannot be opened or is damaged raises ``StoreError``
-    (one line, exit 1).  Neither creates a file.
+    anything else for writing, with its tables created unless ``create`` is False (then a
+    database without them is refused).  A wrong URL or a missing driver is a usage error
+    (exit 2); a store that cannot be opened, is damaged or is another program's database
+    raises ``StoreError`` (one line, exit 1).  Neither creates a file.
     """
     from daq.store.engine import is_read_only_file, make_engine, resolve_db_url, sqlite_path
     from daq.store.errors import StoreUrlError
@@ -54,7 +55,7 @@ def open_store(db: str | None, *, read_only: bool | None = None, must_exist: boo
         path = sqlite_path(url)
         read_only = path is not None and is_read_only_file(path)
     try:
-        return make_engine(url, read_only=read_only, must_exist=must_exist, check=check)
+        return make_engine(url, read_only=read_only, must_exist=must_exist, check=check, create=create)
     except StoreUrlError as exc:
         raise UsageError(f"--db: {exc}") from None
 

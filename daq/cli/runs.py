@@ -136,7 +136,7 @@ def include(args: argparse.Namespace) -> int:
 
 
 def _set_excluded(args: argparse.Namespace, excluded: bool) -> int:
-    engine = for_writing(open_store(args.db, read_only=False, must_exist=True))
+    engine = for_writing(open_store(args.db, read_only=False, must_exist=True, create=False))
     try:
         with Session(engine) as session, session.begin():
             set_excluded(session, args.run_id, excluded=excluded, reason=args.reason)
@@ -150,12 +150,13 @@ def _set_excluded(args: argparse.Namespace, excluded: bool) -> int:
 
 
 def _session(args: argparse.Namespace) -> Session:
-    # Reading never creates a store; a write-protected (archived) file is opened read-only
-    # and then left exactly as it is (no interrupted-run marking either).
+    # Reading never creates a store, nor its tables in a file that lacks them; a write-protected
+    # (archived) file is opened read-only and then left exactly as it is (no interrupted-run
+    # marking either).
     url = resolve_db_url(args.db)
     path = sqlite_path(url)
     read_only = path is not None and is_read_only_file(path)
-    engine = open_store(args.db, read_only=read_only, must_exist=True)
+    engine = open_store(args.db, read_only=read_only, must_exist=True, create=False)
     if not read_only:
         mark_interrupted_runs(engine)
     return Session(engine)

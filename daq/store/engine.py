@@ -33,12 +33,12 @@ from pathlib import Path
 from typing import Literal
 from urllib.parse import quote
 
-from sqlalchemy import Engine, create_engine, event, select, text
+from sqlalchemy import Engine, create_engine, event, inspect, select, text
 from sqlalchemy.engine import make_url
 from sqlalchemy.exc import ArgumentError, DBAPIError, NoSuchModuleError
 from sqlalchemy.orm import Session
 
-from .errors import StoreDamaged, StoreError, StoreFileChanged, StoreUnavailable, StoreUrlError
+from .errors import NotAStore, StoreDamaged, StoreError, StoreFileChanged, StoreUnavailable, StoreUrlError
 from .schema import SCHEMA_VERSION, Base, Meta
 
 DB_ENV_VAR = "SILOLAB_DB"
@@ -121,11 +121,12 @@ def make_engine(url: str, *, create: bool = True, read_only: bool = False, must_
         engine = engine.execution_options(postgresql_readonly=True) if engine.dialect.name == "postgresql" else engine
     try:
         _probe(engine, shown, check=check and path is not None)
+        _check_is_store(engine, shown, creating=create and not read_only)
         if create and not read_only:
             _create_schema(engine)
     except DBAPIError as exc:
         engine.dispose()
-        raise _open_error(exc, shown) from None
+        raise store_error(exc, shown, opening=True) from None
     except BaseException:
         engine.dispose()
         raise
@@ -160,7 +161,7 @@ def check_store(engine: Engine) -> None:
         with engine.connect() as conn:
             found = [" ".join(str(row[0]).split()) for row in conn.exec_driver_sql("PRAGMA quick_check(5)")]
     except DBAPIError as exc:
-        raise _open_error(exc, redact_url(engine.url)) from None
+        raise store_error(exc, redact_url(engine.url), opening=True) from None
     if found != ["ok"]:
         raise StoreDamaged(f"the database {_shown_file(engine)} is damaged (quick_check: {'; '.join(found)}); "
                            "nothing was written to it. Keep it aside and rebuild runs with `daq recover`")
@@ -248,11 +249,44 @@ def _probe(engine: Engine, shown: str, *, check: bool) -> None:
         check_store(engine)
 
 
-def _open_error(exc: DBAPIError, shown: str) -> StoreError:
+def store_error(exc: DBAPIError, url: object, *, opening: bool = False) -> StoreError:
+    """Return the one-line ``StoreError`` for a driver error met opening (or later using) the store at ``url``.
+
+    A damaged file is usually found only when a query reaches the bad page, long after the
+    store was opened: the reading commands and the service report that in one line too.
+    """
+    shown = redact_url(url)
     first = str(exc.orig).strip().splitlines()[0] if str(exc.orig).strip() else type(exc.orig).__name__
     if "not a database" in first or "malformed" in first:
-        return StoreDamaged(f"the database {shown} is damaged or not a database ({first}); nothing was written")
-    return StoreUnavailable(f"cannot open the database {shown}: {first}")
+        if opening:
+            return StoreDamaged(f"the database {shown} is damaged or not a database ({first}); nothing was written")
+        return StoreDamaged(f"the database {shown} is damaged ({first}): keep the file aside, check it with "
+                            "PRAGMA integrity_check, and rebuild its runs from their raw logs with `daq recover`")
+    if opening:
+        return StoreUnavailable(f"cannot open the database {shown}: {first}")
+    return StoreUnavailable(f"the database {shown} failed: {first}")
+
+
+def _check_is_store(engine: Engine, shown: str, *, creating: bool) -> None:
+    """Refuse a database that holds another program's tables (SQLite), or, for reading, no store at all.
+
+    A SQLite file is one program's: adding our tables to someone else's file would change a
+    file we were not given.  A PostgreSQL database may be shared with other applications, so
+    there only reading a database without our tables is refused.
+    """
+    with engine.connect() as conn:
+        tables = set(inspect(conn).get_table_names())
+    if "meta" in tables:  # our schema-version table, created in the same transaction as the others
+        return
+    if not tables:
+        if creating:
+            return
+        raise NotAStore(f"the database {shown} holds no silolab store yet (no tables, no runs); it was not touched")
+    if creating and engine.dialect.name != "sqlite":
+        return
+    listed = ", ".join(sorted(tables)[:5]) + (", ..." if len(tables) > 5 else "")
+    raise NotAStore(f"the database {shown} is not a silolab store (it holds other tables: {listed}); "
+                    "it was not touched")
 
 
 def _shown_file(engine: Engine) -> str:

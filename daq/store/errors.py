@@ -21,6 +21,10 @@ class StoreDamaged(StoreError):
     """The file is not a database, or ``PRAGMA quick_check`` finds it damaged: nothing is written to it."""
 
 
+class NotAStore(StoreError):
+    """The database holds no silolab store: another program's tables, or (for reading) no tables at all."""
+
+
 class StoreFileChanged(StoreError):
     """The SQLite file was deleted or replaced under an open engine: commits would go to a lost inode."""
 

@@ -196,3 +196,49 @@ def test_a_port_that_will_not_open_leaves_no_database_and_no_raw_log(capsys, tmp
 def test_redact_url_hides_passwords_even_in_what_is_not_a_url():
     assert redact_url("postgresql+psycopg://lab:hunter2@db/silolab") == "postgresql+psycopg://lab:***@db/silolab"
     assert "hunter2" not in redact_url("post gres://lab:hunter2@db/x")
+
+
+# --- another program's database, an empty file, a store damaged where a query reads ---------------------
+
+
+def test_another_programs_sqlite_database_is_refused_in_one_line_and_not_touched(capsys, tmp_path):
+    foreign = tmp_path / "notes.db"
+    with sqlite3.connect(foreign) as conn:
+        conn.execute("CREATE TABLE weighings (mass_g REAL)")
+    before = sha(foreign)
+    for argv in (["runs"], ["show", "1"], ["export", "1"], ["exclude", "1", "--reason", "x"],
+                 [*SIM_RUN, "--no-raw-log"]):
+        code, out, err = daq(capsys, *argv, "--db", f"sqlite:///{foreign}")
+        assert code == 1 and err.count("\n") == 1 and "not a silolab store" in err and "weighings" in err, err
+    assert sha(foreign) == before and sorted(p.name for p in tmp_path.iterdir()) == ["notes.db"]
+
+
+def test_reading_commands_create_no_tables_in_an_empty_file(capsys, tmp_path):
+    empty = tmp_path / "silolab.db"
+    empty.touch()
+    for argv in (["runs"], ["show", "1"], ["export", "1"], ["include", "1", "--reason", "x"]):
+        code, out, err = daq(capsys, *argv, "--db", f"sqlite:///{empty}")
+        assert code == 1 and err.count("\n") == 1 and "holds no silolab store" in err, err
+    assert empty.stat().st_size == 0 and sorted(p.name for p in tmp_path.iterdir()) == ["silolab.db"]
+
+
+def damage_table(path, table):
+    """Overwrite the root page of ``table`` as a bad sector would; return the file's hash afterwards."""
+    with sqlite3.connect(path) as conn:
+        conn.execute("PRAGMA wal_checkpoint(TRUNCATE)")  # every page in the main file, none in the WAL
+        page_size = conn.execute("PRAGMA page_size").fetchone()[0]
+        root = conn.execute("SELECT rootpage FROM sqlite_master WHERE name = ?", (table,)).fetchone()[0]
+    with open(path, "r+b") as handle:
+        handle.seek((root - 1) * page_size)
+        handle.write(b"\xee" * page_size)
+    return sha(path)
+
+
+@pytest.mark.parametrize("table", ["runs", "steps"])
+def test_a_store_damaged_where_a_query_reads_gives_reading_commands_one_line(capsys, tmp_path, url, table):
+    assert daq(capsys, *SIM_RUN, "--db", url)[0] == 0
+    before = damage_table(tmp_path / "runs.db", table)
+    for argv in (["show", "1"], ["export", "1"]):
+        code, out, err = daq(capsys, *argv, "--db", url)
+        assert code == 1 and err.count("\n") == 1 and "is damaged" in err and "daq recover" in err, err
+    assert sha(tmp_path / "runs.db") == before

@@ -10,10 +10,12 @@ from datetime import datetime
 import httpx
 import pytest
 import schemathesis
+from fastapi.testclient import TestClient
 from sqlalchemy import text
 
 from service.main import create_app
 from service.settings import Settings
+from tests.test_daq.test_store_safety import damage_table
 from tests.test_service.conftest import AUTH, TOKEN
 from tests.test_service.factories import janssen_campaign
 from tests.test_service.livesrv import serving
@@ -134,3 +136,16 @@ def test_409_and_304_match_the_schema(db_url, store):
     r = case.call(headers={"If-None-Match": etag})
     assert r.status_code == 304
     case.validate_response(r, checks=CHECKS)
+
+
+def test_a_store_damaged_where_a_query_reads_gets_503_in_one_line_not_500(db_url, store, tmp_path, caplog):
+    janssen_campaign(store, masses_g=(10, 40))
+    store.commit()
+    store.get_bind().dispose()
+    damage_table(tmp_path / "silolab.db", "steps")
+    with TestClient(create_app(Settings(db_url=db_url, token=TOKEN)), raise_server_exceptions=False) as client:
+        r = client.get("/runs/1")
+        assert r.status_code == 503, r.text
+        assert "is damaged" in r.json()["detail"] and "\n" not in r.json()["detail"]
+        assert client.get("/health").status_code == 503
+    assert not [rec for rec in caplog.records if rec.exc_info], "a traceback was logged"

@@ -4,8 +4,10 @@ reported, and a read-only server reads but never writes."""
 
 from __future__ import annotations
 
+import logging
 import os
 import threading
+import time
 
 import httpx
 import pytest
@@ -87,7 +89,8 @@ def test_identical_uploads_at_once_give_one_201_and_one_200_even_from_two_server
     assert stored(db_url) == (13, 26, 13)
 
 
-def test_the_store_file_deleted_under_the_server_is_reported_and_writes_refused(tmp_path, db_url):
+def test_the_store_file_deleted_under_the_server_is_reported_and_writes_refused(tmp_path, db_url, caplog):
+    caplog.set_level(logging.INFO, logger="service.live")
     app = create_app(Settings(db_url=db_url, token=TOKEN, poll_s=0.05))
     with TestClient(app) as client:
         assert client.get("/health").json()["status"] == "ok"
@@ -103,6 +106,10 @@ def test_the_store_file_deleted_under_the_server_is_reported_and_writes_refused(
         assert health.json()["store_file"] == "deleted"
         refused = client.post("/runs", json=upload(), headers=AUTH)
         assert refused.status_code == 503 and "was deleted" in refused.json()["detail"]
+        time.sleep(0.5)  # let the watcher poll the lost file several times (nothing here is timed)
+    # The watcher says so once, in one line, not with a traceback at every poll.
+    said = [r for r in caplog.records if r.name == "service.live" and r.levelno >= logging.WARNING]
+    assert len(said) == 1 and "was deleted" in said[0].getMessage() and not said[0].exc_info, said
 
 
 def test_a_read_only_server_reads_and_refuses_every_write_saying_why(db_url):
