@@ -43,17 +43,22 @@ def open_store(db: str | None, *, read_only: bool | None = None, must_exist: boo
 
     ``read_only`` None: a write-protected SQLite file (an archived copy) is opened read-only,
     anything else for writing, with its tables created unless ``create`` is False (then a
-    database without them is refused).  A wrong URL or a missing driver is a usage error
-    (exit 2); a store that cannot be opened, is damaged or is another program's database
-    raises ``StoreError`` (one line, exit 1).  Neither creates a file.
+    database without them is refused); ``read_only`` False refuses a write-protected file.
+    A wrong URL or a missing driver is a usage error (exit 2); a store that cannot be opened,
+    is damaged or is another program's database raises ``StoreError`` (one line, exit 1).
+    Neither creates a file.
     """
     from daq.store.engine import is_read_only_file, make_engine, resolve_db_url, sqlite_path
-    from daq.store.errors import StoreUrlError
+    from daq.store.errors import StoreReadOnly, StoreUrlError
 
     url = resolve_db_url(db)
+    path = sqlite_path(url)
+    protected = path is not None and is_read_only_file(path)
     if read_only is None:
-        path = sqlite_path(url)
-        read_only = path is not None and is_read_only_file(path)
+        read_only = protected
+    elif not read_only and protected:  # root could write anyway: the mode bits are the archive's label
+        raise StoreReadOnly(f"the database {path} is write-protected (no write permission: an archived copy?); "
+                            "nothing was written. Make it writable (chmod u+w) to write to it")
     try:
         return make_engine(url, read_only=read_only, must_exist=must_exist, check=check, create=create)
     except StoreUrlError as exc:

@@ -186,12 +186,15 @@ def _run(args: argparse.Namespace) -> int:
     _check_rig_choice(args)
     _plan(args, 3.8 if args.diameter is None else args.diameter / 1e4)  # bad input fails before anything opens
     check_store_url(args.db)  # a bad URL or a non-database file fails before any port opens
-    unchecked = _check_plate(args)  # nothing opens, nothing moves, on a rig whose plate was left lowered
+    # An existing store that cannot take the run (damaged, another program's, write-protected,
+    # unreachable) is refused before any port opens; nothing opens, nothing moves, on a rig whose
+    # plate was left lowered.
+    unchecked, store_checked = _check_store_and_plate(args)
     raw_log = _raw_log(args)
     try:
         rig = _open(args, raw_log)  # ports first: a rig that does not answer leaves no database behind
         try:
-            engine = _open_checked_store(args)
+            engine = _open_checked_store(args, check=not store_checked)
             plan = _plan(args, rig.diameter_cm, rig.sim_rig)
             rig.config["raw_log"] = str(raw_log.path) if raw_log else None
             if profile is not None:
@@ -217,46 +220,54 @@ def _rig_name(args: argparse.Namespace) -> str:
     return args.rig or "bench1"
 
 
-def _check_plate(args: argparse.Namespace) -> Any:
-    """Refuse (usage error, one line) a rig whose last run left the plate away from its start, unless
-    ``--plate-checked``; return that record (to acknowledge with the run), or None."""
+def _check_store_and_plate(args: argparse.Namespace) -> tuple[Any, bool]:
+    """Check an existing store before the ports open; return (the plate record to acknowledge, or None;
+    whether ``PRAGMA quick_check`` ran).
+
+    A new store (no file yet, an empty file, a PostgreSQL database without our tables) is created
+    only once the rig is connected.  An existing one that cannot take the run raises
+    ``StoreError`` in one line, with nothing opened or written.  A rig whose last run left the
+    plate away from its start is refused (usage error, one line) unless ``--plate-checked``.
+    """
     from daq.store import resolve_db_url
     from daq.store.engine import sqlite_path
+    from daq.store.errors import NotAStore
     from daq.store.plate import unchecked_plate
 
     path = sqlite_path(resolve_db_url(args.db))
-    if path is not None and not path.exists():
-        return None  # a new store has no earlier run (and is not created before the ports open)
+    if path is not None and (not path.exists() or path.stat().st_size == 0):
+        return None, False  # a new store has no earlier run (and is not created before the ports open)
     from sqlalchemy.exc import SQLAlchemyError
 
-    from daq.store.errors import StoreError
-
     try:
-        engine = open_store(args.db)
-    except StoreError:
-        return None  # the store is checked again, and its fault reported, once the rig is connected
+        engine = open_store(args.db, read_only=False, create=False, check=path is not None)
+    except NotAStore as exc:
+        if path is not None and not exc.empty:
+            raise  # another program's SQLite file
+        return None, False  # no tables yet, or a shared server database without ours: created once connected
     try:
         found = unchecked_plate(engine, _rig_name(args))
     except SQLAlchemyError:
-        return None  # likewise (a damaged file fails PRAGMA quick_check there)
+        found = None  # a store written by an older daq: no plate records to honour
     finally:
         engine.dispose()
     if found is None:
-        return None
+        return None, path is not None
     ended = "ended" if found.writer_gone is None else f"was cut off ({found.writer_gone}), likely"
     plate = f"run {found.run_id} on rig {found.rig!r} {ended} with the plate {found.plate.describe()}"
     if not args.plate_checked:
         raise PlateNotChecked(f"{plate}: check that the tube is empty and the stage free to move, then start again "
                               "with --plate-checked", {"run_id": found.run_id, **asdict(found.plate)})
     print(f"daq: {plate}; checked (--plate-checked), recorded with this run", file=sys.stderr)
-    return found
+    return found, path is not None
 
 
-def _open_checked_store(args: argparse.Namespace) -> Any:
-    """Open the store for writing after ``PRAGMA quick_check``; mark runs of dead writers interrupted."""
+def _open_checked_store(args: argparse.Namespace, *, check: bool) -> Any:
+    """Open the store for writing (after ``PRAGMA quick_check`` unless it just ran); mark runs of dead
+    writers interrupted."""
     from daq.store.recovery import mark_interrupted_runs
 
-    engine = open_store(args.db, read_only=False, check=True)
+    engine = open_store(args.db, read_only=False, check=check)
     recovered = mark_interrupted_runs(engine)
     if recovered:
         print(f"daq: marked run(s) {', '.join(map(str, recovered))} interrupted (their writer is gone)",

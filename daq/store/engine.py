@@ -281,12 +281,13 @@ def _check_is_store(engine: Engine, shown: str, *, creating: bool) -> None:
     if not tables:
         if creating:
             return
-        raise NotAStore(f"the database {shown} holds no silolab store yet (no tables, no runs); it was not touched")
+        raise NotAStore(f"the database {shown} holds no silolab store yet (no tables, no runs); it was not touched",
+                        empty=True)
     if creating and engine.dialect.name != "sqlite":
         return
     listed = ", ".join(sorted(tables)[:5]) + (", ..." if len(tables) > 5 else "")
     raise NotAStore(f"the database {shown} is not a silolab store (it holds other tables: {listed}); "
-                    "it was not touched")
+                    "it was not touched", empty=False)
 
 
 def _shown_file(engine: Engine) -> str:

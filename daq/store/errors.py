@@ -24,6 +24,10 @@ class StoreDamaged(StoreError):
 class NotAStore(StoreError):
     """The database holds no silolab store: another program's tables, or (for reading) no tables at all."""
 
+    def __init__(self, message: str, *, empty: bool) -> None:
+        super().__init__(message)
+        self.empty = empty  # no tables at all: a store may still be created in it
+
 
 class StoreFileChanged(StoreError):
     """The SQLite file was deleted or replaced under an open engine: commits would go to a lost inode."""

@@ -50,6 +50,10 @@ def fail_before(engine, table):
     return lambda: event.remove(engine, "before_cursor_execute", hook)
 
 
+def raw_logs_of(folder):
+    return sorted((p.name, p.stat().st_size) for p in folder.iterdir())
+
+
 def sha(path):
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
@@ -167,10 +171,22 @@ def test_a_damaged_database_is_refused_by_daq_run_before_acquiring(capsys, tmp_p
     with open(path, "r+b") as handle:  # a b-tree page header overwritten, as a bad sector would
         handle.seek(2 * page_size)
         handle.write(b"\xff" * 8)
-    before = sha(path)
+    before, raw_logs = sha(path), raw_logs_of(tmp_path / "runs.db.raw")
     code, out, err = daq(capsys, *SIM_RUN, "--db", url)
     assert code == 1 and err.count("\n") == 1 and "damaged" in err, err
     assert sha(path) == before
+    assert raw_logs_of(tmp_path / "runs.db.raw") == raw_logs  # refused before any port opened
+
+
+def test_daq_run_does_not_write_into_a_write_protected_archive(capsys, tmp_path, url):
+    assert daq(capsys, *SIM_RUN, "--db", url)[0] == 0
+    path = tmp_path / "runs.db"
+    path.chmod(0o444)  # how a lab marks an archived copy; root could still write to it
+    before, raw_logs = sha(path), raw_logs_of(tmp_path / "runs.db.raw")
+    for argv in (SIM_RUN, ["exclude", "1", "--reason", "x"]):
+        code, out, err = daq(capsys, *argv, "--db", url)
+        assert code == 1 and err.count("\n") == 1 and "write-protected" in err, err
+    assert sha(path) == before and raw_logs_of(tmp_path / "runs.db.raw") == raw_logs
 
 
 @pytest.mark.parametrize("db, code, words", [
@@ -206,8 +222,7 @@ def test_another_programs_sqlite_database_is_refused_in_one_line_and_not_touched
     with sqlite3.connect(foreign) as conn:
         conn.execute("CREATE TABLE weighings (mass_g REAL)")
     before = sha(foreign)
-    for argv in (["runs"], ["show", "1"], ["export", "1"], ["exclude", "1", "--reason", "x"],
-                 [*SIM_RUN, "--no-raw-log"]):
+    for argv in (["runs"], ["show", "1"], ["export", "1"], ["exclude", "1", "--reason", "x"], SIM_RUN):
         code, out, err = daq(capsys, *argv, "--db", f"sqlite:///{foreign}")
         assert code == 1 and err.count("\n") == 1 and "not a silolab store" in err and "weighings" in err, err
     assert sha(foreign) == before and sorted(p.name for p in tmp_path.iterdir()) == ["notes.db"]
