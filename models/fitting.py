@@ -89,6 +89,8 @@ class FitResult:
     # profile-likelihood intervals: {parameter: {"68.3": (low, high), "95": (low, high)}}; a limit at a
     # bound of the parameter is the bound itself (the interval is open there)
     profile: dict[str, dict[str, tuple[float, float]]] | None = None
+    # per parameter and level, whether the (low, high) limit is the parameter's bound: one-sided there
+    profile_at_bound: dict[str, dict[str, tuple[bool, bool]]] | None = None
     # how the covariance Jacobian was taken for a numerically solved model: {"step": {name: h},
     # "resolution": N (OSL), "max_error_share": max eps_i / sigma_i}; None: the optimiser's own Jacobian
     # (closed forms, where it is exact)
@@ -114,7 +116,8 @@ class FitResult:
             "delta_floor_g": self.delta_floor_g, "n_starts": self.n_starts, "axis_length_cm": self.axis_length_cm,
             "error_model": self.error_model, "covariance": self.covariance, "free": list(self.free),
             "chi2": self.chi2, "minus_two_log_l": self.minus_two_log_l, "aic": self.aic, "bic": self.bic,
-            "n_params": self.n_params, "profile": self.profile, "jacobian": self.jacobian,
+            "n_params": self.n_params, "profile": self.profile, "profile_at_bound": self.profile_at_bound,
+            "jacobian": self.jacobian,
         })
 
 
@@ -240,7 +243,9 @@ def fit_model(
     if how:
         result = dataclasses.replace(result, jacobian=how)
     if profile_levels and result.success:
-        result = dataclasses.replace(result, profile=_profile(problem, best.x, lo, hi, result, profile_levels))
+        profile, at_bound, notes = _profile(problem, best.x, lo, hi, result, profile_levels)
+        result = dataclasses.replace(result, profile=profile, profile_at_bound=at_bound,
+                                     warnings=tuple(result.warnings) + tuple(notes))
     return result
 
 
@@ -334,12 +339,18 @@ def _data_guess(problem: _Problem) -> dict[str, float]:
 
 
 def _profile(problem: _Problem, best: NDArray[np.float64], lo: NDArray[np.float64], hi: NDArray[np.float64],
-             fit: FitResult, levels: Sequence[float]) -> dict[str, dict[str, tuple[float, float]]]:
+             fit: FitResult, levels: Sequence[float]) -> tuple[dict[str, dict[str, tuple[float, float]]],
+                                                             dict[str, dict[str, tuple[bool, bool]]], list[str]]:
     """Profile-likelihood intervals: for each free parameter theta_j the values where
     chi2_prof(theta_j) = min over the others of chi2 exceeds the minimum by the chi2(1) quantile of
     the level (1 at 68.3 %, 3.84 at 95 %).  With errors known only up to a common scale the
     threshold is multiplied by chi2_min / (N - p).  Unlike the linearised error this follows the
-    curvature of the model (OSL's eta1-eta2 valley is bent)."""
+    curvature of the model (OSL's eta1-eta2 valley is bent).
+
+    Returns (intervals, at_bound, notes).  Where chi2_prof stays below the threshold all the way to a
+    bound of the parameter (the empirical model's m_b >= 0 with m_b ~ 0), that limit is the bound and
+    ``at_bound`` says so per (level, side): the interval is one-sided there.  A limit that cannot be
+    found is NaN, with a note; the fit itself stands."""
     from scipy.optimize import brentq
     from scipy.stats import chi2 as chi2_dist
 
@@ -354,14 +365,21 @@ def _profile(problem: _Problem, best: NDArray[np.float64], lo: NDArray[np.float6
     birge, _ = _misfit_scale(problem, problem.model(best).mass_apparent_g)
     scale = birge * birge if problem.sigma is not None else chi2_min / max(n - p, 1)
     out: dict[str, dict[str, tuple[float, float]]] = {}
+    at_bound: dict[str, dict[str, tuple[bool, bool]]] = {}
+    notes: list[str] = []
     for i, name in enumerate(problem.free):
         others = [j for j in range(p) if j != i]
         warm = {+1: best[others].copy(), -1: best[others].copy()}
-
-        memo: dict[tuple[int, float], float] = {}
+        # The profile at the optimum is the minimum, by definition.  Evaluated afresh (brentq asks for its
+        # bracket's inner end) it would be re-minimised from the warm start of the side's last, outer point;
+        # where chi^2 over the others has more than one valley (the empirical model's m_b: the points on
+        # either side of M_t = m_b) that can end in another valley, above the threshold, and the bracket
+        # then shows no sign change.
+        memo: dict[tuple[int, float], float] = {(-1, float(best[i])): 0.0, (+1, float(best[i])): 0.0}
 
         def prof(v: float, side: int, i: int = i, others: list[int] = others, warm: dict = warm,
                  memo: dict = memo) -> float:
+            v = float(v)
             if (side, v) in memo:  # brentq starts from the bracket the search just evaluated
                 return memo[side, v]
             theta = best.copy()
@@ -379,9 +397,10 @@ def _profile(problem: _Problem, best: NDArray[np.float64], lo: NDArray[np.float6
         reach = {-1: step, +1: step}  # the distance to the previous level's limit on each side
         q_prev = scale  # the linearised stderr carries the same error scale
         limits: dict[str, tuple[float, float]] = {}
+        bounded: dict[str, tuple[bool, bool]] = {}
         for level in sorted(levels):
             q = float(chi2_dist.ppf(level, 1)) * scale
-            ends = []
+            ends, hit = [], []
             for side in (-1, +1):
                 bound = lo[i] if side < 0 else hi[i]
                 # the signed root sqrt(chi2_prof - chi2_min) is nearly linear in the parameter, so the previous
@@ -392,17 +411,33 @@ def _profile(problem: _Problem, best: NDArray[np.float64], lo: NDArray[np.float6
                     inner, outer = outer, best[i] + 2.0 * (outer - best[i])
                 if (outer - bound) * side >= 0:
                     outer = bound
-                    if prof(bound, side) < q:
+                    if prof(bound, side) < q:  # chi2 does not rise enough before the bound: one-sided
                         ends.append(float(bound))
+                        hit.append(True)
                         continue
+                hit.append(False)
                 # root of sqrt(chi2_prof) - sqrt(q): near linear, so brentq's interpolation converges in a few steps
-                ends.append(float(brentq(lambda v, side=side, q=q: math.sqrt(max(prof(v, side), 0.0)) - math.sqrt(q),
-                                         inner, outer, xtol=1e-4 * step, maxiter=40)))
+                try:
+                    ends.append(float(brentq(lambda v, side=side, q=q: math.sqrt(max(prof(v, side), 0.0))
+                                             - math.sqrt(q), inner, outer, xtol=1e-4 * step, maxiter=40)))
+                except (ValueError, RuntimeError) as exc:  # no sign change or no convergence: say so, keep the fit
+                    ends.append(math.nan)
+                    notes.append(f"{name}: the {100 * level:.3g} % profile limit on the {'low' if side < 0 else 'high'}"
+                                 f" side was not found ({exc})")
             limits[f"{100 * level:.3g}"] = (ends[0], ends[1])
-            reach = {-1: max(best[i] - ends[0], 1e-12), +1: max(ends[1] - best[i], 1e-12)}
+            bounded[f"{100 * level:.3g}"] = (hit[0], hit[1])
+            reach = {-1: max(best[i] - ends[0], 1e-12) if math.isfinite(ends[0]) else step,
+                     +1: max(ends[1] - best[i], 1e-12) if math.isfinite(ends[1]) else step}
             q_prev = q
         out[name] = limits
-    return out
+        at_bound[name] = bounded
+        sides = sorted({s for b in bounded.values() for s, h in zip(("low", "high"), b) if h})
+        if sides:
+            levels_hit = [lv for lv, b in bounded.items() if any(b)]
+            values = ", ".join(f"{name} = {lo[i] if s == 'low' else hi[i]:g}" for s in sides)
+            notes.append(f"{name}: the profile interval ({' and '.join(f'{lv} %' for lv in levels_hit)}) reaches "
+                         f"the bound {values}: one-sided there (the limit is the bound)")
+    return out, at_bound, notes
 
 
 def _solver_jacobian(problem: _Problem, theta: NDArray[np.float64], ls_jac: NDArray[np.float64] | None,

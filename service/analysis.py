@@ -331,10 +331,13 @@ def _fit_dict(fit: Any, spec: Any) -> dict:
     units = {p.name: p.unit for p in spec.params}
     boot = fit.bootstrap_stderr or {}
     prof = fit.profile or {}
+    at_bound = fit.profile_at_bound or {}
     params = {k: {"value": v, "stderr": (fit.stderr or {}).get(k), "bootstrap_stderr": boot.get(k),
                   "unit": units.get(k, ""), "fixed": k in fit.fixed,
                   "profile_interval_68": list(prof[k]["68.3"]) if k in prof else None,
-                  "profile_interval_95": list(prof[k]["95"]) if k in prof else None}
+                  "profile_interval_95": list(prof[k]["95"]) if k in prof else None,
+                  "profile_interval_68_at_bound": list(at_bound[k]["68.3"]) if k in at_bound else None,
+                  "profile_interval_95_at_bound": list(at_bound[k]["95"]) if k in at_bound else None}
               for k, v in fit.params.items()}
     return {"success": bool(fit.success), "message": str(fit.message), "e": fit.e, "n": int(fit.n),
             "params": params, "m_inf_g": fit.m_inf_g, "derived": dict(fit.derived or {}),
@@ -358,7 +361,8 @@ def _interval_note(fit: Any) -> str:
     if how and "resolution" in how:
         note += f"; Jacobian by central differences at solver resolution {how['resolution']}"
     if fit.profile:
-        return note + "; profile_interval_68/95: profile-likelihood intervals (chi2 rise 1 and 3.84)"
+        return note + ("; profile_interval_68/95: profile-likelihood intervals (chi2 rise 1 and 3.84); a limit "
+                       "flagged in profile_interval_68/95_at_bound is the parameter's bound (one-sided there)")
     if fit.free:
         return note + "; profile_interval_68/95: not computed (request /fits?intervals=profile)"
     return note

@@ -88,8 +88,13 @@ class ParamRead(_Strict):
     bootstrap_stderr: float | None
     unit: str
     fixed: bool
-    profile_interval_68: list[float] | None = None  # profile-likelihood 68.3 % interval (chi2 + 1)
-    profile_interval_95: list[float] | None = None  # profile-likelihood 95 % interval (chi2 + 3.84)
+    # profile-likelihood 68.3 % / 95 % intervals (chi2 + 1 / + 3.84), [low, high]; a limit is null where
+    # the search did not find it (the fit's warnings say why)
+    profile_interval_68: list[float | None] | None = None
+    profile_interval_95: list[float | None] | None = None
+    # [low, high]: that limit is the parameter's bound (chi2 does not rise enough before it): one-sided there
+    profile_interval_68_at_bound: list[bool] | None = None
+    profile_interval_95_at_bound: list[bool] | None = None
 
 
 class ValidityRead(_Strict):

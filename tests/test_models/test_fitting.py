@@ -179,3 +179,32 @@ def test_profile_interval_matches_a_brute_force_scan_of_chi2() -> None:
         inside = grid[chi2 <= chi2.min() + q]
         lo, hi = fit.profile["m_inf_g"][key]
         assert lo == pytest.approx(inside.min(), abs=1e-3) and hi == pytest.approx(inside.max(), abs=1e-3)
+
+
+def test_empirical_profile_limits_match_a_brute_force_scan_and_a_limit_at_m_b_0_is_flagged() -> None:
+    # single fills of the elastic world (nu = 0.45) at 1.53 g/cm3, errors 4 g (chi2 2.3 for 3 dof: no
+    # rescaling).  chi2 over (M_inf, m_b) has two valleys along m_b (M_t on either side of m_b), and the
+    # root search used to fail here ("f(a) and f(b) must have different signs").
+    m_t = np.array([15.0, 30.0, 60.0, 120.0, 180.0])
+    m_e = np.array([12.9134577, 21.8463357, 36.1147834, 47.5287349, 41.4146062])
+    sigma = np.full(5, 4.0)
+    fit = fit_model("empirical", m_t, m_e, sigma, sigma_g=sigma, profile_levels=(0.6827, 0.95), **RIG)
+    assert fit.success and fit.profile is not None and fit.profile_at_bound is not None
+    # the candidate form written out here: M_e = M_t below m_b, m_b + M_inf (1 - e^-y) above, y = (M_t - m_b)/M_inf
+    m_inf = np.linspace(5.0, 65.0, 1201)[:, None, None]
+    m_b = np.linspace(0.0, 40.0, 801)[None, :, None]
+    y = (m_t - m_b) / m_inf
+    model = np.where(m_t <= m_b, m_t, m_b - m_inf * np.expm1(-np.maximum(y, 0.0)))
+    chi2 = (((m_e - model) / sigma) ** 2).sum(axis=2)
+    grids = {"m_inf_g": (m_inf.ravel(), chi2.min(axis=1)), "m_b_g": (m_b.ravel(), chi2.min(axis=0))}
+    for name, (grid, prof) in grids.items():
+        for key, q in (("68.3", 1.0), ("95", 3.841459)):
+            inside = grid[prof <= chi2.min() + q]
+            lo, hi = fit.profile[name][key]
+            assert lo == pytest.approx(inside.min(), abs=0.1) and hi == pytest.approx(inside.max(), abs=0.1), name
+    # m_b's intervals reach m_b = 0 (the scan's edge is the parameter's bound): one-sided there, and said so
+    assert fit.profile["m_b_g"]["68.3"][0] == fit.profile["m_b_g"]["95"][0] == 0.0
+    assert fit.profile_at_bound["m_b_g"] == {"68.3": (True, False), "95": (True, False)}
+    assert fit.profile_at_bound["m_inf_g"] == {"68.3": (False, False), "95": (False, False)}
+    assert any("m_b_g: the profile interval (68.3 % and 95 %) reaches the bound m_b_g = 0: one-sided" in w
+               for w in fit.warnings), fit.warnings

@@ -110,3 +110,17 @@ def test_osl_and_elastic_are_always_weighed_against_each_other() -> None:
     fits = [_scored("janssen", 9.0, 1), _scored("osl", 2.0, 2), _scored("elastic", 6.0, 1)]
     statements = analysis.compare(fits)["statements"]
     assert len(statements) == 2 and sum("OVER ELASTIC" in s.upper() for s in statements) == 1
+
+
+def test_the_empirical_fit_of_an_elastic_world_says_its_m_b_interval_is_one_sided() -> None:
+    # single fills of the simulator's elastic truth, no repeated fills (no dispersion model: unweighted,
+    # errors scaled): the empirical fit used to fail in its profile ("f(a) and f(b) must have different signs")
+    runs = simulated_runs((15, 30, 60, 120, 180), 1, seed=2, model="elastic", params={"nu": 0.45})
+    (fit,) = analysis.fits(runs, analysis.Selection(1.53), ("empirical",))["fits"]
+    assert fit["success"], fit.get("message")
+    m_b = fit["params"]["m_b_g"]
+    assert m_b["profile_interval_95"][0] == 0.0 and m_b["profile_interval_95_at_bound"] == [True, False]
+    lo, hi = m_b["profile_interval_68"]
+    assert m_b["profile_interval_68_at_bound"] == [lo == 0.0, False] and hi > m_b["value"]
+    assert fit["params"]["m_inf_g"]["profile_interval_95_at_bound"] == [False, False]
+    assert "one-sided there" in fit["interval"] and any("reaches the bound m_b_g = 0" in w for w in fit["warnings"])
