@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
 import time
 
 import numpy as np
@@ -81,11 +82,14 @@ def run(seeds: int, profile_seeds_osl: int, fills_list: list[int], models: tuple
                         if fit.profile:
                             lo, hi = fit.profile[name][f"{100 * lv:.3g}"]
                             hits[("profile", name, lv)].append(lo <= true <= hi)
+                if (seed - first_seed + 1) % 10 == 0:  # progress, so a long run can be timed early
+                    print(f"#   seed {seed}: {time.perf_counter() - t0:.0f} s", file=sys.stderr, flush=True)
             for kind in ("linearised", "profile"):
                 for name in params:
                     n68, n95 = (hits[(kind, name, lv)] for lv in LEVELS)
                     if n68:
                         rows.append({"truth": label, "fills": fills, "interval": kind, "param": name, "n": len(n68),
+                                     "k68": int(np.sum(n68)), "k95": int(np.sum(n95)),
                                      "c68": float(np.mean(n68)), "c95": float(np.mean(n95))})
             print(f"# {label}, {fills} fill(s): {time.perf_counter() - t0:.0f} s", flush=True)
     return rows
@@ -99,6 +103,9 @@ def table(rows: list[dict]) -> str:
         s95 = 100 * math.sqrt(0.95 * 0.05 / r["n"])
         out.append(f"| {r['truth']} | {r['fills']} | {r['interval']} | {r['param']} | {r['n']} "
                    f"| {100 * r['c68']:.1f} +- {s68:.1f} % | {100 * r['c95']:.1f} +- {s95:.1f} % |")
+    # the hit counts, so that runs on disjoint seed ranges (--first-seed) can be added up exactly
+    out += [f"# {r['truth']}, {r['fills']} fill(s), {r['interval']} {r['param']}: "
+            f"68 % {r['k68']}/{r['n']}, 95 % {r['k95']}/{r['n']}" for r in rows]
     return "\n".join(out)
 
 
