@@ -91,18 +91,20 @@ def _idle(z):
 
 def test_stepper_polls_again_when_a_false_idle_is_caught_by_the_dwell():
     # GRBL refuses G-code while jogging (error:9): the dwell is the check on a false Idle.
-    drv, port = stepper([(b"?", _idle(0)), (b"$J=G91 G21 Z-0.030 F6\n", b"ok\r\n"),
+    drv, port = stepper([(b"?", _idle(0)), (b"?", _idle(0)), (b"$J=G91 G21 Z-0.030 F6\n", b"ok\r\n"),
                          (b"?", _idle(-0.029)), (b"G4 P0.01\n", b"error:9\r\n"),
-                         (b"?", _idle(-0.030)), (b"G4 P0.01\n", b"ok\r\n"), (b"?", _idle(-0.030))])
+                         (b"?", _idle(-0.030)), (b"G4 P0.01\n", b"ok\r\n"), (b"?", _idle(-0.030)),
+                         (b"?", _idle(-0.030))])
     assert drv.move_by_um(-30) == -30.0
     port.assert_done()
 
 
 def test_stepper_resends_a_line_rejected_as_malformed_but_not_a_travel_error():
     # the jog's reply is read with the first status poll; still at the start, so it was not executed
-    drv, port = stepper([(b"?", _idle(0)), (b"$J=G91 G21 Z-0.030 F6\n", b"error:2\r\n"), (b"?", _idle(0)),
-                         (b"$J=G91 G21 Z-0.030 F6\n", b"ok\r\n"), (b"?", _idle(-0.030)),
-                         (b"G4 P0.01\n", b"error:20\r\n"), (b"G4 P0.01\n", b"ok\r\n"), (b"?", _idle(-0.030))])
+    drv, port = stepper([(b"?", _idle(0)), (b"?", _idle(0)), (b"$J=G91 G21 Z-0.030 F6\n", b"error:2\r\n"),
+                         (b"?", _idle(0)), (b"$J=G91 G21 Z-0.030 F6\n", b"ok\r\n"), (b"?", _idle(-0.030)),
+                         (b"G4 P0.01\n", b"error:20\r\n"), (b"G4 P0.01\n", b"ok\r\n"), (b"?", _idle(-0.030)),
+                         (b"?", _idle(-0.030))])
     assert drv.move_by_um(-30) == -30.0
     assert drv.retry_count == [2]
     port.assert_done()
@@ -132,7 +134,7 @@ def test_stepper_system_line_refused_as_corrupted_is_resent_then_fails_saying_so
 
 def test_stepper_out_of_travel_jog_is_a_typed_error():
     # refused before the stage moved: sent again in case it was corrupted on the way; refused again: raised
-    script = [(b"?", _idle(-0.1))] + [(b"$J=G91 G21 Z-0.200 F6\n", b"error:15\r\n"), (b"?", _idle(-0.1))] * 4
+    script = [(b"?", _idle(-0.1))] * 2 + [(b"$J=G91 G21 Z-0.200 F6\n", b"error:15\r\n"), (b"?", _idle(-0.1))] * 4
     drv, port = stepper(script)
     with pytest.raises(DeviceError, match="exceeds machine travel") as info:
         drv.move_by_um(-200)
@@ -148,23 +150,25 @@ def test_stepper_refuses_a_move_beyond_its_limit_before_writing_anything():
 
 
 def test_stepper_detects_a_stall():
-    drv, port = stepper([(b"?", _idle(0)), (b"$J=G91 G21 Z-0.030 F6\n", b"ok\r\n"), (b"?", _idle(-0.012)),
-                         (b"G4 P0.01\n", b"ok\r\n"), (b"?", _idle(-0.012))])
+    drv, port = stepper([(b"?", _idle(0)), (b"?", _idle(0)), (b"$J=G91 G21 Z-0.030 F6\n", b"ok\r\n"),
+                         (b"?", _idle(-0.012)), (b"G4 P0.01\n", b"ok\r\n"), (b"?", _idle(-0.012)),
+                         (b"?", _idle(-0.012))])
     with pytest.raises(DeviceError, match="stall"):
         drv.move_by_um(-30)
     port.assert_done()
 
 
 def test_stepper_lost_ok_is_resolved_from_the_position_without_a_second_jog():
-    drv, port = stepper([(b"?", _idle(0)), (b"$J=G91 G21 Z-0.030 F6\n", b""), (b"?", _idle(-0.030)),
-                         (b"G4 P0.01\n", b"ok\r\n"), (b"?", _idle(-0.030))])
+    drv, port = stepper([(b"?", _idle(0)), (b"?", _idle(0)), (b"$J=G91 G21 Z-0.030 F6\n", b""),
+                         (b"?", _idle(-0.030)), (b"G4 P0.01\n", b"ok\r\n"), (b"?", _idle(-0.030)),
+                         (b"?", _idle(-0.030))])
     assert drv.move_by_um(-30) == -30.0
     assert sum(w.startswith(b"$J") for w in port.written) == 1
     port.assert_done()
 
 
 def test_stepper_alarm_pushed_during_a_move_is_raised():
-    drv, port = stepper([(b"?", _idle(0)), (b"$J=G91 G21 Z-0.030 F6\n", b"ok\r\n"),
+    drv, port = stepper([(b"?", _idle(0)), (b"?", _idle(0)), (b"$J=G91 G21 Z-0.030 F6\n", b"ok\r\n"),
                          (b"?", b"ALARM:1\r\n<Alarm|MPos:0.000,0.000,-0.010|FS:0,0>\r\n")])
     with pytest.raises(DeviceAlarm, match="hard limit"):
         drv.move_by_um(-30)
@@ -184,10 +188,10 @@ def test_stepper_in_alarm_at_connect_is_refused_unless_unlocked():
 
 def test_stepper_move_to_splits_a_return_into_absolute_moves_within_the_limit():
     # absolute machine-frame jogs: the last one targets exactly 0, whatever rounding came before
-    script = [(b"?", _idle(-0.350))]
+    script = [(b"?", _idle(-0.350))] * 2
     for z_to in (-0.150, 0.0):
         script += [(f"$J=G53 G21 Z{z_to:.3f} F6\n".encode(), b"ok\r\n"),
-                   (b"?", _idle(z_to)), (b"G4 P0.01\n", b"ok\r\n"), (b"?", _idle(z_to))]
+                   (b"?", _idle(z_to)), (b"G4 P0.01\n", b"ok\r\n"), (b"?", _idle(z_to)), (b"?", _idle(z_to))]
     drv, port = stepper(script)
     assert drv.move_to_um(0.0) == 0.0
     port.assert_done()

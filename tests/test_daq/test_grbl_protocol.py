@@ -45,6 +45,25 @@ def test_malformed_lines_are_protocol_errors(line):
         grbl.parse(line)
 
 
+# Reports as the real GRBL 1.1h firmware (grbl-sim build, on a loaded machine) printed them, one byte
+# corrupted: the first was read as Z = -0.0 mm while the stage was at -0.279 mm, and the runaway
+# guard cancelled a good jog.  A coordinate that is not a whole number must not be half-read.
+@pytest.mark.parametrize("line", [b"<Jog|MPos:0.000,0.000,-0.,79|FS:6,0|Pn:PXYZRHS>",
+                                  b"<Jog|MPos:0.000,0.000,,0.018|FS:6,0|Pn:PXYZRHS|Ov:100,100,100>",
+                                  b"<Jog|MPos:0.000,:.000,-0.018|FS:6,0|Pn:PXYZRHS>",
+                                  b"<Jog|MPos:0.000,0.000,-0.083,FS:6,0|Pn:PXYZRHS>",
+                                  b"<Idle|MPos:0.000,0.000,-0.240,|FS:0,0>",
+                                  b"<Idle|MPos:0.000,0.000,-0.240.5|FS:0,0>"])
+def test_a_status_report_with_a_corrupted_coordinate_is_a_protocol_error(line):
+    with pytest.raises(ProtocolError, match="unreadable MPos"):
+        grbl.parse(line)
+
+
+def test_coordinates_in_inches_and_of_more_axes_are_read():
+    assert grbl.parse(b"<Idle|MPos:0.0000,0.0000,-0.0118|FS:0,0>").z_mm == -0.0118  # $13=1
+    assert grbl.parse(b"<Idle|MPos:0.000,0.000,-0.030,1.000|FS:0,0>").z_mm == -0.030  # a 4-axis build
+
+
 def test_messages_by_kind():
     assert grbl.parse(b"ok") == grbl.Ok()
     assert grbl.parse(b"error:15") == grbl.ErrorReply(15)

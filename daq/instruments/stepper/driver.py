@@ -8,6 +8,11 @@ a status poll shows ``Idle``, a ``G4 P0.01`` dwell is accepted and acknowledged 
 empty), and a final ``?`` reports the position.  A jog whose ``ok`` is lost or garbled is not
 resent blindly: the driver waits for the stage to stop and compares the position with the
 start and the target.
+
+GRBL has no checksum in either direction, and a status report can arrive with a digit changed
+(``-0.279`` read as ``-0.179``): a position the driver records or moves from is read from two
+reports that agree, and a jog cancelled on a report that puts the stage past its target or
+behind its start is failed only if the stage, at rest, is really there.
 """
 
 from __future__ import annotations
@@ -189,8 +194,8 @@ class GrblStepper(LineDevice):
         return self.retried(self._status_once, "?")
 
     def position_um(self) -> float:
-        """Measure the Z position in micrometres (negative = plate lowered)."""
-        return round(self.status().z_mm * 1000.0, 3)
+        """Measure the Z position in micrometres (negative = plate lowered), from two reports that agree."""
+        return round(self._agreed_status().z_mm * 1000.0, 3)
 
     def move_by_um(self, dz_um: float) -> float:
         """Move Z by ``dz_um`` (negative lowers the plate), wait for the end; return the new position.
@@ -312,8 +317,29 @@ class GrblStepper(LineDevice):
         if isinstance(message, grbl.Feedback) and message.kind == "MSG":
             log.info("stepper says: %s", message.text)
 
+    def _agreed_status(self) -> grbl.Status:
+        """Measure state and Z from consecutive reports until two agree (at rest: the same Z to the um).
+
+        One report is not trusted for a position that is recorded or moved from: a digit corrupted
+        on the way is a well-formed wrong position.  Two reports of a stage in motion never agree on
+        Z; they agree on the state, which is all a caller needs of a moving stage.  Raises
+        ``ProtocolError`` if ``retries + 1`` more reports give no agreeing pair.
+        """
+        previous = self.status()
+        for _ in range(self.retries + 1):
+            current = self.status()
+            if current.state == previous.state and (current.state in MOVING_STATES
+                                                    or abs(current.z_mm - previous.z_mm) < 0.5 * grbl.RESOLUTION_MM):
+                return current
+            log.warning("stepper: status reports disagree (%s at %.3f mm, then %s at %.3f mm); asking again",
+                        previous.state, previous.z_mm, current.state, current.z_mm)
+            self.retry_count[0] += 1
+            previous = current
+        raise ProtocolError(grbl.DEVICE, f"no two consecutive status reports agreed in {self.retries + 3} "
+                            "(a serial line corrupting the replies?)", f"<{previous.state}|Z:{previous.z_mm}>".encode())
+
     def _require_idle(self) -> grbl.Status:
-        status = self.status()
+        status = self._agreed_status()
         if status.state != "Idle":
             raise DeviceError(grbl.DEVICE, "?", status.state, f"stage is {status.state}, not Idle; refusing to move",
                               f"<{status.state}|...>")
@@ -326,7 +352,9 @@ class GrblStepper(LineDevice):
         moment the line is sent, ``?`` is polled often enough that the stage travels at most
         half of ``runaway_tolerance_um`` between two polls at the jog's feed rate, and the jog
         is cancelled (0x85) as soon as a report shows the stage past the target, or moving the
-        wrong way, by more than that tolerance (``RunawayError``).  The jog's reply is read
+        wrong way, by more than that tolerance; ``RunawayError`` if the stage, once at rest, is
+        there (a report that was wrong, the stage at rest inside the move: the move is finished
+        with an absolute jog to the target, at most ``retries`` times).  The jog's reply is read
         among the status reports; a line rejected as malformed before the stage moved is sent
         again; a lost ``ok`` is harmless (the position says whether the jog was taken).  The
         move is over when the stage reports ``Idle`` and a dwell is acknowledged.
@@ -339,15 +367,17 @@ class GrblStepper(LineDevice):
         deadline = self.clock.monotonic() + 2.0 * expected_s + 5.0
         hard_deadline = self.clock.monotonic() + 10.0 * expected_s + 30.0
         last_z_um, last_progress_s = start_um, self.clock.monotonic()
+        origin_um = start_um  # where the stage was when the line now in force was sent
         resends = 0
         self.channel.send_bytes(grbl.encode_line(line))
         replied = False
         idle_without_reply = 0
+        last_status: grbl.Status | None = None
         while True:
             status, replies = self._poll(poll_s)
             for reply in replies:
                 if isinstance(reply, grbl.ErrorReply):
-                    moved = status is not None and abs(status.z_mm * 1000.0 - start_um) > self._tolerance_um()
+                    moved = status is not None and abs(status.z_mm * 1000.0 - origin_um) > self._tolerance_um()
                     # GRBL has no checksum: a line it refuses before the stage moved may be a line that
                     # was corrupted on the way in (even error:15, for Z-0.030 read as Z-0030), and it was
                     # not executed.  Sent again, a correct line refused for the machine's state is refused
@@ -361,13 +391,30 @@ class GrblStepper(LineDevice):
                         break
                     grbl.raise_for(reply, line)
                 replied = True
+            rest = None if status is None else self._check_runaway(status, start_um, target_um)
+            if rest is not None:  # cancelled on a wrong report; the stage is at rest inside the move
+                if resends >= self.retries:
+                    raise DeviceError(grbl.DEVICE, "?", "report", f"status reports put the stage outside its move "
+                                      f"from {start_um:.3f} to {target_um:.3f} um {resends + 1} times while it was "
+                                      f"inside it (a serial line corrupting the replies?); stopped at "
+                                      f"{rest.z_mm * 1000.0:.3f} um", f"<{rest.state}|...>")
+                resends += 1
+                status, origin_um = rest, rest.z_mm * 1000.0
+                last_progress_s = self.clock.monotonic()
+                if abs(origin_um - target_um) > self._tolerance_um():
+                    line = grbl.jog_z_absolute_command(round(target_um) / 1000.0, self.feed_mm_min,
+                                                       machine=rest.frame == "MPos")
+                    self.channel.send_bytes(grbl.encode_line(line))
+                    replied, idle_without_reply, status = False, 0, None
+                else:
+                    replied = True  # at the target already: the end-of-move sync below
             if status is not None:
-                self._check_runaway(status, start_um, target_um)
+                last_status = status
                 if abs(status.z_mm * 1000.0 - last_z_um) > 0.5:
                     last_z_um, last_progress_s = status.z_mm * 1000.0, self.clock.monotonic()
                 if status.state == "Idle":
                     at_target = abs(status.z_mm * 1000.0 - target_um) <= self._tolerance_um()
-                    at_start = abs(status.z_mm * 1000.0 - start_um) <= self._tolerance_um()
+                    at_start = abs(status.z_mm * 1000.0 - origin_um) <= self._tolerance_um()
                     if replied and at_start and not at_target and resends < self.retries:
                         # accepted but not moved at all: Z-0.030 read as Z-0.00 (a dropped digit), or
                         # a stage that does not move; once more, then the stall check decides
@@ -388,15 +435,22 @@ class GrblStepper(LineDevice):
                             idle_without_reply = 0
                             self.channel.send_bytes(grbl.encode_line(line))
                     elif self._dwell_accepted():  # (a lost ok is harmless: the stage is where it should be)
-                        final = self.status()
-                        self._check_runaway(final, start_um, target_um)
-                        return final
+                        final = self._agreed_status()
+                        if self._check_runaway(final, start_um, target_um) is None:
+                            return final
+                        # (two agreeing reports, contradicted at rest: polled again from the top)
                 elif status.state not in MOVING_STATES:
                     raise DeviceError(grbl.DEVICE, "?", status.state, f"stage went to {status.state} during a move",
                                       f"<{status.state}|...>")
             now = self.clock.monotonic()
             if now > hard_deadline or (now > deadline and now - last_progress_s > 2.0):
                 self.channel.send_bytes(grbl.JOG_CANCEL)
+                if last_status is not None and last_status.state in MOVING_STATES:
+                    z_um = last_status.z_mm * 1000.0
+                    raise DeviceError(grbl.DEVICE, "$J", "stall", f"controller still reports {last_status.state} at "
+                                      f"{z_um:.3f} um (commanded {target_um:.3f} um) but the stage has not moved for "
+                                      f"{now - last_progress_s:.1f} s: it stopped stepping; jog cancelled (0x85)",
+                                      f"<{last_status.state}|...>")
                 raise DeviceTimeout(grbl.DEVICE, "the end of a move", round(2.0 * expected_s + 5.0, 3))
             self.clock.sleep(poll_s)
 
@@ -421,15 +475,26 @@ class GrblStepper(LineDevice):
             log.debug("stepper: status poll lost (%s)", exc)
             return None, others
 
-    def _check_runaway(self, status: grbl.Status, start_um: float, target_um: float) -> None:
-        z_um = status.z_mm * 1000.0
-        direction = 1.0 if target_um >= start_um else -1.0
-        past_um, back_um = (z_um - target_um) * direction, (start_um - z_um) * direction
-        if past_um <= self.runaway_tolerance_um and back_um <= self.runaway_tolerance_um:
-            return
+    def _check_runaway(self, status: grbl.Status, start_um: float, target_um: float) -> grbl.Status | None:
+        """Return None if ``status`` puts the stage inside its move (within the runaway tolerance).
+
+        Otherwise cancel the jog (0x85) at once, and wait (bounded) for the stage to come to rest:
+        at rest outside the move, it ran away (``RunawayError``); at rest inside it, the report
+        was not where the stage was (a corrupted digit), and the status at rest is returned.
+        """
+        if self._inside_move(status.z_mm * 1000.0, start_um, target_um):
+            return None
         self.channel.send_bytes(grbl.JOG_CANCEL)
-        where_um = self._stopped_at(z_um)
-        if past_um > self.runaway_tolerance_um:
+        rest, last = self._rest_status()
+        if rest is not None and self._inside_move(rest.z_mm * 1000.0, start_um, target_um):
+            log.warning("stepper: a report put the stage at %.3f um, outside its move from %.3f to %.3f um; jog "
+                        "cancelled, but the stage is at rest at %.3f um, inside it (the report was corrupted); "
+                        "finishing the move", status.z_mm * 1000.0, start_um, target_um, rest.z_mm * 1000.0)
+            self.retry_count[0] += 1
+            return rest
+        where_um = (rest or last or status).z_mm * 1000.0
+        direction = 1.0 if target_um >= start_um else -1.0
+        if (where_um - target_um) * direction > self.runaway_tolerance_um:
             what = f"ran {(where_um - target_um) * direction:.1f} um past the commanded {target_um:.3f} um"
         else:
             what = (f"moved {(start_um - where_um) * direction:.1f} um the wrong way (start {start_um:.3f} um, "
@@ -437,17 +502,30 @@ class GrblStepper(LineDevice):
         raise RunawayError(f"stepper: stage {what}; jog cancelled (0x85), stopped at {where_um:.3f} um "
                            "(a corrupted jog line?)")
 
-    def _stopped_at(self, z_um: float) -> float:
-        """After a jog cancel, wait (bounded) for the stage to stop; return where it is (um)."""
+    def _inside_move(self, z_um: float, start_um: float, target_um: float) -> bool:
+        direction = 1.0 if target_um >= start_um else -1.0
+        past_um, back_um = (z_um - target_um) * direction, (start_um - z_um) * direction
+        return past_um <= self.runaway_tolerance_um and back_um <= self.runaway_tolerance_um
+
+    def _rest_status(self) -> tuple[grbl.Status | None, grbl.Status | None]:
+        """After a jog cancel, wait (2 s at most) for two consecutive reports of the stage at rest that agree.
+
+        Returns that status (None if there was none in time) and the last report read.
+        """
         deadline = self.clock.monotonic() + 2.0
+        previous: grbl.Status | None = None
+        last: grbl.Status | None = None
         while self.clock.monotonic() < deadline:
             status, _ = self._poll(0.05)
             if status is not None:
-                z_um = status.z_mm * 1000.0
+                last = status
                 if status.state not in MOVING_STATES:
-                    break
+                    if (previous is not None and previous.state == status.state
+                            and abs(previous.z_mm - status.z_mm) < 0.5 * grbl.RESOLUTION_MM):
+                        return status, last
+                    previous = status
             self.clock.sleep(0.01)
-        return z_um
+        return None, last
 
     def _dwell_accepted(self) -> bool:
         try:

@@ -122,6 +122,8 @@ _SETTING = re.compile(r"^\$(\d+)=(\S*)$")
 _STARTUP_BLOCK = re.compile(r"^\$N(\d)=(.*)$")  # $N listing: the blocks run at start-up
 _CODE = re.compile(r"^(error|ALARM):(\d+)$")
 _STATES = {"Idle", "Run", "Hold", "Jog", "Alarm", "Door", "Check", "Home", "Sleep"}
+# GRBL prints every coordinate with a fixed number of decimals (3 in mm, 4 in inches), one per axis
+_COORDINATES = re.compile(r"^-?\d+\.\d+(,-?\d+\.\d+){2,}$")
 
 
 def encode_line(text: str) -> bytes:
@@ -200,10 +202,12 @@ def parse_status(text: str) -> Status:
     frame = "MPos" if "MPos" in fields else "WPos" if "WPos" in fields else None
     if frame is None:
         raise ProtocolError(DEVICE, "status report without MPos or WPos", text.encode())
-    try:
-        z_mm = float(fields.pop(frame).split(",")[2])
-    except (IndexError, ValueError):
-        raise ProtocolError(DEVICE, f"unreadable {frame} in status report", text.encode()) from None
+    coordinates = fields.pop(frame)
+    # GRBL has no checksum: a byte corrupted on the way ('-0.279' arriving as '-0.,79') must not
+    # leave a well-formed prefix ('-0.', read as 0) that the runaway guard would take for the stage
+    if not _COORDINATES.match(coordinates):
+        raise ProtocolError(DEVICE, f"unreadable {frame} in status report", text.encode())
+    z_mm = float(coordinates.split(",")[2])
     return Status(state=state, substate=substate or None, z_mm=z_mm, frame=frame, fields=fields)
 
 
