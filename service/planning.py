@@ -64,7 +64,8 @@ def plan(runs: Sequence[RunData], *, density_g_cm3: float,
                            candidates=_candidates(used, overloads_g, overload_mass_total_max_g),
                            fills_per_proposal=fills,
                            time_per_fill_s=time_per_fill_s, targets=Targets({"eta2": eta2_stderr}, delta_bic),
-                           count=count, **column)
+                           count=count, density_g_cm3=column["density_g_cm3"], diameter_cm=column["diameter_cm"],
+                           phi_w_deg=column["phi_w_deg"])
     return clean({
         "density_g_cm3": density_g_cm3,
         "proposals": [{"mass_total_g": p.mass_total_g, "overload_g": p.overload_g, "fills": p.fills,
