@@ -201,9 +201,23 @@ def fits(runs: Sequence[RunData], sel: Selection, model_names: Sequence[str], in
     if ens["unrelaxed_steps_left_out"]:
         warnings.append(f"{ens['unrelaxed_steps_left_out']} step(s) whose relaxation timed out were left out "
                         "(include_unrelaxed=true to use them)")
+    if intervals == "linearised" and _mostly_single_fills(pts) and any(
+            r["model"] in LINEARISED_UNDERCOVER and r.get("success") for r in results):
+        warnings.append("most points are single fills: OSL's linearised errors are not reliable intervals there "
+                        "(in the coverage benchmark a nominal 95 % covered 87-99.5 % of the time); its profile "
+                        "intervals cover: request /fits?intervals=profile")
     return clean({"density_g_cm3": sel.density_g_cm3, "overload_g": sel.overload_g,
                   "diameter_cm": rig.diameter_cm, "phi_w_deg": rig.phi_w_deg, "warnings": warnings,
                   "intervals": intervals, "ensemble": ens, "fits": results, "comparison": compare(results)})
+
+
+# Models whose linearised errors do not cover with single fills (benchmarks/bench_coverage.py): the
+# likelihood in (eta1, eta2) is a curved valley there, far from the Gaussian the Jacobian assumes.
+LINEARISED_UNDERCOVER = ("osl",)
+
+
+def _mostly_single_fills(points: Sequence[dict]) -> bool:
+    return bool(points) and float(np.median([p["n"] for p in points])) < 2
 
 
 def _selection_warnings(runs: Sequence[RunData], used: Sequence[RunData], ens: dict, sel: Selection) -> list[str]:

@@ -124,3 +124,15 @@ def test_the_empirical_fit_of_an_elastic_world_says_its_m_b_interval_is_one_side
     assert m_b["profile_interval_68_at_bound"] == [lo == 0.0, False] and hi > m_b["value"]
     assert fit["params"]["m_inf_g"]["profile_interval_95_at_bound"] == [False, False]
     assert "one-sided there" in fit["interval"] and any("reaches the bound m_b_g = 0" in w for w in fit["warnings"])
+
+
+def test_single_fills_warn_that_osl_linearised_errors_do_not_cover_and_name_the_profile(campaign) -> None:
+    # the coverage benchmark: with one fill per point OSL's linearised intervals miss their level
+    single = simulated_runs(MASSES, 1, seed=5)
+    doc = analysis.fits(single, analysis.Selection(RHO), ("osl",))
+    assert [p["n"] for p in doc["ensemble"]["points"]] == [1] * len(doc["ensemble"]["points"])
+    assert any("single fills" in w and "intervals=profile" in w for w in doc["warnings"]), doc["warnings"]
+    _, eight = campaign  # 8 fills per point: the linearised errors cover, no such warning
+    assert not any("single fills" in w for w in eight["warnings"]), eight["warnings"]
+    janssen = analysis.fits(single, analysis.Selection(RHO), ("janssen",))  # Janssen's do cover
+    assert not any("single fills" in w for w in janssen["warnings"]), janssen["warnings"]
