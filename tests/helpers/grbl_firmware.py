@@ -31,6 +31,8 @@ from pathlib import Path
 import pytest
 import serial
 
+from tests.helpers.orphans import dies_with_parent
+
 ENV = "SILOLAB_GRBL_FIRMWARE"
 # the simulator's stage (simulator.scenes.StepperSpec defaults): homing, soft limits, Z axis
 STAGE_SETTINGS = (b"$22=1", b"$20=1", b"$102=3200", b"$112=60", b"$122=5", b"$132=20")
@@ -63,6 +65,51 @@ def read_until(port: serial.Serial, token: bytes, timeout_s: float) -> bytes:
     return got
 
 
+STALLED_S = 10.0  # a report in motion that does not change for this long: the firmware stopped stepping
+MOVING = ("Run", "Jog", "Home", "Hold:1")
+
+
+class FirmwareStalled(AssertionError):
+    """The firmware reports motion but its position has stopped changing (see :func:`wait_for_rest`)."""
+
+
+def wait_for_rest(port: serial.Serial, resting: tuple[str, ...], *, timeout_s: float = 120.0,
+                  poll_s: float = 0.05, stalled_s: float = STALLED_S) -> bytes:
+    """Poll ``?`` every ``poll_s`` until a report's state is one of ``resting``; return that report.
+
+    Fails (``FirmwareStalled``, an AssertionError naming the report) instead of waiting on when the
+    firmware reports motion with a position that has not changed for ``stalled_s`` seconds, or is
+    still not at rest after ``timeout_s``.  The first is a fault of the grbl-sim build, seen on a
+    loaded machine: it runs GRBL's main loop and its simulated interrupts in two threads without
+    locking, and can be left with its interrupts off; it then answers ``?`` for ever with the same
+    ``<Jog|MPos:...>``, ignores jog cancel (0x85) and soft reset (0x18), and steps again only when
+    restarted (the bridge restarts it when the port is opened).  Polls are paced, not sent as fast as
+    replies come: every ``?`` goes through the simulated receive interrupt, where that race lives.
+    """
+    start = time.monotonic()
+    last, since = b"", start  # the last report in motion, and since when its state and position are unchanged
+    while True:
+        port.write(b"?")
+        reports = [line for line in read_until(port, b">\r\n", 2.0).split(b"\r\n") if line.startswith(b"<")]
+        if reports:
+            report = reports[-1]
+            state = report[1:].split(b"|")[0].decode("latin-1")
+            if state in resting:
+                return report
+            if report.split(b"|")[:2] != last.split(b"|")[:2]:  # the state or the position changed
+                last, since = report, time.monotonic()
+            elif state in MOVING and time.monotonic() - since > stalled_s:
+                raise FirmwareStalled(
+                    f"the real GRBL firmware stopped stepping: it has reported {report.decode('latin-1')} for "
+                    f"{time.monotonic() - since:.0f} s without moving (grbl-sim's race between its two threads, "
+                    "on a loaded machine: its simulated interrupts are off, and it ignores 0x85 and 0x18 until "
+                    "restarted). A fault of the firmware build, not of the script or of the simulator")
+        if time.monotonic() - start > timeout_s:
+            raise FirmwareStalled(f"the real GRBL firmware is still not at rest after {timeout_s:.0f} s (last "
+                                  f"report {last.decode('latin-1') or 'none'}; waiting for {', '.join(resting)})")
+        time.sleep(poll_s)
+
+
 def open_port(path: str, *, timeout_s: float = 20.0, attempts: int = 3) -> serial.Serial:
     """Open the firmware's pty and wait for its banner (the bridge restarts it on every open).
 
@@ -88,7 +135,8 @@ class FirmwareBridge:
     def __init__(self, folder: Path, workdir: Path) -> None:
         self.workdir = workdir
         self.proc = subprocess.Popen(
-            [sys.executable, str(folder / "grbl_pty_bridge.py"), str(workdir), str(workdir / "traffic.jsonl")],
+            dies_with_parent([sys.executable, str(folder / "grbl_pty_bridge.py"), str(workdir),
+                              str(workdir / "traffic.jsonl")]),
             stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, stdin=subprocess.DEVNULL, text=True,
             start_new_session=True)
         self.path = self.proc.stdout.readline().strip()

@@ -18,7 +18,7 @@ import time
 
 import pytest
 
-from tests.helpers.grbl_firmware import grbl_firmware, open_port, read_until  # noqa: F401 - the fixture
+from tests.helpers.grbl_firmware import grbl_firmware, open_port, read_until, wait_for_rest  # noqa: F401 - the fixture
 
 from .harness import connect, new_rig
 
@@ -130,11 +130,7 @@ def run_on_firmware(path: str, script) -> list[str]:
     with open_port(path) as port:
         for data, wait, moving in script:
             if wait < 0:
-                deadline = time.monotonic() + 120.0  # grbl-sim on a loaded machine runs slow
-                while time.monotonic() < deadline:
-                    port.write(b"?")
-                    if _Lines.resting(read_until(port, b">\r\n", 2.0)):
-                        break
+                wait_for_rest(port, RESTING)  # fails, naming the report, if the firmware stops stepping
                 continue
             port.write(data)
             chunk, deadline = b"", time.monotonic() + wait

@@ -1,0 +1,63 @@
+"""The real-firmware helper fails, naming the report, when the firmware stops stepping.
+
+A stand-in for the firmware on a pseudo-terminal answers every ``?`` with the next report of a
+list (the last one for ever): what grbl-sim printed for minutes when it stopped stepping on a
+loaded machine, and a firmware that does reach rest.
+"""
+
+from __future__ import annotations
+
+import os
+import select
+import sys
+import threading
+import tty
+from collections.abc import Iterator
+from contextlib import contextmanager
+
+import pytest
+import serial
+
+from tests.helpers.grbl_firmware import FirmwareStalled, wait_for_rest
+
+pytestmark = pytest.mark.skipif(not hasattr(os, "openpty") or sys.platform == "darwin",
+                                reason="pseudo-terminals as on the lab PC (Linux)")
+FROZEN = b"<Jog|MPos:0.000,0.000,-0.420|FS:6,0>"
+
+
+@contextmanager
+def answering(reports: list[bytes]) -> Iterator[serial.Serial]:
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    stop = threading.Event()
+
+    def serve() -> None:
+        left = list(reports)
+        while not stop.is_set():
+            if select.select([master], [], [], 0.02)[0]:
+                for _ in range(os.read(master, 256).count(b"?")):
+                    os.write(master, (left.pop(0) if len(left) > 1 else left[0]) + b"\r\n")
+
+    thread = threading.Thread(target=serve, daemon=True)
+    thread.start()
+    port = serial.Serial(os.ttyname(slave), 115200, timeout=0.05)
+    try:
+        yield port
+    finally:
+        stop.set()
+        thread.join()
+        port.close()
+        os.close(slave)
+        os.close(master)
+
+
+def test_a_firmware_that_reports_jog_without_moving_fails_naming_its_report():
+    with answering([b"<Jog|MPos:0.000,0.000,-0.390|FS:6,0>", FROZEN]) as port:
+        with pytest.raises(FirmwareStalled, match=r"stopped stepping: it has reported <Jog\|MPos:0.000,0.000,-0.420"):
+            wait_for_rest(port, ("Idle",), stalled_s=0.5, poll_s=0.01)
+
+
+def test_a_firmware_that_moves_then_rests_is_waited_for():
+    moving = [f"<Jog|MPos:0.000,0.000,{-0.001 * k:.3f}|FS:6,0>".encode() for k in range(30)]
+    with answering([*moving, b"<Idle|MPos:0.000,0.000,-0.030|FS:0,0>"]) as port:
+        assert wait_for_rest(port, ("Idle",), stalled_s=0.5, poll_s=0.01).startswith(b"<Idle|")
