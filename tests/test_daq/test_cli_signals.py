@@ -21,6 +21,8 @@ from pathlib import Path
 
 import pytest
 
+from tests.helpers.orphans import dies_with_parent
+
 pytestmark = pytest.mark.slow  # see pyproject.toml: `pytest -m "not slow"` is the quick subset
 
 # Long enough (600 steps, 18 mm of the simulated stage's 19) that a kill within 1.5 s of the
@@ -111,7 +113,8 @@ def test_sigint_once_finishes_the_reading_marks_aborted_and_keeps_everything(tmp
 @contextmanager
 def pty_simulator(tmp_path: Path):  # type: ignore[no-untyped-def]
     """``python -m simulator`` in its own process, serving the rig on pseudo-terminals; yields (proc, paths)."""
-    proc = subprocess.Popen([sys.executable, "-m", "simulator", "--scene", "ideal", "--seed", "3"], cwd=tmp_path,
+    proc = subprocess.Popen(dies_with_parent([sys.executable, "-m", "simulator", "--scene", "ideal", "--seed", "3"]),
+                            cwd=tmp_path,
                             stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         paths = next((json.loads(line) for line in proc.stdout if line.startswith("{")), None)

@@ -13,13 +13,16 @@ from contextlib import closing
 
 import pytest
 
+from tests.helpers.orphans import dies_with_parent
+
 pytestmark = [pytest.mark.slow,
               pytest.mark.skipif(sys.platform != "linux", reason="pseudo-terminals as on the lab PC (Linux)")]
 
 
 @pytest.fixture
 def pty_rig(tmp_path):
-    proc = subprocess.Popen([sys.executable, "-m", "simulator", "--scene", "ideal", "--seed", "3"], cwd=tmp_path,
+    proc = subprocess.Popen(dies_with_parent([sys.executable, "-m", "simulator", "--scene", "ideal", "--seed", "3"]),
+                            cwd=tmp_path,
                             stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         for line in proc.stdout:

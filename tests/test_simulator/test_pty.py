@@ -11,12 +11,14 @@ import sys
 import pytest
 import serial
 
+from tests.helpers.orphans import dies_with_parent
+
 pytestmark = [pytest.mark.slow,
               pytest.mark.skipif(not hasattr(os, "openpty"), reason="pseudo-terminals are POSIX only")]
 
 
 def spawn():
-    proc = subprocess.Popen([sys.executable, "-m", "simulator", "--scene", "ideal", "--seed", "1"],
+    proc = subprocess.Popen(dies_with_parent([sys.executable, "-m", "simulator", "--scene", "ideal", "--seed", "1"]),
                             stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     names = [proc.stdout.readline().split() for _ in range(4)]
     return proc, names, json.loads(proc.stdout.readline())
