@@ -18,7 +18,7 @@ from contextlib import contextmanager
 import pytest
 import serial
 
-from tests.helpers.grbl_firmware import FirmwareStalled, wait_for_rest
+from tests.helpers.grbl_firmware import FirmwareStalled, corrupted_reports, wait_for_rest
 
 pytestmark = pytest.mark.skipif(not hasattr(os, "openpty") or sys.platform == "darwin",
                                 reason="pseudo-terminals as on the lab PC (Linux)")
@@ -61,3 +61,13 @@ def test_a_firmware_that_moves_then_rests_is_waited_for():
     moving = [f"<Jog|MPos:0.000,0.000,{-0.001 * k:.3f}|FS:6,0>".encode() for k in range(30)]
     with answering([*moving, b"<Idle|MPos:0.000,0.000,-0.030|FS:0,0>"]) as port:
         assert wait_for_rest(port, ("Idle",), stalled_s=0.5, poll_s=0.01).startswith(b"<Idle|")
+
+
+def test_the_firmwares_corrupted_reports_are_told_from_well_formed_ones():
+    # the first four as grbl-sim printed them on a loaded machine; the others well formed
+    corrupted = ["<Jog|MPos:0.000,0.000,-0.,79|FS:6,0|Pn:PXYZRHS>", "<Idle|MPoss0.000,0.000,-0.240|FS:0,0|Pn:PXYZRHS>",
+                 "<Idle|MPos:0.000,0.000,0.000|FS:0,0|Pn,PXYZRHS|WCO:0.000,0.000,0.000>",
+                 "<Jog|MPos:0.000,0.000,-0.010|FS:600|Pn:PXYZRHS>"]
+    good = ["<Idle|MPos:0.000,0.000,-0.030|FS:0,0>", "<Hold:0|WPos:0.0000,0.0000,-0.0118|Bf:15,128|FS:0.2,0|Pn:Z"
+            "|WCO:0.000,0.000,0.000|Ov:100,100,100|A:F>", "<Alarm|MPos:0.000,0.000,-1.000|FS:0,0|Pn:PXYZRHS>", "ok"]
+    assert corrupted_reports(corrupted + good) == corrupted

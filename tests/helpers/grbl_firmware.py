@@ -20,6 +20,7 @@ Usage in a test module::
 from __future__ import annotations
 
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -67,6 +68,34 @@ def read_until(port: serial.Serial, token: bytes, timeout_s: float) -> bytes:
 
 STALLED_S = 10.0  # a report in motion that does not change for this long: the firmware stopped stepping
 MOVING = ("Run", "Jog", "Home", "Hold:1")
+
+
+_N = r"-?\d+\.\d+"  # a coordinate: 3 decimals in mm, 4 in inches
+_R = r"\d+(\.\d)?"  # a feed rate: no decimals in mm/min, one in inch/min
+_REPORT = re.compile(rf"<(Idle|Run|Hold:[01]|Jog|Alarm|Door:[0-3]|Check|Home|Sleep)\|[MW]Pos:{_N},{_N},{_N}"
+                     rf"(\|(Bf:\d+,\d+|Ln:\d+|FS:{_R},\d+|F:{_R}|WCO:{_N},{_N},{_N}|Ov:\d+,\d+,\d+|A:[SCFM]+"
+                     r"|Pn:[XYZPDHRS]+))*>")
+
+
+def corrupted_reports(lines: list[str]) -> list[str]:
+    """The status reports among ``lines`` that are not GRBL 1.1's format (a byte changed on the way).
+
+    grbl-sim on a loaded machine prints such lines (``Pn,PXYZRHS``, ``MPoso0.000``, ``-0.,79``):
+    its main loop and its simulated transmit interrupt share the output buffer without locking.
+    """
+    return [line for line in lines if line.startswith("<") and not _REPORT.fullmatch(line)]
+
+
+def explain(reason: str) -> str:
+    """``reason`` (why a run against the firmware failed), with the firmware's fault named if it is one."""
+    if "stopped stepping" in reason:
+        return (f"{reason} [the firmware build stopped stepping: grbl-sim's known race on a loaded machine, "
+                "see docs/simulator-vs-firmware.md; not a fault of daq]")
+    return reason
+
+
+class FirmwareCorrupted(AssertionError):
+    """The firmware printed a status report with a byte changed (see :func:`corrupted_reports`)."""
 
 
 class FirmwareStalled(AssertionError):

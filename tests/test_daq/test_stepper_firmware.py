@@ -19,7 +19,7 @@ from daq.procedure.fill import run_fill
 from daq.procedure.plan import FillPlan, RelaxCriterion
 from daq.procedure.rig import SimOperator, open_bench
 from daq.store import RunStatus
-from tests.helpers.grbl_firmware import start_firmware
+from tests.helpers.grbl_firmware import explain, start_firmware
 
 
 @pytest.fixture
@@ -45,7 +45,7 @@ def test_a_15_step_fill_under_the_real_firmware_returns_to_its_start(firmware, t
                             relax=RelaxCriterion(window_s=0.2, sample_period_s=0.05, timeout_s=2.0, min_wait_s=0.0))
             writer = RunWriter(make_engine(f"sqlite:///{tmp_path / 'fw.db'}"), heartbeat_interval_s=0)
             result = run_fill(plan, devices, writer, clock=bench.clock, operator=bench.operator)
-            assert result.status is RunStatus.COMPLETED, result.reason
+            assert result.status is RunStatus.COMPLETED, explain(result.reason)
             assert [s.plate_position_um for s in result.steps] == [-30.0 * (k + 1) for k in range(15)]
             status = devices.stage.status()  # the firmware's own report, after the fill
             assert status.state == "Idle" and abs(status.z_mm) < 0.0005, status

@@ -18,7 +18,14 @@ import time
 
 import pytest
 
-from tests.helpers.grbl_firmware import grbl_firmware, open_port, read_until, wait_for_rest  # noqa: F401 - the fixture
+from tests.helpers.grbl_firmware import (  # noqa: F401 - the fixture
+    FirmwareCorrupted,
+    corrupted_reports,
+    grbl_firmware,
+    open_port,
+    read_until,
+    wait_for_rest,
+)
 
 from .harness import connect, new_rig
 
@@ -112,12 +119,14 @@ class _Lines:
 
     def __init__(self, script) -> None:
         self.lines: list[str] = []
+        self.raw: list[str] = []  # as received, for the check of the firmware's own output
         self._partial = b""
         self._synced = SYNC in script
 
     def add(self, chunk: bytes, moving: bool) -> None:
         *complete, self._partial = (self._partial + chunk).split(b"\r\n")
-        self.lines += normalise([c.decode("latin-1") for c in complete], moving, self._synced)
+        self.raw += [c.decode("latin-1") for c in complete]
+        self.lines += normalise(self.raw[len(self.raw) - len(complete):], moving, self._synced)
 
     @staticmethod
     def resting(chunk: bytes) -> bool:
@@ -138,6 +147,10 @@ def run_on_firmware(path: str, script) -> list[str]:
                 chunk += port.read(4096)
             out.add(chunk, moving)
         out.add(read_until(port, b"\x00", DRAIN), script[-1][2])
+    bad = corrupted_reports(out.raw)
+    if bad:  # a fault of the firmware build, not a difference to compare (docs/simulator-vs-firmware.md)
+        raise FirmwareCorrupted(f"the real GRBL firmware printed {bad[0]!r}, not a GRBL 1.1 status report (grbl-sim's "
+                                "unlocked output buffer, on a loaded machine): this comparison is void")
     return out.lines
 
 
