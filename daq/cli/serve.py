@@ -7,6 +7,7 @@ Writes (POST /runs, exclusions) need ``$SILOLAB_TOKEN``; without it they are ref
 from __future__ import annotations
 
 import argparse
+import logging
 import os
 import socket
 import sys
@@ -84,6 +85,24 @@ def run(args: argparse.Namespace) -> int:
         print("daq serve: writes are disabled; set SILOLAB_TOKEN=<secret> to accept POST /runs and exclusions",
               file=sys.stderr)
     # Open /events streams (live pages) never end by themselves; give them 3 s on Ctrl-C, then close.
-    uvicorn.run(app, host=args.host, port=args.port, log_level=args.log_level,
-                timeout_graceful_shutdown=3)
+    config = uvicorn.Config(app, host=args.host, port=args.port, log_level=args.log_level,
+                            timeout_graceful_shutdown=3)
+    logging.getLogger("uvicorn.error").addFilter(_ForcedStop())  # after Config: it configures the loggers
+    try:
+        uvicorn.Server(config).run()
+    except KeyboardInterrupt:  # uvicorn re-raises the Ctrl-C it handled once it has stopped (so does uvicorn.run)
+        pass
     return EXIT_OK
+
+
+class _ForcedStop(logging.Filter):
+    """A second Ctrl-C makes uvicorn quit at once, skipping the app's shutdown; the app's lifespan is
+    then cancelled, which Starlette reports as a failed shutdown with a CancelledError traceback.
+    Say what happened in one line instead."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        text = record.getMessage().rstrip()
+        if text.startswith("Traceback") and text.endswith("CancelledError"):
+            record.msg, record.args = "forced to stop (a second Ctrl-C): the shutdown was cut short", ()
+            record.levelno, record.levelname = logging.WARNING, "WARNING"
+        return True

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import signal
 import socket
 import subprocess
 import sys
@@ -49,3 +50,32 @@ def test_serve_answers_health_on_the_given_database(tmp_path):
 def test_serve_rejects_a_bad_port(capsys):
     assert main(["serve", "--port", "70000"]) == 2
     assert "--port 70000 is outside 1..65535" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_a_second_ctrl_c_stops_serve_in_one_line_without_a_traceback(tmp_path):
+    port = _free_port()
+    proc = subprocess.Popen([sys.executable, "-m", "daq", "serve", "--port", str(port), "--db",
+                             f"sqlite:///{tmp_path / 'served.db'}"], stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 60  # start-up guard only; not a speed assertion
+        while time.monotonic() < deadline and proc.poll() is None:
+            try:
+                if httpx.get(f"http://127.0.0.1:{port}/health", timeout=2).status_code == 200:
+                    break
+            except httpx.TransportError:
+                time.sleep(0.1)
+        proc.send_signal(signal.SIGINT)  # Ctrl-C twice, as an impatient operator (or `timeout -s INT`) does:
+        said = []
+        for line in proc.stderr:  # the second one while uvicorn is shutting down
+            said.append(line)
+            if "Shutting down" in line:
+                proc.send_signal(signal.SIGINT)
+                break
+        _, err = proc.communicate(timeout=60)
+        err = "".join(said) + err
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 0 and "Traceback" not in err, err
