@@ -104,3 +104,18 @@ def test_uploads_commit_whole_and_identical_races_resolve_on_postgres_too(pg_url
         for i in range(5):
             assert _post_together([one, two], [upload(f"pg-race-{i}"), upload(f"pg-race-{i}")]) == [200, 201]
     assert stored(pg_url) == (7, 14, 7)
+
+
+def test_a_password_in_the_url_is_never_printed(pg_url, capsys):
+    # The CI server trusts local connections, so any password is accepted: the URL's secret is ours.
+    from daq.cli import main
+
+    url = make_url(pg_url).set(password="hunter2-secret").render_as_string(hide_password=False)
+    said = ""
+    for argv in (["run", "--sim", "ideal", "--taps", "5", "--lower", "30um", "--steps", "2", "--no-raw-log"],
+                 ["run", "--sim", "ideal", "--taps", "5", "--lower", "30um", "--steps", "2", "--no-raw-log", "--json"],
+                 ["runs"], ["show", "1"], ["export", "1", "--format", "json"]):
+        assert main([*argv, "--db", url]) == 0
+        out, err = capsys.readouterr()
+        said += out + err
+    assert "hunter2-secret" not in said and ":***@" in said

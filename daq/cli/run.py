@@ -209,7 +209,9 @@ def _run(args: argparse.Namespace) -> int:
                 raw_log.close()
             except OSError as exc:  # a full disk: the run's own status already says so
                 print(f"daq: warning: could not close the raw traffic log: {exc}", file=sys.stderr)
-    _report(args, result, engine.url.render_as_string(hide_password=True))
+    shown = engine.url.render_as_string(hide_password=True)
+    engine.dispose()  # its connections closed now, not when the interpreter exits (main() also runs in-process)
+    _report(args, result, shown)
     return EXIT_OK if result.status is RunStatus.COMPLETED else EXIT_FAILURE
 
 

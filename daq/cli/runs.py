@@ -7,12 +7,14 @@ is gone is marked ``interrupted`` the first time anyone looks.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import io
 import json
 import os
 import sys
 import tempfile
+from collections.abc import Iterator
 from pathlib import Path
 
 from sqlalchemy.orm import Session
@@ -144,22 +146,29 @@ def _set_excluded(args: argparse.Namespace, excluded: bool) -> int:
         raise UsageError(str(exc)) from None
     except ValueError as exc:
         raise UsageError(f"--reason: {exc}") from None
+    finally:
+        engine.dispose()
     word = "excluded" if excluded else "included again"
     print(json.dumps({"run_id": args.run_id, "excluded": excluded}) if args.json else f"run {args.run_id} {word}")
     return EXIT_OK
 
 
-def _session(args: argparse.Namespace) -> Session:
+@contextlib.contextmanager
+def _session(args: argparse.Namespace) -> Iterator[Session]:
     # Reading never creates a store, nor its tables in a file that lacks them; a write-protected
     # (archived) file is opened read-only and then left exactly as it is (no interrupted-run
-    # marking either).
+    # marking either).  The engine's connections are closed on the way out.
     url = resolve_db_url(args.db)
     path = sqlite_path(url)
     read_only = path is not None and is_read_only_file(path)
     engine = open_store(args.db, read_only=read_only, must_exist=True, create=False)
-    if not read_only:
-        mark_interrupted_runs(engine)
-    return Session(engine)
+    try:
+        if not read_only:
+            mark_interrupted_runs(engine)
+        with Session(engine) as session:
+            yield session
+    finally:
+        engine.dispose()
 
 
 def _record(session: Session, run_id: int, *, readings: bool) -> dict:
