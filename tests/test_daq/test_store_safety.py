@@ -21,6 +21,7 @@ from daq.store.engine import redact_url
 from daq.store.errors import StoreFileChanged
 from daq.store.writer import RunWriter
 from tests.test_daq.test_store_writer import FakeWall, header, step
+from tests.test_service.livesrv import free_port
 
 SIM_RUN = ["run", "--sim", "ideal", "--taps", "5", "--lower", "30um", "--steps", "3", "--quiet"]
 
@@ -195,7 +196,7 @@ def test_daq_run_does_not_write_into_a_write_protected_archive(capsys, tmp_path,
     ("nosuchdb://lab:hunter2@host/x", 2, "unknown database kind"),
 ])
 def test_unusable_urls_get_one_line_an_exit_code_and_no_password(capsys, tmp_path, db, code, words):
-    for argv in (["runs"], SIM_RUN, ["serve"]):
+    for argv in (["runs"], SIM_RUN, ["serve", "--port", str(free_port())]):  # not 8000: another server may hold it
         got, out, err = daq(capsys, *argv, "--db", db)
         assert got == code and err.count("\n") == 1 and words in err, err
         assert "hunter2" not in out + err and "lab:***@" in err
