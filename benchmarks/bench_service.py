@@ -124,6 +124,8 @@ def memory_over_distinct_queries(base: str, pid: int, n: int) -> list[tuple[int,
             if i in marks:
                 cache = client.get("/health").json()["cache"]
                 out.append((i, rss_kib(pid), cache["bytes"]))
+                print(f"memory: {i:,} queries, RSS {out[-1][1] / 1024:.1f} MiB, cache {cache['bytes'] / 2**20:.1f} MiB",
+                      file=sys.stderr, flush=True)  # as it goes: a long run on a loaded box still says something
             if i < n:
                 r = client.get("/ensemble", params={"density_g_cm3": f"{1.5 + i * 1e-5:.5f}"})
                 r.raise_for_status()
