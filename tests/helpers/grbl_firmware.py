@@ -110,7 +110,8 @@ def wait_for_rest(port: serial.Serial, resting: tuple[str, ...], *, timeout_s: f
     firmware reports motion with a position that has not changed for ``stalled_s`` seconds, or is
     still not at rest after ``timeout_s``.  The first is a fault of the grbl-sim build, seen on a
     loaded machine: it runs GRBL's main loop and its simulated interrupts in two threads without
-    locking, and can be left with its interrupts off; it then answers ``?`` for ever with the same
+    locking, and can be left with its global interrupt bit clear (read as 0x00 in a stopped one);
+    it then answers ``?`` for ever with the same
     ``<Jog|MPos:...>``, ignores jog cancel (0x85) and soft reset (0x18), and steps again only when
     restarted (the bridge restarts it when the port is opened).  Polls are paced, not sent as fast as
     replies come: every ``?`` goes through the simulated receive interrupt, where that race lives.
