@@ -18,7 +18,7 @@ from fastapi.responses import JSONResponse
 from sqlalchemy.exc import DatabaseError, OperationalError
 from sqlalchemy.exc import TimeoutError as PoolTimeout
 
-from daq.store.engine import store_error
+from daq.store.engine import redact_url, sqlite_path, store_error
 from daq.store.errors import RunNotFound, StoreError
 
 log = logging.getLogger(__name__)
@@ -122,10 +122,22 @@ async def _run_not_found(_request: Request, exc: Exception) -> JSONResponse:
     return JSONResponse({"detail": f"run {getattr(exc, 'run_id', '?')} not found"}, status_code=404)
 
 
-async def _store_error(_request: Request, exc: Exception) -> JSONResponse:
+async def _store_error(request: Request, exc: Exception) -> JSONResponse:
     # The store file deleted or replaced under the server, a damaged file: loud, and not the client's fault.
     log.error("run store: %s", exc)
-    return JSONResponse({"detail": str(exc)}, status_code=503)
+    return JSONResponse({"detail": _unlocated(str(exc), request)}, status_code=503)
+
+
+def _unlocated(message: str, request: Request) -> str:
+    """``message`` without the store's URL or file path: the log has them, a client is not told (as /health)."""
+    url = request.app.state.engine.url
+    path = sqlite_path(str(url))
+    for where, said in ((f"the database file {path.resolve()}" if path else None, "the run store's file"),
+                        (f"the database {redact_url(url)}", "the run store"),
+                        (str(path) if path else None, "the run store's file")):
+        if where:
+            message = message.replace(where, said)
+    return message
 
 
 async def _pool_timeout(_request: Request, exc: Exception) -> JSONResponse:
@@ -146,4 +158,4 @@ async def _database_error(request: Request, exc: Exception) -> JSONResponse:
         raise exc
     error = store_error(exc, request.app.state.engine.url)
     log.error("run store: %s", error)
-    return JSONResponse({"detail": str(error)}, status_code=503)
+    return JSONResponse({"detail": _unlocated(str(error), request)}, status_code=503)

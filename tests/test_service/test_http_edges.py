@@ -146,6 +146,7 @@ def test_a_store_damaged_where_a_query_reads_gets_503_in_one_line_not_500(db_url
     with TestClient(create_app(Settings(db_url=db_url, token=TOKEN)), raise_server_exceptions=False) as client:
         r = client.get("/runs/1")
         assert r.status_code == 503, r.text
-        assert "is damaged" in r.json()["detail"] and "\n" not in r.json()["detail"]
+        assert "the run store is damaged" in r.json()["detail"] and "\n" not in r.json()["detail"]
+        assert "silolab.db" not in r.text  # the log names the file; a client is not told where it is
         assert client.get("/health").status_code == 503
     assert not [rec for rec in caplog.records if rec.exc_info], "a traceback was logged"

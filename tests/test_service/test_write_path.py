@@ -106,6 +106,7 @@ def test_the_store_file_deleted_under_the_server_is_reported_and_writes_refused(
         assert health.json()["store_file"] == "deleted"
         refused = client.post("/runs", json=upload(), headers=AUTH)
         assert refused.status_code == 503 and "was deleted" in refused.json()["detail"]
+        assert "silolab.db" not in refused.text  # as /health: the reply never shows the path
         time.sleep(0.5)  # let the watcher poll the lost file several times (nothing here is timed)
     # The watcher says so once, in one line, not with a traceback at every poll.
     said = [r for r in caplog.records if r.name == "service.live" and r.levelno >= logging.WARNING]
