@@ -48,7 +48,7 @@ def run(args: argparse.Namespace) -> int:
     from service.errors import AnalysisInputError
     from service.repository import load_runs
 
-    engine = open_store(args.db)
+    engine = open_store(args.db, must_exist=True, create=False)  # planning reads: it never creates a store
     try:
         with Session(engine) as session:
             runs = load_runs(session)

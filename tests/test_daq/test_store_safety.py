@@ -232,10 +232,16 @@ def test_another_programs_sqlite_database_is_refused_in_one_line_and_not_touched
 def test_reading_commands_create_no_tables_in_an_empty_file(capsys, tmp_path):
     empty = tmp_path / "silolab.db"
     empty.touch()
-    for argv in (["runs"], ["show", "1"], ["export", "1"], ["include", "1", "--reason", "x"]):
+    for argv in (["runs"], ["show", "1"], ["export", "1"], ["include", "1", "--reason", "x"], ["plan"]):
         code, out, err = daq(capsys, *argv, "--db", f"sqlite:///{empty}")
         assert code == 1 and err.count("\n") == 1 and "holds no silolab store" in err, err
     assert empty.stat().st_size == 0 and sorted(p.name for p in tmp_path.iterdir()) == ["silolab.db"]
+
+
+def test_daq_plan_on_a_missing_file_says_so_and_creates_nothing(capsys, tmp_path):
+    code, out, err = daq(capsys, "plan", "--db", f"sqlite:///{tmp_path / 'typo.db'}")
+    assert code == 2 and err.count("\n") == 1 and "there is no file" in err and "typo.db" in err, err
+    assert list(tmp_path.iterdir()) == []
 
 
 def damage_table(path, table):
