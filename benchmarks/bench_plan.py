@@ -18,26 +18,15 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import statistics
-import time
 from functools import partial
 
 import numpy as np
 
 import models
+from benchmarks.timing import median_time_s
 from models.design import DesignPoint, ModelFit, candidate_grid, propose_fills
 from service import planning
 from tests.helpers.campaign import simulated_runs
-
-
-def _median_s(call, repeat: int) -> float:  # type: ignore[no-untyped-def]
-    call()
-    times = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        call()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
 
 
 def front_returns() -> tuple[list[DesignPoint], ModelFit, list, list, dict]:
@@ -78,10 +67,10 @@ def main() -> None:
         for how in ("predict", "solver"):
             call = partial(propose_fills, points, reference=reference, rivals=rivals, candidates=cands,
                            time_per_fill_s=600.0, jacobian=how, **column)
-            out[how] = (_median_s(call, args.repeat), call().current["eta2_stderr"])
+            out[how] = (median_time_s(call, args.repeat), call().current["eta2_stderr"])
         whole = ""
         if len(case) > 5:
-            whole = f"{_median_s(partial(planning.plan, case[5], density_g_cm3=1.55), args.repeat):.2f}"
+            whole = f"{median_time_s(partial(planning.plan, case[5], density_g_cm3=1.55), args.repeat):.2f}"
         (tp, sp), (ts, ss) = out["predict"], out["solver"]
         print(f"| {label} | {len(cands)} | {tp:.3f} | {ts:.3f} | {ts / tp:.2f} | {sp:.5f} | {ss:.5f} | {whole} |",
               flush=True)
