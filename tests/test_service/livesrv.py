@@ -38,6 +38,10 @@ def serving(app, *, start_timeout_s: float = 60.0) -> Iterator[str]:
     finally:
         server.should_exit = True
         thread.join(timeout=30)
+        if thread.is_alive():  # a server left running keeps its sockets: say so here, not as a later
+            server.force_exit = True  # test's unclosed-socket ResourceWarning
+            thread.join(timeout=10)
+            raise RuntimeError(f"uvicorn on {base} did not stop within 30 s of should_exit")
 
 
 def wait_for_health(base: str) -> dict:
