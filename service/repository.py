@@ -101,10 +101,15 @@ def list_runs(
         query, count = query.where(Run.source == source), count.where(Run.source == source)
     total = session.scalar(count) or 0
     runs = list(session.scalars(query.order_by(Run.id).limit(limit).offset(offset)))
-    stats = {run_id: (n, lo, hi) for run_id, n, lo, hi in session.execute(
-        select(Step.run_id, func.count(Step.id), func.min(Step.density_g_cm3), func.max(Step.density_g_cm3))
-        .where(Step.run_id.in_([run.id for run in runs])).group_by(Step.run_id))} if runs else {}
-    return total, [(run, *stats.get(run.id, (0, None, None))) for run in runs]
+    stats: dict[int, tuple[int, float | None, float | None]] = {
+        run_id: (n, lo, hi) for run_id, n, lo, hi in session.execute(
+            select(Step.run_id, func.count(Step.id), func.min(Step.density_g_cm3), func.max(Step.density_g_cm3))
+            .where(Step.run_id.in_([run.id for run in runs])).group_by(Step.run_id))} if runs else {}
+    rows = []
+    for run in runs:
+        n_steps, density_min, density_max = stats.get(run.id, (0, None, None))
+        rows.append((run, n_steps, density_min, density_max))
+    return total, rows
 
 
 def run_events(session: Session, run_id: int) -> list[RunEvent]:
