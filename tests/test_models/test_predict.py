@@ -14,8 +14,9 @@ from tests.helpers.vectors import load_vector
 RIG = dict(density_g_cm3=1.51, diameter_cm=3.8, phi_w_deg=22.0)
 
 
-@pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.slow) if n == "elastic_coulomb" else n
-                                  for n in sorted(MODELS)])  # elastic_coulomb: a contact solve per point
+@pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.slow) if n in ("elastic_coulomb", "ife_moc") else n
+                                  for n in sorted(MODELS)])  # elastic_coulomb: a contact solve per point;
+# ife_moc: the first call compiles its numba kernels (half a minute on a cold cache)
 def test_every_model_predicts_finite_values_and_serialises(name: str) -> None:
     params = {p.name: p.start for p in MODELS[name].params if p.start is not None}
     pred = predict(name, params, mass_total_g=[0.0, 1.0, 50.0, 500.0], overload_g=20.0, **RIG)
