@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import datetime as dt
 import platform
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -45,7 +46,10 @@ def resolve(python: str) -> list[str]:
         subprocess.run([*pip, "install", "--upgrade", "pip", "setuptools"], check=True)
         spec = f"{ROOT}[{','.join(extras())}]"
         print(f"resolving {spec} ...", file=sys.stderr)
+        had_build = (ROOT / "build").exists()
         subprocess.run([*pip, "install", spec], check=True)
+        if not had_build:  # setuptools builds the wheel in the checkout; leave no stale copy behind
+            shutil.rmtree(ROOT / "build", ignore_errors=True)
         frozen = subprocess.run([*pip, "freeze", "--all", "--exclude", "silolab"],
                                 check=True, capture_output=True, text=True).stdout
     return sorted((line for line in frozen.splitlines() if line and not line.startswith("#")),
