@@ -55,6 +55,7 @@ from daq.procedure.plan import FillPlan
 from daq.procedure.relax import RelaxTracker, density_has_plateaued
 from daq.procedure.rig import Devices
 from daq.store.plate import PLATE_CHECKED, PLATE_NOT_RETURNED, PlateLeft, UncheckedPlate
+from daq.store.plausibility import apparent_mass_problem, density_problem
 from daq.store.schema import RunStatus
 from daq.store.writer import RigInfo, RunHeader, RunWriter, StepRecord
 
@@ -435,11 +436,11 @@ class _Fill:
         self.moved = True
         self.position_um = self.dev.stage.move_by_um(-self.plan.lower_um) - self.start_um
         mass_g, relaxed, relax_s = self._relax(k, density)
-        if not -self.plan.mass_tolerance_g <= mass_g <= self.load_g + self.plan.mass_tolerance_g:
-            raise ImplausibleReading(
-                f"step {k}: apparent mass {mass_g:.3f} g is outside [-{self.plan.mass_tolerance_g:g}, "
-                f"M_t + Q + {self.plan.mass_tolerance_g:g} = {self.load_g + self.plan.mass_tolerance_g:g}] g; "
-                "the step is not recorded")
+        # the rules an upload is checked by too (daq.store.plausibility)
+        why = (apparent_mass_problem(mass_g, self.plan.mass_total_g, self.plan.overload_g, self.plan.mass_tolerance_g)
+               or density_problem(density, self.plan.metadata.bead_density_g_cm3))
+        if why is not None:
+            raise ImplausibleReading(f"step {k}: {why}; the step is not recorded")
         step = StepRecord(step_index=k, taps=taps, taps_total=self.taps_total,
                           height_mm=height_mm, density_g_cm3=density, lower_um=self.plan.lower_um,
                           plate_position_um=round(self.position_um, 3), mass_apparent_g=round(mass_g, 6),

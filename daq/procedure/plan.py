@@ -14,6 +14,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field
 
 from daq.errors import PlanError, SafetyLimitError
+from daq.store.plausibility import MASS_TOLERANCE_G
 from daq.store.record import RIG, RUN, FillMetadata, Limit, limit_of
 
 __all__ = ["STEPS", "TAPS", "TAPS_MAX", "FillMetadata", "FillPlan", "RelaxCriterion", "RigLimits"]
@@ -113,7 +114,9 @@ class FillPlan:
     mass_tolerance_g : float
         Slack (g) of the plausibility window: every relaxed M_e must lie in
         [-mass_tolerance_g, M_t + Q + mass_tolerance_g] (the plate cannot carry more than
-        what was poured on it, nor pull); so must the first reading after the pour.
+        what was poured on it, nor pull); so must the first reading after the pour.  The rule, and
+        the bulk density's ceiling from the grains' density, are ``daq.store.plausibility``'s,
+        which the service applies to uploads.
     pour_timeout_s : float
         Longest wait (s) for the poured fill to show on the balance after the operator said it
         was ready (with ``--yes``: after daq asked for the pour).
@@ -133,7 +136,7 @@ class FillPlan:
     plateau_steps: int = 4
     return_to_start: bool = True
     bare_tolerance_g: float = 2.0
-    mass_tolerance_g: float = 0.5
+    mass_tolerance_g: float = MASS_TOLERANCE_G
     pour_timeout_s: float = 30.0
 
     def __post_init__(self) -> None:

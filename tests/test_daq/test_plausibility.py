@@ -75,3 +75,17 @@ def test_a_tare_left_on_the_balance_is_cleared_at_connect(sim_rig):
             rig.true_apparent_mass_g(10.0, 0.0, rig.scene.compaction.loose_density_g_cm3), abs=0.01)
     finally:
         again.devices.close()
+
+
+def test_a_density_above_the_densest_packing_of_the_grains_fails_the_run(sim_rig, store):
+    """Grains recorded as 1.8 g/cm3 cannot pack beyond 0.7405 x 1.8 = 1.333 g/cm3; the scene packs to ~1.5."""
+    from daq.store.record import FillMetadata
+
+    rig, bench = sim_rig("ideal")
+    loose = rig.scene.compaction.loose_density_g_cm3
+    assert loose > 1.34  # the premise: every step's density is above the wrongly recorded grains' limit
+    plan = FillPlan(mass_total_g=40.0, steps=2, metadata=FillMetadata(bead_density_g_cm3=1.8))
+    result = run_fill(plan, bench.devices, store[1], clock=bench.clock, operator=_Operator(rig))
+    assert result.status is RunStatus.FAILED, result.reason
+    assert "step 0: bulk density" in result.reason and "= 1.333 g/cm3" in result.reason
+    assert result.steps == []
