@@ -12,10 +12,10 @@ from collections import defaultdict
 from dataclasses import dataclass
 from datetime import UTC, datetime
 
-from sqlalchemy import case, func, insert, select
+from sqlalchemy import ColumnElement, case, func, insert, select
 from sqlalchemy.orm import Session
 
-from daq.store import Run, RunEvent, RunStatus, Step, utc_now
+from daq.store import Rig, Run, RunEvent, RunStatus, Step, utc_now
 
 # re-exported: the routes reach the store through this module
 from daq.store.queries import get_run as get_run
@@ -41,6 +41,7 @@ class RunData:
     mass_apparent_g: tuple[float, ...]
     relaxed: tuple[bool, ...]  # per step: the relaxation criterion was met (False: timed out)
     bench_time_s: float | None = None  # first step's start to last step's end, on the rig's clock
+    rig: str | None = None  # the rig profile it was acquired on (``rigs.name``); uploaded runs have none
 
 
 def fingerprint(session: Session) -> tuple:
@@ -71,34 +72,47 @@ def load_runs(session: Session) -> tuple[RunData, ...]:
         curve[2].append(bool(relaxed))
         start, end = spans.get(run_id, (t_start, t_end))
         spans[run_id] = (min(start, t_start), max(end, t_end))
+    rigs: dict[int, str] = {rig_id: name for rig_id, name in session.execute(select(Rig.id, Rig.name))}
     runs = session.execute(select(Run).order_by(Run.id)).scalars()
-    return tuple(_run_data(run, curves.get(run.id, ([], [], [])), spans.get(run.id)) for run in runs)
+    return tuple(_run_data(run, curves.get(run.id, ([], [], [])), spans.get(run.id),
+                           None if run.rig_id is None else rigs.get(run.rig_id))
+                 for run in runs)
 
 
 def _run_data(run: Run, curve: tuple[list[float], list[float], list[bool]],
-              span: tuple[float, float] | None = None) -> RunData:
+              span: tuple[float, float] | None = None, rig: str | None = None) -> RunData:
     return RunData(
         run_id=run.id, mass_total_g=run.mass_total_g, overload_g=run.overload_g or 0.0,
         diameter_cm=run.diameter_cm, phi_w_deg=run.phi_w_deg, phi_deg=run.phi_deg,
         status=run.status, excluded=bool(run.excluded), exclusion_reason=run.exclusion_reason,
         density_g_cm3=tuple(curve[0]), mass_apparent_g=tuple(curve[1]), relaxed=tuple(curve[2]),
-        bench_time_s=None if span is None else span[1] - span[0],
+        bench_time_s=None if span is None else span[1] - span[0], rig=rig,
     )
 
 
 def list_runs(
-    session: Session, *, limit: int, offset: int, excluded: bool | None = None, source: str | None = None
+    session: Session, *, limit: int, offset: int, excluded: bool | None = None, source: str | None = None,
+    status: str | None = None, diameter_cm: float | None = None, rig: str | None = None,
 ) -> tuple[int, list[tuple[Run, int, float | None, float | None]]]:
     """Return (total, rows) where each row is (run, n_steps, min density, max density).
 
     The step statistics are grouped for the page's runs only, so a page costs the same
-    whatever the store holds.
+    whatever the store holds.  ``diameter_cm`` matches within 1e-6 cm; ``rig`` is the rig profile's name.
     """
     query, count = select(Run), select(func.count(Run.id))
+    conditions: list[ColumnElement[bool]] = []
     if excluded is not None:
-        query, count = query.where(Run.excluded.is_(excluded)), count.where(Run.excluded.is_(excluded))
+        conditions.append(Run.excluded.is_(excluded))
     if source is not None:
-        query, count = query.where(Run.source == source), count.where(Run.source == source)
+        conditions.append(Run.source == source)
+    if status is not None:
+        conditions.append(Run.status == status)
+    if diameter_cm is not None:
+        conditions.append(Run.diameter_cm.between(diameter_cm - 1e-6, diameter_cm + 1e-6))
+    if rig is not None:
+        conditions.append(Run.rig_id.in_(select(Rig.id).where(Rig.name == rig)))
+    if conditions:
+        query, count = query.where(*conditions), count.where(*conditions)
     total = session.scalar(count) or 0
     runs = list(session.scalars(query.order_by(Run.id).limit(limit).offset(offset)))
     stats: dict[int, tuple[int, float | None, float | None]] = {
@@ -141,7 +155,9 @@ def add_api_run(session: Session, header: dict, steps: list[dict], digest: str) 
     now = utc_now()
     header = {**header, "started_at_utc": _naive_utc(header.get("started_at_utc")) or now,
               "ended_at_utc": _naive_utc(header.get("ended_at_utc")) or now}
-    run = Run(**header, source="api", config_json=json.dumps({"uploaded_via": "POST /runs", "payload_sha256": digest}))
+    # an uploaded run is whole: its steps are all it was planned to have ("steps 3/3", not "3/None")
+    run = Run(**header, source="api", steps_planned=len(steps),
+              config_json=json.dumps({"uploaded_via": "POST /runs", "payload_sha256": digest}))
     session.add(run)
     session.flush()
     if steps:  # one executemany: the ORM's unit of work costs more than the rows for append-only steps

@@ -13,6 +13,7 @@ from typing import Annotated, Any, ClassVar, Literal
 from pydantic import (
     AfterValidator,
     BaseModel,
+    BeforeValidator,
     ConfigDict,
     Field,
     ValidationError,
@@ -39,6 +40,17 @@ UtcTime = Annotated[datetime, AfterValidator(_as_utc)]
 Text = Annotated[str, Field(max_length=2000)]
 
 
+def _text_only(value: Any) -> Any:
+    # pydantic reads a number as seconds since 1970; an upload's time is RFC 3339 text (no number for a string)
+    if not isinstance(value, (str, datetime)):
+        raise PydanticCustomError("datetime_type", "Input should be an RFC 3339 date-time string, "
+                                                   "e.g. 2026-12-16T20:04:14Z")
+    return value
+
+
+UtcTimeText = Annotated[UtcTime, BeforeValidator(_text_only)]
+
+
 def bounded(quantity: Quantity, default: Any = PydanticUndefined, *, description: str | None = None) -> Any:
     """A ``Field`` with the record's bounds for ``quantity`` (``daq.store.record``): range, finiteness, length."""
     bounds: dict[str, Any] = {}
@@ -50,7 +62,8 @@ def bounded(quantity: Quantity, default: Any = PydanticUndefined, *, description
             bounds["allow_inf_nan"] = False
     if quantity.max_length is not None:
         bounds["max_length"] = quantity.max_length
-    return Field(default, description=description, **bounds)
+    # strict: a JSON true is not 1.0 g, "5" is not 5 taps, and 5 is not a bead type
+    return Field(default, description=description, strict=True, **bounds)
 
 
 class _RecordInput(BaseModel):
@@ -93,7 +106,7 @@ class StepCreate(_RecordInput):
     lower_um: float = bounded(STEP["lower_um"], 0.0)
     plate_position_um: float | None = bounded(STEP["plate_position_um"], None,
                                               description="default: minus the running sum of lower_um")
-    relaxed: bool = True
+    relaxed: bool = Field(True, strict=True)
     relax_time_s: float = bounded(STEP["relax_time_s"], 0.0)
     t_start_s: float = bounded(STEP["t_start_s"], 0.0)
     t_end_s: float = bounded(STEP["t_end_s"], 0.0)
@@ -104,7 +117,7 @@ class RunCreate(_RecordInput):
 
     record = RUN
 
-    client_id: str = Field(min_length=1, max_length=100, pattern=r"^[A-Za-z0-9._:@/+-]+$",
+    client_id: str = Field(min_length=1, max_length=100, strict=True, pattern=r"^[A-Za-z0-9._:@/+-]+$",
                            description="unique id chosen by the client; re-posting the same run is a no-op")
     mass_total_g: float = bounded(RUN["mass_total_g"], description="poured mass M_t")
     overload_g: float = bounded(RUN["overload_g"], 0.0, description="piston mass Q")
@@ -117,11 +130,11 @@ class RunCreate(_RecordInput):
     operator: str | None = bounded(RUN["operator"], None)
     note: str | None = bounded(RUN["note"], None)
     status: Literal["completed", "aborted", "failed"] = "completed"
-    status_reason: Text | None = None
+    status_reason: Annotated[Text | None, Field(strict=True)] = None
     taps_per_step: int | None = bounded(RUN["taps_per_step"], None)
     lower_um: float | None = bounded(RUN["lower_um"], None)
-    started_at_utc: UtcTime | None = None
-    ended_at_utc: UtcTime | None = None
+    started_at_utc: UtcTimeText | None = None
+    ended_at_utc: UtcTimeText | None = None
     steps: list[StepCreate] = Field(min_length=1, max_length=MAX_STEPS)
 
     @model_validator(mode="after")
@@ -137,7 +150,8 @@ class ExcludeRequest(BaseModel):
     model_config = ConfigDict(extra="forbid", str_strip_whitespace=True)
 
     # stripped first, so a reason of blanks is refused here as the CLI refuses it
-    reason: str = Field(min_length=1, max_length=2000, description="why the run is left out (kept in the audit)")
+    reason: str = Field(min_length=1, max_length=2000, strict=True,
+                        description="why the run is left out (kept in the audit)")
 
 
 class StepRead(BaseModel):

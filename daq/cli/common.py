@@ -105,3 +105,25 @@ def integer_list(name: str, low: int, high: int, unit: str) -> Callable[[str], t
         return tuple(one(t) for t in parts)
 
     return parse
+
+
+def tube_diameter_cm(text: str) -> float:
+    """argparse ``type=`` of ``--diameter``: a length (``3.8cm``, ``38mm``) in cm, within the record's range."""
+    from daq.store.record import RUN  # the run record's own limit on diameter_cm
+
+    try:
+        diameter_cm = parse_quantity(text, "length", name="--diameter", bare_unit="cm") / 1e4
+    except UnitError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    limit = RUN["diameter_cm"].limit
+    if limit is not None and not limit.contains(diameter_cm):
+        raise argparse.ArgumentTypeError(limit.message("--diameter", diameter_cm))
+    return diameter_cm
+
+
+def add_tube_filters(p: argparse.ArgumentParser) -> None:
+    """Add ``--diameter D`` and ``--rig NAME``: only runs from one tube (a store may hold several rigs)."""
+    p.add_argument("--diameter", type=tube_diameter_cm, metavar="D",
+                   help="only runs from the tube of this diameter, e.g. 3.8cm")
+    p.add_argument("--rig", metavar="NAME", help="only runs acquired on this rig profile (daq rig add NAME)")
+

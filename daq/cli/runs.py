@@ -19,7 +19,7 @@ from pathlib import Path
 
 from sqlalchemy.orm import Session
 
-from daq.cli.common import EXIT_OK, UsageError, integer, open_store
+from daq.cli.common import EXIT_OK, UsageError, add_tube_filters, integer, open_store
 from daq.store import RunStatus, resolve_db_url
 from daq.store.engine import for_writing, is_read_only_file, sqlite_path
 from daq.store.queries import READING_COLUMNS, STEP_COLUMNS, RunNotFound, list_runs, run_record, set_excluded
@@ -32,6 +32,7 @@ def add_parsers(sub) -> None:
     """Add ``runs``, ``show``, ``export``, ``exclude`` and ``include`` to ``sub``."""
     p = sub.add_parser("runs", help="list the runs in the store, newest first")
     p.add_argument("--status", choices=[s.value for s in RunStatus], help="only runs with this status")
+    add_tube_filters(p)
     many = p.add_mutually_exclusive_group()
     many.add_argument("--limit", type=integer("--limit", 1, 10**9, "runs"), default=DEFAULT_LIMIT, metavar="N",
                       help=f"the newest N runs (default {DEFAULT_LIMIT})")
@@ -67,7 +68,8 @@ def runs(args: argparse.Namespace) -> int:
     """List the newest runs (``daq runs``)."""
     limit = None if args.all else args.limit
     with _session(args) as session:  # one row more than shown tells whether runs were left out
-        rows = list_runs(session, status=args.status, limit=None if limit is None else limit + 1)
+        rows = list_runs(session, status=args.status, limit=None if limit is None else limit + 1,
+                         diameter_cm=args.diameter, rig=args.rig)
     if limit is not None and len(rows) > limit:
         rows = rows[:limit]
         print(f"daq: the newest {limit} runs; more are stored (--limit N or --all to see them)", file=sys.stderr)
@@ -79,9 +81,14 @@ def runs(args: argparse.Namespace) -> int:
     for r in rows:
         rho = f"{r.density_first_g_cm3:.3f}-{r.density_last_g_cm3:.3f}" if r.steps else "-"
         print(f"{r.id:>5} {r.status:<11} {r.started_at_utc:%Y-%m-%d %H:%M:%S} {(r.rig or '-')[:12]:<12} "
-              f"{r.mass_total_g:>8.2f} {r.overload_g:>6.2f} {f'{r.steps}/{r.steps_planned}':>7} {rho:>15}  "
+              f"{r.mass_total_g:>8.2f} {r.overload_g:>6.2f} {_steps(r):>7} {rho:>15}  "
               f"{'yes' if r.excluded else ''}")
     return EXIT_OK
+
+
+def _steps(row) -> str:
+    """``3/10``: steps recorded of those planned; a run that planned none (an old upload) shows its count."""
+    return f"{row.steps}" if row.steps_planned is None else f"{row.steps}/{row.steps_planned}"
 
 
 def show(args: argparse.Namespace) -> int:

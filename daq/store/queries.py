@@ -43,8 +43,10 @@ class RunRow:
     excluded: bool
 
 
-def list_runs(session: Session, *, status: str | None = None, limit: int | None = None) -> list[RunRow]:
-    """Return runs, newest first, with their step count and density range."""
+def list_runs(session: Session, *, status: str | None = None, limit: int | None = None,
+              diameter_cm: float | None = None, rig: str | None = None) -> list[RunRow]:
+    """Return runs, newest first, with their step count and density range; ``diameter_cm`` (within 1e-6 cm)
+    and ``rig`` (a rig profile's name) select one tube."""
     stats = (select(Step.run_id, func.count().label("n"), func.min(Step.density_g_cm3).label("lo"),
                     func.max(Step.density_g_cm3).label("hi")).group_by(Step.run_id).subquery())
     query = (select(Run, Rig.name, stats.c.n, stats.c.lo, stats.c.hi)
@@ -52,6 +54,10 @@ def list_runs(session: Session, *, status: str | None = None, limit: int | None 
              .order_by(Run.id.desc()))
     if status:
         query = query.where(Run.status == status)
+    if diameter_cm is not None:
+        query = query.where(Run.diameter_cm.between(diameter_cm - 1e-6, diameter_cm + 1e-6))
+    if rig is not None:
+        query = query.where(Rig.name == rig)
     if limit:
         query = query.limit(limit)
     return [RunRow(run.id, run.status, run.started_at_utc, rig, run.mass_total_g, run.overload_g, n or 0,

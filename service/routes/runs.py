@@ -8,27 +8,51 @@ built inside that transaction, so what the client is told is what was committed.
 from __future__ import annotations
 
 import math
-from typing import Annotated
+from typing import Annotated, Literal
 
 from fastapi import APIRouter, Path, Query, Request, Response, status
+from fastapi.exceptions import RequestValidationError
 from sqlalchemy.orm import Session
+
+from daq.store.plausibility import run_problems
 
 from .. import repository
 from ..deps import Reader, Writer, in_read_session
-from ..schemas import ErrorBody, ExcludeRequest, RunCreate, RunEventRead, RunList, RunRead, RunSummary, StepRead
+from ..schemas import (
+    ErrorBody,
+    ExcludeRequest,
+    RunCreate,
+    RunEventRead,
+    RunList,
+    RunRead,
+    RunSummary,
+    StepRead,
+    ValidationErrorBody,
+)
 
 router = APIRouter(tags=["runs"])
 NOT_FOUND: dict = {404: {"model": ErrorBody, "description": "no run with this id"}}
 STORE_BUSY: dict = {503: {"model": ErrorBody, "description": "too many writes waiting, or the store file is gone"}}
+# daq.store.RunStatus's values, spelled out for the schema (a test checks they agree)
+StatusName = Literal["running", "completed", "aborted", "failed", "interrupted"]
 RunId = Annotated[int, Path(ge=1, le=2**62, description="run id")]
 
 
 @router.post("/runs", response_model=RunRead, status_code=status.HTTP_201_CREATED, dependencies=[Writer],
              responses={200: {"description": "the same run was already uploaded (idempotent)", "model": RunRead},
                         409: {"model": ErrorBody, "description": "client_id already used for a different run"},
+                        422: {"model": ValidationErrorBody,
+                              "description": "a field out of its range or of the wrong type, or a step the physics "
+                                             "rules out (M_e outside [-0.5, M_t + Q + 0.5] g, a density above the "
+                                             "densest packing of its grains): loc names the step's field, msg the "
+                                             "value and the limit; nothing is stored"},
                         **STORE_BUSY})
 async def post_run(body: RunCreate, request: Request, response: Response) -> RunRead:
-    """Store a whole run from a lab script; posting the same ``client_id`` and payload again is a no-op."""
+    """Store a whole run from a lab script; posting the same ``client_id`` and payload again is a no-op.
+
+    Every step is checked by the rules ``daq run`` applies (``daq.store.plausibility``) before
+    anything is written."""
+    _check_plausible(body)
 
     def work(session: Session) -> tuple[RunRead, bool]:
         payload = body.model_dump(mode="json")
@@ -47,6 +71,25 @@ async def post_run(body: RunCreate, request: Request, response: Response) -> Run
     else:
         response.status_code = status.HTTP_200_OK
     return doc
+
+
+def _check_plausible(body: RunCreate) -> None:
+    """422, naming each impossible step's field with its value and limit, before anything is stored."""
+    problems = run_problems(body.mass_total_g, body.overload_g, body.bead_density_g_cm3,
+                            ((s.density_g_cm3, s.mass_apparent_g) for s in body.steps))
+    if problems:
+        raise RequestValidationError([
+            {"loc": ("body", *(int(p) if p.isdigit() else p for p in _path(found.field))), "msg": found.message,
+             "type": "implausible", "input": found.value, "ctx": {"limit": found.limit}}
+            for found in problems[:MAX_REPORTED]])
+
+
+MAX_REPORTED = 20  # a 10 000-step upload with every step wrong gets the first ones, not a 1 MB reply
+
+
+def _path(field: str) -> list[str]:
+    """``steps[3].mass_apparent_g`` -> ``['steps', '3', 'mass_apparent_g']``."""
+    return field.replace("[", ".").replace("]", "").split(".")
 
 
 def _steps(body: RunCreate) -> list[dict]:
@@ -77,12 +120,19 @@ async def list_runs(request: Request,
                     offset: Annotated[int, Query(ge=0, le=2**62)] = 0,
                     excluded: Annotated[bool | None, Query(description="only excluded (true) or included (false)")]
                     = None,
-                    source: Annotated[str | None, Query(max_length=20, description="'daq' or 'api'")] = None
+                    source: Annotated[Literal["daq", "api"] | None, Query(
+                        description="'daq' (acquired by daq run) or 'api' (uploaded with POST /runs)")] = None,
+                    status: Annotated[StatusName | None, Query(description="only runs with this status")] = None,
+                    diameter_cm: Annotated[float | None, Query(ge=0.1, le=1000.0, allow_inf_nan=False,
+                                                               description="only runs from this tube (cm)")] = None,
+                    rig: Annotated[str | None, Query(min_length=1, max_length=100,
+                                                     description="only runs acquired on this rig profile")] = None,
                     ) -> RunList:
     """List runs (oldest first) with their step count and density span."""
 
     def work(session: Session) -> RunList:
-        total, rows = repository.list_runs(session, limit=limit, offset=offset, excluded=excluded, source=source)
+        total, rows = repository.list_runs(session, limit=limit, offset=offset, excluded=excluded, source=source,
+                                           status=status, diameter_cm=diameter_cm, rig=rig)
         runs = [_summary(run, n, lo, hi) for run, n, lo, hi in rows]
         return RunList(total=total, limit=limit, offset=offset, runs=runs)
 

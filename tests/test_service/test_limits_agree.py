@@ -13,6 +13,7 @@ import itertools
 import pytest
 
 from daq.cli import main
+from daq.store.plausibility import DENSEST_PACKING_FRACTION
 from daq.store.record import RUN, STEP_FIELDS, Limit, limit_of
 from daq.store.schema import Run
 from service.schemas import RunCreate, RunRead, StepCreate, StepRead
@@ -24,8 +25,11 @@ FLAGS = {"mass_total_g": ("--mass", "g"), "overload_g": ("--overload", "g"), "di
          "phi_w_deg": ("--phi-w", "deg"), "phi_deg": ("--phi", "deg")}
 # taps_per_step and lower_um are narrower in `daq run` on purpose (the tapper's TAP 1..200, a
 # lowering that moves): tests/test_daq/test_record.py checks they lie inside the record's ranges.
+# The step is possible for every M_t and Q in range (M_e 0 g) and for grains of any density down to
+# 0.014 g/cm3 (daq.store.plausibility: a bulk density at most 0.7405 x the grains'), so that the
+# edges probed here are the record's ranges alone.
 RUN_BASE = {"client_id": "edge", "mass_total_g": 50.0, "diameter_cm": 3.8,
-            "steps": [{"density_g_cm3": 1.5, "mass_apparent_g": 30.0}]}
+            "steps": [{"density_g_cm3": 0.01, "mass_apparent_g": 0.0}]}
 CLI_BASE = ["run", "--sim", "ideal", "--taps", "5", "--lower", "30um", "--db", "nosuch://stop-after-the-plan"]
 
 
@@ -57,6 +61,11 @@ def test_cli_and_service_refuse_the_same_values_in_the_same_words(capsys, client
     r = client.post("/runs", json=body, headers=AUTH)
     if accepted:
         assert "--db:" in err  # the plan took it; the CLI stopped at the store URL
+        if name == "bead_density_g_cm3" and value * DENSEST_PACKING_FRACTION < 0.01:
+            # grains this light pack below the lowest bulk density a step may record: in range, yet no
+            # step of such grains is possible (daq run refuses the step it measures the same way)
+            assert r.status_code == 422 and r.json()["detail"][0]["type"] == "implausible", r.text
+            return
         assert r.status_code == 201, r.text
         return
     assert f"{flag} {name}=" in err and f"is outside {limit.range_text}" in err, err
