@@ -68,6 +68,8 @@ class Selection:
     # they are left out (and counted) unless asked for.
     include_unrelaxed: bool = False
     overload_tolerance_g: float = 0.5  # runs whose Q is within this of the selected Q are used
+    diameter_cm: float | None = None  # only runs from this tube (None: every tube, refused if they differ)
+    rig: str | None = None  # only runs acquired on this rig profile (uploaded runs record none)
 
 
 @dataclass(frozen=True)
@@ -87,20 +89,70 @@ class Rig:
         return {"density_g_cm3": density_g_cm3, "diameter_cm": self.diameter_cm, "phi_w_deg": self.phi_w_deg}
 
 
+def in_tube(runs: Sequence[RunData], diameter_cm: float | None = None, rig: str | None = None) -> list[RunData]:
+    """Return the runs from the tube of ``diameter_cm`` (cm) and the rig profile ``rig`` (None: any)."""
+    return [r for r in runs
+            if (diameter_cm is None or math.isclose(r.diameter_cm, diameter_cm, rel_tol=1e-9, abs_tol=1e-6))
+            and (rig is None or r.rig == rig)]
+
+
+def tubes(runs: Sequence[RunData]) -> list[dict]:
+    """Return the tubes ``runs`` come from: per diameter (cm), the run count, the run ids and the rigs."""
+    by_diameter: dict[float, list[RunData]] = {}
+    for r in runs:
+        by_diameter.setdefault(round(r.diameter_cm, 6), []).append(r)
+    return [{"diameter_cm": d, "n_runs": len(rs), "run_ids": [r.run_id for r in rs],
+             "rigs": sorted({r.rig for r in rs if r.rig is not None})}
+            for d, rs in sorted(by_diameter.items())]
+
+
+def one_tube(runs: Sequence[RunData]) -> None:
+    """Raise AnalysisInputError naming each tube (runs and ids) and the filter, when ``runs`` mix tubes.
+
+    An ensemble averages M_e at one M_t: columns of different diameter have different M_e at the
+    same M_t (M_inf grows as D^3), so their mean describes no column at all."""
+    found = tubes(runs)
+    if len(found) <= 1:
+        return
+    parts = [f"diameter_cm={t['diameter_cm']:g}: {t['n_runs']} run(s) {_id_ranges(t['run_ids'])}"
+             + (f" (rig {', '.join(t['rigs'])})" if t["rigs"] else "") for t in found]
+    raise AnalysisInputError(
+        f"the selected runs come from {len(found)} tubes, which cannot be averaged together: {'; '.join(parts)}. "
+        f"Select one tube with the query parameter diameter_cm (e.g. diameter_cm={found[0]['diameter_cm']:g}) "
+        "or rig=NAME (daq: --diameter, --rig)")
+
+
+def _id_ranges(ids: Sequence[int]) -> str:
+    """``[1-12, 15, 20-21]``: run ids as ranges, so 130 runs stay one readable line."""
+    out: list[str] = []
+    ordered = sorted(ids)
+    start = prev = ordered[0] if ordered else 0
+    for i in [*ordered[1:], None]:
+        if i is not None and i == prev + 1:
+            prev = i
+            continue
+        out.append(f"{start}" if start == prev else f"{start}-{prev}")
+        if i is not None:
+            start = prev = i
+    return f"[{', '.join(out)}]" if ordered else "[]"
+
+
 def select_runs(runs: Sequence[RunData], sel: Selection) -> tuple[list[RunData], list[dict]]:
-    """Return (runs at the selected overload and not excluded, excluded ones with reasons)."""
-    at_q = [r for r in runs if abs(r.overload_g - sel.overload_g) <= sel.overload_tolerance_g]
+    """Return (runs at the selected overload, in the selected tube, and not excluded; excluded ones with reasons).
+
+    Raises AnalysisInputError when the runs used come from more than one tube (``one_tube``)."""
+    at_q = [r for r in in_tube(runs, sel.diameter_cm, sel.rig)
+            if abs(r.overload_g - sel.overload_g) <= sel.overload_tolerance_g]
     used = [r for r in at_q if not r.excluded]
     excluded = [{"run_id": r.run_id, "reason": r.exclusion_reason or ""} for r in at_q if r.excluded]
+    one_tube(used)
     return used, excluded
 
 
 def rig_of(runs: Sequence[RunData], phi_w_override: float | None) -> Rig:
-    """Return the rig constants shared by ``runs``; mixed tube diameters cannot be averaged."""
+    """Return the rig constants shared by ``runs``; mixed tube diameters cannot be averaged (``one_tube``)."""
+    one_tube(runs)
     diameters = sorted({round(r.diameter_cm, 6) for r in runs})
-    if len(diameters) > 1:
-        raise AnalysisInputError(f"the selected runs come from tubes of different diameter_cm {diameters}; "
-                                 "an ensemble needs one tube")
     diameter = diameters[0] if diameters else models.table1.DIAMETER_CM
     warnings: list[str] = []
     if phi_w_override is not None:
@@ -442,6 +494,7 @@ def campaign(runs: Sequence[RunData], mass_tolerance_g: float = 0.5) -> dict:
     (the page's default rho*).
     """
     live = [r for r in runs if not r.excluded and len(r.density_g_cm3) >= 2]
+    found = tubes([r for r in runs if not r.excluded])
     overloads: list[float] = []
     for q in sorted(r.overload_g for r in live):
         if not overloads or q - overloads[-1] > mass_tolerance_g:
@@ -451,10 +504,17 @@ def campaign(runs: Sequence[RunData], mass_tolerance_g: float = 0.5) -> dict:
         "n_runs": len(runs), "n_excluded": sum(r.excluded for r in runs), "n_usable": len(live),
         "overloads_g": overloads,
         "density_range_g_cm3": [min(s[0] for s in spans), max(s[1] for s in spans)] if spans else None,
-        "suggested_density_g_cm3": suggest_density([s for s, r in zip(spans, live) if r.overload_g <= mass_tolerance_g]
-                                                   or spans),
+        # across tubes no one density serves: each tube names its own, and the top level none
+        "suggested_density_g_cm3": None if len(found) > 1 else _suggested(live, mass_tolerance_g),
+        "tubes": [{**t, "suggested_density_g_cm3": _suggested(in_tube(live, t["diameter_cm"]), mass_tolerance_g)}
+                  for t in found],
         "models": list(available_models()),
     })
+
+
+def _suggested(live: Sequence[RunData], mass_tolerance_g: float) -> float | None:
+    spans = [(min(r.density_g_cm3), max(r.density_g_cm3)) for r in live]
+    return suggest_density([s for s, r in zip(spans, live) if r.overload_g <= mass_tolerance_g] or spans)
 
 
 def suggest_density(spans: Sequence[tuple[float, float]]) -> float | None:

@@ -250,8 +250,21 @@ class PredictionsRead(_Strict):
     generation: int | None = None
 
 
+class TubeRead(_Strict):
+    """One tube the runs come from: its diameter (cm), its unexcluded runs, their rig profiles, its suggested rho*."""
+
+    diameter_cm: float
+    n_runs: int
+    run_ids: list[int]
+    rigs: list[str]  # rig profiles of its runs (uploaded runs record none)
+    suggested_density_g_cm3: float | None
+
+
 class CampaignRead(_Strict):
-    """``GET /campaign``: run counts, overloads (g) with data, density range and suggested target (g/cm3)."""
+    """``GET /campaign``: run counts, overloads (g) with data, density range and suggested target (g/cm3).
+
+    ``suggested_density_g_cm3`` is null when the runs come from several tubes (``tubes``): select
+    one with ``diameter_cm`` or ``rig``."""
 
     n_runs: int
     n_excluded: int
@@ -259,5 +272,6 @@ class CampaignRead(_Strict):
     overloads_g: list[float]
     density_range_g_cm3: list[float] | None
     suggested_density_g_cm3: float | None
+    tubes: list[TubeRead]
     models: list[str]
     generation: int | None = None

@@ -11,7 +11,7 @@ import argparse
 import json
 import sys
 
-from daq.cli.common import EXIT_FAILURE, EXIT_OK, integer, open_store, quantity
+from daq.cli.common import EXIT_FAILURE, EXIT_OK, add_tube_filters, integer, open_store, quantity
 
 
 def add_parser(sub) -> None:
@@ -36,6 +36,7 @@ def add_parser(sub) -> None:
                    help="the piston set, e.g. 20g 50g 100g (default: the overloads used so far)")
     p.add_argument("--overload-mass-max", type=quantity("mass", "--overload-mass-max"), metavar="M",
                    help="heaviest column a piston may sit on (default: the heaviest loaded so far)")
+    add_tube_filters(p)
     p.add_argument("--json", action="store_true", help="print one JSON object (the GET /plan document)")
     p.set_defaults(handler=run)
 
@@ -51,12 +52,13 @@ def run(args: argparse.Namespace) -> int:
     engine = open_store(args.db, must_exist=True, create=False)  # planning reads: it never creates a store
     try:
         with Session(engine) as session:
-            runs = load_runs(session)
+            runs = analysis.in_tube(load_runs(session), args.diameter, args.rig)
     finally:
         engine.dispose()
-    density = args.density or analysis.campaign(runs)["suggested_density_g_cm3"]
     try:
+        density = args.density or analysis.campaign(runs)["suggested_density_g_cm3"]
         if density is None:
+            analysis.one_tube([r for r in runs if not r.excluded])  # several tubes: name them and the filter
             raise AnalysisInputError("the store has no run with two or more steps; give --density or acquire runs")
         doc = planning.plan(runs, density_g_cm3=density, fills=args.fills, count=args.count,
                             overloads_g=args.overload, overload_mass_total_max_g=args.overload_mass_max)

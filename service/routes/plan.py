@@ -6,7 +6,7 @@ from typing import Annotated
 
 from fastapi import APIRouter, Query, Request, Response
 
-from .. import planning
+from .. import analysis, planning
 from ..deps import Reader
 from ..errors import AnalysisInputError
 from ..schemas_plan import PlanRead
@@ -42,6 +42,7 @@ async def get_plan(
     pistons = None if overloads_g is None else tuple(sorted({round(q, 9) for q in overloads_g}))
     key = ("plan", sel, fills, count, eta2_stderr, delta_bic, pistons, overload_mass_total_max_g)
     return await cached_json(request, key, lambda c: planning.plan(
-        c.runs(), density_g_cm3=sel.density_g_cm3, phi_w_deg=sel.phi_w_deg, fills=fills, count=count,
+        analysis.in_tube(c.runs(), sel.diameter_cm, sel.rig), density_g_cm3=sel.density_g_cm3,
+        phi_w_deg=sel.phi_w_deg, fills=fills, count=count,
         mass_tolerance_g=sel.mass_tolerance_g, eta2_stderr=eta2_stderr, delta_bic=delta_bic, overloads_g=pistons,
         overload_mass_total_max_g=overload_mass_total_max_g))

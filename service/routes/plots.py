@@ -12,7 +12,7 @@ from ..cache import AnalysisCache, CachedReply
 from ..deps import Reader
 from ..errors import AnalysisInputError
 from ..http_cache import respond
-from .results import BUSY, ETAG_HEADER, TargetDep, campaign, ensemble_of, fits_of
+from .results import BUSY, ETAG_HEADER, TargetDep, Tube, campaign, ensemble_of, fits_of
 
 router = APIRouter(tags=["plots"], dependencies=[Reader])
 MEDIA = {"svg": "image/svg+xml", "png": "image/png"}
@@ -62,7 +62,7 @@ async def overload_plot(fmt: Fmt, request: Request, t: TargetDep,
 
     def draw(c: AnalysisCache) -> bytes:
         by_q = [(q, ensemble_of(c, dataclasses.replace(sel, overload_g=q)))
-                for q in campaign(c)["overloads_g"]]
+                for q in campaign(c, Tube(sel.diameter_cm, sel.rig))["overloads_g"]]
         return plots.render(plots.overload_figure(fits_of(c, q0, names), by_q, chosen), fmt)
 
     return await _cached_plot(request, ("plot", "overload", fmt, q0, chosen), draw, fmt)

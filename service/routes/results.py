@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Annotated, Literal
 
 from fastapi import APIRouter, Depends, Query, Request, Response
@@ -38,6 +38,35 @@ ETAG_HEADER = {"ETag": {"description": "strong entity tag of the body; send it b
 
 
 @dataclass(frozen=True)
+class Tube:
+    """The tube filter of every analysis endpoint: only runs from this diameter (cm) and rig profile."""
+
+    diameter_cm: float | None = None
+    rig: str | None = None
+
+    @property
+    def campaign_key(self) -> tuple:
+        """The cache key of the campaign summary of these runs (the unfiltered one stays ``("campaign",)``)."""
+        return ("campaign",) if self.diameter_cm is None and self.rig is None else ("campaign", self.diameter_cm,
+                                                                                    self.rig)
+
+
+async def tube(
+    diameter_cm: Annotated[float | None, Query(ge=0.1, le=1000.0, allow_inf_nan=False,
+                                               description="only runs from the tube of this diameter (cm); needed "
+                                                           "when the store holds runs from several tubes")] = None,
+    rig: Annotated[str | None, Query(min_length=1, max_length=100,
+                                     description="only runs acquired on this rig profile (daq rig add NAME); "
+                                                 "uploaded runs record no rig")] = None,
+) -> Tube:
+    """Query parameters that select one tube: ``diameter_cm`` and ``rig``."""
+    return Tube(None if diameter_cm is None else round(diameter_cm, 9), rig)
+
+
+TubeDep = Annotated[Tube, Depends(tube)]
+
+
+@dataclass(frozen=True)
 class Target:
     """The common query: rho*, Q, grouping tolerance, wall friction."""
 
@@ -47,29 +76,37 @@ class Target:
     phi_w_deg: float | None
     include_unrelaxed: bool = False
     overload_tolerance_g: float = 0.5
+    tube: Tube = field(default_factory=lambda: Tube())
 
     async def resolve(self, request: Request) -> analysis.Selection:
         """Return the selection; only a missing density needs the (cached) campaign summary."""
         cache: AnalysisCache = request.app.state.cache
-        if self.density_g_cm3 is None and cache.peek(("campaign",)) is None:
+        if self.density_g_cm3 is None and cache.peek(self.tube.campaign_key) is None:
             return await request.app.state.computations.run(lambda: self.selection(cache),
-                                                            key=(cache.generation, "campaign"))
+                                                            key=(cache.generation, *self.tube.campaign_key))
         return self.selection(cache)
 
     def selection(self, cache: AnalysisCache) -> analysis.Selection:
         """Return the selection; the density defaults to the campaign's suggested one (422 if there is none yet)."""
         density = self.density_g_cm3
         if density is None:
-            density = (cache.peek(("campaign",)) or campaign(cache))["suggested_density_g_cm3"]
+            summary = cache.peek(self.tube.campaign_key) or campaign(cache, self.tube)
+            density = summary["suggested_density_g_cm3"]
+            if density is None and len(summary["tubes"]) > 1:
+                analysis.one_tube(analysis.in_tube(cache.runs(), self.tube.diameter_cm, self.tube.rig))
             if density is None:
                 raise AnalysisInputError("the store has no run with two or more steps yet; "
                                          "give density_g_cm3 explicitly or acquire runs first")
         return analysis.Selection(round(density, 9), round(self.overload_g, 9), round(self.mass_tolerance_g, 9),
                                   None if self.phi_w_deg is None else round(self.phi_w_deg, 9), self.include_unrelaxed,
-                                  overload_tolerance_g=round(self.overload_tolerance_g, 9))
+                                  overload_tolerance_g=round(self.overload_tolerance_g, 9),
+                                  diameter_cm=self.tube.diameter_cm, rig=self.tube.rig)
+
+
 
 
 async def target(
+    t: TubeDep,
     density_g_cm3: Annotated[float | None, Query(ge=0.01, le=30.0, allow_inf_nan=False,
                                                  description="target density rho*; default: the density "
                                                              "bracketed by the most runs")] = None,
@@ -87,8 +124,8 @@ async def target(
     = None,
     include_unrelaxed: Annotated[bool, Query(description="also use steps whose relaxation timed out")] = False,
 ) -> Target:
-    """Query parameters of the results endpoints: target density, overload and grouping tolerances."""
-    return Target(density_g_cm3, overload_g, mass_tolerance_g, phi_w_deg, include_unrelaxed, overload_tolerance_g)
+    """Query parameters of the results endpoints: target density, overload, grouping tolerances, tube."""
+    return Target(density_g_cm3, overload_g, mass_tolerance_g, phi_w_deg, include_unrelaxed, overload_tolerance_g, t)
 
 
 TargetDep = Annotated[Target, Depends(target)]
@@ -99,9 +136,10 @@ IntervalsQuery = Annotated[Literal["linearised", "profile"], Query(
                 "seconds per fit, cached like the rest)")]
 
 
-def campaign(cache: AnalysisCache) -> dict:
-    """The cached campaign summary (``analysis.campaign``)."""
-    return cache.get(("campaign",), lambda c: analysis.campaign(c.runs()))
+def campaign(cache: AnalysisCache, t: Tube | None = None) -> dict:
+    """The cached campaign summary (``analysis.campaign``) of the runs in tube ``t`` (default: all)."""
+    t = t or Tube()
+    return cache.get(t.campaign_key, lambda c: analysis.campaign(analysis.in_tube(c.runs(), t.diameter_cm, t.rig)))
 
 
 def ensemble_of(cache: AnalysisCache, sel: analysis.Selection) -> dict:
@@ -143,9 +181,10 @@ async def cached_json(request: Request, key: tuple, compute) -> Response:
 
 
 @router.get("/campaign", responses=_doc(CampaignRead))
-async def get_campaign(request: Request) -> Response:
-    """What the store holds: run counts, overloads with data, density span, suggested rho*."""
-    return await cached_json(request, ("campaign",), lambda c: campaign(c))
+async def get_campaign(request: Request, t: TubeDep) -> Response:
+    """What the store holds: run counts, overloads with data, density span, suggested rho*, and per tube
+    (diameter) its runs and suggested rho*.  Across several tubes the top-level suggestion is null."""
+    return await cached_json(request, t.campaign_key, lambda c: campaign(c, t))
 
 
 @router.get("/ensemble", responses=_doc(EnsembleRead))
