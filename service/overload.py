@@ -53,12 +53,89 @@ def _one(fit: dict, rig: dict, grid: np.ndarray, pts: list[dict], overload_g: fl
         me, ok = curve(fit, rig, grid, overload_g)
     except ValueError as exc:
         return {**head, "available": False, "message": str(exc)}
-    points = [{"mass_total_g": m, "overload_g": overload_g, "mass_apparent_g": v, "converged": bool(c)}
-              for m, v, c in zip(grid, me, ok)]
+    stderr, methods, note = propagated_stderr(fit, rig, grid, overload_g, me, ok)
+    points = [{"mass_total_g": m, "overload_g": overload_g, "mass_apparent_g": v, "converged": bool(c),
+               "mass_apparent_stderr_g": e, "error_method": how}
+              for m, v, c, e, how in zip(grid, me, ok, stderr, methods)]
     doc = {**head, "available": True, "m_inf_g": fit.get("m_inf_g"), "points": points,
-           "all_converged": bool(np.all(ok)), "comparison": _compare(fit, rig, pts, overload_g)}
+           "all_converged": bool(np.all(ok)), "stderr_note": note, "comparison": _compare(fit, rig, pts, overload_g)}
     doc.update(_overshoot(fit, rig, grid, overload_g))
     return doc
+
+
+# How each prediction's standard error was obtained (``error_method`` of a point):
+DELTA_METHOD = "delta_method"  # J C J^T: J the model's own derivatives in its free parameters, C their covariance
+NO_FREE_PARAMETERS = "no_free_parameters"  # nothing was fitted: no parameter uncertainty to propagate (0)
+UNCONVERGED = "unconverged"  # the model does not vouch for M_e here, so neither for its error: null
+PARAMETER_AT_BOUND = "parameter_at_bound"  # the linearisation does not hold at a one-sided optimum: null
+NO_COVARIANCE = "no_covariance"  # the fit has no covariance (singular Jacobian, too few points): null
+DERIVATIVE_FAILED = "derivative_failed"  # a step of a parameter left the model's domain: null
+ERROR_METHODS = (DELTA_METHOD, NO_FREE_PARAMETERS, UNCONVERGED, PARAMETER_AT_BOUND, NO_COVARIANCE, DERIVATIVE_FAILED)
+
+STEP = 1e-4  # relative step of the central differences (as the fits' covariance Jacobian, a little finer)
+AT_BOUND_SHARE = 1e-6  # a parameter within this share of its bounds' span of a bound sits on it
+
+
+def propagated_stderr(fit: dict, rig: dict, grid: np.ndarray, overload_g: float, me: np.ndarray,
+                      ok: np.ndarray) -> tuple[list[float | None], list[str], str]:
+    """Return per grid point the standard error (g) of the predicted M_e, how it was obtained, and a note.
+
+    The delta method: var M_e(M_t) = J C J^T, with C the fit's covariance of its free parameters
+    (as their ``stderr``: scaled by sqrt(chi2/dof) where the model misfits) and J the derivatives
+    of the model's own evaluator in them, by central differences (one-sided at a bound).  It is a
+    linearisation: it holds where the model is smooth in its parameters over their error, and is
+    not given (null) where the model is not converged or a parameter sits on a bound.
+    """
+    n = len(grid)
+    free = list(fit.get("free") or [])
+    if not free:
+        return [0.0 if c else None for c in ok], [NO_FREE_PARAMETERS if c else UNCONVERGED for c in ok], \
+            "no free parameters: nothing fitted, so no parameter uncertainty (stderr 0)"
+    cov = fit.get("covariance")
+    if cov is None:
+        return [None] * n, [NO_COVARIANCE] * n, "the fit has no parameter covariance: no standard error is given"
+    specs = {p.name: p for p in numerics.MODELS[fit["model"]].params}
+    params = {k: p["value"] for k, p in fit["params"].items()}
+    bounded = [name for name in free if _at_bound(params[name], specs[name].bounds)]
+    if bounded:
+        return [None] * n, [PARAMETER_AT_BOUND] * n, \
+            (f"{', '.join(bounded)} at a bound of its range: the linearised error does not hold there; "
+             "see the fit's profile intervals (/fits?intervals=profile)")
+    try:
+        jac = np.column_stack([_derivative(fit, rig, grid, overload_g, me, params, name, specs[name].bounds)
+                               for name in free])
+    except ValueError as exc:
+        return [None] * n, [DERIVATIVE_FAILED] * n, f"a parameter step left the model's domain: {exc}"
+    c = np.asarray(cov, float)
+    var = np.einsum("ij,jk,ik->i", jac, c, jac)
+    good = np.asarray(ok, bool) & np.isfinite(var)
+    stderr = [float(np.sqrt(max(v, 0.0))) if g else None for v, g in zip(var, good)]
+    methods = [DELTA_METHOD if g else UNCONVERGED for g in good]
+    return stderr, methods, ("delta method: sqrt(J C J^T), C the fit's covariance of "
+                             f"({', '.join(free)}), J central differences of the model in them")
+
+
+def _at_bound(value: float, bounds: tuple[float, float]) -> bool:
+    lo, hi = bounds
+    return min(value - lo, hi - value) <= AT_BOUND_SHARE * (hi - lo)
+
+
+def _derivative(fit: dict, rig: dict, grid: np.ndarray, overload_g: float, me: np.ndarray, params: dict,
+                name: str, bounds: tuple[float, float]) -> np.ndarray:
+    """d M_e / d ``name`` along ``grid``; unconverged stepped values count as not known (NaN)."""
+    lo, hi = bounds
+    x = float(params[name])
+    h = STEP * max(abs(x), min(0.01 * (hi - lo), 1.0))
+
+    def at(v: float) -> np.ndarray:
+        values, converged = curve({**fit, "params": {**fit["params"], name: {"value": v}}}, rig, grid, overload_g)
+        return np.where(converged, values, np.nan)
+
+    if x - h >= lo and x + h <= hi:
+        return (at(x + h) - at(x - h)) / (2.0 * h)
+    if x + 2.0 * h <= hi:  # near the lower bound: forward, second order
+        return (-3.0 * me + 4.0 * at(x + h) - at(x + 2.0 * h)) / (2.0 * h)
+    return (3.0 * me - 4.0 * at(x - h) + at(x - 2.0 * h)) / (2.0 * h)
 
 
 def _compare(fit: dict, rig: dict, pts: list[dict], overload_g: float) -> list[dict]:

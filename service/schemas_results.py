@@ -8,6 +8,8 @@ the documentation cannot drift from what is served.  ``None`` stands for "not ap
 
 from __future__ import annotations
 
+from typing import Literal
+
 from pydantic import BaseModel, ConfigDict
 
 
@@ -192,12 +194,19 @@ class FitsRead(_Strict):
 
 
 class PredictionPoint(_Strict):
-    """One predicted point: M_e (g, None where not computed) at M_t and Q (g)."""
+    """One predicted point: M_e (g, None where not computed) at M_t and Q (g), and its standard error (g).
+
+    ``mass_apparent_stderr_g`` is propagated from the fit's parameter covariance; ``error_method``
+    says how (``delta_method``; ``no_free_parameters``: 0, nothing fitted) or why it is null
+    (``unconverged``, ``parameter_at_bound``, ``no_covariance``, ``derivative_failed``)."""
 
     mass_total_g: float
     overload_g: float
     mass_apparent_g: float | None
     converged: bool
+    mass_apparent_stderr_g: float | None
+    error_method: Literal["delta_method", "no_free_parameters", "unconverged", "parameter_at_bound",
+                          "no_covariance", "derivative_failed"]
 
 
 class ComparisonRow(_Strict):
@@ -233,6 +242,7 @@ class ModelPrediction(_Strict):
     m_inf_g: float | None = None
     points: list[PredictionPoint] | None = None
     all_converged: bool | None = None
+    stderr_note: str | None = None  # how the points' mass_apparent_stderr_g were obtained, or why they are null
     comparison: list[ComparisonRow] | None = None
     overshoot: OvershootRead | None = None
 
