@@ -249,7 +249,7 @@ def fits(runs: Sequence[RunData], sel: Selection, model_names: Sequence[str], in
                             for k in ("mass_total_g", "mass_apparent_g", "delta_used_g", "sem_used_g"))
     results = [fit_one(name, m_t, m_e, delta, rig=rig, sel=sel, sem=sem, profile=intervals == "profile")
                for name in model_names]
-    warnings = _selection_warnings(runs, used, ens, sel) + list(rig.warnings)
+    warnings = _selection_warnings(in_tube(runs, sel.diameter_cm, sel.rig), used, ens, sel) + list(rig.warnings)
     if ens["unrelaxed_steps_left_out"]:
         warnings.append(f"{ens['unrelaxed_steps_left_out']} step(s) whose relaxation timed out were left out "
                         "(include_unrelaxed=true to use them)")

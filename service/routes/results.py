@@ -93,7 +93,8 @@ class Target:
             summary = cache.peek(self.tube.campaign_key) or campaign(cache, self.tube)
             density = summary["suggested_density_g_cm3"]
             if density is None and len(summary["tubes"]) > 1:
-                analysis.one_tube(analysis.in_tube(cache.runs(), self.tube.diameter_cm, self.tube.rig))
+                analysis.one_tube([r for r in analysis.in_tube(cache.runs(), self.tube.diameter_cm, self.tube.rig)
+                                   if not r.excluded])  # as the campaign's tubes: excluded runs do not count
             if density is None:
                 raise AnalysisInputError("the store has no run with two or more steps yet; "
                                          "give density_g_cm3 explicitly or acquire runs first")
