@@ -126,3 +126,16 @@ def test_daq_plan_and_runs_select_one_tube(db_url, two_tubes, capsys):
     assert sorted(r["id"] for r in json.loads(capsys.readouterr().out)) == [22, 23]
     assert main(["runs", "--db", db_url, "--rig", "bench1", "--json", "--all"]) == 0
     assert len(json.loads(capsys.readouterr().out)) == 21
+
+
+def test_a_diameter_out_of_range_is_one_line_naming_it(db_url, capsys):
+    from daq.cli import main
+
+    assert main(["runs", "--db", db_url, "--diameter", "20m"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--diameter=2000.0 is outside [0.1, 1000] cm" in err
+
+
+def test_a_diameter_query_out_of_range_names_the_field(client):
+    response = client.get("/ensemble", params={"density_g_cm3": RHO, "diameter_cm": 0})
+    assert response.status_code == 422 and response.json()["detail"][0]["loc"] == ["query", "diameter_cm"]
