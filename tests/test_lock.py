@@ -36,7 +36,7 @@ def test_every_dependency_is_pinned_within_its_range() -> None:
     pins = _pins()
     for req in _requirements():
         name = _normalise(req.name)
-        assert name in pins, f"{req.name} is in pyproject.toml but not in .ci/constraints.txt: run python -m scripts.lock"
+        assert name in pins, f"{req.name} is in pyproject.toml, not in .ci/constraints.txt: run python -m scripts.lock"
         assert req.specifier.contains(pins[name], prereleases=True), \
             f"{req.name}=={pins[name]} in the lock is outside pyproject.toml's {req.specifier}"
 
