@@ -22,7 +22,7 @@ from sqlalchemy.orm import Session
 from daq.cli.common import EXIT_OK, UsageError, integer, open_store
 from daq.store import RunStatus, resolve_db_url
 from daq.store.engine import for_writing, is_read_only_file, sqlite_path
-from daq.store.queries import READING_COLUMNS, STEP_COLUMNS, RunNotFound, list_runs, run_record, set_excluded
+from daq.store.queries import READING_COLUMNS, STEP_COLUMNS, RunNotFound, list_runs, run_record, set_excluded, utc_text
 from daq.store.recovery import mark_interrupted_runs
 
 DEFAULT_LIMIT = 50
@@ -72,13 +72,13 @@ def runs(args: argparse.Namespace) -> int:
         rows = rows[:limit]
         print(f"daq: the newest {limit} runs; more are stored (--limit N or --all to see them)", file=sys.stderr)
     if args.json:
-        print(json.dumps([{**r.__dict__, "started_at_utc": r.started_at_utc.isoformat()} for r in rows]))
+        print(json.dumps([{**r.__dict__, "started_at_utc": utc_text(r.started_at_utc)} for r in rows]))
         return EXIT_OK
-    print(f"{'id':>5} {'status':<11} {'started (UTC)':<19} {'rig':<12} {'M_t g':>8} {'Q g':>6} {'steps':>7} "
+    print(f"{'id':>5} {'status':<11} {'started (UTC)':<20} {'rig':<12} {'M_t g':>8} {'Q g':>6} {'steps':>7} "
           f"{'rho g/cm3':>15}  excl")
     for r in rows:
         rho = f"{r.density_first_g_cm3:.3f}-{r.density_last_g_cm3:.3f}" if r.steps else "-"
-        print(f"{r.id:>5} {r.status:<11} {r.started_at_utc:%Y-%m-%d %H:%M:%S} {(r.rig or '-')[:12]:<12} "
+        print(f"{r.id:>5} {r.status:<11} {r.started_at_utc:%Y-%m-%dT%H:%M:%SZ} {(r.rig or '-')[:12]:<12} "
               f"{r.mass_total_g:>8.2f} {r.overload_g:>6.2f} {f'{r.steps}/{r.steps_planned}':>7} {rho:>15}  "
               f"{'yes' if r.excluded else ''}")
     return EXIT_OK

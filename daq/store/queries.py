@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass
-from datetime import datetime
+from datetime import UTC, datetime
 from typing import Any
 
 from sqlalchemy import func, select
@@ -112,8 +112,14 @@ def set_excluded(session: Session, run_id: int, *, excluded: bool, reason: str) 
     return run
 
 
+def utc_text(moment: datetime) -> str:
+    """RFC 3339 in UTC with ``Z`` (``2026-12-16T20:04:14.123456Z``): the store keeps naive UTC times."""
+    moment = moment if moment.tzinfo is None else moment.astimezone(UTC).replace(tzinfo=None)
+    return moment.isoformat() + "Z"
+
+
 def _plain(value: Any) -> Any:
-    return value.isoformat() if isinstance(value, datetime) else value
+    return utc_text(value) if isinstance(value, datetime) else value
 
 
 def _json(text: str) -> Any:

@@ -7,6 +7,7 @@ import csv
 import io
 import json
 import sqlite3
+from datetime import UTC, datetime
 
 import pytest
 
@@ -139,6 +140,26 @@ def test_human_output_names_the_run_and_its_range(capsys, db):
     assert err.count("step ") == 3  # one line per committed step on stderr (not a terminal here)
     code, out, _ = daq(capsys, "runs", "--db", db)
     assert out.splitlines()[1].split()[:2] == ["1", "completed"]
+
+
+def test_times_are_printed_in_utc_with_z(capsys, db, sim_run_id):
+    # the store keeps naive UTC: what sqlite holds, plus "Z", is what every output must say
+    stored = sqlite3.connect(db.removeprefix("sqlite:///")).execute(
+        "select started_at_utc, ended_at_utc from runs where id = ?", (sim_run_id,)).fetchone()
+    started, ended = (datetime.fromisoformat(t) for t in stored)
+    code, out, _ = daq(capsys, "show", str(sim_run_id), "--db", db, "--json")
+    record = json.loads(out)
+    assert datetime.fromisoformat(record["started_at_utc"]) == started.replace(tzinfo=UTC)
+    assert record["started_at_utc"].endswith("Z") and record["ended_at_utc"].endswith("Z")
+    assert datetime.fromisoformat(record["ended_at_utc"]) == ended.replace(tzinfo=UTC)
+    assert all(e["at_utc"].endswith("Z") for e in record["events"])
+    assert all(s["completed_at_utc"].endswith("Z") for s in record["steps"])
+    code, out, _ = daq(capsys, "show", str(sim_run_id), "--db", db)
+    assert f"started_at_utc   {record['started_at_utc']}" in out and " event 20" in out and "Z status" in out
+    code, out, _ = daq(capsys, "runs", "--db", db, "--json")
+    assert json.loads(out)[0]["started_at_utc"] == record["started_at_utc"]
+    code, out, _ = daq(capsys, "runs", "--db", db)
+    assert out.splitlines()[1].split()[2] == f"{started:%Y-%m-%dT%H:%M:%S}Z"
 
 
 def test_raw_log_beside_the_database_holds_every_balance_reading(capsys, tmp_path):
