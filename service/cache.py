@@ -36,11 +36,12 @@ _ENTRY_OVERHEAD_BYTES = 400  # the OrderedDict slots, the key tuple and the reci
 
 @dataclass(frozen=True, slots=True)
 class CachedReply:
-    """A finished 200 reply: body bytes, media type and the strong ETag (a hash of the body)."""
+    """A finished 200 reply: body bytes, media type, the strong ETag (a hash of the body) and extra headers."""
 
     body: bytes
     media_type: str
     etag: str  # quoted, e.g. '"3f2a..."' (RFC 9110 entity-tag)
+    headers: tuple[tuple[str, str], ...] = ()  # e.g. ("Vary", "Accept") on a negotiated resource
 
     @classmethod
     def of(cls, body: bytes, media_type: str) -> CachedReply:
@@ -138,18 +139,21 @@ class AnalysisCache:
 
         return self.get(("json", key), render)
 
-    def remember_url(self, path: str, query: bytes, reply: CachedReply) -> None:
-        """File ``reply`` under the exact request URL for the current generation (see ``service.http_cache``).
+    def remember_url(self, path: str, query: bytes, reply: CachedReply, accept: bytes = b"") -> None:
+        """File ``reply`` under the exact request URL and Accept header for the current generation.
 
-        Weighed in full although the body is shared with the result's own entry: a stricter bound.
+        The Accept header is part of the key because ``/ensemble`` and ``/runs/{id}`` answer it
+        (JSON, CSV, netCDF: ``service.export.negotiate``); the same header always negotiates the same
+        representation (see ``service.http_cache``).  Weighed in full although the body is shared
+        with the result's own entry: a stricter bound.
         """
-        key = ("url", path, query)
+        key = ("url", path, query, accept)
         with self._compute_lock:
             self._store(key, self.generation, reply, None)
 
-    def peek_url(self, path: str, query: bytes) -> CachedReply | None:
-        """Return the fresh reply filed under this URL, or None (lock-free: called on every GET)."""
-        key = ("url", path, query)
+    def peek_url(self, path: str, query: bytes, accept: bytes = b"") -> CachedReply | None:
+        """Return the fresh reply filed under this URL and Accept header, or None (lock-free: on every GET)."""
+        key = ("url", path, query, accept)
         hit = self._entries.get(key)
         if hit is None or hit[0] != self.generation:
             return None

@@ -48,6 +48,12 @@ class AnalysisInputError(ServiceError):
     status_code = 422
 
 
+class NotAcceptable(ServiceError):
+    """406: the Accept header names no media type the resource is served as."""
+
+    status_code = 406
+
+
 class WritesDisabled(ServiceError):
     """403: the service has no token, so it refuses every write."""
 

@@ -35,13 +35,22 @@ def etag_matches(if_none_match: str | None, etag: str) -> bool:
 
 
 def reply_headers(reply: CachedReply) -> dict[str, str]:
-    """The ETag and Cache-Control headers that go with a cached reply."""
-    return {"ETag": reply.etag, "Cache-Control": CACHE_CONTROL}
+    """The ETag and Cache-Control headers that go with a cached reply, and its own (``Vary``)."""
+    return {"ETag": reply.etag, "Cache-Control": CACHE_CONTROL, **dict(reply.headers)}
+
+
+def accept_header(scope) -> bytes:
+    """The request's raw Accept header (``b""`` if none): part of the URL cache's key."""
+    for name, value in scope["headers"]:
+        if name == b"accept":
+            return value
+    return b""
 
 
 def respond(request: Request, reply: CachedReply) -> Response:
     """The route-side reply: 304 if the client holds this ETag, else the cached bytes."""
-    request.app.state.cache.remember_url(request.url.path, request.scope["query_string"], reply)
+    request.app.state.cache.remember_url(request.url.path, request.scope["query_string"], reply,
+                                         accept_header(request.scope))
     if etag_matches(request.headers.get("if-none-match"), reply.etag):
         return Response(status_code=304, headers=reply_headers(reply))
     return Response(reply.body, media_type=reply.media_type, headers=reply_headers(reply))
@@ -60,7 +69,7 @@ class ServeCached:
     async def __call__(self, scope, receive, send) -> None:
         """ASGI entry: answer a GET from the URL cache (200 or 304) when allowed, else pass it on."""
         if scope["type"] == "http" and scope["method"] == "GET":
-            reply = self.cache.peek_url(scope["path"], scope["query_string"])
+            reply = self.cache.peek_url(scope["path"], scope["query_string"], accept_header(scope))
             if reply is not None:
                 authorization = cookie = if_none_match = None
                 for name, value in scope["headers"]:
@@ -78,7 +87,8 @@ class ServeCached:
 
 async def _send(send, reply: CachedReply, not_modified: bool,
                 extra: list[tuple[bytes, bytes]]) -> None:
-    headers = [(b"etag", reply.etag.encode()), (b"cache-control", CACHE_CONTROL.encode()), *extra]
+    headers = [(b"etag", reply.etag.encode()), (b"cache-control", CACHE_CONTROL.encode()), *extra,
+               *((name.lower().encode(), value.encode()) for name, value in reply.headers)]
     if not_modified:
         await send({"type": "http.response.start", "status": 304, "headers": headers})
         await send({"type": "http.response.body", "body": b""})

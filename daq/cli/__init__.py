@@ -32,7 +32,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "run": ("daq.cli.run", "acquire one fill: K x (tap, height, lower, relax), stored as it goes"),
     "runs": ("daq.cli.runs", "list the runs in the store, newest first"),
     "show": ("daq.cli.runs", "one run: metadata, steps, events"),
-    "export": ("daq.cli.runs", "one run as CSV (steps, or raw readings) or JSON (everything)"),
+    "export": ("daq.cli.runs", "one run, or the ensemble at a density, as CSV, JSON or netCDF (for pandas and xarray)"),
     "exclude": ("daq.cli.runs", "exclude a run from analysis (never deletes; recorded with the reason)"),
     "include": ("daq.cli.runs", "include an excluded run again (never deletes; recorded with the reason)"),
     "rig": ("daq.cli.rig", "rig profiles: a bench's device URLs and constants, so that `daq run` needs no device "

@@ -8,8 +8,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import csv
-import io
 import json
 import os
 import sys
@@ -19,13 +17,14 @@ from pathlib import Path
 
 from sqlalchemy.orm import Session
 
-from daq.cli.common import EXIT_OK, UsageError, integer, open_store
+from daq.cli.common import EXIT_OK, UsageError, integer, open_store, quantity
 from daq.store import RunStatus, resolve_db_url
 from daq.store.engine import for_writing, is_read_only_file, sqlite_path
-from daq.store.queries import READING_COLUMNS, STEP_COLUMNS, RunNotFound, list_runs, run_record, set_excluded, utc_text
+from daq.store.queries import RunNotFound, list_runs, run_record, set_excluded, utc_text
 from daq.store.recovery import mark_interrupted_runs
 
 DEFAULT_LIMIT = 50
+EXPORT_HELP = "one run, or the ensemble at a density, as CSV, JSON or netCDF (for pandas and xarray)"
 
 
 def add_parsers(sub) -> None:
@@ -42,10 +41,29 @@ def add_parsers(sub) -> None:
     p.add_argument("run_id", type=integer("ID", 1, 2**63 - 1, ""), metavar="ID")
     _common(p, show)
 
-    p = sub.add_parser("export", help="one run as CSV (steps, or raw readings) or JSON (everything)")
-    p.add_argument("run_id", type=integer("ID", 1, 2**63 - 1, ""), metavar="ID")
-    p.add_argument("--format", choices=["csv", "json"], default="csv", help="output format (default csv)")
-    p.add_argument("--readings", action="store_true", help="csv: the raw balance readings instead of the steps")
+    p = sub.add_parser("export", help=EXPORT_HELP,
+                       description="One run (ID), or with --ensemble the averaged M_e(M_t) points at a density "
+                                   "(the same points as GET /ensemble), as CSV (a '#' header says the units and "
+                                   "where the numbers come from), JSON, or netCDF (CF style; xarray.open_dataset "
+                                   "reads it).",
+                       epilog="examples: daq export 12 --format nc -o run12.nc; "
+                              "daq export --ensemble --density 1.56 --overload 30g --format csv -o ens.csv")
+    p.add_argument("run_id", nargs="?", type=integer("ID", 1, 2**63 - 1, ""), metavar="ID",
+                   help="the run to export (not with --ensemble)")
+    p.add_argument("--ensemble", action="store_true", help="the ensemble at --density instead of one run")
+    p.add_argument("--format", choices=["csv", "json", "nc"], default="csv", help="output format (default csv)")
+    p.add_argument("--readings", action="store_true",
+                   help="one run: the raw balance readings instead of the steps (csv), besides them (nc)")
+    p.add_argument("--density", type=quantity("density", "--density", bare_unit="g/cm3"), metavar="RHO",
+                   help="--ensemble: target density rho* in g/cm3 (default: the one bracketed by the most runs)")
+    p.add_argument("--overload", type=quantity("mass", "--overload"), default=0.0, metavar="Q",
+                   help="--ensemble: overload Q (default 0 g)")
+    p.add_argument("--mass-tolerance", type=quantity("mass", "--mass-tolerance"), default=0.5, metavar="M",
+                   help="--ensemble: runs whose M_t agree within this are one point (default 0.5 g)")
+    p.add_argument("--overload-tolerance", type=quantity("mass", "--overload-tolerance"), default=0.5, metavar="M",
+                   help="--ensemble: runs whose Q is within this of --overload are used (default 0.5 g)")
+    p.add_argument("--include-unrelaxed", action="store_true",
+                   help="--ensemble: also use steps whose relaxation timed out")
     p.add_argument("--output", "-o", metavar="FILE", help="write to FILE (atomically) instead of stdout")
     p.add_argument("--db", metavar="URL", help="database URL (default $SILOLAB_DB, else sqlite:///silolab.db)")
     p.set_defaults(handler=export)
@@ -110,20 +128,48 @@ def show(args: argparse.Namespace) -> int:
 
 
 def export(args: argparse.Namespace) -> int:
-    """Write one run as CSV or JSON (``daq export ID``)."""
+    """Write one run, or the ensemble at a density, as CSV, JSON or netCDF (``daq export``)."""
+    from service import export as files  # the serialisers the service's content negotiation uses too
+
+    if args.ensemble:
+        if args.run_id is not None:
+            raise UsageError("give a run ID or --ensemble, not both")
+        if args.readings:
+            raise UsageError("--readings is for one run, not --ensemble")
+        return _export_ensemble(args, files)
+    if args.run_id is None:
+        raise UsageError("give a run ID, or --ensemble for the ensemble at a density")
     with _session(args) as session:
-        record = _record(session, args.run_id, readings=args.format == "json" or args.readings)
+        record = _record(session, args.run_id, readings=args.format != "csv" or args.readings)
     if args.format == "json":
-        text = json.dumps(record, indent=1) + "\n"
+        _emit(json.dumps(record, indent=1) + "\n", args.output)
+        return EXIT_OK
+    document = files.run_document(record, readings=args.readings)
+    if args.format == "nc":
+        _emit(files.to_netcdf(document), args.output)
     else:
-        columns = READING_COLUMNS if args.readings else STEP_COLUMNS
-        rows = record["readings"] if args.readings else record["steps"]
-        buffer = io.StringIO()
-        writer = csv.DictWriter(buffer, fieldnames=["run_id", *columns], lineterminator="\n")
-        writer.writeheader()
-        writer.writerows({"run_id": record["id"], **row} for row in rows)
-        text = buffer.getvalue()
-    _emit(text, args.output)
+        _emit(files.to_csv(document, leading=[("run_id", record["id"])]), args.output)
+    return EXIT_OK
+
+
+def _export_ensemble(args: argparse.Namespace, files) -> int:
+    from service import analysis
+    from service.repository import load_runs
+
+    with _session(args) as session:
+        runs = load_runs(session)
+    density = args.density or analysis.campaign(runs)["suggested_density_g_cm3"]
+    if density is None:
+        raise UsageError("the store has no run with two or more steps; give --density or acquire runs first")
+    # Rounded as GET /ensemble rounds its query (service/routes/results.py): the same selection, the same points.
+    sel = analysis.Selection(round(density, 9), round(args.overload, 9), round(args.mass_tolerance, 9), None,
+                             args.include_unrelaxed, overload_tolerance_g=round(args.overload_tolerance, 9))
+    doc = analysis.ensemble(runs, sel)
+    if args.format == "json":
+        _emit(json.dumps(doc, indent=1) + "\n", args.output)
+    else:
+        document = files.ensemble_document(doc)
+        _emit(files.to_netcdf(document) if args.format == "nc" else files.to_csv(document), args.output)
     return EXIT_OK
 
 
@@ -178,9 +224,16 @@ def _record(session: Session, run_id: int, *, readings: bool) -> dict:
         raise UsageError(str(exc)) from None
 
 
-def _emit(text: str, output: str | None) -> None:
+def _emit(data: str | bytes, output: str | None) -> None:
     if output is None:
-        sys.stdout.write(text)
+        if isinstance(data, bytes):
+            if sys.stdout.isatty():
+                raise UsageError("--format nc is binary: give --output FILE, or redirect stdout to a file")
+            sys.stdout.flush()
+            sys.stdout.buffer.write(data)
+            sys.stdout.buffer.flush()
+        else:
+            sys.stdout.write(data)
         return
     target = Path(output)
     # Write beside the target and rename: a crash never leaves half an export under its name.
@@ -189,8 +242,12 @@ def _emit(text: str, output: str | None) -> None:
     except OSError as exc:
         raise UsageError(f"--output {output!r}: cannot write there ({exc.strerror})") from None
     try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as handle:
-            handle.write(text)
+        if isinstance(data, bytes):
+            with os.fdopen(fd, "wb") as binary:
+                binary.write(data)
+        else:
+            with os.fdopen(fd, "w", encoding="utf-8", newline="") as handle:
+                handle.write(data)
         os.replace(tmp, target)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)

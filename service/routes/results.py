@@ -8,11 +8,12 @@ from typing import Annotated, Literal
 
 from fastapi import APIRouter, Depends, Query, Request, Response
 
-from .. import analysis, overload
+from .. import analysis, export, overload
 from ..cache import AnalysisCache, CachedReply
 from ..deps import Reader
 from ..errors import AnalysisInputError
 from ..http_cache import respond
+from ..negotiation import FILES, NOT_ACCEPTABLE, VARY, negotiated
 from ..schemas import ErrorBody
 from ..schemas_results import CampaignRead, EnsembleRead, FitsRead, PredictionsRead
 
@@ -21,11 +22,17 @@ router = APIRouter(tags=["analysis"], dependencies=[Reader])
 MAX_PREDICTION_POINTS = 2000
 
 
-def _doc(model: type) -> dict:
-    """OpenAPI entry for a route that serves cached JSON bytes shaped like ``model``."""
-    return {200: {"model": model, "headers": ETAG_HEADER},
-            304: {"description": "not modified: the `If-None-Match` ETag is still current", "headers": ETAG_HEADER},
-            422: {"description": "bad query, unknown model, or no data to choose rho*"}, **BUSY}
+def _doc(model: type, *, files: bool = False) -> dict:
+    """OpenAPI entry for a route that serves cached JSON bytes shaped like ``model`` (and, with ``files``,
+    CSV and netCDF by content negotiation)."""
+    doc: dict = {200: {"model": model, "headers": ETAG_HEADER},
+                 304: {"description": "not modified: the `If-None-Match` ETag is still current",
+                       "headers": ETAG_HEADER},
+                 422: {"description": "bad query, unknown model, or no data to choose rho*"}, **BUSY}
+    if files:
+        doc[200] = {**doc[200], **FILES}
+        doc.update(NOT_ACCEPTABLE)
+    return doc
 
 
 BUSY: dict = {503: {"model": ErrorBody, "headers": {"Retry-After": {
@@ -128,7 +135,7 @@ def predictions_of(cache: AnalysisCache, sel: analysis.Selection, names: tuple[s
         fits_of(c, q0, names), ensemble_of(c, sel), masses, sel.overload_g))
 
 
-async def cached_json(request: Request, key: tuple, compute) -> Response:
+async def cached_json(request: Request, key: tuple, compute, *, vary: bool = False) -> Response:
     """Serve fresh cached bytes straight from the event loop; compute a miss once, admitted by the gate.
 
     Identical misses meanwhile join that one computation; too many distinct ones waiting get
@@ -139,6 +146,8 @@ async def cached_json(request: Request, key: tuple, compute) -> Response:
     if reply is None:
         reply = await request.app.state.computations.run(lambda: cache.get_json(key, compute),
                                                          key=(cache.generation, "json", key))
+    if vary:  # a negotiated resource: its JSON says so too, for caches between us and the client
+        reply = dataclasses.replace(reply, headers=VARY)
     return respond(request, reply)
 
 
@@ -148,11 +157,28 @@ async def get_campaign(request: Request) -> Response:
     return await cached_json(request, ("campaign",), lambda c: campaign(c))
 
 
-@router.get("/ensemble", responses=_doc(EnsembleRead))
+@router.get("/ensemble", responses=_doc(EnsembleRead, files=True))
 async def get_ensemble(request: Request, t: TargetDep) -> Response:
-    """The ensemble at rho* and Q: per M_t group the mean M_e, Delta (std), sem, n and run ids."""
+    """The ensemble at rho* and Q: per M_t group the mean M_e, Delta (std), sem, n and run ids.
+
+    As JSON, or (``Accept``) as CSV or netCDF with units, long names and provenance."""
+    media = negotiated(request)
     sel = await t.resolve(request)
-    return await cached_json(request, ("ensemble", sel), lambda c: ensemble_of(c, sel))
+    if media == export.JSON:
+        return await cached_json(request, ("ensemble", sel), lambda c: ensemble_of(c, sel), vary=True)
+
+    def render(c: AnalysisCache) -> CachedReply:
+        document = export.ensemble_document(ensemble_of(c, sel))
+        body, media_type = export.render(document, media)
+        return dataclasses.replace(CachedReply.of(body, media_type), headers=VARY)
+
+    cache: AnalysisCache = request.app.state.cache
+    key = ("file", media, "ensemble", sel)
+    reply: CachedReply | None = cache.peek(key)
+    if reply is None:
+        reply = await request.app.state.computations.run(lambda: cache.get(key, render),
+                                                         key=(cache.generation, *key))
+    return respond(request, reply)
 
 
 @router.get("/fits", responses=_doc(FitsRead))

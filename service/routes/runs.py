@@ -13,8 +13,11 @@ from typing import Annotated
 from fastapi import APIRouter, Path, Query, Request, Response, status
 from sqlalchemy.orm import Session
 
-from .. import repository
+from daq.store.queries import run_record
+
+from .. import export, repository
 from ..deps import Reader, Writer, in_read_session
+from ..negotiation import FILES, NOT_ACCEPTABLE, negotiated
 from ..schemas import ErrorBody, ExcludeRequest, RunCreate, RunEventRead, RunList, RunRead, RunSummary, StepRead
 
 router = APIRouter(tags=["runs"])
@@ -94,10 +97,20 @@ def _summary(run, n: int, lo: float | None, hi: float | None) -> RunSummary:
     return summary.model_copy(update={"n_steps": n, "density_min_g_cm3": lo, "density_max_g_cm3": hi})
 
 
-@router.get("/runs/{run_id}", response_model=RunRead, dependencies=[Reader], responses={**NOT_FOUND, **BUSY})
-async def get_run(run_id: RunId, request: Request) -> RunRead:
-    """One run with every step and its audit trail."""
-    return await in_read_session(request, lambda session: _read(session, repository.get_run(session, run_id)))
+@router.get("/runs/{run_id}", response_model=RunRead, dependencies=[Reader],
+            responses={200: FILES, **NOT_FOUND, **NOT_ACCEPTABLE, **BUSY})
+async def get_run(run_id: RunId, request: Request) -> RunRead | Response:
+    """One run with every step and its audit trail; as CSV (its steps) or netCDF by ``Accept``."""
+    media = negotiated(request)
+    if media == export.JSON:
+        return await in_read_session(request, lambda session: _read(session, repository.get_run(session, run_id)))
+
+    def work(session: Session) -> tuple[bytes, str]:
+        record = run_record(session, run_id, readings=False)
+        return export.render(export.run_document(record), media, leading=[("run_id", record["id"])])
+
+    body, media_type = await in_read_session(request, work)
+    return Response(body, media_type=media_type, headers={"Vary": "Accept"})
 
 
 @router.post("/runs/{run_id}/exclude", response_model=RunRead, dependencies=[Writer],

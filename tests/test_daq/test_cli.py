@@ -116,7 +116,8 @@ def test_run_json_then_runs_show_export_exclude_include(capsys, db, sim_run_id, 
     assert (record["bead_density_g_cm3"], record["bead_diameter_mm"], record["phi_w_deg"]) == (2.6, 2.0, 22.0)
 
     code, out, _ = daq(capsys, "export", str(sim_run_id), "--db", db)
-    rows = list(csv.DictReader(io.StringIO(out)))
+    assert out.startswith(f"# silolab run {sim_run_id}\n")  # the commented header: units and provenance
+    rows = list(csv.DictReader(line for line in io.StringIO(out) if not line.startswith("#")))
     assert [float(r["mass_apparent_g"]) for r in rows] == [s["mass_apparent_g"] for s in record["steps"]]
     assert "density_g_cm3" in rows[0] and "plate_position_um" in rows[0]  # units in the header
 
