@@ -20,7 +20,7 @@ import re
 import sys
 from collections.abc import Sequence
 
-from daq.cli.common import EXIT_FAILURE, EXIT_USAGE, UsageError
+from daq.cli.common import EXIT_FAILURE, EXIT_OK, EXIT_USAGE, UsageError
 
 TYPE_CHECKING = False  # importing typing costs start-up time, and `daq --help` never needs it
 if TYPE_CHECKING:
@@ -97,7 +97,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         command = _command_word(argv)
         parser = build_parser(only=command if command in COMMANDS else "")
         args = parser.parse_args(argv)
-        return args.handler(args)
+        code = args.handler(args)
+        sys.stdout.flush()  # a reader that went away (| head) shows here, inside this try, not at exit
+        return code
+    except BrokenPipeError:
+        return _pipe_closed()
     except UsageError as exc:
         print(f"daq: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
@@ -108,6 +112,22 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_FAILURE
     except Exception as exc:
         return _failure(exc if debug else _as_store_error(exc, getattr(args, "db", None)), debug)
+
+
+def _pipe_closed() -> int:
+    """The reader of stdout went away (``daq runs --all | head -1``): end quietly, as ``cat`` does.
+
+    What is still buffered for stdout is dropped, and stdout pointed at /dev/null, so that the
+    interpreter's flush at exit does not raise (and print) the same error again."""
+    import os
+
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (OSError, ValueError, AttributeError):  # stdout without a file descriptor (tests' capture)
+        pass
+    return EXIT_OK
 
 
 def _as_store_error(exc: Exception, db: str | None) -> Exception:
