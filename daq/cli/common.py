@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 from collections.abc import Callable
 
 from daq.cli.units import UnitError, parse_quantity
@@ -83,15 +84,29 @@ def integer(name: str, low: int, high: int, unit: str) -> Callable[[str], int]:
 
     def parse(text: str) -> int:
         of_unit = f" of {unit}" if unit else ""
+        allowed = f"[{low}, {high}]{' ' + unit if unit else ''}"
         try:
-            value = int(text)
+            value: int | None = int(text)
         except ValueError:
-            raise argparse.ArgumentTypeError(f"{name}={text!r} is not a whole number{of_unit}") from None
+            value = _integral(text)  # 1e9 is a whole number written as a float: judged by its range
+        if value is None:  # a count names its range; an id (no unit) is any positive number
+            raise argparse.ArgumentTypeError(f"{name}={text!r} is not a whole number{of_unit}"
+                                             + (f" (allowed: {allowed})" if unit else ""))
         if not low <= value <= high:
-            raise argparse.ArgumentTypeError(f"{name}={value} is outside [{low}, {high}]{' ' + unit if unit else ''}")
+            raise argparse.ArgumentTypeError(f"{name}={text if text.strip() != str(value) else value} is outside "
+                                             f"{allowed}")
         return value
 
     return parse
+
+
+def _integral(text: str) -> int | None:
+    """``text`` as an int if it is a finite whole number in float notation (``1e9``, ``5.0``), else None."""
+    try:
+        number = float(text)
+    except ValueError:
+        return None
+    return int(number) if math.isfinite(number) and number == int(number) else None
 
 
 def integer_list(name: str, low: int, high: int, unit: str) -> Callable[[str], tuple[int, ...]]:
