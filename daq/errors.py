@@ -79,6 +79,16 @@ class ProtocolError(DaqError):
         super().__init__(f"{device}: {message}" + (f" (received {raw!r})" if raw else ""))
 
 
+class WrongDevice(DaqError):
+    """A port answers in another device's protocol (the balance's port answered by the GRBL: swapped ports).
+
+    Not a link fault, so never retried; ``raw`` is the line that gave it away."""
+
+    def __init__(self, device: str, message: str, raw: bytes = b"") -> None:
+        self.device, self.raw = device, raw
+        super().__init__(f"{device}: {message}" + (f" (received {raw!r})" if raw else ""))
+
+
 class DeviceTimeout(DaqError, TimeoutError):
     """No complete reply in time; ``partial`` holds the bytes that did arrive."""
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import logging
 
-from daq.errors import DeviceError
+from daq.errors import DeviceError, DeviceTimeout, ProtocolError, WrongDevice
 from daq.instruments.balance import protocol as sics
 from daq.instruments.device import LineDevice
 from daq.instruments.transport import LineChannel, TrafficHook
@@ -37,6 +37,7 @@ class MtSicsBalance(LineDevice):
     """
 
     DEVICE, EOL = sics.DEVICE, sics.EOL
+    url: str | None = None  # the port it was opened on (``open``), named when the wrong device answers
 
     def __init__(self, channel: LineChannel, *, reply_timeout_s: float = 2.0, stable_timeout_s: float = 10.0,
                  retries: int = 4) -> None:
@@ -48,13 +49,45 @@ class MtSicsBalance(LineDevice):
              reply_timeout_s: float = 2.0, stable_timeout_s: float = 10.0) -> MtSicsBalance:
         """Open the balance at ``url`` (9600 8N1 by default) and return the driver."""
         channel = cls.open_channel(url, baudrate=baudrate, timeout_s=reply_timeout_s, traffic=traffic)
-        return cls(channel, reply_timeout_s=reply_timeout_s, stable_timeout_s=stable_timeout_s)
+        balance = cls(channel, reply_timeout_s=reply_timeout_s, stable_timeout_s=stable_timeout_s)
+        balance.url = url
+        return balance
 
     def identify(self) -> dict[str, str]:
-        """Measure the balance's identity: ``I2`` (type, capacity), ``I3`` (software), ``I4`` (serial)."""
+        """Measure the balance's identity: ``I2`` (type, capacity), ``I3`` (software), ``I4`` (serial).
+
+        The first exchange with a device: a reply that is not MT-SICS names the port, and says so
+        when a GRBL controller answers (the balance and stepper ports swapped)."""
         ident = {}
+        port = f"the port {self.url}" if self.url else "the balance's port"
         for command, key in (("I2", "model"), ("I3", "software"), ("I4", "serial")):
-            ident[key] = " ".join(self._query(command, sics.parse_text, self.reply_timeout_s))
+            heard: list[bytes] = []  # what each try's timeout received: the garbage shows on the first only
+
+            def once(command: str = command, heard: list[bytes] = heard) -> tuple[str, ...]:
+                try:
+                    return self._once(command, sics.parse_text, self.reply_timeout_s)
+                except DeviceTimeout as exc:
+                    heard.append(exc.partial)
+                    raise
+                except ProtocolError as exc:  # a GRBL's answer is no link fault: said at once, not retried
+                    if sics.looks_like_grbl(exc.raw):
+                        raise WrongDevice(self.DEVICE, f"{port} is answered by a GRBL stepper controller, not an "
+                                          f"MT-SICS balance (its reply to {command!r}); are the balance and "
+                                          "stepper ports swapped?", exc.raw) from None
+                    raise
+
+            try:
+                ident[key] = " ".join(self.retried(once, command))
+            except ProtocolError as exc:
+                raise ProtocolError(self.DEVICE, f"{port}: {str(exc).removeprefix(self.DEVICE + ': ')}") from None
+            except DeviceTimeout as exc:
+                # Bytes >= 0x80 are what a UART makes of a device talking at another baud rate: a
+                # GRBL (115200) or tapper on the balance's port (9600) reads as exactly that.
+                garbled = any(b >= 0x80 for partial in heard for b in partial)
+                hint = (" (bytes >= 0x80 received: a device at another baud rate; the balance talks at 9600 "
+                        "baud: are the ports swapped?)" if garbled else "")
+                where = f"{command!r} on the port {self.url}" if self.url else f"{command!r}"
+                raise DeviceTimeout(self.DEVICE, where + hint, exc.timeout_s, exc.partial) from None
         return ident
 
     def read_mass(self) -> sics.Weight:

@@ -72,6 +72,16 @@ def encode(command: str, *params: str) -> bytes:
     return " ".join((command, *params)).encode("ascii") + EOL
 
 
+# What a GRBL 1.1 controller sends (docs/protocols/grbl.md): its answers to any line, its
+# greeting, a status report, a bracketed message.  An MT-SICS reply never looks like these.
+_GRBL_LINE = re.compile(rb"^(ok|error:\d+|ALARM:\d+|Grbl \d.*|<[A-Za-z]+(:\d)?[|,].*>|\[[A-Z]+:.*\])$")
+
+
+def looks_like_grbl(line: bytes) -> bool:
+    """Return whether ``line`` is what a GRBL controller sends (``ok``, ``error:9``, ``<Idle|...>``...)."""
+    return bool(_GRBL_LINE.match(line.strip()))
+
+
 def parse(line: bytes, command: str) -> Reply:
     """Parse one reply line (terminator removed) to ``command``.
 
