@@ -34,18 +34,25 @@ def add_parser(sub) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Rebuild the runs of the given raw logs into the store (``daq recover``)."""
-    from daq.store.rebuild import read_journal, rebuild
+    from daq.store.rebuild import NoRunRecords, read_journal, rebuild
     from daq.store.recovery import mark_interrupted_runs
 
     files = _files(args.raw_logs)
-    journals = []
+    journals, empty = [], []
     for path in files:  # read everything first: a bad file fails before the store is touched
         try:
             journals.append(read_journal(path))
         except OSError as exc:
             raise UsageError(f"RAWLOG {str(path)!r}: cannot read it ({exc.strerror})") from None
+        except NoRunRecords as exc:  # daq writes one for a start that never began a run: not a reason to stop
+            empty.append(str(exc))
         except ValueError as exc:
             raise UsageError(str(exc)) from None
+    if not journals:  # nothing to recover at all: say why, and create no store
+        raise UsageError(empty[0] if len(empty) == 1 else f"none of the {len(empty)} raw logs holds run records "
+                         f"({empty[0]})")
+    for message in empty:
+        print(f"daq: {message}; skipped", file=sys.stderr)
     engine = open_store(args.db, read_only=False)
     mark_interrupted_runs(engine)  # a killed writer's run: interrupted, so its tail may be filled
     for journal in journals:

@@ -77,8 +77,13 @@ class Rebuilt:
     filled: bool = False  # True: the run was already in the store; ``steps``/``readings`` are what was added
 
 
+class NoRunRecords(ValueError):
+    """A raw log without a single run record: a start that failed before its first run (swapped
+    ports, a device that would not connect), one written before journalling, or not a raw log."""
+
+
 def read_journal(path: Path) -> Journal:
-    """Parse a raw log; raise ``OSError`` if it cannot be read, ``ValueError`` if it holds no journal."""
+    """Parse a raw log; raise ``OSError`` if it cannot be read, ``NoRunRecords`` if it holds no journal."""
     runs: dict[str, JournalRun] = {}
     bad = 0
     with open(path, encoding="utf-8", errors="replace") as handle:
@@ -92,7 +97,8 @@ def read_journal(path: Path) -> Journal:
                 continue  # serial traffic
             _apply(runs, record)
     if not runs:
-        raise ValueError(f"{path} holds no run records (a raw log written before journalling, or not a raw log)")
+        raise NoRunRecords(f"{path} holds no run records (a start that failed before its first run, a raw log "
+                           "written before journalling, or not a raw log)")
     return Journal(Path(path), list(runs.values()), bad)
 
 

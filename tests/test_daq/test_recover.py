@@ -137,3 +137,28 @@ def test_recover_refuses_what_is_not_a_raw_log_in_one_line(capsys, tmp_path):
     assert "no such file" in capsys.readouterr().err
 
 
+
+
+@pytest.mark.slow  # a simulated fill
+def test_a_raw_log_without_run_records_is_skipped_in_one_line_and_the_others_recovered(capsys, tmp_path):
+    db = tmp_path / "lab.db"
+    assert main(["run", "--sim", "ideal", "--taps", "5", "--lower", "30um", "--steps", "3", "--db",
+                 f"sqlite:///{db}", "--quiet"]) == 0
+    raw = tmp_path / "lab.db.raw"
+    (good,) = raw.glob("*.jsonl")
+    # what daq leaves for a start that failed before its first run (swapped ports): serial traffic only
+    failed_start = raw / "00000000-failed-start.jsonl"
+    failed_start.write_text('{"dev": "balance", "dir": ">", "data": "I2"}\n'
+                            '{"dev": "balance", "dir": "<", "data": "error:9"}\n')
+    with sqlite3.connect(db) as conn:
+        steps = conn.execute(f"SELECT {STEP_COLUMNS} FROM steps ORDER BY step_index").fetchall()
+    capsys.readouterr()
+
+    target = tmp_path / "rebuilt.db"
+    assert main(["recover", str(raw), "--db", f"sqlite:///{target}", "--json"]) == 0
+    out, err = capsys.readouterr()
+    assert err.count("\n") == 1 and str(failed_start) in err and "holds no run records" in err and "skipped" in err
+    [outcome] = [json.loads(line) for line in out.splitlines()]
+    assert outcome["raw_log"] == str(good) and outcome["status"] == "completed" and outcome["steps"] == 3
+    with sqlite3.connect(target) as conn:
+        assert conn.execute(f"SELECT {STEP_COLUMNS} FROM steps ORDER BY step_index").fetchall() == steps
