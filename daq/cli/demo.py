@@ -184,6 +184,24 @@ class _FillProgress:
             self.stream.write(f"daq demo:   run {run_id} failed: {reason}\n")
 
 
+# The names report.write_figures gives (Fig. 1 and Fig. 2 at a density): only these are ever removed.
+FIGURE_GLOBS = ("fig1_ensemble_rho*.svg", "fig1_ensemble_rho*.png", "fig2_overload_rho*.svg", "fig2_overload_rho*.png")
+
+
+def _clear_earlier_figures(out_dir: Path, keep: list[Path]) -> None:
+    """Remove the figures an earlier campaign left in ``out_dir``, so that it holds this campaign's only.
+
+    A Fig. 2 of a campaign with overloads (or a Fig. 1 at another density) beside this campaign's
+    Fig. 1 would read as one campaign's results.  Other files in the folder are left alone."""
+    kept = {p.resolve() for p in keep}
+    stale = sorted({p for pattern in FIGURE_GLOBS for p in out_dir.glob(pattern) if p.resolve() not in kept})
+    for path in stale:
+        path.unlink(missing_ok=True)
+    if stale:
+        print(f"daq demo: removed {len(stale)} figure file(s) of an earlier campaign from {out_dir}: "
+              + ", ".join(p.name for p in stale), file=sys.stderr)
+
+
 def _report(engine: Any, result: CampaignResult, rig: Any, overloads: tuple[float, ...], out_dir: Path) -> None:
     from sqlalchemy.orm import Session
 
@@ -202,10 +220,12 @@ def _report(engine: Any, result: CampaignResult, rig: Any, overloads: tuple[floa
         text, _ = report.summary(runs, rho, report.truth_for(rig.truth_at, rho))
         print(text + "\n")
     if not densities:
+        _clear_earlier_figures(out_dir, keep=[])
         return
     middle = densities[len(densities) // 2]
     written = report.write_figures(runs, out_dir, density_g_cm3=middle,
                                    overload_density_g_cm3=middle if overloads else None, overloads_g=overloads)
+    _clear_earlier_figures(out_dir, keep=written)
     print("Figures: " + ", ".join(str(p) for p in written))
     print(f"\n## What accuracy costs in lab time (rho* = {middle:.2f} g/cm3, bootstrap over fills)\n")
     print(report.lab_time_table(unloaded, middle, result.mean_fill_time_s))

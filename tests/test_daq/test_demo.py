@@ -16,6 +16,12 @@ from daq.store import Run, make_engine
 @pytest.mark.slow
 def test_small_demo_acquires_summarises_and_plots(tmp_path, capsys) -> None:
     db = f"sqlite:///{tmp_path / 'demo.db'}"
+    figs = tmp_path / "figs"  # an earlier campaign's figures (another density), and a file of the user's
+    figs.mkdir()
+    earlier = [figs / f"{name}_rho1.470.{fmt}" for name in ("fig1_ensemble", "fig2_overload") for fmt in ("svg", "png")]
+    for path in earlier:
+        path.write_text("an earlier campaign's figure")
+    (figs / "notes.txt").write_text("kept")
     code = main(["demo", "--masses", "3", "--fills", "3", "--overload-fills", "1", "--no-serve", "--seed", "3",
                  "--db", db, "--out", str(tmp_path / "figs")])
     out, err = capsys.readouterr()
@@ -33,6 +39,11 @@ def test_small_demo_acquires_summarises_and_plots(tmp_path, capsys) -> None:
     for path in svgs:
         assert ET.parse(path).getroot().tag.endswith("svg")
     assert all(p.with_suffix(".png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for p in svgs)
+    # the folder holds this campaign's figures only: the earlier ones are gone, the user's file is not
+    assert not any(p.exists() for p in earlier) and (figs / "notes.txt").read_text() == "kept"
+    assert sorted(p.name for p in figs.iterdir()) == sorted([*(p.name for p in svgs),
+                                                             *(p.with_suffix(".png").name for p in svgs), "notes.txt"])
+    assert "removed 4 figure file(s) of an earlier campaign" in err
     assert "fills completed, 0 failed" in err
 
 
