@@ -26,7 +26,7 @@ import io
 import json
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from datetime import UTC, datetime
 from typing import Any
 
@@ -142,7 +142,6 @@ class Document:
     attrs: dict[str, Any]
     tables: tuple[Table, ...]
     csv_table: int = 0  # the table a CSV holds (CSV is one table)
-    extra: dict[str, Any] = field(default_factory=dict)
 
 
 def utc_text(value: Any) -> str | None:
@@ -203,8 +202,7 @@ def run_document(record: Mapping[str, Any], *, readings: bool = False) -> Docume
     if readings:
         tables.append(Table("reading", tuple(READING_COLUMN_INFO[c] for c in READING_COLUMNS),
                             list(record.get("readings") or [])))
-    return Document(f"silolab run {record['id']}", attrs, tuple(tables), csv_table=1 if readings else 0,
-                    extra={"run_id": record["id"]})
+    return Document(f"silolab run {record['id']}", attrs, tuple(tables), csv_table=1 if readings else 0)
 
 
 ENSEMBLE_COLUMNS = (
@@ -319,8 +317,8 @@ def to_netcdf(document: Document) -> bytes:
             if value is not None:
                 setattr(nc, key, _nc_attr(value))
         for table in document.tables:
-            # A zero length would make the dimension netCDF-3's one unlimited (record) dimension; an
-            # empty table is therefore written with length 0 only if it is the only empty one.
+            # Fixed lengths (an empty table is a dimension of length 0, which xarray reads back as
+            # such): no record dimension, so no variable is written record by record.
             nc.createDimension(table.dimension, len(table.rows))
             for col in table.columns:
                 values = [row.get(col.name) for row in table.rows]

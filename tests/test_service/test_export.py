@@ -249,3 +249,14 @@ def test_daq_export_one_run_as_netcdf_and_csv(filled, client, capsys, tmp_path):
 def test_daq_export_refuses_bad_usage_in_one_line(filled, capsys, argv, expected):
     code, out, err = _daq(capsys, *argv, "--db", filled)
     assert code == 2 and err.count("\n") == 1 and expected in err and out == ""
+
+
+def test_an_empty_ensemble_is_a_file_with_no_points_and_says_why(filled, client, tmp_path):
+    url = "/ensemble?density_g_cm3=2.5"  # no run brackets it
+    doc = client.get(url).json()
+    assert doc["points"] == [] and doc["skipped"]
+    table = _csv(client.get(url, headers=CSV).text)
+    assert len(table) == 0 and "mass_apparent_g" in table.columns
+    ds = _nc(client.get(url, headers=NETCDF).content, tmp_path)
+    assert ds.sizes["point"] == 0 and ds.sizes["member"] == 0
+    assert f"run {doc['skipped'][0]['run_id']}: " in ds.attrs["skipped"]
