@@ -7,6 +7,7 @@ import csv
 import io
 import json
 import sqlite3
+from datetime import UTC, datetime
 
 import pytest
 
@@ -36,7 +37,13 @@ BAD_RUNS = {
     "negative-lowering": (["run", "--taps", "5", "--lower=-30um", *SIM], "--lower lower_um=-30.0 is outside (0"),
     "zero-taps": (["run", "--taps", "0", "--lower", "30um", *SIM], "--taps=0 is outside [1, 200] taps"),
     "too-many-taps": (["run", "--taps", "500", "--lower", "30um", *SIM], "--taps=500 is outside [1, 200] taps"),
-    "taps-not-a-number": (["run", "--taps", "x", "--lower", "30um", *SIM], "not a whole number"),
+    "taps-not-a-number": (["run", "--taps", "x", "--lower", "30um", *SIM],
+                          "--taps='x' is not a whole number of taps (allowed: [1, 200] taps)"),
+    "taps-in-float-notation": (["run", "--taps", "1e9", "--lower", "30um", *SIM],
+                               "--taps=1e9 is outside [1, 200] taps"),
+    "taps-fraction": (["run", "--taps", "2.5", "--lower", "30um", *SIM],
+                      "not a whole number of taps (allowed: [1, 200]"),
+    "taps-schedule-beyond": (["run", "--taps", "1,2,1e3", "--lower", "30um", *SIM], "--taps=1e3 is outside [1, 200]"),
     "zero-steps": ([*RUN, "--sim", "ideal", "--steps", "0"], "--steps=0 is outside"),
     "zero-mass": ([*RUN, *SIM, "--mass", "0g"], "--mass mass_total_g=0.0 is outside [0.001, 1e+06] g"),
     "negative-overload": ([*RUN, *SIM, "--overload=-1g"], "--overload overload_g=-1.0 is outside [0"),
@@ -115,7 +122,8 @@ def test_run_json_then_runs_show_export_exclude_include(capsys, db, sim_run_id, 
     assert (record["bead_density_g_cm3"], record["bead_diameter_mm"], record["phi_w_deg"]) == (2.6, 2.0, 22.0)
 
     code, out, _ = daq(capsys, "export", str(sim_run_id), "--db", db)
-    rows = list(csv.DictReader(io.StringIO(out)))
+    assert out.startswith(f"# silolab run {sim_run_id}\n")  # the commented header: units and provenance
+    rows = list(csv.DictReader(line for line in io.StringIO(out) if not line.startswith("#")))
     assert [float(r["mass_apparent_g"]) for r in rows] == [s["mass_apparent_g"] for s in record["steps"]]
     assert "density_g_cm3" in rows[0] and "plate_position_um" in rows[0]  # units in the header
 
@@ -139,6 +147,26 @@ def test_human_output_names_the_run_and_its_range(capsys, db):
     assert err.count("step ") == 3  # one line per committed step on stderr (not a terminal here)
     code, out, _ = daq(capsys, "runs", "--db", db)
     assert out.splitlines()[1].split()[:2] == ["1", "completed"]
+
+
+def test_times_are_printed_in_utc_with_z(capsys, db, sim_run_id):
+    # the store keeps naive UTC: what sqlite holds, plus "Z", is what every output must say
+    stored = sqlite3.connect(db.removeprefix("sqlite:///")).execute(
+        "select started_at_utc, ended_at_utc from runs where id = ?", (sim_run_id,)).fetchone()
+    started, ended = (datetime.fromisoformat(t) for t in stored)
+    code, out, _ = daq(capsys, "show", str(sim_run_id), "--db", db, "--json")
+    record = json.loads(out)
+    assert datetime.fromisoformat(record["started_at_utc"]) == started.replace(tzinfo=UTC)
+    assert record["started_at_utc"].endswith("Z") and record["ended_at_utc"].endswith("Z")
+    assert datetime.fromisoformat(record["ended_at_utc"]) == ended.replace(tzinfo=UTC)
+    assert all(e["at_utc"].endswith("Z") for e in record["events"])
+    assert all(s["completed_at_utc"].endswith("Z") for s in record["steps"])
+    code, out, _ = daq(capsys, "show", str(sim_run_id), "--db", db)
+    assert f"started_at_utc   {record['started_at_utc']}" in out and " event 20" in out and "Z status" in out
+    code, out, _ = daq(capsys, "runs", "--db", db, "--json")
+    assert json.loads(out)[0]["started_at_utc"] == record["started_at_utc"]
+    code, out, _ = daq(capsys, "runs", "--db", db)
+    assert out.splitlines()[1].split()[2] == f"{started:%Y-%m-%dT%H:%M:%S}Z"
 
 
 def test_raw_log_beside_the_database_holds_every_balance_reading(capsys, tmp_path):
