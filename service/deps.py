@@ -7,6 +7,7 @@ from collections.abc import Callable
 from typing import TypeVar
 
 from fastapi import Depends, Request
+from fastapi.concurrency import run_in_threadpool
 from sqlalchemy.orm import Session
 
 from . import auth
@@ -49,13 +50,17 @@ def _check_token(settings: Settings, request: Request) -> None:
 
 
 async def require_writer(request: Request) -> None:
-    """Allow a write only with the configured token; on a read-only store or with no token, refuse (403)."""
+    """Allow a write only with the configured token; on a read-only store or with no token, refuse (403);
+    on a damaged store (``PRAGMA quick_check``, checked again if the file changed), 503."""
     settings: Settings = request.app.state.settings
     if settings.read_only:
         raise ReadOnlyService()
     if not settings.token:
         raise WritesDisabled()
     _check_token(settings, request)
+    check = request.app.state.store_check
+    await run_in_threadpool(check.refresh)
+    check.refuse_writes()
 
 
 async def require_reader(request: Request) -> None:

@@ -28,6 +28,7 @@ from .live import Broadcaster, StoreWatcher
 from .routes import events, health, page, plan, plots, results, runs, session
 from .schemas import ErrorBody, ValidationErrorBody
 from .settings import Settings
+from .store_check import StoreCheck, StoreWarning
 from .writes import WriteQueue
 
 log = logging.getLogger(__name__)
@@ -56,6 +57,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     """Return the service for ``settings`` (default: ``Settings.from_env()``)."""
     settings = settings or Settings.from_env()
     engine = make_engine(settings.db_url, read_only=settings.read_only)
+    store_check = StoreCheck(engine)
+    store_check.refresh()  # a damaged store is served, with warnings, and never written (service/store_check.py)
     # Reads begin deferred (WAL: they never wait for a writer); writes go through the WriteQueue.
     session_factory = sessionmaker(engine, expire_on_commit=False)
     writes = WriteQueue(engine, settings.max_pending_writes)
@@ -97,6 +100,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.fingerprint = fingerprint
     app.state.cache, app.state.broadcaster, app.state.watcher = cache, broadcaster, watcher
     app.state.writes = writes
+    app.state.store_check = store_check
     app.state.computations, app.state.reads = computations, reads
     register_exception_handlers(app)
     for module in (health, runs, results, plan, plots, events, session, page):
@@ -107,4 +111,5 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.add_middleware(SecurityHeaders)
     app.add_middleware(ServeCached, cache=cache, extra_headers=API_HEADERS,
                        read_allowed=lambda authorization, cookie: auth.read_allowed(settings, authorization, cookie))
+    app.add_middleware(StoreWarning, check=store_check)  # outermost: cached replies carry it too
     return app

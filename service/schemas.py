@@ -241,7 +241,7 @@ class GateHealth(BaseModel):
 class Health(BaseModel):
     """``GET /health``: status, version, store and cache state, generation, run count, whether writes are possible."""
 
-    status: Literal["ok", "unavailable"]
+    status: Literal["ok", "unavailable", "damaged"]
     version: str
     database: DatabaseHealth
     cache: CacheHealth
@@ -249,6 +249,10 @@ class Health(BaseModel):
     store_file: Literal["deleted", "replaced", "unreadable"] | None = Field(
         default=None, description="SQLite: the file the server opened is no longer at its path (status is then "
                                   "unavailable; restart the server on the right file)")
+    store_damage: str | None = Field(
+        default=None, description="SQLite: what PRAGMA quick_check finds wrong with the file (status is then damaged, "
+                                  "every write is refused and every reply carries X-Store-Warning); back the file up "
+                                  "and rebuild its runs from the raw logs with daq recover")
     generation: int
     n_runs: int
     writes_enabled: bool

@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import argparse
-from collections.abc import Callable
+import contextlib
+import sys
+from collections.abc import Callable, Iterator
+from typing import Any
 
 from daq.cli.units import UnitError, parse_quantity
 
@@ -41,28 +44,68 @@ def open_store(db: str | None, *, read_only: bool | None = None, must_exist: boo
                check: bool = False, create: bool = True):
     """Return an engine for ``--db`` / $SILOLAB_DB / ./silolab.db, ready to use.
 
-    ``read_only`` None: a write-protected SQLite file (an archived copy) is opened read-only,
-    anything else for writing, with its tables created unless ``create`` is False (then a
-    database without them is refused); ``read_only`` False refuses a write-protected file.
-    A wrong URL or a missing driver is a usage error (exit 2); a store that cannot be opened,
-    is damaged or is another program's database raises ``StoreError`` (one line, exit 1).
-    Neither creates a file.
+    ``read_only`` None: a SQLite file that can only be read (write-protected, its folder not
+    writable, a read-only mount: ``read_only_reason``) is opened read-only, anything else for
+    writing, with its tables created unless ``create`` is False (then a database without them
+    is refused).  ``read_only`` False is a writer: a read-only file is refused (usage error,
+    exit 2), and so is a damaged one (``PRAGMA quick_check``, ``StoreDamaged``, exit 1).
+    A wrong URL or a missing driver is a usage error (exit 2); a store that cannot be opened
+    or is another program's database raises ``StoreError`` (one line, exit 1).  Neither
+    creates a file.
     """
-    from daq.store.engine import is_read_only_file, make_engine, resolve_db_url, sqlite_path
-    from daq.store.errors import StoreReadOnly, StoreUrlError
+    from daq.store.engine import make_engine, read_only_reason, resolve_db_url, sqlite_path
+    from daq.store.errors import StoreUrlError
 
     url = resolve_db_url(db)
     path = sqlite_path(url)
-    protected = path is not None and is_read_only_file(path)
+    why = read_only_reason(path) if path is not None else None
     if read_only is None:
-        read_only = protected
-    elif not read_only and protected:  # root could write anyway: the mode bits are the archive's label
-        raise StoreReadOnly(f"the database {path} is write-protected (no write permission: an archived copy?); "
-                            "nothing was written. Make it writable (chmod u+w) to write to it")
+        read_only = why is not None
+    elif not read_only:
+        if why is not None:  # root could write a chmod a-w file anyway: the mode bits are the archive's label
+            raise UsageError(f"the database {path} is read-only ({why}); nothing was written. "
+                             "Write to a writable copy, or make it writable (chmod u+w) if it is not an archive")
+        check = True  # every writer: never into a damaged file
     try:
         return make_engine(url, read_only=read_only, must_exist=must_exist, check=check, create=create)
     except StoreUrlError as exc:
         raise UsageError(f"--db: {exc}") from None
+
+
+@contextlib.contextmanager
+def reading_store(db: str | None, *, read_only: bool = False, create: bool = False) -> Iterator[tuple[Any, bool]]:
+    """Open the store for a reading command; yield ``(engine, writable)``; close it on the way out.
+
+    One line on stderr says when the store is read-only (asked with ``--read-only``, or the
+    file can only be read), and one more, after the command's work, when ``PRAGMA quick_check``
+    finds it damaged (then ``writable`` is False too: nothing, not even the marking of
+    interrupted runs, is written to it).  A read that meets the damage fails with its own one
+    line instead, and the warning is not repeated.
+    """
+    from daq.store.engine import opened_immutable, read_only_reason, resolve_db_url, sqlite_path, store_damage
+
+    path = sqlite_path(resolve_db_url(db))
+    why = read_only_reason(path) if path is not None else None
+    engine = open_store(db, read_only=True if read_only or why is not None else None, must_exist=True, create=create)
+    try:
+        if read_only or why is not None:
+            said = "--read-only" if read_only and why is None else why
+            extra = "; what its -wal file holds is not read" if opened_immutable(engine) and _has_wal(path) else ""
+            print(f"daq: the database {path or db} is read-only ({said}): reading only, nothing is written{extra}",
+                  file=sys.stderr)
+        damage = store_damage(engine)
+        yield engine, damage is None and not read_only and why is None
+        if damage is not None:
+            print(f"daq: warning: the database {path} is damaged (quick_check: {damage}); what was read may be "
+                  f"incomplete. Back it up, then rebuild its runs from the raw logs with `daq recover`",
+                  file=sys.stderr)
+    finally:
+        engine.dispose()
+
+
+def _has_wal(path) -> bool:
+    wal = path.with_name(path.name + "-wal") if path is not None else None
+    return wal is not None and wal.exists() and wal.stat().st_size > 0
 
 
 def check_store_url(db: str | None) -> str:

@@ -11,7 +11,7 @@ import argparse
 import json
 import sys
 
-from daq.cli.common import EXIT_FAILURE, EXIT_OK, integer, open_store, quantity
+from daq.cli.common import EXIT_FAILURE, EXIT_OK, integer, quantity, reading_store
 
 
 def add_parser(sub) -> None:
@@ -36,6 +36,8 @@ def add_parser(sub) -> None:
                    help="the piston set, e.g. 20g 50g 100g (default: the overloads used so far)")
     p.add_argument("--overload-mass-max", type=quantity("mass", "--overload-mass-max"), metavar="M",
                    help="heaviest column a piston may sit on (default: the heaviest loaded so far)")
+    p.add_argument("--read-only", action="store_true",
+                   help="open the store read-only (automatic when the file or its folder cannot be written)")
     p.add_argument("--json", action="store_true", help="print one JSON object (the GET /plan document)")
     p.set_defaults(handler=run)
 
@@ -48,12 +50,9 @@ def run(args: argparse.Namespace) -> int:
     from service.errors import AnalysisInputError
     from service.repository import load_runs
 
-    engine = open_store(args.db, must_exist=True, create=False)  # planning reads: it never creates a store
-    try:
-        with Session(engine) as session:
-            runs = load_runs(session)
-    finally:
-        engine.dispose()
+    # planning reads: it never creates a store, and says so when the store is read-only or damaged
+    with reading_store(args.db, read_only=args.read_only) as (engine, _writable), Session(engine) as session:
+        runs = load_runs(session)
     density = args.density or analysis.campaign(runs)["suggested_density_g_cm3"]
     try:
         if density is None:

@@ -19,9 +19,9 @@ from pathlib import Path
 
 from sqlalchemy.orm import Session
 
-from daq.cli.common import EXIT_OK, UsageError, integer, open_store
-from daq.store import RunStatus, resolve_db_url
-from daq.store.engine import for_writing, is_read_only_file, sqlite_path
+from daq.cli.common import EXIT_OK, UsageError, integer, open_store, reading_store
+from daq.store import RunStatus
+from daq.store.engine import for_writing
 from daq.store.queries import READING_COLUMNS, STEP_COLUMNS, RunNotFound, list_runs, run_record, set_excluded
 from daq.store.recovery import mark_interrupted_runs
 
@@ -36,10 +36,12 @@ def add_parsers(sub) -> None:
     many.add_argument("--limit", type=integer("--limit", 1, 10**9, "runs"), default=DEFAULT_LIMIT, metavar="N",
                       help=f"the newest N runs (default {DEFAULT_LIMIT})")
     many.add_argument("--all", action="store_true", help="every run")
+    _read_only_flag(p)
     _common(p, runs)
 
     p = sub.add_parser("show", help="one run: metadata, steps, events")
     p.add_argument("run_id", type=integer("ID", 1, 2**63 - 1, ""), metavar="ID")
+    _read_only_flag(p)
     _common(p, show)
 
     p = sub.add_parser("export", help="one run as CSV (steps, or raw readings) or JSON (everything)")
@@ -48,6 +50,7 @@ def add_parsers(sub) -> None:
     p.add_argument("--readings", action="store_true", help="csv: the raw balance readings instead of the steps")
     p.add_argument("--output", "-o", metavar="FILE", help="write to FILE (atomically) instead of stdout")
     p.add_argument("--db", metavar="URL", help="database URL (default $SILOLAB_DB, else sqlite:///silolab.db)")
+    _read_only_flag(p)
     p.set_defaults(handler=export)
 
     for name, verb in (("exclude", "exclude a run from analysis"), ("include", "include an excluded run again")):
@@ -55,6 +58,12 @@ def add_parsers(sub) -> None:
         p.add_argument("run_id", type=integer("ID", 1, 2**63 - 1, ""), metavar="ID")
         p.add_argument("--reason", required=True, metavar="TEXT", help="why (stored in the run's events)")
         _common(p, exclude if name == "exclude" else include)
+
+
+def _read_only_flag(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--read-only", action="store_true",
+                   help="open the store read-only (SQLite mode=ro; automatic when the file or its folder "
+                        "cannot be written): nothing is written, not even interrupted-run marks")
 
 
 def _common(p: argparse.ArgumentParser, handler) -> None:
@@ -155,20 +164,14 @@ def _set_excluded(args: argparse.Namespace, excluded: bool) -> int:
 
 @contextlib.contextmanager
 def _session(args: argparse.Namespace) -> Iterator[Session]:
-    # Reading never creates a store, nor its tables in a file that lacks them; a write-protected
-    # (archived) file is opened read-only and then left exactly as it is (no interrupted-run
-    # marking either).  The engine's connections are closed on the way out.
-    url = resolve_db_url(args.db)
-    path = sqlite_path(url)
-    read_only = path is not None and is_read_only_file(path)
-    engine = open_store(args.db, read_only=read_only, must_exist=True, create=False)
-    try:
-        if not read_only:
+    # Reading never creates a store, nor its tables in a file that lacks them; a read-only store
+    # (--read-only, a write-protected file or folder, a read-only mount) or a damaged one is left
+    # exactly as it is (no interrupted-run marking either).  Closed on the way out.
+    with reading_store(args.db, read_only=getattr(args, "read_only", False)) as (engine, writable):
+        if writable:
             mark_interrupted_runs(engine)
         with Session(engine) as session:
             yield session
-    finally:
-        engine.dispose()
 
 
 def _record(session: Session, run_id: int, *, readings: bool) -> dict:

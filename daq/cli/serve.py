@@ -62,14 +62,15 @@ def run(args: argparse.Namespace) -> int:
     import uvicorn
 
     from daq.store import resolve_db_url
-    from daq.store.engine import is_read_only_file, redact_url, sqlite_path
+    from daq.store.engine import read_only_reason, redact_url, sqlite_path
     from daq.store.errors import StoreUrlError
     from service.main import create_app
     from service.settings import Settings
 
     url = resolve_db_url(args.db)
     path = sqlite_path(url)
-    read_only = getattr(args, "read_only", False) or (path is not None and is_read_only_file(path))
+    why = read_only_reason(path) if path is not None else None
+    read_only = getattr(args, "read_only", False) or why is not None
     settings = Settings.from_env(db_url=url, read_only=read_only or None)
     try:
         app = create_app(settings)
@@ -77,10 +78,16 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"--db: {exc}") from None
     print(f"daq serve: database {redact_url(settings.db_url)}" + (" (read-only)" if settings.read_only else ""),
           file=sys.stderr)
+    damage = app.state.store_check.damage
+    if damage:
+        print(f"daq serve: warning: the store is damaged (quick_check: {damage}); it is served, every reply says so "
+              "(X-Store-Warning) and every write is refused. Back it up, then rebuild it with `daq recover`",
+              file=sys.stderr)
     print(f"daq serve: live page http://{args.host}:{args.port}/   API docs http://{args.host}:{args.port}/docs",
           file=sys.stderr)
     if settings.read_only:
-        print("daq serve: the store is read-only; every write is refused (403)", file=sys.stderr)
+        said = f" ({why})" if why else ""
+        print(f"daq serve: the store is read-only{said}; every write is refused (403)", file=sys.stderr)
     elif not os.environ.get("SILOLAB_TOKEN"):
         print("daq serve: writes are disabled; set SILOLAB_TOKEN=<secret> to accept POST /runs and exclusions",
               file=sys.stderr)

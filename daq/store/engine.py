@@ -16,7 +16,11 @@ SQLite (the default):
 * the engine knows its file: the device and inode of the path are recorded when it is
   opened and compared at every ``BEGIN`` and commit, so a file deleted or replaced under a
   running writer raises ``StoreFileChanged`` instead of committing into a lost inode;
-* ``read_only`` opens the file with ``mode=ro`` and writes nothing, not even the schema.
+* ``read_only`` opens the file with ``mode=ro`` and writes nothing, not even the schema; where
+  SQLite cannot create the WAL's side files (a read-only mount, a folder of another user's) it
+  opens it ``immutable=1`` instead (``read_only_reason`` says why a file can only be read);
+* ``store_damage`` runs ``PRAGMA quick_check`` on its own read-only connection, once per file
+  state (path, inode, size, mtime): writers refuse a damaged file, readers warn.
 
 Any other SQLAlchemy URL (e.g. PostgreSQL) is used as given.  Every failure to open is a
 ``StoreError`` with one line naming the database, password hidden (``redact_url``).
@@ -24,9 +28,13 @@ Any other SQLAlchemy URL (e.g. PostgreSQL) is used as given.  Every failure to o
 
 from __future__ import annotations
 
+import hashlib
+import json
 import os
 import re
+import sqlite3
 import stat
+import tempfile
 import weakref
 from datetime import UTC, datetime
 from pathlib import Path
@@ -92,6 +100,29 @@ def is_read_only_file(path: Path) -> bool:
     return not (mode & (stat.S_IWUSR | stat.S_IWGRP | stat.S_IWOTH)) or not os.access(path, os.W_OK)
 
 
+def read_only_reason(path: Path) -> str | None:
+    """Return why the existing SQLite file ``path`` can only be read, else None (also for a missing file).
+
+    A read-only file system, a write-protected file (``is_read_only_file``), or a folder we
+    cannot write (SQLite creates its journal or WAL side files there).
+    """
+    try:
+        path.stat()
+    except OSError:
+        return None
+    try:
+        if os.statvfs(path).f_flag & os.ST_RDONLY:
+            return "it is on a read-only file system"
+    except OSError:
+        pass
+    if is_read_only_file(path):
+        return "the file is write-protected"
+    folder = path.resolve().parent
+    if not os.access(folder, os.W_OK | os.X_OK):
+        return f"its folder {folder} is not writable"
+    return None
+
+
 def make_engine(url: str, *, create: bool = True, read_only: bool = False, must_exist: bool = False,
                 check: bool = False) -> Engine:
     """Return an engine for ``url``, opened and ready; raise ``StoreError`` (one line) if it cannot be.
@@ -111,16 +142,30 @@ def make_engine(url: str, *, create: bool = True, read_only: bool = False, must_
     path = sqlite_path(url)
     if path is not None:
         _check_sqlite_file(path, shown, must_exist=must_exist or read_only)
-        if read_only:
-            url = _read_only_url(path)
-    engine = _create(url, shown)
-    identity = _FileIdentity(path) if path is not None else None
-    if engine.dialect.name == "sqlite":
-        _install_sqlite_events(engine, read_only=read_only, identity=identity)
-    elif read_only:
-        engine = engine.execution_options(postgresql_readonly=True) if engine.dialect.name == "postgresql" else engine
+    immutable = False
+    while True:
+        engine = _open_engine(_read_only_url(path, immutable=immutable) if read_only and path else url, shown,
+                              read_only=read_only, path=path)
+        try:
+            _probe(engine, shown)
+            break
+        except DBAPIError as exc:
+            engine.dispose()
+            # A WAL file opened mode=ro still needs its -shm (and -wal) beside it; on a read-only
+            # mount or in another user's folder SQLite cannot create them.  immutable=1 reads the
+            # file without them (and without locks: nothing can be writing there anyway).
+            if read_only and path is not None and not immutable and _side_files_refused(exc):
+                immutable = True
+                continue
+            raise store_error(exc, shown, opening=True) from None
+        except BaseException:
+            engine.dispose()
+            raise
+    if path is not None:
+        _MODES[engine] = "immutable" if immutable else "ro" if read_only else "rw"
     try:
-        _probe(engine, shown, check=check and path is not None)
+        if check and path is not None:
+            check_store(engine)
         _check_is_store(engine, shown, creating=create and not read_only)
         if create and not read_only:
             _create_schema(engine)
@@ -130,10 +175,32 @@ def make_engine(url: str, *, create: bool = True, read_only: bool = False, must_
     except BaseException:
         engine.dispose()
         raise
+    identity = _IDENTITIES.get(engine)
     if identity is not None:
         identity.record()
+    return engine
+
+
+def _open_engine(url: str, shown: str, *, read_only: bool, path: Path | None) -> Engine:
+    engine = _create(url, shown)
+    identity = _FileIdentity(path) if path is not None else None
+    if engine.dialect.name == "sqlite":
+        _install_sqlite_events(engine, read_only=read_only, identity=identity)
+    elif read_only:
+        engine = engine.execution_options(postgresql_readonly=True) if engine.dialect.name == "postgresql" else engine
+    if identity is not None:
         _IDENTITIES[engine] = identity
     return engine
+
+
+def _side_files_refused(exc: DBAPIError) -> bool:
+    text = str(exc.orig).lower()
+    return "unable to open" in text or "readonly" in text or "read-only" in text
+
+
+def opened_immutable(engine: Engine) -> bool:
+    """Return whether the engine reads its SQLite file with ``immutable=1`` (no WAL side files possible)."""
+    return _MODES.get(engine) == "immutable"
 
 
 def check_url(url: str) -> None:
@@ -152,19 +219,125 @@ def check_url(url: str) -> None:
 def check_store(engine: Engine) -> None:
     """Raise ``StoreDamaged`` if SQLite's ``PRAGMA quick_check`` finds the file damaged (no-op elsewhere).
 
-    ``quick_check`` verifies the b-tree pages and record formats but not index contents;
-    its cost grows with the file (see ``benchmarks/bench_store_check.py``).
+    For writers: the one line names the file and what to do.  See ``store_damage``.
+    """
+    found = store_damage(engine)
+    if found is not None:
+        file = _shown_file(engine)
+        raise StoreDamaged(f"the database {file} is damaged (quick_check: {found}); nothing was written to it. "
+                           f"Back it up (copy it aside), then rebuild its runs from the raw logs into a new store: "
+                           f"daq recover {file}.raw/ --db sqlite:///NEW.db")
+
+
+def store_damage(engine: Engine) -> str | None:
+    """Return what SQLite's ``PRAGMA quick_check`` finds wrong with the engine's file, in one line, or None.
+
+    None too for a server database or an in-memory one.  ``quick_check`` verifies the b-tree
+    pages and record formats but not index contents; its cost grows with the file (0.5 s on
+    the 28 MB store of a ``daq demo`` campaign on a loaded 2-core machine, about 15 s per GB
+    with the file in the page cache: ``benchmarks/bench_store_check.py``).  So its answer is
+    kept per file state (path, device, inode, size, mtime of the database file), in this
+    process and in the user's cache folder (``check_cache_dir``), and it runs again only when
+    the file itself changed (a WAL checkpoint, a copy, a restore), not at every commit that
+    only grows the WAL.  It runs on a connection of its own, read-only, so that no pooled
+    connection's page cache hides what is on the disk.
     """
     if engine.dialect.name != "sqlite":
+        return None
+    path = sqlite_path(str(engine.url))
+    if path is None:
+        return None
+    try:
+        resolved = path.resolve()
+        st = resolved.stat()
+    except OSError:
+        return None  # gone: the file-identity checks say so at the next transaction
+    key = (str(resolved), st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns)
+    found = _CHECKED.get(key)
+    if found is None:
+        found = _cached_check(key)
+    if found is None:
+        found = _quick_check(resolved, immutable=opened_immutable(engine), shown=redact_url(engine.url))
+        _remember_check(key, found)
+    for old in [k for k in _CHECKED if k[0] == key[0] and k != key]:
+        del _CHECKED[old]
+    _CHECKED[key] = found
+    return None if found == "ok" else found
+
+
+CHECK_CACHE_ENV = "SILOLAB_CHECK_CACHE"
+_CACHE_FILES_KEPT = 256
+
+
+def check_cache_dir() -> Path | None:
+    """Return the folder where ``store_damage`` keeps its answers between processes, or None (not kept).
+
+    ``$SILOLAB_CHECK_CACHE`` (``off`` or empty: not kept), else ``$XDG_CACHE_HOME/silolab/store-checks``,
+    else ``~/.cache/silolab/store-checks``: the user's own, so a reader of another user's store
+    (or of a read-only mount) still has one.
+    """
+    given = os.environ.get(CHECK_CACHE_ENV)
+    if given is not None:
+        return None if given.strip() in ("", "off") else Path(given)
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "silolab" / "store-checks"
+
+
+def _cache_file(path: str) -> Path | None:
+    folder = check_cache_dir()
+    return None if folder is None else folder / (hashlib.sha256(path.encode()).hexdigest()[:32] + ".json")
+
+
+def _cached_check(key: tuple[str, int, int, int, int]) -> str | None:
+    file = _cache_file(key[0])
+    if file is None:
+        return None
+    try:
+        kept = json.loads(file.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    if not isinstance(kept, dict) or kept.get("key") != list(key) or not isinstance(kept.get("found"), str):
+        return None
+    return kept["found"]
+
+
+def _remember_check(key: tuple[str, int, int, int, int], found: str) -> None:
+    """Keep the answer for the next process (atomically; never an error: the cache is only a saving)."""
+    file = _cache_file(key[0])
+    if file is None:
         return
     try:
-        with engine.connect() as conn:
-            found = [" ".join(str(row[0]).split()) for row in conn.exec_driver_sql("PRAGMA quick_check(5)")]
-    except DBAPIError as exc:
-        raise store_error(exc, redact_url(engine.url), opening=True) from None
-    if found != ["ok"]:
-        raise StoreDamaged(f"the database {_shown_file(engine)} is damaged (quick_check: {'; '.join(found)}); "
-                           "nothing was written to it. Keep it aside and rebuild runs with `daq recover`")
+        file.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=file.parent, prefix=".check.")
+        with os.fdopen(fd, "w", encoding="utf-8") as handle:
+            json.dump({"key": list(key), "found": found}, handle)
+        os.replace(tmp, file)
+        kept = sorted(file.parent.glob("*.json"), key=lambda f: f.stat().st_mtime)
+        for stale in kept[:-_CACHE_FILES_KEPT]:
+            stale.unlink(missing_ok=True)
+    except OSError:
+        pass
+
+
+def _quick_check(path: Path, *, immutable: bool, shown: str) -> str:
+    uri = f"file:{quote(str(path))}?mode=ro" + ("&immutable=1" if immutable else "")
+    try:
+        conn = sqlite3.connect(uri, uri=True, timeout=BUSY_TIMEOUT_MS / 1000)
+        try:
+            rows = conn.execute("PRAGMA quick_check(5)").fetchall()
+        finally:
+            conn.close()
+    except sqlite3.DatabaseError as exc:
+        first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+        if "malformed" in first or "not a database" in first:
+            return first
+        if "unable to open" in first and not immutable:
+            return _quick_check(path, immutable=True, shown=shown)
+        raise StoreUnavailable(f"cannot check the database {shown}: {first}") from None
+    return "; ".join(" ".join(str(row[0]).split()) for row in rows) or "no answer"
+
+
+_CHECKED: dict[tuple[str, int, int, int, int], str] = {}
 
 
 def for_writing(engine: Engine) -> Engine:
@@ -215,9 +388,10 @@ def _check_sqlite_file(path: Path, shown: str, *, must_exist: bool) -> None:
         raise StoreDamaged(f"{path} is not a SQLite database (it starts with {head[:16]!r}); it was not touched")
 
 
-def _read_only_url(path: Path) -> str:
-    # SQLite URI filename; `immutable` would also skip locking, which is wrong if a writer is live.
-    return f"sqlite:///file:{quote(str(path.resolve()))}?mode=ro&uri=true"
+def _read_only_url(path: Path, *, immutable: bool = False) -> str:
+    # SQLite URI filename; `immutable` also skips locking, which would be wrong if a writer were live:
+    # used only where SQLite cannot create the WAL's side files, so no writer can be there.
+    return f"sqlite:///file:{quote(str(path.resolve()))}?mode=ro" + ("&immutable=1" if immutable else "") + "&uri=true"
 
 
 def _create(url: str, shown: str) -> Engine:
@@ -241,12 +415,12 @@ def _create(url: str, shown: str) -> Engine:
         raise StoreUrlError(f"bad database URL {shown}: {exc}") from None
 
 
-def _probe(engine: Engine, shown: str, *, check: bool) -> None:
-    """Connect once (so a bad file or an unreachable server fails here, in one line), then maybe check."""
+def _probe(engine: Engine, shown: str) -> None:
+    """Connect once and read the schema (so a bad file or an unreachable server fails here, in one line)."""
     with engine.connect() as conn:
         conn.exec_driver_sql("SELECT 1").all()
-    if check:
-        check_store(engine)
+        if engine.dialect.name == "sqlite":
+            conn.exec_driver_sql("SELECT count(*) FROM sqlite_master").all()
 
 
 def store_error(exc: DBAPIError, url: object, *, opening: bool = False) -> StoreError:
@@ -373,6 +547,7 @@ class _FileIdentity:
 
 
 _IDENTITIES: weakref.WeakKeyDictionary[Engine, _FileIdentity] = weakref.WeakKeyDictionary()
+_MODES: weakref.WeakKeyDictionary[Engine, Literal["rw", "ro", "immutable"]] = weakref.WeakKeyDictionary()
 
 
 def _install_sqlite_events(engine: Engine, *, read_only: bool, identity: _FileIdentity | None) -> None:

@@ -186,7 +186,7 @@ def test_daq_run_does_not_write_into_a_write_protected_archive(capsys, tmp_path,
     before, raw_logs = sha(path), raw_logs_of(tmp_path / "runs.db.raw")
     for argv in (SIM_RUN, ["exclude", "1", "--reason", "x"]):
         code, out, err = daq(capsys, *argv, "--db", url)
-        assert code == 1 and err.count("\n") == 1 and "write-protected" in err, err
+        assert code == 2 and err.count("\n") == 1 and "write-protected" in err, err  # a read-only store: exit 2
     assert sha(path) == before and raw_logs_of(tmp_path / "runs.db.raw") == raw_logs
 
 
