@@ -433,6 +433,8 @@ def _report(args: argparse.Namespace, result: FillResult, db_url: str) -> None:
     steps = result.steps
     ok = result.status is RunStatus.COMPLETED
     line = f"run {result.run_id} {result.status.value}: {result.reason.splitlines()[0]}"
+    if not ok:  # one line for a run that did not complete: its warnings (where the plate is) go with it, as stored
+        line += "".join(f"; {w}" for w in result.warnings)
     if args.json:
         print(json.dumps({"run_id": result.run_id, "status": result.status.value, "reason": result.reason,
                           "db": db_url, "steps": [s.__dict__ for s in steps], "readings": result.readings,
@@ -448,7 +450,7 @@ def _report(args: argparse.Namespace, result: FillResult, db_url: str) -> None:
         print(f"  {len(steps)} step(s): rho {steps[0].density_g_cm3:.4f} -> {steps[-1].density_g_cm3:.4f} g/cm3, "
               f"M_e {steps[0].mass_apparent_g:.3f} -> {steps[-1].mass_apparent_g:.3f} g; "
               f"{result.readings} readings in {db_url}")
-    for warning in result.warnings:
+    for warning in result.warnings if ok else ():
         print(f"daq: warning: {warning}", file=sys.stderr)
 
 

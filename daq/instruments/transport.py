@@ -22,7 +22,7 @@ from typing import Protocol
 
 import serial
 
-from daq.errors import DeviceTimeout, PortError, ProtocolError
+from daq.errors import DeviceTimeout, PortError, ProtocolError, RecordingError
 
 log = logging.getLogger(__name__)
 
@@ -161,7 +161,11 @@ class LineChannel:
             return
         try:
             self._traffic(self.device, direction, data)
-        except Exception as exc:  # any failure of the log, e.g. OSError ENOSPC: the device comes first
+        except RecordingError as exc:  # the raw log says what failed, in the words the run's status keeps
+            self.traffic_error = str(exc)
+            self._traffic = None
+            log.warning("%s: %s", self.device, exc)  # the run's outcome reports it, in one line
+        except Exception as exc:  # any other failure of the hook, e.g. OSError ENOSPC: the device comes first
             self.traffic_error = f"{self.device}: raw traffic log failed: {exc}"
             self._traffic = None
             log.error("%s", self.traffic_error)

@@ -203,6 +203,8 @@ def run_fill(plan: FillPlan, devices: Devices, writer: RunWriter, *, clock: Cloc
         result.status, result.reason = RunStatus.ABORTED, "stopped immediately (interrupted twice)"
     except ReturnFailed as exc:
         result.status, result.reason = RunStatus.FAILED, f"{result.reason}, but {exc}"
+    except RecordingError as exc:  # the raw log (or traffic hook) failed: its message is the reason
+        result.status, result.reason = RunStatus.FAILED, str(exc)
     except (DaqError, ValueError) as exc:
         result.status, result.reason = RunStatus.FAILED, f"{type(exc).__name__}: {exc}"
     except (OSError, SQLAlchemyError) as exc:  # the run store cannot be written (disk full, database gone)

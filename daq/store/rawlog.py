@@ -15,6 +15,7 @@ terminator for received lines.
 
 from __future__ import annotations
 
+import errno
 import json
 import os
 import time
@@ -22,6 +23,23 @@ from collections.abc import Callable
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any, TextIO
+
+from daq.errors import RecordingError
+
+
+class RawLogFailed(RecordingError):
+    """The raw log could not be written (a full disk, an I/O error): the run stops, and says so.
+
+    The message is the run's stored reason, e.g. ``raw log: no space left on /data/x.db.raw/run.jsonl``.
+    """
+
+
+def describe_failure(path: Path, exc: OSError) -> str:
+    """Return the one-line reason for ``exc`` met writing the raw log at ``path``."""
+    if exc.errno == errno.ENOSPC:
+        return f"raw log: no space left on {path}"
+    what = (exc.strerror or str(exc) or type(exc).__name__).lower()
+    return f"raw log: {what} on {path}"
 
 
 class RawLog:
@@ -43,25 +61,45 @@ class RawLog:
         self._file: TextIO | None = None  # opened at the first record: no empty files
         self.fsync_interval_s, self._wall = fsync_interval_s, wall_clock
         self._last_sync = wall_clock()
+        self.failure: str | None = None  # why the log stopped being written (it is then closed for good)
 
     def __call__(self, device: str, direction: str, data: bytes) -> None:
         """Record one exchange (the ``TrafficHook`` signature)."""
         self.note({"dev": device, "dir": direction, "data": data.decode("latin-1")})
 
     def note(self, record: dict[str, Any]) -> None:
-        """Append any JSON-able record (e.g. ``{"event": "run", "run_id": 12}``), timestamped."""
+        """Append any JSON-able record (e.g. ``{"event": "run", "run_id": 12}``), timestamped.
+
+        Raises ``RawLogFailed`` (one line naming the file) if it cannot be written, and for every
+        record after that: a log with a hole in it is no longer a record of the run.
+        """
+        if self.failure is not None:
+            raise RawLogFailed(self.failure)
         stamp = datetime.now(UTC).replace(tzinfo=None).isoformat()
-        if self._file is None:
-            self.path.parent.mkdir(parents=True, exist_ok=True)
-            self._file = open(self.path, "a", encoding="utf-8")  # kept open for the life of the log
-        self._file.write(json.dumps({"t_utc": stamp, **record}) + "\n")
-        self._file.flush()
-        if self._wall() - self._last_sync >= self.fsync_interval_s:
-            os.fsync(self._file.fileno())
-            self._last_sync = self._wall()
+        try:
+            if self._file is None:
+                self.path.parent.mkdir(parents=True, exist_ok=True)
+                self._file = open(self.path, "a", encoding="utf-8")  # kept open for the life of the log
+            self._file.write(json.dumps({"t_utc": stamp, **record}) + "\n")
+            self._file.flush()
+            if self._wall() - self._last_sync >= self.fsync_interval_s:
+                os.fsync(self._file.fileno())
+                self._last_sync = self._wall()
+        except OSError as exc:
+            self.failure = describe_failure(self.path, exc)
+            self._abandon()
+            raise RawLogFailed(self.failure) from None
+
+    def _abandon(self) -> None:
+        """Close the file after a failed write; what is still buffered cannot be written either."""
+        if self._file is not None and not self._file.closed:
+            try:
+                self._file.close()
+            except OSError:
+                pass
 
     def close(self) -> None:
-        """Sync and close the file."""
+        """Sync and close the file (nothing to do after a failure: it was closed then)."""
         if self._file is not None and not self._file.closed:
             try:
                 self._file.flush()

@@ -38,6 +38,8 @@ from sqlalchemy import Connection, Engine, insert, select, update
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
+from daq.errors import RecordingError
+
 from .engine import for_writing, utc_now
 from .record import RUN_FIELDS, RigInfo, RunHeader, StepRecord
 from .schema import Campaign, Reading, Rig, Run, RunEvent, RunStatus, Step
@@ -154,8 +156,11 @@ class RunWriter:
             self._heartbeat.stop()
             self._heartbeat = None
         now = utc_now()
-        self._note("run_end", status=status.value, reason=reason, ended_at_utc=now.isoformat(),
-                   events=[list(e) for e in events])
+        try:
+            self._note("run_end", status=status.value, reason=reason, ended_at_utc=now.isoformat(),
+                       events=[list(e) for e in events])
+        except (OSError, RecordingError):  # the raw log failed (the run's reason says so): the store still
+            pass                           # gets the final status, or the run would stay `running`
         with self.engine.begin() as conn:
             self._write_pending(conn)
             conn.execute(update(Run).where(Run.id == run_id).values(

@@ -49,7 +49,7 @@ def test_a_raw_log_that_fills_up_mid_move_fails_the_run_and_the_stage_is_left_id
         result = run_fill(FillPlan(mass_total_g=60.0, steps=3), bench.devices, store[1], clock=bench.clock,
                           operator=bench.operator)
         assert result.status is RunStatus.FAILED
-        assert "raw traffic log failed" in result.reason and "No space left on device" in result.reason
+        assert result.reason == f"raw log: no space left on {FULL}", result.reason  # what failed, and where
         status = bench.devices.stage.status()  # the bytes after the failure still went out: it answers
         assert status.state == "Idle"
         assert any("plate left at" in w for w in result.warnings), result.warnings
@@ -58,8 +58,8 @@ def test_a_raw_log_that_fills_up_mid_move_fails_the_run_and_the_stage_is_left_id
     finally:
         bench.devices.close()
         simulator.close_rig("full-disk")
-        with pytest.raises(OSError):  # what is still buffered cannot be written either
-            hook.log.close()
+        hook.log.close()  # the file was closed when its write failed: what it held unwritten is dropped then
+        assert hook.log.failure == f"raw log: no space left on {FULL}"
 
 
 def test_a_store_that_fails_mid_run_ends_it_failed_not_with_a_traceback(sim_rig, store):
