@@ -82,16 +82,25 @@ def reading_store(db: str | None, *, read_only: bool = False, create: bool = Fal
     interrupted runs, is written to it).  A read that meets the damage fails with its own one
     line instead, and the warning is not repeated.
     """
-    from daq.store.engine import opened_immutable, read_only_reason, resolve_db_url, sqlite_path, store_damage
+    from daq.store.engine import (
+        opened_immutable,
+        read_only_reason,
+        redact_url,
+        resolve_db_url,
+        sqlite_path,
+        store_damage,
+    )
 
-    path = sqlite_path(resolve_db_url(db))
+    url = resolve_db_url(db)
+    path = sqlite_path(url)
     why = read_only_reason(path) if path is not None else None
     engine = open_store(db, read_only=True if read_only or why is not None else None, must_exist=True, create=create)
     try:
         if read_only or why is not None:
             said = "--read-only" if read_only and why is None else why
             extra = "; what its -wal file holds is not read" if opened_immutable(engine) and _has_wal(path) else ""
-            print(f"daq: the database {path or db} is read-only ({said}): reading only, nothing is written{extra}",
+            shown = path or redact_url(url)
+            print(f"daq: the database {shown} is read-only ({said}): reading only, nothing is written{extra}",
                   file=sys.stderr)
         damage = store_damage(engine)
         yield engine, damage is None and not read_only and why is None
