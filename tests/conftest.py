@@ -12,6 +12,13 @@ def _no_user_rig_profiles(tmp_path_factory, monkeypatch):
     monkeypatch.setenv("SILOLAB_RIG_FILE", str(tmp_path_factory.mktemp("rigs") / "rigs.toml"))
 
 
+@pytest.fixture(autouse=True)
+def _own_store_check_cache(tmp_path_factory, monkeypatch):
+    """Keep the answers of the store's structural check (``daq.store.engine.check_cache_dir``) in the
+    test's own folder, not in the user's cache; subprocesses inherit it."""
+    monkeypatch.setenv("SILOLAB_CHECK_CACHE", str(tmp_path_factory.mktemp("store-checks")))
+
+
 # --- the real rig (tests marked hardware) -------------------------------------------------------------
 
 DEVICES = ("balance", "stepper", "tapper")

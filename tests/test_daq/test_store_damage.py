@@ -11,11 +11,14 @@ code 11" in the review that led here).
 
 from __future__ import annotations
 
+import os
 import sqlite3
 
 import pytest
 from fastapi.testclient import TestClient
 
+from daq.store import engine as store_engine
+from daq.store import make_engine
 from service.main import create_app
 from service.settings import Settings
 from tests.test_daq.test_store_safety import SIM_RUN, damage_table, daq, sha
@@ -112,3 +115,23 @@ def test_a_store_damaged_while_served_is_found_by_health_and_then_written_by_not
         assert refused.status_code == 503 and "damaged" in refused.json()["detail"]
         assert "damaged" in client.get("/health").headers["x-store-warning"]
     assert sha(path) == before
+
+
+def test_the_check_is_kept_per_file_state_between_processes_and_run_again_when_the_file_changes(tmp_path):
+    path = tmp_path / "kept.db"
+    engine = make_engine(f"sqlite:///{path}")
+    try:
+        assert store_engine.store_damage(engine) is None
+        (kept,) = store_engine.check_cache_dir().glob("*.json")
+        # Another process (an empty in-process cache) believes what the cache file says for this
+        # file state: forge a finding, which quick_check on this sound file could never give.
+        forged = kept.read_text().replace('"found": "ok"', '"found": "forged finding"')
+        assert forged != kept.read_text()
+        kept.write_text(forged)
+        store_engine._CHECKED.clear()
+        assert store_engine.store_damage(engine) == "forged finding"
+        st = path.stat()
+        os.utime(path, ns=(st.st_atime_ns, st.st_mtime_ns + 1_000_000))  # the file changed: checked again
+        assert store_engine.store_damage(engine) is None
+    finally:
+        engine.dispose()
