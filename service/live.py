@@ -3,7 +3,9 @@
 ``daq`` writes from another process, so the service polls a cheap fingerprint of the store
 (``repository.fingerprint``) every ``poll_s``; a write through the REST API pokes the watcher so
 that it looks at once.  On a change the cache starts a new generation, the hot keys are
-recomputed, and then an ``update`` event goes to every ``/events`` subscriber.
+recomputed, and then an ``update`` event goes to every ``/events`` subscriber.  Events are
+numbered and the last few hundred kept, so that a stream that drops resumes with
+``Last-Event-ID`` (``Broadcaster``).
 """
 
 from __future__ import annotations
@@ -12,7 +14,9 @@ import asyncio
 import contextlib
 import json
 import logging
+import secrets
 import threading
+from collections import deque
 from collections.abc import AsyncIterator, Callable
 from typing import TypeVar
 
@@ -21,27 +25,47 @@ from .cache import AnalysisCache
 log = logging.getLogger(__name__)
 
 KEEPALIVE_S = 15.0
+REPLAY_EVENTS = 256  # events kept for clients that resume with Last-Event-ID
 _CLOSE = object()
 T = TypeVar("T")
 
 
 class Broadcaster:
-    """Fan-out of events to SSE subscribers; a slow subscriber loses events, never blocks others."""
+    """Fan-out of events to SSE subscribers; a slow subscriber loses events, never blocks others.
 
-    def __init__(self, queue_size: int = 64) -> None:
+    Every published event gets an SSE ``id``, ``<epoch>.<sequence>``: the epoch is drawn when
+    the broadcaster is made (one per server start), the sequence counts from 1.  The last
+    ``replay_size`` events stay in memory, so a client that reconnects with ``Last-Event-ID``
+    gets what it missed.  When that cannot be told -- the id is older than the buffer, comes
+    from an earlier server start, or is not one of ours -- the stream says so with one ``gap``
+    event (``schemas_events.GapEvent``) instead of pretending nothing happened.
+    """
+
+    def __init__(self, queue_size: int = 64, replay_size: int = REPLAY_EVENTS) -> None:
         self._queues: set[asyncio.Queue] = set()
         self._queue_size = queue_size
+        self.epoch = secrets.token_hex(4)
+        self._seq = 0
+        self._replay: deque[tuple[int, str, dict]] = deque(maxlen=replay_size)
 
     @property
     def subscribers(self) -> int:
         """Number of open event streams."""
         return len(self._queues)
 
+    @property
+    def last_id(self) -> str:
+        """The SSE id of the latest event (``<epoch>.0`` before the first)."""
+        return f"{self.epoch}.{self._seq}"
+
     def publish(self, event: str, data: dict) -> None:
-        """Queue ``event`` with ``data`` for every subscriber (dropped for one whose queue is full)."""
+        """Number ``event``, keep it for replay and queue it for every subscriber (dropped where a queue is full)."""
+        self._seq += 1
+        item = (self._seq, event, {"id": self.last_id, **data})
+        self._replay.append(item)
         for queue in list(self._queues):
             with contextlib.suppress(asyncio.QueueFull):
-                queue.put_nowait((event, data))
+                queue.put_nowait(item)
 
     def close(self) -> None:
         """Ask every stream to end (server shutdown)."""
@@ -49,13 +73,45 @@ class Broadcaster:
             with contextlib.suppress(asyncio.QueueFull):
                 queue.put_nowait(_CLOSE)
 
-    async def stream(self, hello: dict, max_events: int | None = None) -> AsyncIterator[str]:
-        """Yield SSE frames: a ``hello`` with the current state, then events as they come."""
+    def missed(self, last_event_id: str) -> tuple[list[tuple[int, str, dict]], str | None]:
+        """The buffered events after ``last_event_id``, or why what was missed cannot be replayed."""
+        epoch, _, seq_text = last_event_id.strip().rpartition(".")
+        if epoch != self.epoch or not seq_text.isdigit():
+            why = ("it is not an event id of this server" if not epoch or not seq_text.isdigit()
+                   else "the server restarted since (events are kept in memory only)")
+            return [], f"cannot resume after event {last_event_id!r}: {why}"
+        seq = int(seq_text)
+        if seq > self._seq:
+            return [], f"cannot resume after event {last_event_id!r}: the latest event is {self.last_id}"
+        oldest = self._replay[0][0] if self._replay else self._seq + 1
+        if seq + 1 < oldest:
+            return [], (f"cannot resume after event {last_event_id!r}: events {seq + 1} to {oldest - 1} are no "
+                        f"longer held (the server keeps the last {self._replay.maxlen})")
+        return [item for item in self._replay if item[0] > seq], None
+
+    async def stream(self, hello: dict, max_events: int | None = None,
+                     last_event_id: str | None = None) -> AsyncIterator[str]:
+        """Yield SSE frames: a ``hello`` with the current state, what was missed since ``last_event_id``, then
+        events as they come."""
         queue: asyncio.Queue = asyncio.Queue(self._queue_size)
+        # Subscribing and taking the replay happen in one step on the event loop (publish runs
+        # there too): nothing published in between is lost or sent twice.
         self._queues.add(queue)
+        backlog, gap = self.missed(last_event_id) if last_event_id else ([], None)
         try:
-            yield "retry: 2000\n" + _frame("hello", hello)
+            # A fresh stream's hello carries the latest id, so that a drop right after it resumes
+            # from here; a resumed one's carries none, which keeps the client's (SSE: an event
+            # without an id leaves the last event id as it was) until the replay has come through.
+            yield "retry: 2000\n" + _frame("hello", hello, None if last_event_id else self.last_id)
             sent = 1
+            if gap is not None:
+                backlog = [(self._seq, "gap", {"id": self.last_id, "generation": hello["generation"],
+                                               "last_event_id": last_event_id, "reason": gap})]
+            for _seq, event, data in backlog:
+                if max_events is not None and sent >= max_events:
+                    return
+                yield _frame(event, data, data["id"])
+                sent += 1
             while max_events is None or sent < max_events:
                 try:
                     item = await asyncio.wait_for(queue.get(), KEEPALIVE_S)
@@ -64,14 +120,16 @@ class Broadcaster:
                     continue
                 if item is _CLOSE:
                     return
-                yield _frame(*item)
+                _seq, event, data = item
+                yield _frame(event, data, data["id"])
                 sent += 1
         finally:
             self._queues.discard(queue)
 
 
-def _frame(event: str, data: dict) -> str:
-    return f"event: {event}\ndata: {json.dumps(data, separators=(',', ':'))}\n\n"
+def _frame(event: str, data: dict, event_id: str | None) -> str:
+    head = f"id: {event_id}\n" if event_id is not None else ""
+    return f"{head}event: {event}\ndata: {json.dumps(data, separators=(',', ':'))}\n\n"
 
 
 class StoreWatcher:
