@@ -6,6 +6,7 @@ Needs a real server: ``.ci/run`` starts one and sets SILOLAB_TEST_PG_URL (an adm
 
 from __future__ import annotations
 
+import math
 import os
 import subprocess
 import sys
@@ -119,3 +120,36 @@ def test_a_password_in_the_url_is_never_printed(pg_url, capsys):
         out, err = capsys.readouterr()
         said += out + err
     assert "hunter2-secret" not in said and ":***@" in said
+
+
+def test_the_client_uploads_pages_and_reads_fits_on_postgres(pg_url):
+    from service.client import Client, ServiceError
+    from service.main import create_app
+    from service.schemas_results import FitsRead
+    from service.settings import Settings
+    from tests.test_service.conftest import TOKEN
+    from tests.test_service.livesrv import serving
+
+    def fill(i: int) -> dict:
+        m_t = 10.0 + 20.0 * (i % 7)
+        me = 60.0 * (1.0 - math.exp(-m_t / 60.0)) + (i % 3 - 1)  # Janssen, M_inf = 60 g, spread -1, 0, +1 g
+        return {"client_id": f"pg-client-{i:03d}", "mass_total_g": m_t, "diameter_cm": 3.8, "phi_w_deg": 22.0,
+                "steps": [{"density_g_cm3": 1.50, "mass_apparent_g": me},
+                          {"density_g_cm3": 1.58, "mass_apparent_g": me}]}
+
+    app = create_app(Settings(db_url=pg_url, token=TOKEN, poll_s=0.05))
+    with serving(app) as base, Client(base, token=TOKEN) as silolab:
+        first = [silolab.upload(fill(i)).id for i in range(130)]
+        again = [silolab.upload(fill(i)).id for i in range(130)]
+        assert again == first
+        assert [run.id for run in silolab.runs(page_size=60)] == sorted(first)
+        fits = silolab.fits(density_g_cm3=1.54, models=["janssen"])
+        assert isinstance(fits, FitsRead) and fits.fits[0].m_inf_g is not None
+        assert abs(fits.fits[0].m_inf_g - 60.0) < 1.0
+        with pytest.raises(ServiceError) as refused:
+            silolab.fits(density_g_cm3=-1.0)
+        assert refused.value.status == 422 and refused.value.field == "density_g_cm3"
+    engine = make_engine(pg_url)
+    with Session(engine) as s:
+        assert s.scalar(select(func.count()).select_from(Run)) == 130
+    engine.dispose()
