@@ -153,3 +153,10 @@ def test_the_client_uploads_pages_and_reads_fits_on_postgres(pg_url):
     with Session(engine) as s:
         assert s.scalar(select(func.count()).select_from(Run)) == 130
     engine.dispose()
+
+
+def test_the_readme_lab_script_runs_against_daq_serve_on_postgres(pg_url, tmp_path):
+    from tests.test_service.test_readme_lab_script import check_output, run_readme_script
+
+    out, n_before = run_readme_script(pg_url, tmp_path)
+    check_output(out, n_before)
