@@ -24,7 +24,7 @@ from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
 from daq.store import Run, make_engine
-from service.client import AsyncClient, Client, RunCreate, ServiceError, ServiceUnreachable, UpdateEvent
+from service.client import AsyncClient, Client, GapEvent, RunCreate, ServiceError, ServiceUnreachable, UpdateEvent
 from service.main import create_app
 from service.schemas import RunRead, RunSummary
 from service.schemas_results import EnsembleRead, FitsRead, PredictionsRead
@@ -339,3 +339,20 @@ def test_a_server_that_is_not_there_is_service_unreachable(tmp_path: Path):
         silolab.campaign()
     assert down.value.status is None and "ConnectError" in down.value.message and "2 attempt" in down.value.message
     assert isinstance(down.value, ConnectionError) and isinstance(down.value, ServiceError)
+
+
+@pytest.mark.slow
+def test_the_async_client_watches_a_change_over_real_http(live, app):
+    async def scenario() -> UpdateEvent | GapEvent:
+        async with AsyncClient(live, token=TOKEN) as silolab:
+            async with contextlib.aclosing(silolab.watch()) as changes:
+                waiting = asyncio.ensure_future(anext(changes))
+                deadline = time.monotonic() + DEADLINE_S
+                while app.state.broadcaster.subscribers == 0 and time.monotonic() < deadline:
+                    await asyncio.sleep(0.02)
+                await silolab.upload(run_payload("lab-f-0001"))
+                return await asyncio.wait_for(waiting, DEADLINE_S)
+
+    change = asyncio.run(scenario())
+    assert isinstance(change, UpdateEvent) and change.id == app.state.broadcaster.last_id
+    wait_until(lambda: app.state.broadcaster.subscribers == 0, "leaving the block to close the stream")
