@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import email.utils
 import json
+import threading
 import time
 from collections import OrderedDict
 from collections.abc import Generator, Iterable, Mapping
@@ -169,6 +170,7 @@ class Core:
                              f"reconnect_limit={reconnect_limit} must be >= 0")
         self.retries, self.max_retry_after_s, self.reconnect_limit = retries, max_retry_after_s, reconnect_limit
         self._etags: OrderedDict[tuple[str, Params], tuple[str, BaseModel]] = OrderedDict()
+        self._lock = threading.Lock()  # a Client may be shared by threads: the cache's order must hold
         self._parameters: dict[str, frozenset[str]] | None = None  # GET path -> query names, from /openapi.json
         self.retried = self.reconnected = self.revalidated = 0
 
@@ -192,7 +194,8 @@ class Core:
         ``idempotent`` (GETs, and uploads: a second copy of a ``client_id`` is a no-op).
         """
         key = (path, params) if method == "GET" else None
-        cached = self._etags.get(key) if key is not None else None
+        with self._lock:
+            cached = self._etags.get(key) if key is not None else None
         headers = (("If-None-Match", cached[0]),) if cached is not None else ()
         attempt = 0
         while True:
@@ -206,8 +209,10 @@ class Core:
                 raise ServiceUnreachable(f"{reply.reason} (after {attempt + 1} attempt(s))", method=method,
                                          path=path)
             if reply.status == 304 and cached is not None and key is not None:
-                self._etags.move_to_end(key)
-                self.revalidated += 1
+                with self._lock:
+                    if key in self._etags:
+                        self._etags.move_to_end(key)
+                    self.revalidated += 1
                 return cached[1]
             wait_s = retry_after_s(reply.headers) if reply.status == 503 else None
             if wait_s is not None and attempt < self.retries and wait_s <= self.max_retry_after_s:
@@ -220,10 +225,11 @@ class Core:
             value = _parse(model, reply, method, path)
             etag = reply.headers.get("etag")
             if key is not None and etag:
-                self._etags[key] = (etag, value)
-                self._etags.move_to_end(key)
-                while len(self._etags) > ETAG_ENTRIES:
-                    self._etags.popitem(last=False)
+                with self._lock:
+                    self._etags[key] = (etag, value)
+                    self._etags.move_to_end(key)
+                    while len(self._etags) > ETAG_ENTRIES:
+                        self._etags.popitem(last=False)
             return value
 
     def check_selection(self, path: str, given: Iterable[str], reserved: frozenset[str] = frozenset()) -> Plan:
