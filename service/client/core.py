@@ -344,8 +344,9 @@ class Core:
                             failures = 0
                         elif event.event in CHANGE_EVENTS:
                             yield Emit(CHANGE_EVENTS[event.event].model_validate_json(event.data))
-                        # the position moves on only once the event has been handed over
-                        last_event_id = parser.last_event_id or last_event_id
+                        if event.id is not None:  # the position moves on once the event has been handed over
+                            last_event_id = event.id
+                    last_event_id = parser.last_event_id or last_event_id  # (an id may also come without data)
                     retry_s = parser.retry_s if parser.retry_s is not None else retry_s
                 # (a caller that stops iterating never gets here: the executor closes the stream then)
                 yield Close()

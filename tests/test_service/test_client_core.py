@@ -107,3 +107,29 @@ def test_a_304_returns_the_object_of_the_first_reply():
     with pytest.raises(StopIteration) as second:
         again.send(Reply(304, {"etag": '"v1"'}, b""))
     assert isinstance(first.value.value, Health) and second.value.value is first.value.value
+
+
+def test_watch_resumes_from_the_last_id_it_handed_over_and_gives_up_after_the_limit():
+    from service.client.core import Close, Emit, Open, Read
+    from service.client.errors import ServiceUnreachable
+    from service.schemas_events import UpdateEvent
+
+    core = Core(retries=0, max_retry_after_s=10.0, reconnect_limit=2)
+    plan = core.watch()
+    opened = plan.send(None)
+    assert isinstance(opened, Open) and "Last-Event-ID" not in dict(opened.send.headers)
+    assert plan.send(Reply(200, {}, b"")) == Read()
+    update = {"id": "ab.1", "generation": 2, "changed_in": 1, "refreshed": 0, "fingerprint": [1, 1, 0, 2, 2, 1, 1]}
+    emitted = plan.send(b"retry: 500\nid: ab.0\nevent: hello\ndata: {\"generation\":1}\n\n"
+                        b"id: ab.1\nevent: update\ndata: " + json.dumps(update).encode() + b"\n\n")
+    assert isinstance(emitted, Emit) and emitted.value == UpdateEvent.model_validate(update)
+    assert plan.send(None) == Read()
+    assert plan.send(Dropped("RemoteProtocolError: peer closed")) == Close()
+    assert plan.send(None) == Sleep(0.5)  # the server's retry, not the default
+    again = plan.send(None)
+    assert isinstance(again, Open) and dict(again.send.headers)["Last-Event-ID"] == "ab.1"
+    assert plan.send(Reply(503, {"retry-after": "3"}, b'{"detail": "busy"}')) == Sleep(3.0)
+    assert isinstance(plan.send(None), Open)  # the drop and the 503: two failures in a row, within the limit
+    with pytest.raises(ServiceUnreachable, match="could not be resumed 2 times in a row .last: ConnectError"):
+        plan.send(Dropped("ConnectError: refused"))  # the third
+    assert core.reconnected == 2
