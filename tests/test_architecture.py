@@ -1,13 +1,18 @@
 """Each package imports only what its layer may (CONTRIBUTING.md, 'Layout and import rules').
 
-Parsed with ``ast``; imports inside functions count too.  The one exception: the ``daq`` CLI
+Parsed with ``ast``; imports inside functions count too.  The exceptions: the ``daq`` CLI
 (the ``daq/cli/`` folder) may import ``models``, ``simulator`` and ``service`` inside
-functions (lazily), so that driving real hardware never loads them.
+functions (lazily), so that driving real hardware never loads them; the Bluesky extra
+(``daq/bluesky/``) is the one place that imports Bluesky (``bluesky``, ``ophyd_async``,
+``event_model``), may import ``simulator`` lazily for ``sim=SCENE`` rigs, and is imported by no
+other module of the packages, the benchmarks or the scripts.
 """
 
 from __future__ import annotations
 
 import ast
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -25,10 +30,19 @@ FORBIDDEN = {
 SHARED = {"service": ("daq.store",)}
 # Only the CLI, at the edge, may reach the simulator (sim:// rigs) and the models (predict).
 CLI_LAZY = {"simulator", "models", "service"}
+# The optional Bluesky extra: only daq/bluesky imports it, and only it reaches the simulator besides the CLI.
+BLUESKY = {"bluesky", "ophyd_async", "event_model"}
+BLUESKY_LAZY = {"simulator"}
+for _forbidden in FORBIDDEN.values():
+    _forbidden |= BLUESKY | {"daq.bluesky"}
 
 
 def _is_cli_module(package: str, path: Path) -> bool:
     return package == "daq" and (ROOT / "daq" / "cli") in path.parents
+
+
+def _is_bluesky_module(package: str, path: Path) -> bool:
+    return package == "daq" and (ROOT / "daq" / "bluesky") in path.parents
 
 
 def _imports(path: Path, *, top_level_only: bool = False) -> set[str]:
@@ -52,6 +66,11 @@ def _violations(package: str) -> list[str]:
             bad += [f"{path.relative_to(ROOT)} imports {n} at module level (import it lazily)"
                     for n in top if n.split(".")[0] in CLI_LAZY]
             allowed = allowed | CLI_LAZY
+        if _is_bluesky_module(package, path):
+            top = _imports(path, top_level_only=True)
+            bad += [f"{path.relative_to(ROOT)} imports {n} at module level (import it lazily)"
+                    for n in top if n.split(".")[0] in BLUESKY_LAZY]
+            allowed = allowed | BLUESKY_LAZY | BLUESKY | {"daq.bluesky"}
         for name in _imports(path):
             if name.startswith(SHARED.get(package, ("\0",))):
                 continue
@@ -71,3 +90,29 @@ def test_the_check_sees_a_forbidden_import(tmp_path: Path) -> None:
     probe = tmp_path / "probe.py"
     probe.write_text("import serial\nfrom sqlalchemy import select\n")
     assert {"serial", "sqlalchemy"} <= _imports(probe)
+
+
+@pytest.mark.parametrize("folder", ["benchmarks", "scripts"])
+def test_no_benchmark_or_script_imports_the_bluesky_extra(folder: str) -> None:
+    bad = [f"{path.relative_to(ROOT)} imports {name}" for path in sorted((ROOT / folder).rglob("*.py"))
+           for name in _imports(path) if name.split(".")[0] in BLUESKY or name.startswith("daq.bluesky")]
+    assert bad == []
+
+
+def test_the_check_sees_a_bluesky_import_outside_the_extra(tmp_path: Path) -> None:
+    probe = tmp_path / "daq" / "procedure" / "probe.py"
+    probe.parent.mkdir(parents=True)
+    probe.write_text("def f():\n    from ophyd_async.core import StandardReadable\n    import daq.bluesky\n")
+    names = _imports(probe)
+    assert {"ophyd_async.core", "daq.bluesky"} <= names
+    assert {n for n in names for f in FORBIDDEN["daq"] if n == f or n.startswith(f + ".")} == names
+
+
+def test_acquiring_and_storing_load_no_bluesky_module() -> None:
+    # At run time too: the CLI, the procedure, the drivers and the store leave Bluesky unloaded,
+    # installed or not (daq --help start-up is unchanged by the extra).
+    code = ("import sys, daq.cli, daq.cli.run, daq.procedure.fill, daq.procedure.rig, daq.store.writer\n"
+            f"print(sorted(m for m in sys.modules if m.split('.')[0] in {sorted(BLUESKY)!r} "
+            "or m.startswith('daq.bluesky')))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, check=True)
+    assert out.stdout.strip() == "[]"

@@ -1,0 +1,1 @@
+"""Tests of the Bluesky extra (daq/bluesky); skipped without it."""
