@@ -1,6 +1,7 @@
 """Fixtures for the Bluesky extra: a RunEngine with a bound on every plan, a simulated rig, a store.
 
-Every test here is skipped, saying why, when the extra is not installed (``pip install -e '.[bluesky]'``).
+Every test module here starts with ``requires_extra()``: skipped, saying why, when the extra is not
+installed (``pip install -e '.[bluesky]'``).  So this file imports no Bluesky at module level.
 """
 
 from __future__ import annotations
@@ -12,11 +13,13 @@ from typing import Any
 
 import pytest
 
-pytest.importorskip("bluesky", reason="the bluesky extra is not installed (pip install -e '.[bluesky]')")
-pytest.importorskip("ophyd_async", reason="the bluesky extra is not installed (pip install -e '.[bluesky]')")
-pytest.importorskip("event_model", reason="the bluesky extra is not installed (pip install -e '.[bluesky]')")
+EXTRA = ("bluesky", "ophyd_async", "event_model")
 
-from bluesky import RunEngine  # noqa: E402
+
+def requires_extra() -> None:
+    """Skip the calling test module unless the bluesky extra is installed."""
+    for module in EXTRA:
+        pytest.importorskip(module, reason="the bluesky extra is not installed (pip install -e '.[bluesky]')")
 
 PLAN_TIMEOUT_S = 240.0  # far above a fill on simulated time (seconds); only a hang reaches it
 
@@ -26,6 +29,8 @@ class BoundedRE:
     from a watchdog thread and the test fails saying so (never a hang, never a speed assertion)."""
 
     def __init__(self) -> None:
+        from bluesky import RunEngine
+
         self.engine = RunEngine({}, context_managers=[])  # no SIGINT handler: tests run in any thread
         self.docs: list[tuple[str, dict[str, Any]]] = []
         self.engine.subscribe(lambda name, doc: self.docs.append((name, doc)))

@@ -6,15 +6,20 @@ checks, and the rig's limits as configured; never values computed by the devices
 
 from __future__ import annotations
 
-import bluesky.plan_stubs as bps
-import bluesky.plans as bp
 import pytest
-from bluesky.protocols import Locatable, Movable, Readable, Stoppable, Triggerable, check_supports
-from bluesky.run_engine import call_in_bluesky_event_loop
-from event_model import DocumentNames, schema_validators
 
-from daq.errors import SafetyLimitError
-from daq.procedure.fill import PLATE_AT_START_UM
+from tests.test_bluesky.conftest import requires_extra
+
+requires_extra()  # the whole module is skipped, saying why, without the bluesky extra
+
+import bluesky.plan_stubs as bps  # noqa: E402
+import bluesky.plans as bp  # noqa: E402
+from bluesky.protocols import Locatable, Movable, Readable, Stoppable, Triggerable, check_supports  # noqa: E402
+from bluesky.run_engine import call_in_bluesky_event_loop  # noqa: E402
+from event_model import DocumentNames, schema_validators  # noqa: E402
+
+from daq.errors import SafetyLimitError  # noqa: E402
+from daq.procedure.fill import PLATE_AT_START_UM  # noqa: E402
 
 
 def _descriptor(docs):

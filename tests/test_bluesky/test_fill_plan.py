@@ -11,19 +11,24 @@ import threading
 from typing import Any
 
 import pytest
-from event_model import DocumentNames, schema_validators
-from sqlalchemy import select
-from sqlalchemy.orm import Session
 
-from daq.bluesky import StoreWriter, fill_plan
-from daq.errors import PlanError
-from daq.procedure.fill import PLATE_AT_START_UM, StopToken, run_fill
-from daq.procedure.plan import FillPlan
-from daq.procedure.rig import open_sim_bench, sim_fill_metadata
-from daq.store import make_engine
-from daq.store.plate import PLATE_NOT_RETURNED, unchecked_plate
-from daq.store.schema import Reading, Run, RunEvent, Step
-from daq.store.writer import RunWriter
+from tests.test_bluesky.conftest import requires_extra
+
+requires_extra()  # the whole module is skipped, saying why, without the bluesky extra
+
+from event_model import DocumentNames, schema_validators  # noqa: E402
+from sqlalchemy import select  # noqa: E402
+from sqlalchemy.orm import Session  # noqa: E402
+
+from daq.bluesky import StoreWriter, fill_plan  # noqa: E402
+from daq.errors import PlanError  # noqa: E402
+from daq.procedure.fill import PLATE_AT_START_UM, StopToken, run_fill  # noqa: E402
+from daq.procedure.plan import FillPlan  # noqa: E402
+from daq.procedure.rig import open_sim_bench, sim_fill_metadata  # noqa: E402
+from daq.store import make_engine  # noqa: E402
+from daq.store.plate import PLATE_NOT_RETURNED, unchecked_plate  # noqa: E402
+from daq.store.schema import Reading, Run, RunEvent, Step  # noqa: E402
+from daq.store.writer import RunWriter  # noqa: E402
 
 FILL = dict(mass_total_g=120.0, taps=5, lower_um=30.0, steps=4)
 
@@ -201,3 +206,30 @@ def test_bad_fill_values_are_refused_before_any_document(RE, sim_rig):
     with pytest.raises(ValueError, match="one rig"):
         fill_plan(sim_rig.balance, sim_rig.stage, object(), mass_total_g=120.0, taps=5, lower_um=30.0)
     assert RE.docs == []
+
+
+@pytest.mark.slow
+def test_daq_runs_lists_plan_runs_and_the_service_fits_them(RE, sim_rig, db_url, capsys):
+    from daq.cli import main
+
+    writer = StoreWriter(db_url)
+    for mass_g in (60.0, 120.0):
+        RE(fill_plan(sim_rig.balance, sim_rig.stage, sim_rig.tapper, mass_total_g=mass_g, taps=5, lower_um=30.0,
+                     steps=3), writer)
+    writer.close()
+    assert main(["runs", "--db", db_url]) == 0
+    listed = [line.split() for line in capsys.readouterr().out.splitlines()[1:]]
+    assert [(row[0], row[1], row[4]) for row in listed] == [("2", "completed", "sim-paper"),
+                                                           ("1", "completed", "sim-paper")]
+
+    from tests.test_service.conftest import make_client
+
+    with make_client(db_url) as client:
+        ensemble = client.get("/ensemble")
+        fits = client.get("/fits", params={"models": "janssen"})
+    assert ensemble.status_code == 200 and fits.status_code == 200, (ensemble.text, fits.text)
+    points = ensemble.json()["points"]
+    assert [(p["mass_total_g"], p["run_ids"]) for p in points] == [(60.0, [1]), (120.0, [2])]
+    (janssen,) = fits.json()["fits"]
+    # a Janssen column saturates: M_inf lies between the heavier fill's M_e and what was poured
+    assert janssen["success"] and points[1]["mass_apparent_g"] < janssen["m_inf_g"] < 120.0
