@@ -16,6 +16,6 @@ so ``daq`` and the service never load Bluesky.  See docs/guide/bluesky.md::
 from daq.bluesky.devices import Balance, PlateStage, Tapper
 from daq.bluesky.fill import fill_plan
 from daq.bluesky.rig import SiloRig, open_rig
-from daq.bluesky.store import StoreWriter
+from daq.bluesky.store import PlateNotChecked, StoreWriter
 
-__all__ = ["Balance", "PlateStage", "SiloRig", "StoreWriter", "Tapper", "fill_plan", "open_rig"]
+__all__ = ["Balance", "PlateNotChecked", "PlateStage", "SiloRig", "StoreWriter", "Tapper", "fill_plan", "open_rig"]

@@ -72,14 +72,17 @@ _UNITS = {name: q.unit or None for name, q in quantities(StepRecord).items()}
 def fill_plan(balance: Balance, stage: PlateStage, tapper: Tapper, *, mass_total_g: float,
               taps: int | Sequence[int], lower_um: float, steps: int = 10, overload_g: float = 0.0,
               relax: RelaxCriterion | None = None, metadata: FillMetadata | None = None,
-              campaign: str | None = None, md: dict[str, Any] | None = None, **options: Any) -> Plan:
+              campaign: str | None = None, plate_checked: bool = False, md: dict[str, Any] | None = None,
+              **options: Any) -> Plan:
     """Return the plan of one fill on the rig of ``balance``, ``stage`` and ``tapper`` (from ``open_rig``).
 
     ``taps`` is the taps before each height reading, or one count per step (the list then sets
     the number of steps); ``options`` are any other ``FillPlan`` field (``density_plateau_g_cm3``,
     ``pour_timeout_s``, ``bare_tolerance_g``, ...).  The tube diameter and the stage's limits are
     the rig's.  Bad values raise ``PlanError`` (or ``SafetyLimitError``) here, naming the value,
-    the range and the unit, before anything moves.
+    the range and the unit, before anything moves.  ``plate_checked`` says that the operator
+    checked the plate a previous run left lowered (``StoreWriter`` refuses the fill otherwise, as
+    ``daq run`` without ``--plate-checked``).  ``md`` is added to the start document.
     """
     context = shared_context(balance, stage, tapper)
     schedule = (int(taps),) if isinstance(taps, int) else tuple(int(t) for t in taps)
@@ -89,7 +92,8 @@ def fill_plan(balance: Balance, stage: PlateStage, tapper: Tapper, *, mass_total
                     tap_schedule=schedule if len(schedule) > 1 else (), lower_um=lower_um, steps=steps,
                     diameter_cm=context.diameter_cm, limits=context.limits, relax=relax or RelaxCriterion(),
                     metadata=merged, **options)
-    start_md = {"plan_name": "fill_plan", "silolab": _header(plan, context, campaign, balance),
+    start_md = {"plan_name": "fill_plan",
+                "silolab": {**_header(plan, context, campaign, balance), "plate_checked": bool(plate_checked)},
                 "plan_args": {"mass_total_g": mass_total_g, "overload_g": overload_g, "taps": list(schedule),
                               "lower_um": lower_um, "steps": plan.steps}, **(md or {})}
     return _Fill(plan, context, balance, stage, tapper).run(start_md)

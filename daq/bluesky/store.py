@@ -10,7 +10,12 @@ left away from its start, the ``plate_not_returned`` event.  ``daq runs`` lists 
 
 The run's ``client_id`` is the start document's uid, so storing is idempotent per run: the
 documents of a run already in the store (replayed, or sent twice) are skipped, with one log
-line.  Documents of other plans (``bp.scan``, ``bp.count``) are ignored.  A run whose stop
+line.  Documents of other plans (``bp.scan``, ``bp.count``) are ignored.
+
+As ``daq run`` does, it refuses a fill on a rig whose last run left the plate away from its start
+(aborted, failed, or a writer that died), unless the plan says the plate was checked
+(``fill_plan(..., plate_checked=True)``, stored as a ``plate_checked`` event): it raises
+``PlateNotChecked`` at the start document, which ends the plan there, before anything moves.  A run whose stop
 document carries no ``outcome`` event (a halt, a RunEngine that died) is stored ``aborted`` or
 ``failed`` with the plate at an unknown position, so that ``daq run`` asks for it to be checked.
 """
@@ -21,15 +26,21 @@ import logging
 from typing import Any
 
 from sqlalchemy import Engine, select
+from sqlalchemy.exc import SQLAlchemyError
 
+from daq.errors import DaqError
 from daq.procedure.plan import FillMetadata
 from daq.store import make_engine, resolve_db_url
-from daq.store.plate import PLATE_NOT_RETURNED, PlateLeft
+from daq.store.plate import PLATE_CHECKED, PLATE_NOT_RETURNED, PlateLeft, unchecked_plate
 from daq.store.record import RigInfo, RunHeader, StepRecord
 from daq.store.schema import Run, RunStatus
 from daq.store.writer import RunWriter
 
 log = logging.getLogger(__name__)
+
+
+class PlateNotChecked(DaqError):
+    """The rig's last run left the plate away from its start, and the plan does not say it was checked."""
 
 
 class StoreWriter:
@@ -67,8 +78,18 @@ class StoreWriter:
         if existing is not None:
             log.info("run %s is already stored (run %s): its documents are skipped", doc["uid"], existing)
             return
+        try:
+            found = unchecked_plate(self.engine, header["rig"]["name"])
+        except SQLAlchemyError:
+            found = None  # a store without runs' tables yet (created by the writer below)
+        if found is not None and not header.get("plate_checked"):
+            ended = "ended" if found.writer_gone is None else f"was cut off ({found.writer_gone}), likely"
+            raise PlateNotChecked(f"run {found.run_id} on rig {found.rig!r} {ended} with the plate "
+                                  f"{found.plate.describe()}: check that the tube is empty and the stage free to "
+                                  "move, then run the fill with plate_checked=True")
+        acknowledged = [(PLATE_CHECKED, found.acknowledgement())] if found is not None else []
         writer = RunWriter(self.engine, **self.writer_options)
-        run_id = writer.start_run(_run_header(header, doc["uid"]))
+        run_id = writer.start_run(_run_header(header, doc["uid"]), acknowledged)
         self.run_ids[doc["uid"]] = run_id
         self._open = _OpenRun(doc["uid"], writer, header, header["config"].get("stage_home_um", 0.0))
 

@@ -197,6 +197,24 @@ def test_an_abort_or_pause_mid_fill_stops_the_plate_where_it_is_and_records_it(R
     assert found is not None and found.plate.offset_um == pytest.approx(where - sim_rig.stage.home_um, abs=0.01)
     assert left.detail == found.plate.detail()
 
+    # as daq run: the next fill on this rig is refused until the plate is said to be checked
+    from daq.bluesky import PlateNotChecked
+
+    writer = StoreWriter(db_url)
+    RE.docs.clear()
+    with pytest.raises(PlateNotChecked, match="plate_checked=True"):
+        RE(fill_plan(sim_rig.balance, sim_rig.stage, sim_rig.tapper, **FILL), writer)
+    assert _position_um(sim_rig) == pytest.approx(where, abs=0.01)  # nothing moved
+    assert [n for n, _ in RE.docs] == ["start", "stop"] and len(_stored(db_url)[0]) == 1
+    if action == "abort":  # once is enough: acknowledged, the fill runs and the store records the check
+        RE(fill_plan(sim_rig.balance, sim_rig.stage, sim_rig.tapper, **{**FILL, "steps": 1}, plate_checked=True),
+           writer)
+        runs, _, _, events = _stored(db_url)
+        assert [r.status for r in runs] == ["aborted", "completed"]
+        (checked,) = [e for e in events if e.kind == "plate_checked"]
+        assert checked.run_id == runs[1].id and f'"run_id": {runs[0].id}' in checked.detail
+    writer.close()
+
 
 def test_bad_fill_values_are_refused_before_any_document(RE, sim_rig):
     with pytest.raises(PlanError, match="lower_um"):
