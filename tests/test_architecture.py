@@ -108,6 +108,7 @@ def test_the_check_sees_a_bluesky_import_outside_the_extra(tmp_path: Path) -> No
     assert {n for n in names for f in FORBIDDEN["daq"] if n == f or n.startswith(f + ".")} == names
 
 
+@pytest.mark.slow  # a fresh interpreter importing the CLI and the store: a few seconds on a loaded machine
 def test_acquiring_and_storing_load_no_bluesky_module() -> None:
     # At run time too: the CLI, the procedure, the drivers and the store leave Bluesky unloaded,
     # installed or not (daq --help start-up is unchanged by the extra).

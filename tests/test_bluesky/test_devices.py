@@ -56,6 +56,8 @@ def test_a_stock_scan_moves_the_stage_and_reads_the_balance_with_units(RE, sim_r
 def test_a_stock_count_reads_the_balance_and_the_gauge_of_a_poured_column(RE, sim_rig):
     sim_rig.context.operator.prepare_fill(120.0, 0.0)
     RE(bp.count([sim_rig.balance, sim_rig.tapper], num=3))
+    for name, doc in RE.docs:
+        schema_validators[DocumentNames[name]].validate(doc)
     keys = _descriptor(RE.docs)["data_keys"]
     assert (keys["balance-mass"]["units"], keys["tapper-height"]["units"], keys["tapper-taps"]["units"]) == \
         ("g", "mm", "taps")
