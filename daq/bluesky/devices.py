@@ -92,9 +92,15 @@ class _StageLogic(MovableLogic[float]):
         finally:
             await self.readback.get_value()  # a fresh report for the watchers, also after a fault
 
-    async def stop(self) -> None:
-        """Cancel any jog and leave the controller idle (after the exchange in progress)."""
+    async def ensure_stopped(self) -> None:
+        """Cancel any jog and wait until the controller is idle (after the exchange in progress)."""
         await self.stage.make_safe()
+
+    if not hasattr(MovableLogic, "ensure_stopped"):  # ophyd-async 0.21 calls stop(); 0.22 renamed it
+
+        async def stop(self) -> None:
+            """Cancel any jog and wait until the controller is idle (ophyd-async 0.21's name)."""
+            await self.ensure_stopped()
 
 
 class PlateStage(StandardReadable, StandardMovable[float]):
@@ -124,9 +130,14 @@ class PlateStage(StandardReadable, StandardMovable[float]):
         return (self.home_um - self.context.limits.max_travel_um, self.home_um + PLATE_AT_START_UM)
 
     @cached_property
-    def movable_logic(self) -> _StageLogic:
-        """The stage's move, limits and stop."""
+    def logic(self) -> _StageLogic:
+        """The stage's move, limits and stop (ophyd-async 0.22's name)."""
         return _StageLogic(self)
+
+    @cached_property
+    def movable_logic(self) -> _StageLogic:
+        """The same logic under ophyd-async 0.21's name."""
+        return self.logic
 
     async def make_safe(self) -> str | None:
         """Stop any motion and leave the controller idle (homing or unlocking only as the rig was opened)."""

@@ -159,8 +159,9 @@ def _await(factory: Callable[[], Any]) -> Plan:
 
     tasks = yield from bps.wait_for([go])
     for task in tasks or ():
-        if task.exception() is not None:
-            raise task.exception()
+        error = task.exception()
+        if error is not None:  # the RunEngine hands back the task; its error is the plan's to raise
+            raise error
     return box.get("value")
 
 
