@@ -223,7 +223,8 @@ class _Fill:
         yield from self._event("outcome", self.outcome)
         if raised is not None:
             raise raised
-        yield from bps.close_run(exit_status="success", reason=reason)
+        # A completed fill whose plate did not get back is a failure, though nothing was raised.
+        yield from bps.close_run(exit_status="success" if status is RunStatus.COMPLETED else "fail", reason=reason)
         return status.value
 
     def _not_returned(self, exc: Exception) -> str:
