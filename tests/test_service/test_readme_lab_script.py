@@ -103,7 +103,8 @@ def check_output(out: str, n_before: int) -> None:
     assert re.search(rf"^run \d+: 2 steps; {n_before + 1} runs in the store$", out, re.M), out
     assert re.search(r"^janssen \d\.\d+ \{'m_inf_g': \(", out, re.M), out
     assert re.search(r"^osl ", out, re.M), out
-    assert re.search(r"^50\.0 \d+\.\d+ True$", out, re.M) and re.search(r"^150\.0 \d+\.\d+ True$", out, re.M), out
+    for mass in ("50", "150"):  # M_e, then its standard error from the fit's covariance and how it was obtained
+        assert re.search(rf"^{mass}\.0 \d+\.\d+ \d+\.\d+(e-\d+)? delta_method$", out, re.M), out
     assert re.search(r"^422 density_g_cm3 density_g_cm3: .*30", out, re.M), out
     assert re.search(r"^the store changed; the results are now generation \d+$", out, re.M), out
 
