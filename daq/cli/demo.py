@@ -32,7 +32,7 @@ if TYPE_CHECKING:  # the procedure and the store are imported by the handler, no
 TAP_SCHEDULE = (1, 1, 1, 1, 2, 2, 3, 5, 7, 9, 13, 19, 26, 38)
 LOWER_UM = 30.0
 # Stopping the relaxation when the drift over the window falls to the tolerance leaves about
-# tolerance x tau / window above the asymptote (daq/relax.py): 0.01 g for the paper scene's tau = 5 s,
+# tolerance x tau / window above the asymptote (daq/procedure/relax.py): 0.01 g for the paper scene's tau = 5 s,
 # below the standard error of a 30-fill mean even at the lightest fill (~0.025 g at 11 g).
 RELAX = dict(window_s=2.0, tolerance_g=0.004, timeout_s=120.0)  # a RelaxCriterion
 OVERLOADS_G = (20.0, 50.0, 100.0)

@@ -9,7 +9,7 @@
    record a short baseline of balance readings;
 4. up to K steps of: tap N times -> read the column height H -> density
    rho = M_t / (pi (D/2)^2 H) -> lower the plate by d -> read the balance until the apparent
-   mass has relaxed (``daq/relax.py``) or the relaxation times out -> commit the step;
+   mass has relaxed (``daq/procedure/relax.py``) or the relaxation times out -> commit the step;
    stopping early, *completed*, when the next lowering would exceed the travel budget or
    the density has stopped increasing;
 5. in all cases (``finally``): stop what may be moving, commit the final status and reason

@@ -53,7 +53,7 @@ class RigLimits:
 
 @dataclass(frozen=True)
 class RelaxCriterion:
-    """When the apparent mass counts as relaxed after a lowering (see ``daq/relax.py``).
+    """When the apparent mass counts as relaxed after a lowering (see ``daq/procedure/relax.py``).
 
     Relaxed when, over the last ``window_s`` seconds of readings taken every
     ``sample_period_s``, the least-squares drift (slope x window) is at most
@@ -62,7 +62,7 @@ class RelaxCriterion:
     """
 
     window_s: float = 2.0
-    tolerance_g: float = 0.01  # leaves ~ tolerance x tau / window above the asymptote (daq/relax.py)
+    tolerance_g: float = 0.01  # leaves ~ tolerance x tau / window above the asymptote (daq/procedure/relax.py)
     timeout_s: float = 60.0
     sample_period_s: float = 0.5
     min_wait_s: float = 0.5

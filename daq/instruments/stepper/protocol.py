@@ -7,7 +7,7 @@ message (``ALARM:N``, ``<status>``, ``[MSG:...]``, the welcome line...).  Real-t
 get no ``ok``.
 
 ``ok`` after a jog means *queued*, not *done*: the driver syncs on the move's end (see
-``daq/stepper.py``).
+``daq/instruments/stepper/driver.py``).
 """
 
 from __future__ import annotations
