@@ -33,7 +33,7 @@ plugins:
         python:
           paths: [.]
           options:
-            docstring_style: null
+            docstring_style: numpy  # the docstrings are numpydoc (Parameters, Returns sections)
             show_source: false
             show_root_heading: true
             show_submodules: false
