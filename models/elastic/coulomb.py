@@ -51,6 +51,7 @@ class History:
     applied: float  # weight + overload, rho g R^3
     slipping: NDArray[np.float64]  # fraction of the wall nodes slipping after each increment
     separated: NDArray[np.float64]  # fraction separated
+    sticking: NDArray[np.float64]  # fraction still sticking, counted (1 - slipping - separated leaves float residue)
     converged: NDArray[np.bool_]  # the active set settled within MAX_PASSES
     state: NDArray[np.int64]  # final state of each wall node (top to bottom)
     wall_z: NDArray[np.float64]
@@ -87,7 +88,7 @@ def lowering_history(height_r: float, nu: float, mu_w: float, lowering_max: floa
     plates = [applied]
     frictions = [0.0]
     normal = friction = np.zeros(n_w)
-    slipping, separated, ok = [0.0], [0.0], [True]
+    slipping, separated, sticking, ok = [0.0], [0.0], [1.0], [True]
     if targets is None:
         targets = np.geomspace(lowering_max * 1e-3, lowering_max, steps) if lowering_max > 0.0 else np.zeros(0)
     for delta in targets:
@@ -108,9 +109,10 @@ def lowering_history(height_r: float, nu: float, mu_w: float, lowering_max: floa
         frictions.append(wall_force)
         slipping.append(float(np.mean(state[~corner] == SLIP)))
         separated.append(float(np.mean(state[~corner] == SEPARATED)))
+        sticking.append(float(np.mean(state[~corner] == STICK)))
     return History(height_r, nu, mu_w, pressure, np.array(lowerings), np.array(plates), applied,
-                   np.array(slipping), np.array(separated), np.array(ok), state, cs.wall_z, np.array(frictions),
-                   normal, friction, u[wall - 1])
+                   np.array(slipping), np.array(separated), np.array(sticking), np.array(ok), state, cs.wall_z,
+                   np.array(frictions), normal, friction, u[wall - 1])
 
 
 def _solve_state(cs, f, base, tied, wall, corner, state, sign, anchor, delta, mu_w):

@@ -141,7 +141,9 @@ def coulomb_evaluate(nu: float, lower_um: float, youngs_modulus_pa: float, *, mu
             error[sel] = (abs(run["fine"].plate_force[-1] - run["coarse"].plate_force[-1])
                           + abs(run["steps"].plate_force[-1] - run["coarse"].plate_force[-1])) * scale
             settled[sel] = all(bool(r.converged.all()) for r in run.values())
-            stuck[sel] = 1.0 - run["fine"].slipping[-1] - run["fine"].separated[-1]
+            # counted, not 1 - slipping - separated: that difference leaves a residue of ~1e-17 where no node
+            # sticks, which passed "> 0" and reported "not fully mobilised ... (up to 0 % ...)"
+            stuck[sel] = run["fine"].sticking[-1]
     converged = settled & (error <= tolerance * m_inf)
     derived = {"k": nu / (1.0 - nu), "lowering": lowering, "lowering_per_um": lowering / lower if lower else
                coulomb.lowering_dimensionless(1.0, modulus, density_g_cm3, diameter_cm)}

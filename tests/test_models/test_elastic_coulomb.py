@@ -9,6 +9,7 @@ import pytest
 
 from models import predict
 from models.elastic import coulomb, fem
+from models.elastic import model as elastic_model
 
 MU = math.tan(math.radians(22.0))
 NU = 0.3
@@ -60,3 +61,21 @@ def test_the_final_state_obeys_coulomb_and_the_vertical_balance() -> None:
     apart = inner & (h.state == coulomb.SEPARATED)
     assert np.all(h.u_r[apart] <= 1e-12) and np.allclose(h.normal[apart], 0.0, atol=1e-12 * scale)
     assert (inner & (h.state == coulomb.STICK)).any()  # lowering 1 leaves part of this column stuck
+
+
+@pytest.mark.slow
+def test_a_fully_mobilised_wall_gives_no_sticking_warning_and_a_partly_stuck_one_does() -> None:
+    # a 3 R column (M_t = 3 rho pi R^3): with nothing sticking, 1 - slipping - separated left 2.8e-17 here,
+    # which passed "> 0" and reported "friction not fully mobilised at 1 of 1 points (up to 0% ...)"
+    rho, diameter = 1.55, 3.8
+    m_t = 3.0 * rho * math.pi * (diameter / 2.0) ** 3
+    kw = dict(mu_w=MU, density_g_cm3=rho, diameter_cm=diameter, mass_total_g=np.array([m_t]),
+              overload_g=np.array([0.0]))
+    per_um = coulomb.lowering_dimensionless(1.0, 1e7, rho, diameter)
+    history = coulomb.lowering_history(3.0, NU, MU, 200.0, n_r=8)
+    assert history.sticking[-1] == 0.0  # the independent count: no wall node sticks after a lowering of 200
+    far = elastic_model.coulomb_evaluate(NU, 200.0 / per_um, 1e7, **kw)
+    assert not [w for w in far.warnings if "not fully mobilised" in w]
+    near = elastic_model.coulomb_evaluate(NU, 0.5 / per_um, 1e7, **kw)
+    stuck = [w for w in near.warnings if "not fully mobilised" in w]
+    assert len(stuck) == 1 and "at 1 of 1 points" in stuck[0] and "up to 0%" not in stuck[0]
