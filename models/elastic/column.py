@@ -98,8 +98,8 @@ def elastic_f(x: ArrayLike, nu: float, mu_w: float, *, top: str = "free", bottom
 
 def f0_infinity(nu: float, mu_w: float, *, bottom: str = "frictionless", n_r: int = DEFAULT_N_R) -> tuple[float, float]:
     """(f0(inf), its error estimate).  With a free top, d f0 / dx ~= fQ (a thin layer poured on top acts
-    on the column below nearly as a uniform pressure; not exactly: the top layer itself carries some
-    wall tension, and the two differ by up to ~6e-4 relative at every mesh), so f0(inf) ~= f0(X) +
+    on the column below nearly as a uniform pressure; not exactly, probably because the top layer carries
+    some wall tension: the two differ by up to ~6e-4 relative at every mesh), so f0(inf) ~= f0(X) +
     int_X^inf fQ, and fQ decays exponentially: the tail is fQ(X) / k with k = ln(fQ(X - 1) / fQ(X)).
     The tail is only ~5e-4 to 8e-4 of f0 (nu 0.2-0.45, phi_w 22 deg), so the approximation moves f0(inf)
     by well under 1e-6, far below the error estimate returned.  The top does not matter at infinite depth,
