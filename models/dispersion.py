@@ -67,6 +67,19 @@ class DispersionModel:
     dof: float = 0.0  # sum of w_i (n_i - 1): fills beyond the first, each counted once
     covariance: tuple[tuple[float, ...], ...] | None = None  # of (log A, p, c)
     deviance_per_dof: float | None = None  # deviance / (groups - parameters), groups counted once: ~1 if the form fits
+    # (lowest, highest) mean M_e of the groups it was fitted to: outside it the model extrapolates
+    calibrated_mass_g: tuple[float, float] | None = None
+
+    def extrapolated(self, mass_apparent_g: ArrayLike) -> NDArray[np.bool_]:
+        """Per M_e (g): True where it lies outside the range of the groups the model was fitted to.
+
+        There the power law is extrapolated (a single fill at 3 g below groups of 10-180 g got 0.60-0.66 of
+        the true Delta in a review), so the point's flags and the fits' warnings say so."""
+        m_e = np.asarray(mass_apparent_g, float)
+        if not self.available or self.calibrated_mass_g is None:
+            return np.zeros(m_e.shape, bool)
+        low, high = self.calibrated_mass_g
+        return (m_e < low) | (m_e > high)
 
     def delta_g(self, mass_apparent_g: ArrayLike, density_g_cm3: float | None = None) -> NDArray[np.float64]:
         """Return Delta (g) at M_e (g), at the reference density unless another is given."""
@@ -101,7 +114,8 @@ class DispersionModel:
                 "reference_mass_g": self.reference_mass_g,
                 "reference_density_g_cm3": _finite(self.reference_density_g_cm3), "floor_g": self.floor_g,
                 "n_groups": self.n_groups, "n_densities": self.n_densities, "dof": self.dof,
-                "deviance_per_dof": self.deviance_per_dof, "sparse_n": SPARSE_N}
+                "deviance_per_dof": self.deviance_per_dof, "sparse_n": SPARSE_N,
+                "calibrated_mass_range_g": None if self.calibrated_mass_g is None else list(self.calibrated_mass_g)}
 
 
 def _finite(v: float) -> float | None:
@@ -159,6 +173,7 @@ def fit_dispersion(
         n_densities=per_density, dof=dof,
         covariance=None if cov is None else tuple(tuple(float(x) for x in row) for row in cov),
         deviance_per_dof=float(2.0 * (sol.fun - saturated) / max(m_e.size / per_density - len(bounds), 1.0)),
+        calibrated_mass_g=(float(m_e.min()), float(m_e.max())),
     )
 
 

@@ -132,11 +132,14 @@ def ensemble(runs: Sequence[RunData], sel: Selection) -> dict:
     model = dispersion_model(curves, sel)
     delta_used, from_model = numerics.point_errors([p.mass_apparent_g for p in ens.points],
                                                    [p.delta_g for p in ens.points], [p.n for p in ens.points], model)
+    # a Delta taken from the model outside the M_e range it was fitted on is an extrapolation: flagged
+    outside = model.extrapolated([p.mass_apparent_g for p in ens.points]) & from_model
     unrelaxed = sum(r.relaxed.count(False) for r in used)
     points = [{"mass_total_g": p.mass_total_g, "overload_g": p.overload_g, "mass_apparent_g": p.mass_apparent_g,
                "delta_g": p.delta_g, "sem_g": p.sem_g, "n": p.n, "run_ids": list(p.run_ids),
-               "delta_used_g": float(d), "sem_used_g": float(d) / math.sqrt(p.n), "delta_from_model": bool(m)}
-              for p, d, m in zip(ens.points, delta_used, from_model)]
+               "delta_used_g": float(d), "sem_used_g": float(d) / math.sqrt(p.n), "delta_from_model": bool(m),
+               "delta_extrapolated": bool(x)}
+              for p, d, m, x in zip(ens.points, delta_used, from_model, outside)]
     return clean({
         "density_g_cm3": sel.density_g_cm3, "overload_g": sel.overload_g,
         "mass_tolerance_g": sel.mass_tolerance_g, "overload_tolerance_g": sel.overload_tolerance_g,
@@ -236,10 +239,21 @@ def _selection_warnings(runs: Sequence[RunData], used: Sequence[RunData], ens: d
     if sparse and disp["available"]:
         out.append(f"{sparse} of {len(ens['points'])} point(s) take their Delta from the dispersion model "
                    f"(fewer than {disp['sparse_n']} fills, or the model more precise than their own spread)")
-    elif any(p["n"] < 2 for p in ens["points"]) and not disp["available"]:
+    outside = [p["mass_apparent_g"] for p in ens["points"] if p.get("delta_extrapolated")]
+    if outside and disp.get("calibrated_mass_range_g"):
+        out.append(extrapolation_warning(outside, disp["calibrated_mass_range_g"]))
+    if any(p["n"] < 2 for p in ens["points"]) and not disp["available"]:
         out.append(f"single-fill points have no spread and no dispersion model to take one from "
                    f"({disp['message']}): their error bars are floored")
     return out
+
+
+def extrapolation_warning(masses_g: Sequence[float], calibrated_g: Sequence[float]) -> str:
+    """The warning for points whose Delta the dispersion model extrapolates (outside its groups' M_e)."""
+    at = ", ".join(f"{m:.3g}" for m in sorted(masses_g))
+    return (f"{len(masses_g)} point(s) at M_e = {at} g take their Delta from the dispersion model outside the "
+            f"M_e range it was fitted on ({calibrated_g[0]:.3g}-{calibrated_g[1]:.3g} g): the model is "
+            "extrapolating there, so their error bars are less certain (ensemble.points[].delta_extrapolated)")
 
 
 # Rival explanations a lab wants weighed against each other even when a third model fits best: OSL

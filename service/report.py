@@ -69,6 +69,9 @@ def summary(runs: Sequence[RunData], density_g_cm3: float, truth: dict[str, Any]
     if sparse:
         lines.append(f"  {sparse} of {len(ens['points'])} point(s) weighted by the dispersion model's Delta (fewer "
                      f"than {ens['dispersion']['sparse_n']} fills, or the model more precise than their own spread)")
+    outside = [p["mass_apparent_g"] for p in ens["points"] if p.get("delta_extrapolated")]
+    if outside and ens["dispersion"].get("calibrated_mass_range_g"):
+        lines.append(f"  {analysis.extrapolation_warning(outside, ens['dispersion']['calibrated_mass_range_g'])}")
     return "\n".join(lines), doc
 
 

@@ -28,6 +28,7 @@ class EnsemblePointRead(_Strict):
     delta_used_g: float | None = None  # the Delta the fits weigh with: own spread, or the model's (few fills)
     sem_used_g: float | None = None  # delta_used_g / sqrt(n): the point's standard error in the fits
     delta_from_model: bool | None = None  # True: n < dispersion.sparse_n, Delta from the dispersion model
+    delta_extrapolated: bool | None = None  # True: that Delta lies outside dispersion.calibrated_mass_range_g
 
 
 class RunReason(_Strict):
@@ -60,6 +61,7 @@ class DispersionRead(_Strict):
     dof: float
     deviance_per_dof: float | None
     sparse_n: int  # points with fewer fills take their Delta from the model
+    calibrated_mass_range_g: list[float] | None = None  # [lowest, highest] M_e of the fitted groups
 
 
 class EnsembleRead(_Strict):

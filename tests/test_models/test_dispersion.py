@@ -81,3 +81,13 @@ def test_the_models_relative_error_is_the_spread_of_refits() -> None:
         logs.append(math.log(float(model.delta_g([40.0])[0])))
         rels.append(float(model.relative_error([40.0])[0]))
     assert float(np.std(logs, ddof=1)) == pytest.approx(float(np.median(rels)), rel=0.35)
+
+
+def test_the_model_says_where_it_extrapolates() -> None:
+    m_e, s, n, rho, _ = _groups(3)  # groups at M_e 5-60 g
+    model = fit_dispersion(m_e, s, n, rho, reference_density_g_cm3=1.55)
+    assert model.calibrated_mass_g == (5.0, 60.0)
+    assert model.extrapolated([3.0, 5.0, 30.0, 60.0, 61.0]).tolist() == [True, False, False, False, True]
+    assert model.to_dict()["calibrated_mass_range_g"] == [5.0, 60.0]
+    none = fit_dispersion(m_e[:2], s[:2], n[:2], rho[:2], reference_density_g_cm3=1.55)
+    assert not none.available and not none.extrapolated([3.0]).any()  # no model: nothing is extrapolated

@@ -136,3 +136,23 @@ def test_single_fills_warn_that_osl_linearised_errors_do_not_cover_and_name_the_
     assert not any("single fills" in w for w in eight["warnings"]), eight["warnings"]
     janssen = analysis.fits(single, analysis.Selection(RHO), ("janssen",))  # Janssen's do cover
     assert not any("single fills" in w for w in janssen["warnings"]), janssen["warnings"]
+
+
+def test_a_single_fill_below_the_dispersion_groups_is_flagged_as_extrapolated(campaign) -> None:
+    # issue 18: a single fill at 3 g, below the groups the dispersion model was fitted on, took a Delta of
+    # 0.60-0.66 of the true one and nothing said the model was extrapolating
+    runs, before = campaign
+    groups = [p["mass_apparent_g"] for p in before["ensemble"]["points"] if p["n"] >= 2]
+    low, high = before["ensemble"]["dispersion"]["calibrated_mass_range_g"]  # groups at rho* and its neighbours
+    assert low <= min(groups) and high >= max(groups)
+    assert not any(p["delta_extrapolated"] for p in before["ensemble"]["points"])
+    assert not [w for w in before["warnings"] if "extrapolating" in w]
+    extra = simulated_runs((3.0,), 1, seed=5, first_id=20_000)
+    after = analysis.fits(runs + extra, analysis.Selection(RHO), ("janssen",))
+    new = [p for p in after["ensemble"]["points"] if 20_000 in p["run_ids"]][0]
+    assert new["n"] == 1 and new["mass_apparent_g"] < min(groups)
+    assert new["delta_from_model"] and new["delta_extrapolated"]
+    flagged = [p for p in after["ensemble"]["points"] if p["delta_extrapolated"]]
+    assert flagged == [new]  # the 8-fill points inside the range are not
+    warning = [w for w in after["warnings"] if "extrapolating" in w]
+    assert len(warning) == 1 and warning[0].startswith("1 point(s) at M_e = ")
