@@ -1,21 +1,42 @@
-"""Do the fits' intervals cover?  Coverage of linearised and profile-likelihood intervals.
+"""Do the fits' intervals cover?  Coverage of the linearised, profile-likelihood and default intervals.
 
-Run:  python -m benchmarks.bench_coverage [--seeds 200] [--profile-seeds-osl 20] [--fills 1 30]
+Run:  python -m benchmarks.bench_coverage [--seeds 300] [--fills 1 30] [--models janssen osl osl2d]
+      [--first-seed 0]
 
-For each of four truths (Janssen and OSL at the ends of the paper's Table 1) and each number of
-fills per point, ``--seeds`` campaigns are simulated and fitted with the truth's own model.  A point
-is the mean of n fills at one poured mass (10 masses, 10-120 g); each fill deviates from the truth by
-the simulator's packing noise, sd = 3 g (M_e / M_inf)^2 (its PackingNoise defaults).  The points'
-standard errors are those the service uses: with 30 fills, Delta / sqrt(30) with Delta from the
-dispersion model fitted to the campaign's 10 groups (or a point's own spread where that is more
-precise, models.dispersion); with one fill, the dispersion model's Delta taken as the true law (a
-campaign with repeated fills elsewhere pins it down; this measures the intervals of the fit, not
-the dispersion model).
+For each truth and each number of fills per point, ``--seeds`` campaigns are simulated and fitted
+with the truth's own model.  A point is the mean of n fills at one poured mass (10 masses, 10-120 g).
+Truths:
 
-Coverage: the share of campaigns whose interval contains the true parameter, for the 68.3 % and
-95 % intervals; +- is the binomial standard deviation of that share.  Targets: 68 +- 3 % and
-95 +- 2 %.  OSL profiles cost about a hundred fits each, so they run on the first
-``--profile-seeds-osl`` seeds only (the row says how many).
+* Janssen and OSL (3D) at the ends of the paper's Table 1, evaluated by our own solver; each fill
+  deviates from the truth by the simulator's packing noise, sd = 3 g (M_e / M_inf)^2 (its PackingNoise
+  defaults).
+* "OSL 2D slab": Table 1 row 1's (eta1, eta2) in a slab of width 3.8 cm (masses per cm of slab),
+  with a truth no code of the package made: ``slab_base_load`` below traces the characteristics of
+  the 2D system back to the top, the axis and the wall (the exact solution for any eta2; it
+  reproduces the published test vector to its 5 digits), and a noise law of its own, sd = 20 mg +
+  5 % of M_e.  It is fitted with the package's 2D OSL model.
+
+The points' standard errors are those the service uses: with 30 fills, Delta / sqrt(30) with Delta
+from the dispersion model fitted to the campaign's 10 groups (or a point's own spread where that is
+more precise, models.dispersion); with one fill, the true noise law taken as the dispersion model (a
+campaign with repeated fills elsewhere pins it down; this measures the intervals of the fit, not the
+dispersion model).
+
+Three intervals per parameter:
+
+* linearised: value +- z stderr (z = 1, 1.96);
+* profile: the profile-likelihood interval.  It contains the truth exactly when chi^2 re-minimised with
+  the parameter held at its true value rises by less than the chi^2(1) quantile (1, 3.84; times the
+  errors' scale where the model does not fit) above the minimum, so one constrained fit per parameter
+  decides it for both levels: z_prof = sign(estimate - truth) sqrt(that rise) is the profile's pivot;
+* default: what /fits serves by default: the profile where the fit's linearisation check fails
+  (models.fitting._linearity), else the linearised one.
+
+Coverage: the share of campaigns whose interval contains the true parameter, for the 68.3 % and 95 %
+intervals; +- is the binomial standard deviation of that share.  Targets: 68 +- 3 % and 95 +- 2 %.
+sd(z) is the standard deviation of the pivot (estimate - truth) / stderr, or z_prof: 1 if the
+interval's width is right.  Each seed's campaign depends on the seed alone, so disjoint seed ranges
+(``--first-seed``) add up: the hit counts are printed under the table.
 """
 
 from __future__ import annotations
@@ -24,100 +45,214 @@ import argparse
 import math
 import sys
 import time
+from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
+from scipy.stats import chi2 as chi2_dist
 
 from models.dispersion import fit_dispersion, point_errors
-from models.fitting import fit_model
+from models.fitting import MISFIT_P, FitResult, fit_model
 from models.predict import predict
 
 MASSES_G = np.linspace(10.0, 120.0, 10)
 DIAMETER_CM, PHI_W_DEG = 3.8, 22.0
-TRUTHS = [  # (label, model, params, density)
-    ("Janssen, M_inf 61.9 g (rho 1.51)", "janssen", {"m_inf_g": 61.9}, 1.51),
-    ("Janssen, M_inf 48.5 g (rho 1.59)", "janssen", {"m_inf_g": 48.5}, 1.59),
-    ("OSL row 1 (0.55, 1.03; rho 1.51)", "osl", {"eta1": 0.55, "eta2": 1.03}, 1.51),
-    ("OSL row 4 (0.87, 0.49; rho 1.59)", "osl", {"eta1": 0.87, "eta2": 0.49}, 1.59),
-]
 LEVELS = (0.6827, 0.95)
 Z = {0.6827: 1.0, 0.95: 1.959964}
 
 
+def slab_base_load(height_cm: float, eta1: float, eta2: float, mu_w: float, radius_cm: float,
+                   density_g_cm3: float, overload_g_cm2: float = 0.0, nx: int = 4001) -> float:
+    """Base load of the 2D OSL slab (g per cm of slab), by tracing characteristics (independent code).
+
+    Riemann variables w+- = eta1 P + c+- S travel along dx/dz = c+- (c+ > 0 > c-), each gaining
+    eta1 rho g per unit depth; at the top w+- = eta1 q; the axis (x = 0, S = 0) returns w+ = w-; the wall
+    (x = R, friction fully mobilised) returns w- = rho_w w+ with rho_w = (1 - mu_w c+) / (1 + mu_w |c-|).
+    Each value is traced back to where it came from, recursively; F = 2 int_0^R P(x, H) dx (trapezoid,
+    exact up to ~1e-7 at the kinks).  Checked against the published vector for (0.55, 1.03, tan 22 deg,
+    R = 1.9 cm, rho 1.51): F(H = R, 2R, 3R, 5R, 8R) = 9.8550, 17.6156, 23.2818, 30.2777, 35.3929 g/cm."""
+    root = math.sqrt(eta2 * eta2 + 4.0 * eta1)
+    cp, cm = 0.5 * (eta2 + root), 0.5 * (root - eta2)  # c+ and |c-|
+    rho_w = (1.0 - mu_w * cp) / (1.0 + mu_w * cm)
+    gain, top, r = eta1 * density_g_cm3, eta1 * overload_g_cm2, radius_cm
+
+    def w_plus(x: np.ndarray, z: np.ndarray) -> np.ndarray:
+        out = np.empty(x.shape)
+        head = x - cp * z >= 0.0  # the characteristic starts at the top
+        out[head] = top + gain * z[head]
+        back = ~head
+        if back.any():  # from the axis at depth z - x / c+
+            out[back] = w_minus(np.zeros(int(back.sum())), z[back] - x[back] / cp) + gain * x[back] / cp
+        return out
+
+    def w_minus(x: np.ndarray, z: np.ndarray) -> np.ndarray:
+        out = np.empty(x.shape)
+        head = x + cm * z <= r
+        out[head] = top + gain * z[head]
+        back = ~head
+        if back.any():  # from the wall at depth z - (R - x) / |c-|
+            lag = (r - x[back]) / cm
+            out[back] = rho_w * w_plus(np.full(int(back.sum()), r), z[back] - lag) + gain * lag
+        return out
+
+    x = np.linspace(0.0, r, nx)
+    z = np.full(nx, float(height_cm))
+    p = (cp * w_minus(x, z) + cm * w_plus(x, z)) / ((cp + cm) * eta1)
+    return float(2.0 * np.trapezoid(p, x))
+
+
+@dataclass(frozen=True)
+class Truth:
+    """One row's truth: the model fitted, its true parameters, the column, the curve and the noise law."""
+
+    label: str
+    key: str  # the --models name
+    model: str
+    params: dict
+    density_g_cm3: float
+    dimension: int
+    curve: Callable[[], np.ndarray]  # true M_e at MASSES_G
+    noise_sd_g: Callable[[np.ndarray], np.ndarray]  # sd of one fill at the true M_e
+
+
+def _ours(model: str, params: dict, rho: float) -> Callable[[], np.ndarray]:
+    return lambda: predict(model, params, mass_total_g=MASSES_G, tolerance=1e-3, density_g_cm3=rho,
+                           diameter_cm=DIAMETER_CM, phi_w_deg=PHI_W_DEG).mass_apparent_g
+
+
+def _packing(model: str, params: dict, rho: float) -> Callable[[np.ndarray], np.ndarray]:
+    m_inf = predict(model, params, mass_total_g=MASSES_G[:1], density_g_cm3=rho, diameter_cm=DIAMETER_CM,
+                    phi_w_deg=PHI_W_DEG).m_inf_g
+    return lambda m_e: 3.0 * (m_e / m_inf) ** 2 + 1e-3
+
+
+def _slab() -> np.ndarray:
+    mu_w = math.tan(math.radians(PHI_W_DEG))
+    return np.array([slab_base_load(m / (1.51 * DIAMETER_CM), 0.55, 1.03, mu_w, DIAMETER_CM / 2.0, 1.51)
+                     for m in MASSES_G])
+
+
+def truths() -> list[Truth]:
+    """The rows (built lazily: the 3D ones evaluate our solver once)."""
+    rows = []
+    for label, model, params, rho in [
+            ("Janssen, M_inf 61.9 g (rho 1.51)", "janssen", {"m_inf_g": 61.9}, 1.51),
+            ("Janssen, M_inf 48.5 g (rho 1.59)", "janssen", {"m_inf_g": 48.5}, 1.59),
+            ("OSL row 1 (0.55, 1.03; rho 1.51)", "osl", {"eta1": 0.55, "eta2": 1.03}, 1.51),
+            ("OSL row 4 (0.87, 0.49; rho 1.59)", "osl", {"eta1": 0.87, "eta2": 0.49}, 1.59)]:
+        rows.append(Truth(label, model, model, params, rho, 3, _ours(model, params, rho),
+                          _packing(model, params, rho)))
+    rows.append(Truth("OSL 2D slab, row 1 (0.55, 1.03; independent tracer)", "osl2d", "osl",
+                      {"eta1": 0.55, "eta2": 1.03}, 1.51, 2, _slab, lambda m_e: 0.02 + 0.05 * m_e))
+    return rows
+
+
 def campaign(model: str, params: dict, rho: float, fills: int, rng: np.random.Generator):
-    """(M_e means, their standard errors) of one simulated campaign."""
-    kw = dict(density_g_cm3=rho, diameter_cm=DIAMETER_CM, phi_w_deg=PHI_W_DEG)
-    truth = predict(model, params, mass_total_g=MASSES_G, tolerance=1e-3, **kw)
-    sd = 3.0 * (truth.mass_apparent_g / truth.m_inf_g) ** 2 + 1e-3
-    draws = truth.mass_apparent_g[:, None] + sd[:, None] * rng.standard_normal((MASSES_G.size, fills))
+    """(M_e means, their standard errors, Delta) of one campaign with our solver's truth and the packing noise."""
+    truth = Truth("", model, model, params, rho, 3, _ours(model, params, rho), _packing(model, params, rho))
+    return draw(truth, truth.curve(), fills, rng)
+
+
+def draw(truth: Truth, curve: np.ndarray, fills: int, rng: np.random.Generator):
+    """(M_e means, their standard errors, Delta) of one simulated campaign."""
+    sd = truth.noise_sd_g(curve)
+    draws = curve[:, None] + sd[:, None] * rng.standard_normal((MASSES_G.size, fills))
     means = draws.mean(axis=1)
     if fills == 1:
         return means, sd, sd
     # as the service does: the campaign's dispersion model, or a point's own spread where more precise
     spread = draws.std(axis=1, ddof=1)
+    rho = truth.density_g_cm3
     model = fit_dispersion(means, spread, [fills] * means.size, [rho] * means.size, reference_density_g_cm3=rho)
     delta, _ = point_errors(means, spread, [fills] * means.size, model)
     return means, delta / math.sqrt(fills), delta
 
 
-def run(seeds: int, profile_seeds_osl: int, fills_list: list[int], models: tuple[str, ...] = ("janssen", "osl"),
+def profile_pivot(truth: Truth, fit: FitResult, name: str, m_e, sem, delta) -> float:
+    """sign(estimate - truth) sqrt(rise of the profile chi^2 at the true value, over the errors' scale)."""
+    kw = dict(density_g_cm3=truth.density_g_cm3, diameter_cm=DIAMETER_CM, phi_w_deg=PHI_W_DEG,
+              dimension=truth.dimension, sigma_g=sem)
+    others = [k for k in fit.free if k != name]
+    if others:
+        held = fit_model(truth.model, MASSES_G, m_e, delta, fixed={name: truth.params[name]}, free=others,
+                         start={k: fit.params[k] for k in others}, jacobian="optimiser", **kw)
+        chi2_held = held.chi2
+    else:
+        held = fit_model(truth.model, MASSES_G, m_e, delta, fixed={name: truth.params[name]}, free=[], **kw)
+        chi2_held = held.chi2
+    dof = fit.n - len(fit.free)
+    scale = fit.chi2 / dof if dof > 0 and chi2_dist.sf(fit.chi2, dof) < MISFIT_P else 1.0
+    rise = max(float(chi2_held) - float(fit.chi2), 0.0) / scale
+    return math.copysign(math.sqrt(rise), fit.params[name] - truth.params[name])
+
+
+def run(seeds: int, fills_list: list[int], models: tuple[str, ...] = ("janssen", "osl", "osl2d"),
         first_seed: int = 0) -> list[dict]:
     rows = []
-    for label, model, params, rho in (t for t in TRUTHS if t[1] in models):
+    for truth in (t for t in truths() if t.key in models):
+        curve = truth.curve()
         for fills in fills_list:
             t0 = time.perf_counter()
-            hits = {(kind, name, lv): [] for kind in ("linearised", "profile") for name in params for lv in LEVELS}
-            n_profile = seeds if model != "osl" else min(profile_seeds_osl, seeds)
+            z: dict[tuple[str, str], list[float]] = {(kind, name): [] for kind in ("linearised", "profile", "default")
+                                                     for name in truth.params}
+            flagged = 0
             for seed in range(first_seed, first_seed + seeds):
                 rng = np.random.default_rng(1000 * fills + seed)
-                m_e, sem, delta = campaign(model, params, rho, fills, rng)
-                fit = fit_model(model, MASSES_G, m_e, delta, sigma_g=sem, density_g_cm3=rho, diameter_cm=DIAMETER_CM,
-                                phi_w_deg=PHI_W_DEG, profile_levels=LEVELS if seed - first_seed < n_profile else ())
-                if not fit.success:
+                m_e, sem, delta = draw(truth, curve, fills, rng)
+                fit = fit_model(truth.model, MASSES_G, m_e, delta, sigma_g=sem, density_g_cm3=truth.density_g_cm3,
+                                diameter_cm=DIAMETER_CM, phi_w_deg=PHI_W_DEG, dimension=truth.dimension)
+                if not fit.success or fit.chi2 is None:
                     continue
-                for name, true in params.items():
+                flagged += fit.linearised_trusted is False
+                for name, true in truth.params.items():
                     se = fit.stderr.get(name)
-                    for lv in LEVELS:
-                        if se is not None:
-                            hits[("linearised", name, lv)].append(abs(fit.params[name] - true) <= Z[lv] * se)
-                        if fit.profile:
-                            lo, hi = fit.profile[name][f"{100 * lv:.3g}"]
-                            hits[("profile", name, lv)].append(lo <= true <= hi)
+                    if se is None:
+                        continue
+                    z_lin = (fit.params[name] - true) / se
+                    z_prof = profile_pivot(truth, fit, name, m_e, sem, delta)
+                    z[("linearised", name)].append(z_lin)
+                    z[("profile", name)].append(z_prof)
+                    z[("default", name)].append(z_prof if fit.linearised_trusted is False else z_lin)
                 if (seed - first_seed + 1) % 10 == 0:  # progress, so a long run can be timed early
                     print(f"#   seed {seed}: {time.perf_counter() - t0:.0f} s", file=sys.stderr, flush=True)
-            for kind in ("linearised", "profile"):
-                for name in params:
-                    n68, n95 = (hits[(kind, name, lv)] for lv in LEVELS)
-                    if n68:
-                        rows.append({"truth": label, "fills": fills, "interval": kind, "param": name, "n": len(n68),
-                                     "k68": int(np.sum(n68)), "k95": int(np.sum(n95)),
-                                     "c68": float(np.mean(n68)), "c95": float(np.mean(n95))})
-            print(f"# {label}, {fills} fill(s): {time.perf_counter() - t0:.0f} s", flush=True)
+            for kind in ("linearised", "profile", "default"):
+                for name in truth.params:
+                    zs = np.abs(np.array(z[(kind, name)]))
+                    if zs.size:
+                        k68, k95 = (int(np.sum(zs <= Z[lv])) for lv in LEVELS)
+                        rows.append({"truth": truth.label, "fills": fills, "interval": kind, "param": name,
+                                     "n": int(zs.size), "k68": k68, "k95": k95, "c68": k68 / zs.size,
+                                     "c95": k95 / zs.size, "sd_z": float(np.std(z[(kind, name)], ddof=1))
+                                     if zs.size > 1 else math.nan,
+                                     "sum_z2": float(np.sum(zs * zs)), "flagged": flagged})
+            print(f"# {truth.label}, {fills} fill(s): {time.perf_counter() - t0:.0f} s, linearisation check failed "
+                  f"on {flagged} campaign(s)", flush=True)
     return rows
 
 
 def table(rows: list[dict]) -> str:
-    out = ["| truth | fills per point | interval | parameter | seeds | 68 % coverage | 95 % coverage |",
-           "|---|---:|---|---|---:|---:|---:|"]
+    out = ["| truth | fills per point | interval | parameter | seeds | 68 % coverage | 95 % coverage | sd(z) |",
+           "|---|---:|---|---|---:|---:|---:|---:|"]
     for r in rows:
         s68 = 100 * math.sqrt(0.6827 * 0.3173 / r["n"])
         s95 = 100 * math.sqrt(0.95 * 0.05 / r["n"])
         out.append(f"| {r['truth']} | {r['fills']} | {r['interval']} | {r['param']} | {r['n']} "
-                   f"| {100 * r['c68']:.1f} +- {s68:.1f} % | {100 * r['c95']:.1f} +- {s95:.1f} % |")
-    # the hit counts, so that runs on disjoint seed ranges (--first-seed) can be added up exactly
+                   f"| {100 * r['c68']:.1f} +- {s68:.1f} % | {100 * r['c95']:.1f} +- {s95:.1f} % | {r['sd_z']:.2f} |")
+    # the hit counts (and sum z^2), so that runs on disjoint seed ranges (--first-seed) can be added up exactly
     out += [f"# {r['truth']}, {r['fills']} fill(s), {r['interval']} {r['param']}: "
-            f"68 % {r['k68']}/{r['n']}, 95 % {r['k95']}/{r['n']}" for r in rows]
+            f"68 % {r['k68']}/{r['n']}, 95 % {r['k95']}/{r['n']}, sum z^2 {r['sum_z2']:.2f}, "
+            f"check failed {r['flagged']}" for r in rows]
     return "\n".join(out)
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seeds", type=int, default=200)
-    ap.add_argument("--profile-seeds-osl", type=int, default=20)
+    ap.add_argument("--seeds", type=int, default=300)
     ap.add_argument("--fills", type=int, nargs="+", default=[1, 30])
-    ap.add_argument("--models", nargs="+", default=["janssen", "osl"], choices=["janssen", "osl"])
+    ap.add_argument("--models", nargs="+", default=["janssen", "osl", "osl2d"], choices=["janssen", "osl", "osl2d"])
     ap.add_argument("--first-seed", type=int, default=0)
     args = ap.parse_args()
-    print(table(run(args.seeds, args.profile_seeds_osl, args.fills, tuple(args.models), args.first_seed)))
+    print(table(run(args.seeds, args.fills, tuple(args.models), args.first_seed)))
 
 
 if __name__ == "__main__":

@@ -53,6 +53,13 @@ FIT_ERROR_FRACTION = 0.1  # a model value is good enough for a fit if its error 
 JACOBIAN_STEP = 1e-3
 JACOBIAN_ERROR_SHARE = 0.02
 JACOBIAN_MAX_RESOLUTION = 512
+# The linearisation check (``_linearity``): chi^2 is evaluated at theta_hat +- z along each parameter's
+# linearised profile path (theta_j moved by z stderr_j, the others by their regression on it), z = 1 and
+# 1.96.  A quadratic chi^2 rises there by exactly z^2 (times the errors' scale); where the rise is off by
+# more than this share, or the path leaves the bounds, the linearised interval is not trusted and
+# ``auto_profile_levels`` switches that fit to its profile-likelihood intervals.
+LINEARITY_TOLERANCE = 0.25
+LINEARITY_Z = {"68.3": 1.0, "95": 1.959964}
 
 
 @dataclass(frozen=True)
@@ -95,6 +102,12 @@ class FitResult:
     # "resolution": N (OSL), "max_error_share": max eps_i / sigma_i}; None: the optimiser's own Jacobian
     # (closed forms, where it is exact)
     jacobian: dict[str, Any] | None = None
+    # the linearisation check: {parameter: {"68.3": (low, high), "95": (low, high)}}, each the rise of chi^2
+    # at theta_hat -+ z along the linearised profile path over the z^2 a quadratic chi^2 gives (1 when
+    # linear; None where the path leaves the bounds or the model cannot be evaluated there)
+    linearity: dict[str, dict[str, tuple[float | None, float | None]]] | None = None
+    linearised_trusted: bool | None = None  # every ratio within 1 +- LINEARITY_TOLERANCE; None: not checked
+    interval_kind: str = "linearised"  # which intervals the fit vouches for: "linearised" or "profile"
 
     def to_dict(self) -> dict[str, Any]:
         """Return a JSON-able dict (non-finite numbers as None)."""
@@ -117,7 +130,8 @@ class FitResult:
             "error_model": self.error_model, "covariance": self.covariance, "free": list(self.free),
             "chi2": self.chi2, "minus_two_log_l": self.minus_two_log_l, "aic": self.aic, "bic": self.bic,
             "n_params": self.n_params, "profile": self.profile, "profile_at_bound": self.profile_at_bound,
-            "jacobian": self.jacobian,
+            "jacobian": self.jacobian, "linearity": self.linearity, "linearised_trusted": self.linearised_trusted,
+            "interval_kind": self.interval_kind,
         })
 
 
@@ -181,6 +195,7 @@ def fit_model(
     top: str = "free",
     bottom: str = "frictionless",
     profile_levels: Sequence[float] = (),
+    auto_profile_levels: Sequence[float] = (),
     jacobian: str = "solver",
 ) -> FitResult:
     """Fit ``model`` to the curve (M_t_i, M_e_i, Delta_i) by minimising the paper's E.
@@ -193,6 +208,9 @@ def fit_model(
     ``success=False`` with a message.  ``jacobian`` chooses the Jacobian of the covariance of numerically
     solved models: "solver" (default: central differences at a resolution where the values are accurate,
     see ``_solver_jacobian``) or "optimiser" (least_squares' own at the fit's resolution, for comparison).
+    ``profile_levels``: profile-likelihood intervals at these levels, always.  ``auto_profile_levels``: at
+    these levels only where the linearisation check fails (``linearised_trusted`` False: chi^2 off the
+    quadratic at +-1 and +-1.96 stderr, or a bound within reach); ``interval_kind`` then says "profile".
     """
     if jacobian not in ("solver", "optimiser"):
         raise ValueError(f"jacobian={jacobian!r} must be 'solver' or 'optimiser'")
@@ -242,11 +260,89 @@ def fit_model(
     result = _result(problem, best.x, jac, bool(best.success), message, len(starts), floor, warnings, boot)
     if how:
         result = dataclasses.replace(result, jacobian=how)
-    if profile_levels and result.success:
-        profile, at_bound, notes = _profile(problem, best.x, lo, hi, result, profile_levels)
+    if result.success and result.covariance is not None:
+        linearity, trusted = _linearity(problem, best.x, np.array(result.covariance), lo, hi)
+        result = dataclasses.replace(result, linearity=linearity, linearised_trusted=trusted)
+    levels = tuple(profile_levels) or (tuple(auto_profile_levels) if result.linearised_trusted is False else ())
+    if levels and result.success:
+        profile, at_bound, notes = _profile(problem, best.x, lo, hi, result, levels)
+        missing = any(not math.isfinite(v) for lv in profile.values() for pair in lv.values() for v in pair)
+        if result.linearised_trusted is False and missing:
+            notes.append("neither interval can be vouched for: the linearisation check failed (chi^2 is not "
+                         "quadratic within the 95 % interval) and a profile limit was not found")
         result = dataclasses.replace(result, profile=profile, profile_at_bound=at_bound,
-                                     warnings=tuple(result.warnings) + tuple(notes))
+                                     interval_kind="profile", warnings=tuple(result.warnings) + tuple(notes))
+    elif result.linearised_trusted is False:
+        worst = _worst_linearity(result.linearity or {})
+        result = dataclasses.replace(result, warnings=(*result.warnings, (
+            f"the linearised errors are not reliable intervals here: chi^2 at the linearised 68/95 % limits "
+            f"rises by {worst} of what a quadratic gives (or a limit reaches a bound); profile-likelihood "
+            f"intervals were not requested")))
     return result
+
+
+def _linearity(problem: _Problem, theta: NDArray[np.float64], cov: NDArray[np.float64], lo: NDArray[np.float64],
+               hi: NDArray[np.float64]) -> tuple[dict[str, dict[str, tuple[float | None, float | None]]], bool]:
+    """How far chi^2 is from the quadratic the linearised errors assume, per parameter and level.
+
+    Along the linearised profile path of theta_j, theta_hat + t cov[:, j] / sqrt(cov[j, j]) (theta_j moves
+    by t stderr_j, the others by their regression on it), a quadratic chi^2 rises by t^2 s, with s the
+    scale the covariance carries (1 with known errors, the Birge ratio squared where the model does not
+    fit, the reduced chi-square with relative errors).  The ratio of the actual rise to t^2 s, at t = -+1
+    and -+1.96, is 1 for a linear model; far from 1 the straight line has left the likelihood's valley
+    (OSL's bent eta1-eta2 valley with single fills: ratios of 2-10) or the valley flattens (ratios below
+    1).  The rise along the path bounds the profile's from above, so a ratio above 1 can mean a profile
+    interval wider than the linearised one.  Costs 4 model evaluations per free parameter.  Returns
+    (ratios, trusted): None where the path leaves the bounds or the model cannot be evaluated there."""
+    n, p = problem.m_t.size, len(problem.free)
+
+    def chi2_of(t: NDArray[np.float64]) -> float:
+        return float(n * np.sum(problem.residuals(t) ** 2))
+
+    chi2_min = chi2_of(theta)
+    if problem.sigma is not None:
+        birge, _ = _misfit_scale(problem, problem.model(theta).mass_apparent_g)
+        scale = max(birge, 1.0) ** 2
+    else:
+        scale = chi2_min / max(n - p, 1)
+    out: dict[str, dict[str, tuple[float | None, float | None]]] = {}
+    trusted = True
+    for j, name in enumerate(problem.free):
+        if not cov[j, j] > 0.0:
+            trusted = False
+            continue
+        path = cov[:, j] / math.sqrt(cov[j, j])
+        levels: dict[str, tuple[float | None, float | None]] = {}
+        for level, z in LINEARITY_Z.items():
+            ratios: list[float | None] = []
+            for side in (-1.0, 1.0):
+                t = theta + side * z * path
+                ratio: float | None = None
+                if np.all(t >= lo) and np.all(t <= hi):
+                    try:
+                        ratio = (chi2_of(t) - chi2_min) / (z * z * scale)
+                    except ValueError:
+                        ratio = None
+                if ratio is None or not math.isfinite(ratio) or abs(ratio - 1.0) > LINEARITY_TOLERANCE:
+                    trusted = False
+                ratios.append(ratio if ratio is None or math.isfinite(ratio) else None)
+            levels[level] = (ratios[0], ratios[1])
+        out[name] = levels
+    return out, trusted
+
+
+def _worst_linearity(linearity: Mapping[str, Mapping[str, tuple[float | None, float | None]]]) -> str:
+    """The ratio furthest from 1 as text (for the warning), e.g. "3.2 times (eta2, 95 % high side)"."""
+    worst, where = 1.0, ""
+    for name, levels in linearity.items():
+        for level, pair in levels.items():
+            for side, r in zip(("low", "high"), pair):
+                if r is None:
+                    return f"an unknown share ({name}, {level} % {side} side: outside the bounds or not evaluable)"
+                if abs(math.log(max(r, 1e-9))) > abs(math.log(max(worst, 1e-9))):
+                    worst, where = r, f"{name}, {level} % {side} side"
+    return f"{worst:.2g} times ({where})" if where else "1 times"
+
 
 
 def _split_parameters(
