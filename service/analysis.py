@@ -183,13 +183,14 @@ def _curve(run: RunData, include_unrelaxed: bool) -> Any:
                              mass_apparent_g=[m for m, k in zip(run.mass_apparent_g, keep) if k])
 
 
-def fits(runs: Sequence[RunData], sel: Selection, model_names: Sequence[str], intervals: str = "linearised") -> dict:
+def fits(runs: Sequence[RunData], sel: Selection, model_names: Sequence[str], intervals: str = "auto") -> dict:
     """Return the ensemble at (rho*, Q), each model's fit to it, and the models compared.
 
     Each point is weighted by its standard error, Delta_used / sqrt(n), with Delta_used from the
-    dispersion model for points with few fills (see ``models.dispersion``).  ``intervals``: "linearised"
-    (profile-likelihood intervals for the closed-form models only) or "profile" (for every model with
-    free parameters: OSL's cost seconds, see INTERVALS)."""
+    dispersion model for points with few fills (see ``models.dispersion``).  ``intervals``: "auto"
+    (profile-likelihood intervals for the closed-form models and for every fit whose linearisation check
+    fails, models.fitting._linearity), "linearised" (profiles for the closed-form models only) or
+    "profile" (for every model with free parameters: OSL's cost seconds, see INTERVALS)."""
     if intervals not in INTERVALS:
         raise AnalysisInputError(f"intervals={intervals!r}: allowed {', '.join(INTERVALS)}")
     used, _ = select_runs(runs, sel)
@@ -198,8 +199,8 @@ def fits(runs: Sequence[RunData], sel: Selection, model_names: Sequence[str], in
     pts = ens["points"]
     m_t, m_e, delta, sem = (np.array([p[k] for p in pts], float)
                             for k in ("mass_total_g", "mass_apparent_g", "delta_used_g", "sem_used_g"))
-    results = [fit_one(name, m_t, m_e, delta, rig=rig, sel=sel, sem=sem, profile=intervals == "profile")
-               for name in model_names]
+    results = [fit_one(name, m_t, m_e, delta, rig=rig, sel=sel, sem=sem, profile=intervals == "profile",
+                       auto=intervals == "auto") for name in model_names]
     warnings = _selection_warnings(runs, used, ens, sel) + list(rig.warnings)
     if ens["unrelaxed_steps_left_out"]:
         warnings.append(f"{ens['unrelaxed_steps_left_out']} step(s) whose relaxation timed out were left out "
@@ -324,14 +325,16 @@ def _strength(d_bic: float) -> str:
 # (benchmarks/bench_profile_intervals.py), too slow to recompute on every landed run.
 PROFILED = ("janssen", "empirical")
 PROFILE_LEVELS = (0.6827, 0.95)
-INTERVALS = ("linearised", "profile")
+INTERVALS = ("auto", "linearised", "profile")
+_Z = {"68": 1.0, "95": 1.959964}  # the linearised interval's half-width in stderr
 
 
 def fit_one(name: str, m_t: np.ndarray, m_e: np.ndarray, delta: np.ndarray, *, rig: Rig, sel: Selection,
-            sem: np.ndarray | None = None, profile: bool = False) -> dict:
+            sem: np.ndarray | None = None, profile: bool = False, auto: bool = False) -> dict:
     """Fit one model: weights 1/sem^2 (the paper's E reported with ``delta``), parameter errors from
-    the points' standard errors ``sem`` when given; profile-likelihood intervals for PROFILED models, and
-    for every model when ``profile``.  A fit that cannot run or fails is reported, never raised."""
+    the points' standard errors ``sem`` when given; profile-likelihood intervals for PROFILED models, for
+    every model when ``profile``, and with ``auto`` wherever the fit's linearisation check fails.  A fit
+    that cannot run or fails is reported, never raised."""
     spec = numerics.MODELS[name]
     head = {"model": name, "version": spec.version, "description": spec.description}
     n_free = len(spec.default_free)
@@ -343,6 +346,7 @@ def fit_one(name: str, m_t: np.ndarray, m_e: np.ndarray, delta: np.ndarray, *, r
     try:
         fit = numerics.fit_model(name, m_t, m_e, delta, overload_g=sel.overload_g, fixed=fixed, sigma_g=sem,
                                  profile_levels=PROFILE_LEVELS if profile or name in PROFILED else (),
+                                 auto_profile_levels=PROFILE_LEVELS if auto else (),
                                  **rig.kwargs(sel.density_g_cm3))
     except ValueError as exc:  # the models reject this input (message names value and range)
         return {**head, "success": False, "n": len(m_t), "message": str(exc)}
@@ -365,7 +369,8 @@ def _fit_dict(fit: Any, spec: Any) -> dict:
                   "profile_interval_68": list(prof[k]["68.3"]) if k in prof else None,
                   "profile_interval_95": list(prof[k]["95"]) if k in prof else None,
                   "profile_interval_68_at_bound": list(at_bound[k]["68.3"]) if k in at_bound else None,
-                  "profile_interval_95_at_bound": list(at_bound[k]["95"]) if k in at_bound else None}
+                  "profile_interval_95_at_bound": list(at_bound[k]["95"]) if k in at_bound else None,
+                  **_served_interval(fit, k, v)}
               for k, v in fit.params.items()}
     return {"success": bool(fit.success), "message": str(fit.message), "e": fit.e, "n": int(fit.n),
             "params": params, "m_inf_g": fit.m_inf_g, "derived": dict(fit.derived or {}),
@@ -374,7 +379,19 @@ def _fit_dict(fit: Any, spec: Any) -> dict:
             "free": list(fit.free), "covariance": None if fit.covariance is None else [list(r) for r in fit.covariance],
             "error_model": fit.error_model, "chi2": fit.chi2, "minus_two_log_l": fit.minus_two_log_l,
             "aic": fit.aic, "bic": fit.bic, "n_params": fit.n_params,
-            "interval": _interval_note(fit)}
+            "interval": _interval_note(fit), "linearity": fit.linearity, "linearised_trusted": fit.linearised_trusted}
+
+
+def _served_interval(fit: Any, name: str, value: float) -> dict:
+    """The 68 / 95 % intervals the reply vouches for: the profile's where the fit has one, else value -+ z stderr."""
+    prof = (fit.profile or {}).get(name)
+    if prof is not None:
+        return {"interval_68": list(prof["68.3"]), "interval_95": list(prof["95"]), "interval_kind": "profile"}
+    se = (fit.stderr or {}).get(name)
+    if se is None:
+        return {"interval_68": None, "interval_95": None, "interval_kind": None}
+    return {**{f"interval_{lv}": [value - z * se, value + z * se] for lv, z in _Z.items()},
+            "interval_kind": "linearised"}
 
 
 def _interval_note(fit: Any) -> str:
@@ -389,10 +406,17 @@ def _interval_note(fit: Any) -> str:
     if how and "resolution" in how:
         note += f"; Jacobian by central differences at solver resolution {how['resolution']}"
     if fit.profile:
+        why = (" because the linearisation check failed (linearised_trusted false: chi2 is not quadratic "
+               "within the 95 % interval)" if getattr(fit, "linearised_trusted", None) is False else "")
         return note + ("; profile_interval_68/95: profile-likelihood intervals (chi2 rise 1 and 3.84); a limit "
-                       "flagged in profile_interval_68/95_at_bound is the parameter's bound (one-sided there)")
+                       "flagged in profile_interval_68/95_at_bound is the parameter's bound (one-sided there); "
+                       f"interval_68/95: the profile intervals{why}")
     if fit.free:
-        return note + "; profile_interval_68/95: not computed (request /fits?intervals=profile)"
+        trust = getattr(fit, "linearised_trusted", None)
+        return note + ("; profile_interval_68/95: not computed (request /fits?intervals=profile); interval_68/95: "
+                       "value -+ 1 and 1.96 stderr" + (", NOT reliable here (linearisation check failed)"
+                                                       if trust is False else
+                                                       " (linearisation check passed)" if trust else ""))
     return note
 
 

@@ -61,7 +61,7 @@ def summary(runs: Sequence[RunData], density_g_cm3: float, truth: dict[str, Any]
     for fit in doc["fits"]:
         bic = f"{fit['bic']:.1f}" if fit.get("success") and fit.get("bic") is not None else "-"
         lines.append(f"  {LABELS.get(fit['model'], fit['model']):<10} {_e(fit):>6} {fit.get('n_params', '-'):>2} "
-                     f"{bic:>8}  {_params_text(fit, truth)}")
+                     f"{bic:>8}  {_params_text(fit, truth, _chi2_at_truth(fit, truth, doc))}")
     comp = doc.get("comparison") or {}
     lines += [f"  {s}" for s in comp.get("statements", [])]
     lines += [f"  {t['statement']}" for t in comp.get("nested", [])]
@@ -79,7 +79,25 @@ def _e(fit: dict) -> str:
     return f"{fit['e']:.2f}" if fit.get("success") and fit.get("e") is not None else "-"
 
 
-def _params_text(fit: dict, truth: dict[str, Any] | None) -> str:
+def _chi2_at_truth(fit: dict, truth: dict[str, Any] | None, doc: dict) -> float | None:
+    """chi^2 of the truth's curve on the fit's points and errors (sem_used), for the likelihood-ratio test."""
+    if not truth or truth.get("model") != fit["model"] or not fit.get("success") or fit.get("chi2") is None:
+        return None
+    pts = doc["ensemble"]["points"]
+    params = {k: {"value": truth["params"].get(k, p["value"])} for k, p in fit["params"].items()}
+    m_t = np.array([p["mass_total_g"] for p in pts], float)
+    try:
+        values, _ = analysis.curve({"model": fit["model"], "params": params},
+                                   {"density_g_cm3": doc["density_g_cm3"], "diameter_cm": doc["diameter_cm"],
+                                    "phi_w_deg": doc["phi_w_deg"]}, m_t, doc["overload_g"])
+    except ValueError:
+        return None
+    m_e = np.array([p["mass_apparent_g"] for p in pts], float)
+    sem = np.array([p["sem_used_g"] for p in pts], float)
+    return float(np.sum(((m_e - values) / sem) ** 2))
+
+
+def _params_text(fit: dict, truth: dict[str, Any] | None, chi2_truth: float | None = None) -> str:
     if not fit.get("success"):
         return f"fit failed: {fit.get('message', '')}"
     parts = []
@@ -88,6 +106,9 @@ def _params_text(fit: dict, truth: dict[str, Any] | None) -> str:
         short = name.removesuffix("_g").removesuffix("_deg")
         if p.get("fixed") or p.get("stderr") is None:
             parts.append(f"{short} {p['value']:.4g}{unit}" + (" (fixed)" if p.get("fixed") else ""))
+        elif p.get("interval_kind") == "profile" and p.get("interval_95") and None not in p["interval_95"]:
+            low, high = p["interval_95"]  # the interval the fit vouches for: the profile's, asymmetric
+            parts.append(f"{short} {p['value']:.4g} (95 % {low:.3g} to {high:.3g}{unit}, profile)")
         else:
             parts.append(f"{short} {p['value']:.4g} +- {p['stderr']:.2g}{unit}")
     derived = fit.get("derived") or {}
@@ -96,7 +117,7 @@ def _params_text(fit: dict, truth: dict[str, Any] | None) -> str:
     if fit["model"] in ("osl", "ife", "empirical") and fit.get("m_inf_g"):
         parts.append(f"M_inf {fit['m_inf_g']:.1f} g")
     if fit["model"] in PULLED and truth and truth.get("model") == fit["model"]:
-        parts.append(_pulls(fit, truth["params"]))
+        parts.append(_pulls(fit, truth["params"], chi2_truth))
     if not fit.get("all_converged", True):
         parts.append("[some model values not converged]")
     return ", ".join(parts)
@@ -105,13 +126,25 @@ def _params_text(fit: dict, truth: dict[str, Any] | None) -> str:
 _CHI2_95 = {1: 3.841, 2: 5.991, 3: 7.815}  # 95% quantiles of chi-square with k degrees of freedom
 
 
-def _pulls(fit: dict, true: dict[str, float]) -> str:
+def _pulls(fit: dict, true: dict[str, float], chi2_truth: float | None = None) -> str:
     """Compare the fit with the truth jointly: OSL's eta1 and eta2 are strongly correlated, so the test is
-    the 95% error ellipse, chi2 = d^T C^-1 d, not each parameter on its own (one parameter: its interval)."""
+    a joint 95% region, not each parameter on its own (one parameter: its interval).
+
+    With ``chi2_truth`` (chi^2 of the truth's curve on the same points and errors) the region is the
+    likelihood-ratio one, 2 ln LR = chi2_truth - chi2_min <= the chi^2(k) quantile: it follows the bent
+    eta1-eta2 valley of sparse OSL campaigns, where the linearised ellipse (chi2 = d^T C^-1 d, the
+    fallback) is too narrow along the valley and missed the truth 4 times in 27 demo fits.  For a model
+    linear in its parameters the two are the same."""
     free, cov = fit.get("free") or [], fit.get("covariance")
     names = [n for n in free if n in true]
     pulls = ", ".join(f"{n} {(fit['params'][n]['value'] - true[n]) / fit['params'][n]['stderr']:+.1f} sigma"
                       for n in names if fit["params"][n].get("stderr"))
+    if names and len(names) == len(free) and len(names) in _CHI2_95 and chi2_truth is not None \
+            and fit.get("chi2") is not None:
+        lr = max(chi2_truth - float(fit["chi2"]), 0.0) / _error_scale(fit)
+        verdict = "within" if lr <= _CHI2_95[len(names)] else "OUTSIDE"
+        return (f"[truth {verdict} the 95% likelihood region: 2 ln LR {lr:.1f} for {len(names)} parameter(s); "
+                f"{pulls}]")
     if not names or cov is None or len(names) not in _CHI2_95:
         return f"[truth: {pulls or 'no error to compare with'}]"
     idx = [free.index(n) for n in names]
@@ -121,6 +154,18 @@ def _pulls(fit: dict, true: dict[str, float]) -> str:
     verdict = "within" if chi2 <= _CHI2_95[len(names)] else "OUTSIDE"
     region, count = ("error ellipse", f"{len(names)} parameters") if len(names) > 1 else ("interval", "1 parameter")
     return f"[truth {verdict} the 95% {region}: chi2 {chi2:.1f} for {count}; {pulls}]"
+
+
+def _error_scale(fit: dict) -> float:
+    """The square of the Birge ratio where the fit's errors were scaled for misfit (chi-square p < 0.01), else 1:
+    the likelihood-ratio threshold carries the same scale as the fit's errors."""
+    from scipy.stats import chi2 as chi2_dist
+
+    dof = int(fit.get("n", 0)) - len(fit.get("free") or [])
+    chi2 = fit.get("chi2")
+    if chi2 is None or dof < 1 or chi2_dist.sf(chi2, dof) >= 0.01:
+        return 1.0
+    return float(chi2) / dof
 
 
 def lab_time_table(runs: Sequence[RunData], density_g_cm3: float, time_per_fill_s: float, *,

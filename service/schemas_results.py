@@ -97,6 +97,11 @@ class ParamRead(_Strict):
     # [low, high]: that limit is the parameter's bound (chi2 does not rise enough before it): one-sided there
     profile_interval_68_at_bound: list[bool] | None = None
     profile_interval_95_at_bound: list[bool] | None = None
+    # the intervals this reply vouches for, [low, high]: the profile's where interval_kind is "profile", else
+    # value -+ 1 and 1.96 stderr ("linearised"); null without an error
+    interval_68: list[float | None] | None = None
+    interval_95: list[float | None] | None = None
+    interval_kind: str | None = None
 
 
 class ValidityRead(_Strict):
@@ -133,6 +138,10 @@ class FitRead(_Strict):
     covariance: list[list[float | None]] | None = None
     error_model: str | None = None  # "sigma": errors from the points' sem; "scaled": reduced chi-square
     interval: str | None = None  # which interval each stderr is
+    # the linearisation check: per parameter and level ("68.3", "95"), [low, high] rise of chi2 at value -+ z
+    # stderr (along the linearised profile path) over the z^2 a quadratic chi2 gives; ~1 where linear
+    linearity: dict[str, dict[str, list[float | None]]] | None = None
+    linearised_trusted: bool | None = None  # every ratio within 1 +- 0.25 (models.fitting.LINEARITY_TOLERANCE)
     chi2: float | None = None  # sum ((M_e - model) / sem_used)^2
     minus_two_log_l: float | None = None  # -2 ln L up to a constant shared by the fits of one response
     aic: float | None = None
@@ -184,6 +193,7 @@ class FitsRead(_Strict):
     diameter_cm: float
     phi_w_deg: float
     warnings: list[str]
+    # "auto" (default): profile intervals for the closed forms and wherever the linearisation check fails;
     # "linearised": stderr for every model, profile intervals for the closed forms only; "profile":
     # profile intervals for every model with free parameters (?intervals=profile)
     intervals: str | None = None

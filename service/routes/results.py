@@ -93,10 +93,12 @@ async def target(
 
 TargetDep = Annotated[Target, Depends(target)]
 ModelsQuery = Annotated[str | None, Query(max_length=200, description="comma list, e.g. janssen,osl; default all")]
-IntervalsQuery = Annotated[Literal["linearised", "profile"], Query(
-    description="linearised (default): stderr for every model, profile-likelihood intervals for the closed "
-                "forms; profile: profile-likelihood intervals for every model with free parameters (OSL: "
-                "seconds per fit, cached like the rest)")]
+IntervalsQuery = Annotated[Literal["auto", "linearised", "profile"], Query(
+    description="auto (default): profile-likelihood intervals for the closed forms and for every fit whose "
+                "linearisation check fails (OSL with sparse points), the linearised stderr elsewhere; each "
+                "parameter's interval_68/95 and interval_kind say which.  linearised: stderr for every model, "
+                "profiles for the closed forms only; profile: profile-likelihood intervals for every model with "
+                "free parameters (OSL: seconds per fit, cached like the rest)")]
 
 
 def campaign(cache: AnalysisCache) -> dict:
@@ -109,13 +111,13 @@ def ensemble_of(cache: AnalysisCache, sel: analysis.Selection) -> dict:
     return cache.get(("ensemble", sel), lambda c: analysis.ensemble(c.runs(), sel))
 
 
-def fits_key(sel: analysis.Selection, names: tuple[str, ...], intervals: str = "linearised") -> tuple:
-    """The cache key of a /fits answer; the default (linearised) one is shared with the plots."""
-    return ("fits", sel, names) if intervals == "linearised" else ("fits", sel, names, intervals)
+def fits_key(sel: analysis.Selection, names: tuple[str, ...], intervals: str = "auto") -> tuple:
+    """The cache key of a /fits answer; the default (auto) one is shared with the plots."""
+    return ("fits", sel, names) if intervals == "auto" else ("fits", sel, names, intervals)
 
 
 def fits_of(cache: AnalysisCache, sel: analysis.Selection, names: tuple[str, ...],
-            intervals: str = "linearised") -> dict:
+            intervals: str = "auto") -> dict:
     """The cached fits (``analysis.fits``) of the models ``names`` for this selection, with ``intervals``."""
     return cache.get(fits_key(sel, names, intervals), lambda c: analysis.fits(c.runs(), sel, names, intervals))
 
@@ -157,7 +159,7 @@ async def get_ensemble(request: Request, t: TargetDep) -> Response:
 
 @router.get("/fits", responses=_doc(FitsRead))
 async def get_fits(request: Request, t: TargetDep, models: ModelsQuery = None,
-                   intervals: IntervalsQuery = "linearised") -> Response:
+                   intervals: IntervalsQuery = "auto") -> Response:
     """Each model fitted to the ensemble at rho* and Q: parameters +- errors, E, N, residuals, flags.
     Each fit's ``interval`` says which interval each number is."""
     names = analysis.parse_models(models)

@@ -27,7 +27,7 @@ def test_small_demo_acquires_summarises_and_plots(tmp_path, capsys) -> None:
     assert "## Summary" in out and "simulated truth: OSL" in out
     for label in ("IFE", "Janssen", "OSL", "empirical"):
         assert f"\n  {label}" in out
-    assert "error ellipse" in out and "## What accuracy costs in lab time" in out
+    assert "95% likelihood region" in out and "## What accuracy costs in lab time" in out
     svgs = sorted((tmp_path / "figs").glob("*.svg"))
     assert [p.name.split("_rho")[0] for p in svgs] == ["fig1_ensemble", "fig2_overload"]
     for path in svgs:

@@ -35,16 +35,30 @@ def osl_store(store):
 
 def test_osl_profile_intervals_are_served_on_request_and_say_what_they_are(client, osl_store) -> None:
     query = {"density_g_cm3": RHO, "models": "osl"}
-    fast = client.get("/fits", params=query).json()
+    fast = client.get("/fits", params={**query, "intervals": "linearised"}).json()
     (fit,) = fast["fits"]
     assert fast["intervals"] == "linearised"
     assert all(p["profile_interval_68"] is None for p in fit["params"].values())
     assert "not computed (request /fits?intervals=profile)" in fit["interval"]
+    # chi2 rises 1.2-1.7 times the quadratic's at the linearised 95 % limits of this campaign: the check says so
+    assert fit["linearised_trusted"] is False and "NOT reliable here" in fit["interval"]
+    assert any("linearised errors are not reliable intervals here" in w for w in fit["warnings"])
+    for p in fit["params"].values():  # the linearised interval, value -+ 1.96 stderr, labelled as such
+        assert p["interval_kind"] == "linearised"
+        assert p["interval_95"] == pytest.approx([p["value"] - 1.959964 * p["stderr"],
+                                                  p["value"] + 1.959964 * p["stderr"]], rel=1e-12)
+    # the default (auto) therefore serves the profile intervals, the same as ?intervals=profile (below)
+    auto = client.get("/fits", params=query).json()
+    assert auto["intervals"] == "auto" and auto["fits"][0]["linearised_trusted"] is False
+    assert "because the linearisation check failed" in auto["fits"][0]["interval"]
 
     reply = client.get("/fits", params={**query, "intervals": "profile"})
     doc = reply.json()
     (fit,) = doc["fits"]
     assert doc["intervals"] == "profile" and "profile-likelihood intervals (chi2 rise 1 and 3.84)" in fit["interval"]
+    assert all(p["interval_kind"] == "profile" and p["interval_95"] == p["profile_interval_95"]
+               for p in fit["params"].values())
+    assert auto["fits"][0]["params"] == fit["params"]
     points = doc["ensemble"]["points"]
     m_t = np.array([p["mass_total_g"] for p in points])
     m_e = np.array([p["mass_apparent_g"] for p in points])

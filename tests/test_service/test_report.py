@@ -38,3 +38,16 @@ def test_the_truth_test_is_the_joint_chi_square() -> None:
 @pytest.mark.parametrize("fit", [{"free": [], "covariance": None, "params": {}}])
 def test_no_errors_to_compare_with_is_said(fit) -> None:
     assert "no error to compare with" in report._pulls(fit, {"eta1": 0.6})
+
+
+def test_with_the_truths_chi2_the_joint_test_is_the_likelihood_ratio() -> None:
+    # issue 18: the linearised ellipse missed the truth 4 times in 27 sparse demo fits; the likelihood-ratio
+    # region 2 ln LR = chi2(truth) - chi2_min <= 5.99 follows the bent valley instead
+    fit = {"free": ["eta1", "eta2"], "covariance": [[0.01**2, 0.0], [0.0, 0.1**2]], "chi2": 7.0, "n": 10,
+           "params": {"eta1": {"value": 0.62, "stderr": 0.01}, "eta2": {"value": 1.05, "stderr": 0.1}}}
+    true = {"eta1": 0.64, "eta2": 0.97}  # the ellipse says chi2 4.6
+    assert "within the 95% likelihood region: 2 ln LR 5.5 for 2" in report._pulls(fit, true, chi2_truth=12.5)
+    assert "OUTSIDE the 95% likelihood region: 2 ln LR 6.5" in report._pulls(fit, true, chi2_truth=13.5)
+    # a fit whose errors were scaled for misfit (chi2 40 for 8 dof, p < 0.01): the threshold carries the scale
+    misfit = {**fit, "chi2": 40.0}
+    assert "within the 95% likelihood region: 2 ln LR 5.6 for 2" in report._pulls(misfit, true, chi2_truth=68.0)

@@ -129,9 +129,15 @@ def test_the_empirical_fit_of_an_elastic_world_says_its_m_b_interval_is_one_side
 def test_single_fills_warn_that_osl_linearised_errors_do_not_cover_and_name_the_profile(campaign) -> None:
     # the coverage benchmark: with one fill per point OSL's linearised intervals miss their level
     single = simulated_runs(MASSES, 1, seed=5)
-    doc = analysis.fits(single, analysis.Selection(RHO), ("osl",))
+    doc = analysis.fits(single, analysis.Selection(RHO), ("osl",), intervals="linearised")
     assert [p["n"] for p in doc["ensemble"]["points"]] == [1] * len(doc["ensemble"]["points"])
     assert any("single fills" in w and "intervals=profile" in w for w in doc["warnings"]), doc["warnings"]
+    # the default (auto): this fit's linearisation check fails, so it serves its profile intervals itself
+    auto = analysis.fits(single, analysis.Selection(RHO), ("osl",))
+    (fit,) = auto["fits"]
+    assert fit["linearised_trusted"] is False
+    assert all(p["interval_kind"] == "profile" for k, p in fit["params"].items() if k in fit["free"])
+    assert not any("single fills" in w for w in auto["warnings"]), auto["warnings"]
     _, eight = campaign  # 8 fills per point: the linearised errors cover, no such warning
     assert not any("single fills" in w for w in eight["warnings"]), eight["warnings"]
     janssen = analysis.fits(single, analysis.Selection(RHO), ("janssen",))  # Janssen's do cover

@@ -1,0 +1,70 @@
+"""The fits' linearisation check and the intervals it selects (issue 18: intervals that cover by default).
+
+References: the check's chi^2 rises recomputed by hand from Janssen's closed form (no code under test),
+and the profile intervals computed on request by the same fit, which the automatic choice must return.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from models import fit_model, predict
+from models.fitting import LINEARITY_TOLERANCE
+
+RIG = dict(density_g_cm3=1.51, diameter_cm=3.8, phi_w_deg=22.0)
+MASSES = np.linspace(10.0, 120.0, 10)
+
+
+def _janssen(m_t: np.ndarray, m_inf: float) -> np.ndarray:
+    return m_inf * (1.0 - np.exp(-m_t / m_inf))  # Janssen's M_e without overload, by hand
+
+
+def _osl_campaign(fills: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """Means of ``fills`` fills per mass and their standard errors: OSL truth, the simulator's packing noise."""
+    truth = predict("osl", {"eta1": 0.55, "eta2": 1.03}, mass_total_g=MASSES, tolerance=1e-3, **RIG)
+    sd = 3.0 * (truth.mass_apparent_g / truth.m_inf_g) ** 2 + 1e-3
+    draws = truth.mass_apparent_g[:, None] + sd[:, None] * np.random.default_rng(seed).standard_normal((10, fills))
+    return draws.mean(axis=1), sd / math.sqrt(fills)
+
+
+def test_the_check_is_the_chi2_rise_at_the_linearised_limits_over_the_quadratics() -> None:
+    rng = np.random.default_rng(4)
+    sem = 0.02 + 0.05 * _janssen(MASSES, 55.0)
+    m_e = _janssen(MASSES, 55.0) + sem * rng.standard_normal(MASSES.size)
+    fit = fit_model("janssen", MASSES, m_e, sem, sigma_g=sem, **RIG)
+    best, se = fit.params["m_inf_g"], fit.stderr["m_inf_g"]
+    chi2 = lambda m: float(np.sum(((m_e - _janssen(MASSES, m)) / sem) ** 2))  # noqa: E731
+    for level, z in (("68.3", 1.0), ("95", 1.959964)):
+        by_hand = tuple((chi2(best + side * z * se) - chi2(best)) / (z * z) for side in (-1.0, 1.0))
+        assert fit.linearity["m_inf_g"][level] == pytest.approx(by_hand, rel=2e-3)
+    ratios = [r for lv in fit.linearity["m_inf_g"].values() for r in lv]
+    assert fit.linearised_trusted is all(abs(r - 1.0) <= LINEARITY_TOLERANCE for r in ratios)
+    assert fit.interval_kind == "linearised" and fit.profile is None
+
+
+@pytest.mark.slow
+def test_sparse_osl_switches_to_its_profile_and_a_precise_campaign_keeps_the_linearised() -> None:
+    truth = {"eta1": 0.55, "eta2": 1.03}
+    m_e, sem = _osl_campaign(1, 1009)  # single fills
+    delta = sem
+    kw = dict(sigma_g=sem, **RIG)
+    auto = fit_model("osl", MASSES, m_e, delta, auto_profile_levels=(0.6827, 0.95), **kw)
+    assert auto.linearised_trusted is False and auto.interval_kind == "profile"
+    asked = fit_model("osl", MASSES, m_e, delta, profile_levels=(0.6827, 0.95), **kw)
+    for name in truth:
+        for level in ("68.3", "95"):
+            assert auto.profile[name][level] == pytest.approx(asked.profile[name][level], rel=1e-9)
+    # the check measured a chi2 far off the quadratic somewhere (that is what it reports)
+    worst = max(abs(math.log(r)) for lv in auto.linearity.values() for pair in lv.values() for r in pair if r)
+    assert worst > math.log(1.0 + LINEARITY_TOLERANCE)
+    plain = fit_model("osl", MASSES, m_e, delta, **kw)  # no profiles allowed: it must say so
+    assert plain.profile is None and any("linearised errors are not reliable" in w for w in plain.warnings)
+
+    m_e, sem = _osl_campaign(30, 30_002)  # 30 fills (errors known: the packing law)
+    precise = fit_model("osl", MASSES, m_e, sem * math.sqrt(30), auto_profile_levels=(0.6827, 0.95), sigma_g=sem,
+                        **RIG)
+    assert precise.linearised_trusted is True and precise.interval_kind == "linearised" and precise.profile is None
+    assert not any("not reliable" in w for w in precise.warnings)
