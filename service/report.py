@@ -106,9 +106,13 @@ def _params_text(fit: dict, truth: dict[str, Any] | None, chi2_truth: float | No
         short = name.removesuffix("_g").removesuffix("_deg")
         if p.get("fixed") or p.get("stderr") is None:
             parts.append(f"{short} {p['value']:.4g}{unit}" + (" (fixed)" if p.get("fixed") else ""))
-        elif p.get("interval_kind") == "profile" and p.get("interval_95") and None not in p["interval_95"]:
-            low, high = p["interval_95"]  # the interval the fit vouches for: the profile's, asymmetric
-            parts.append(f"{short} {p['value']:.4g} (95 % {low:.3g} to {high:.3g}{unit}, profile)")
+        elif (fit.get("linearised_trusted") is False and p.get("interval_kind") == "profile"
+              and p.get("interval_95") and None not in p["interval_95"]):
+            # where stderr cannot be trusted, the interval the fit vouches for: the profile's (asymmetric; a
+            # limit at the parameter's bound is one-sided)
+            ends = [f"{v:.3g}" + (" (bound)" if hit else "")
+                    for v, hit in zip(p["interval_95"], p.get("profile_interval_95_at_bound") or (False, False))]
+            parts.append(f"{short} {p['value']:.4g} (95 % {ends[0]} to {ends[1]}{unit}, profile)")
         else:
             parts.append(f"{short} {p['value']:.4g} +- {p['stderr']:.2g}{unit}")
     derived = fit.get("derived") or {}
