@@ -29,7 +29,8 @@ Three intervals per parameter:
   the parameter held at its true value rises by less than the chi^2(1) quantile (1, 3.84; times the
   errors' scale where the model does not fit) above the minimum, so one constrained fit per parameter
   decides it for both levels: z_prof = sign(estimate - truth) sqrt(that rise) is the profile's pivot;
-* default: what /fits serves by default: the profile where the fit's linearisation check fails
+* default: what /fits serves by default (intervals=auto): the profile for the closed forms whose
+  profiles are always computed (Janssen) and where the fit's linearisation check fails
   (models.fitting._linearity), else the linearised one.
 
 Coverage: the share of campaigns whose interval contains the true parameter, for the 68.3 % and 95 %
@@ -54,6 +55,7 @@ from scipy.stats import chi2 as chi2_dist
 from models.dispersion import fit_dispersion, point_errors
 from models.fitting import MISFIT_P, FitResult, fit_model
 from models.predict import predict
+from service.analysis import PROFILED
 
 MASSES_G = np.linspace(10.0, 120.0, 10)
 DIAMETER_CM, PHI_W_DEG = 3.8, 22.0
@@ -212,7 +214,8 @@ def run(seeds: int, fills_list: list[int], models: tuple[str, ...] = ("janssen",
                     z_prof = profile_pivot(truth, fit, name, m_e, sem, delta)
                     z[("linearised", name)].append(z_lin)
                     z[("profile", name)].append(z_prof)
-                    z[("default", name)].append(z_prof if fit.linearised_trusted is False else z_lin)
+                    served_profile = truth.model in PROFILED or fit.linearised_trusted is False
+                    z[("default", name)].append(z_prof if served_profile else z_lin)
                 if (seed - first_seed + 1) % 10 == 0:  # progress, so a long run can be timed early
                     print(f"#   seed {seed}: {time.perf_counter() - t0:.0f} s", file=sys.stderr, flush=True)
             for kind in ("linearised", "profile", "default"):
@@ -224,7 +227,8 @@ def run(seeds: int, fills_list: list[int], models: tuple[str, ...] = ("janssen",
                                      "n": int(zs.size), "k68": k68, "k95": k95, "c68": k68 / zs.size,
                                      "c95": k95 / zs.size, "sd_z": float(np.std(z[(kind, name)], ddof=1))
                                      if zs.size > 1 else math.nan,
-                                     "sum_z2": float(np.sum(zs * zs)), "flagged": flagged})
+                                     "sum_z": float(np.sum(z[(kind, name)])), "sum_z2": float(np.sum(zs * zs)),
+                                     "flagged": flagged})
             print(f"# {truth.label}, {fills} fill(s): {time.perf_counter() - t0:.0f} s, linearisation check failed "
                   f"on {flagged} campaign(s)", flush=True)
     return rows
@@ -238,9 +242,9 @@ def table(rows: list[dict]) -> str:
         s95 = 100 * math.sqrt(0.95 * 0.05 / r["n"])
         out.append(f"| {r['truth']} | {r['fills']} | {r['interval']} | {r['param']} | {r['n']} "
                    f"| {100 * r['c68']:.1f} +- {s68:.1f} % | {100 * r['c95']:.1f} +- {s95:.1f} % | {r['sd_z']:.2f} |")
-    # the hit counts (and sum z^2), so that runs on disjoint seed ranges (--first-seed) can be added up exactly
+    # the hit counts and sums of z and z^2, so that runs on disjoint seed ranges (--first-seed) add up exactly
     out += [f"# {r['truth']}, {r['fills']} fill(s), {r['interval']} {r['param']}: "
-            f"68 % {r['k68']}/{r['n']}, 95 % {r['k95']}/{r['n']}, sum z^2 {r['sum_z2']:.2f}, "
+            f"68 % {r['k68']}/{r['n']}, 95 % {r['k95']}/{r['n']}, sum z^2 {r['sum_z2']:.3f}, sum z {r['sum_z']:.3f}, "
             f"check failed {r['flagged']}" for r in rows]
     return "\n".join(out)
 

@@ -1,12 +1,14 @@
-"""What /fits?intervals=profile costs: each model's fit with and without profile-likelihood intervals.
+"""What /fits?intervals=profile (and the default, auto) cost: each model's fit with and without profiles.
 
 Run:  python -m benchmarks.bench_profile_intervals [--repeat 3]
 
 The campaign of docs/guide/statistics.md's figure (8 poured masses x 8 fills from the simulator's OSL
 truth and packing noise, plus single fills at 5, 150 and 260 g; rho* = 1.55 g/cm3), fitted as /fits
 fits it (``service.analysis.fit_one``), once with the default linearised errors and once with the
-profile intervals of every free parameter (68.3 % and 95 %).  Times are medians of ``--repeat`` calls
-after a warm-up; the last line is the whole /fits computation for the default models.
+profile intervals of every free parameter (68.3 % and 95 %), and as the default (intervals=auto) does:
+profiles only where the fit's linearisation check fails ("check" says whether it passed).  Times are
+medians of ``--repeat`` calls after a warm-up; the last line is the whole /fits computation for the
+default models.
 """
 
 from __future__ import annotations
@@ -31,19 +33,22 @@ def run(repeat: int) -> str:
     pts = analysis.ensemble(runs, sel)["points"]
     m_t, m_e, delta, sem = (np.array([p[k] for p in pts], float)
                             for k in ("mass_total_g", "mass_apparent_g", "delta_used_g", "sem_used_g"))
-    lines = ["| model | free parameters | linearised (s) | with profile intervals (s) | ratio |",
-             "|---|---:|---:|---:|---:|"]
+    lines = ["| model | free parameters | linearised (s) | with profile intervals (s) | ratio | auto (s) | check |",
+             "|---|---:|---:|---:|---:|---:|---|"]
     for name in analysis.default_models():
-        def one(profile: bool, name: str = name) -> dict:
-            return analysis.fit_one(name, m_t, m_e, delta, rig=rig, sel=sel, sem=sem, profile=profile)
+        def one(profile: bool, auto: bool = False, name: str = name) -> dict:
+            return analysis.fit_one(name, m_t, m_e, delta, rig=rig, sel=sel, sem=sem, profile=profile, auto=auto)
         doc = one(True)  # warm-up (numba, the elastic table)
         fast, slow = median_time_s(lambda: one(False), repeat), median_time_s(lambda: one(True), repeat)
+        auto = median_time_s(lambda: one(False, True), repeat)
         n_free = len(doc.get("free") or [])
-        lines.append(f"| {name} | {n_free} | {fast:.2f} | {slow:.2f} | {slow / fast:.1f} |")
+        check = {True: "passed", False: "failed", None: "-"}[doc.get("linearised_trusted")]
+        lines.append(f"| {name} | {n_free} | {fast:.2f} | {slow:.2f} | {slow / fast:.1f} | {auto:.2f} | {check} |")
     names = analysis.default_models()
-    fast = median_time_s(lambda: analysis.fits(runs, sel, names), repeat)
+    fast = median_time_s(lambda: analysis.fits(runs, sel, names, "linearised"), repeat)
     slow = median_time_s(lambda: analysis.fits(runs, sel, names, "profile"), repeat)
-    lines.append(f"| all default models (/fits) | | {fast:.2f} | {slow:.2f} | {slow / fast:.1f} |")
+    auto = median_time_s(lambda: analysis.fits(runs, sel, names), repeat)
+    lines.append(f"| all default models (/fits) | | {fast:.2f} | {slow:.2f} | {slow / fast:.1f} | {auto:.2f} | |")
     return "\n".join(lines)
 
 
