@@ -1,13 +1,14 @@
 """Do the fits' intervals cover?  Coverage of the linearised, profile-likelihood and default intervals.
 
-Run:  python -m benchmarks.bench_coverage [--seeds 300] [--fills 1 30] [--models janssen osl osl2d]
+Run:  python -m benchmarks.bench_coverage [--seeds 300] [--fills 1 30] [--models janssen osl elastic osl2d]
       [--first-seed 0]
 
 For each truth and each number of fills per point, ``--seeds`` campaigns are simulated and fitted
 with the truth's own model.  A point is the mean of n fills at one poured mass (10 masses, 10-120 g).
 Truths:
 
-* Janssen and OSL (3D) at the ends of the paper's Table 1, evaluated by our own solver; each fill
+* Janssen and OSL (3D) at the ends of the paper's Table 1, and the elastic column (nu = 0.35, its
+  shipped table), evaluated by our own code; each fill
   deviates from the truth by the simulator's packing noise, sd = 3 g (M_e / M_inf)^2 (its PackingNoise
   defaults).
 * "OSL 2D slab": Table 1 row 1's (eta1, eta2) in a slab of width 3.8 cm (masses per cm of slab),
@@ -144,6 +145,8 @@ def truths() -> list[Truth]:
             ("OSL row 4 (0.87, 0.49; rho 1.59)", "osl", {"eta1": 0.87, "eta2": 0.49}, 1.59)]:
         rows.append(Truth(label, model, model, params, rho, 3, _ours(model, params, rho),
                           _packing(model, params, rho)))
+    rows.append(Truth("elastic, nu 0.35 (rho 1.55)", "elastic", "elastic", {"nu": 0.35}, 1.55, 3,
+                      _ours("elastic", {"nu": 0.35}, 1.55), _packing("elastic", {"nu": 0.35}, 1.55)))
     rows.append(Truth("OSL 2D slab, row 1 (0.55, 1.03; independent tracer)", "osl2d", "osl",
                       {"eta1": 0.55, "eta2": 1.03}, 1.51, 2, _slab, lambda m_e: 0.02 + 0.05 * m_e))
     return rows
@@ -188,7 +191,7 @@ def profile_pivot(truth: Truth, fit: FitResult, name: str, m_e, sem, delta) -> f
     return math.copysign(math.sqrt(rise), fit.params[name] - truth.params[name])
 
 
-def run(seeds: int, fills_list: list[int], models: tuple[str, ...] = ("janssen", "osl", "osl2d"),
+def run(seeds: int, fills_list: list[int], models: tuple[str, ...] = ("janssen", "osl", "elastic", "osl2d"),
         first_seed: int = 0) -> list[dict]:
     rows = []
     for truth in (t for t in truths() if t.key in models):
@@ -253,7 +256,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=300)
     ap.add_argument("--fills", type=int, nargs="+", default=[1, 30])
-    ap.add_argument("--models", nargs="+", default=["janssen", "osl", "osl2d"], choices=["janssen", "osl", "osl2d"])
+    ap.add_argument("--models", nargs="+", default=["janssen", "osl", "elastic", "osl2d"],
+                    choices=["janssen", "osl", "elastic", "osl2d"])
     ap.add_argument("--first-seed", type=int, default=0)
     args = ap.parse_args()
     print(table(run(args.seeds, args.fills, tuple(args.models), args.first_seed)))
