@@ -198,10 +198,12 @@ def write_figures(runs: Sequence[RunData], out_dir: Path, *, density_g_cm3: floa
     """Write Fig. 1 (ensemble and fits) and, with overload data, Fig. 2 as SVG and PNG."""
     out_dir.mkdir(parents=True, exist_ok=True)
     written = []
-    fig1 = plots.ensemble_figure(analysis.fits(runs, analysis.Selection(density_g_cm3), analysis.default_models()))
+    # the figures draw the fitted curves only, not intervals: the linearised fits (no profiles) draw the same
+    fig1 = plots.ensemble_figure(analysis.fits(runs, analysis.Selection(density_g_cm3), analysis.default_models(),
+                                               "linearised"))
     written += _save(fig1, out_dir / f"fig1_ensemble_rho{density_g_cm3:.3f}")
     if overload_density_g_cm3 is not None and overloads_g:
-        q0 = analysis.fits(runs, analysis.Selection(overload_density_g_cm3), analysis.default_models())
+        q0 = analysis.fits(runs, analysis.Selection(overload_density_g_cm3), analysis.default_models(), "linearised")
         by_q = [(q, analysis.ensemble(runs, analysis.Selection(overload_density_g_cm3, overload_g=q)))
                 for q in overloads_g]
         fig2 = plots.overload_figure(q0, by_q, "osl")
