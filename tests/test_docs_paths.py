@@ -1,7 +1,7 @@
 """Every repository path named in the docs, the docstrings and the comments exists.
 
-A page or a comment that sends a reader to ``daq/relax.py`` after the file moved to
-``daq/procedure/relax.py`` is a small lie; mkdocs checks the site's links, this checks the rest:
+A page or a comment that sends a reader to a file that has since moved (the relaxation criterion
+once lived at the top of ``daq/``) is a small lie; mkdocs checks the site's links, this the rest:
 every ``daq/…``, ``models/…``, ``service/…``, ``simulator/…``, ``tests/…``, ``benchmarks/…``,
 ``scripts/…`` or ``docs/…`` file name in a tracked text file, relative to the repository or to
 the file that names it. Placeholders in capitals (``daq/instruments/NAME/driver.py``) are a
