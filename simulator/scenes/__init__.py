@@ -138,6 +138,7 @@ class StepperSpec:
     max_travel_mm: float = param(20.0, unit="mm", low=0.0, high=1e4, open_low=True, doc="$132")
     homing: bool = param(True, doc="$22: homing cycle enabled (boots locked in Alarm)")
     soft_limits: bool = param(True, doc="$20: soft limits (needs homing)")
+    report_inches: bool = param(False, doc="$13: report positions and feeds in inches (4 and 1 decimals)")
     homing_pulloff_mm: float = param(1.0, unit="mm", low=0.0, high=100.0, doc="$27")
     homing_seek_mm_min: float = param(500.0, unit="mm/min", low=0.0, high=1e5, open_low=True, doc="$25")
     homing_feed_mm_min: float = param(25.0, unit="mm/min", low=0.0, high=1e5, open_low=True, doc="$24")

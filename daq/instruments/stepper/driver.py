@@ -22,6 +22,7 @@ import logging
 from daq.errors import DeviceAlarm, DeviceError, DeviceTimeout, PortError, ProtocolError, RunawayError, SafetyLimitError
 from daq.instruments.device import LineDevice
 from daq.instruments.stepper import protocol as grbl
+from daq.instruments.stepper.config import StageConfig, read_config
 from daq.instruments.transport import LineChannel, TrafficHook
 from daq.interfaces import Clock
 
@@ -60,6 +61,7 @@ class GrblStepper(LineDevice):
         self.resends = resends
         self._runaway_tolerance_um = runaway_tolerance_um
         self.settings: dict[int, str] = {}
+        self.config: StageConfig = read_config({}, feed_mm_min=feed_mm_min)  # GRBL's defaults until connect
         self.alarm: str | None = None  # the last ALARM:N seen and not yet cleared by a reset
         self.last_z_um: float | None = None  # the last position a status report gave
 
@@ -83,7 +85,12 @@ class GrblStepper(LineDevice):
         info = self._query("$I")
         settings = self._query("$$")
         self.settings = {m.number: m.value for m in settings if isinstance(m, grbl.Setting)}
+        self.config = read_config(self.settings, feed_mm_min=self.feed_mm_min)  # one line for what it cannot honour
         status = self.status()
+        if status.fields.get("inches"):
+            raise DeviceError(grbl.DEVICE, "?", "$13", "refused: the controller reports positions in inches (4 "
+                              "decimals) though its settings list no $13=1; set $13=0 (report mm)",
+                              f"<{status.state}|...>")
         if status.state == "Alarm":
             if not (home or unlock):
                 raise DeviceError(grbl.DEVICE, "?", "Alarm", "controller is in Alarm (position unknown): pass "
@@ -206,8 +213,10 @@ class GrblStepper(LineDevice):
         """
         if not abs(dz_um) <= self.max_move_um:
             raise SafetyLimitError(f"move of {dz_um:g} um exceeds the per-move limit of {self.max_move_um:g} um")
-        start_um = self._require_idle().z_mm * 1000.0
+        start = self._require_idle()
+        start_um = start.z_mm * 1000.0
         target_um = start_um + dz_um
+        self._check_travel(target_um, start)
         line = grbl.jog_z_command(round(dz_um) / 1000.0, self.feed_mm_min)
         end_um = self._guarded_jog(line, abs(dz_um), start_um, target_um).z_mm * 1000.0
         if abs(end_um - target_um) > self._tolerance_um():
@@ -224,6 +233,7 @@ class GrblStepper(LineDevice):
         """
         target_um = float(round(target_um))
         start = self._require_idle()
+        self._check_travel(target_um, start)
         position = start.z_mm * 1000.0
         for _ in range(int(abs(target_um - position) // self.max_move_um) + 2):
             if abs(target_um - position) <= self._tolerance_um():
@@ -238,6 +248,19 @@ class GrblStepper(LineDevice):
             raise DeviceError(grbl.DEVICE, "$J", "stall", f"stage stopped at {position:.3f} um, commanded "
                               f"{target_um:.3f} um", f"Z {position:.3f} um")
         return round(position, 3)
+
+    def _check_travel(self, target_um: float, start: grbl.Status) -> None:
+        """Refuse, before sending it, a move that the controller's soft limits would refuse (``$20``, ``$132``).
+
+        GRBL checks a jog's target in the machine frame against ``-$132 .. 0`` mm; a report in the
+        work frame (``$10`` bit 0 clear) does not say where that is, and the check is left to GRBL.
+        """
+        if not self.config.soft_limits or start.frame != "MPos":
+            return
+        travel_um = self.config.max_travel_mm * 1000.0
+        if not -travel_um <= round(target_um) <= 0.0:
+            raise SafetyLimitError(f"move to {target_um:.3f} um is outside the controller's travel, -{travel_um:g} "
+                                   f"to 0 um (soft limits $20=1, $132={self.config.max_travel_mm:g} mm)")
 
     def stop(self) -> None:
         """Cancel a jog in progress (0x85) and leave the controller idle (``make_safe``, nothing allowed)."""
@@ -359,7 +382,7 @@ class GrblStepper(LineDevice):
         again; a lost ``ok`` is harmless (the position says whether the jog was taken).  The
         move is over when the stage reports ``Idle`` and a dwell is acknowledged.
         """
-        speed_um_s = self.feed_mm_min * 1000.0 / 60.0
+        speed_um_s = self.config.speed_mm_min * 1000.0 / 60.0
         poll_s = min(self.poll_interval_s, max(0.002, 0.5 * self.runaway_tolerance_um / speed_um_s))
         expected_s = self._move_time_s(distance_um)
         # Past this, a move still making progress may go on (a controller stepping slower than its
@@ -537,9 +560,8 @@ class GrblStepper(LineDevice):
             raise
 
     def _move_time_s(self, distance_um: float) -> float:
-        feed_mm_s = self.feed_mm_min / 60.0
-        accel_mm_s2 = _float_setting(self.settings, 122, 10.0)
-        return distance_um / 1000.0 / feed_mm_s + feed_mm_s / accel_mm_s2
+        feed_mm_s = self.config.speed_mm_min / 60.0
+        return distance_um / 1000.0 / feed_mm_s + feed_mm_s / self.config.accel_mm_s2
 
     @property
     def runaway_tolerance_um(self) -> float:
@@ -550,17 +572,8 @@ class GrblStepper(LineDevice):
         """
         if self._runaway_tolerance_um is not None:
             return self._runaway_tolerance_um
-        return max(1.0, 1000.0 / _float_setting(self.settings, 102, 1000.0)) + 0.5
+        return max(1.0, self.config.step_um) + 0.5
 
     def _tolerance_um(self) -> float:
         # One motor step plus GRBL's 1 um print resolution.
-        steps_per_mm = _float_setting(self.settings, 102, 1000.0)
-        return 1000.0 / steps_per_mm + 1.0
-
-
-def _float_setting(settings: dict[int, str], number: int, default: float) -> float:
-    try:
-        value = float(settings[number])
-    except (KeyError, ValueError):
-        return default
-    return value if value > 0 else default
+        return self.config.step_um + 1.0

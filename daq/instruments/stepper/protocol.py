@@ -22,6 +22,7 @@ DEVICE = "stepper"
 EOL = b"\n"
 MAX_LINE_CHARS = 80  # GRBL's LINE_BUFFER_SIZE; a longer line is rejected with error:11
 RESOLUTION_MM = 0.001  # positions are printed with 3 decimals: 1 um
+INCH_DECIMALS = 4  # with $13=1 (report inches) positions have 4 decimals (config.h N_DECIMAL_COORDVALUE_INCH)
 
 STATUS_QUERY = b"?"
 FEED_HOLD = b"!"
@@ -82,7 +83,9 @@ class Status:
 
     ``z_mm`` is the machine position (``MPos``) when reported, else the work position
     (``WPos``); differences between reports are what the procedure uses, and are the same
-    in both frames.  ``fields`` keeps every other field as text (``FS``, ``Bf``, ``Pn``...).
+    in both frames.  ``fields`` keeps every other field as text (``FS``, ``Bf``, ``Pn``...),
+    and ``inches`` = ``1`` when the position was printed with 4 decimals (``$13=1``: then
+    ``z_mm`` holds inches, and the driver refuses the controller).
     """
 
     state: str
@@ -207,7 +210,10 @@ def parse_status(text: str) -> Status:
     # leave a well-formed prefix ('-0.', read as 0) that the runaway guard would take for the stage
     if not _COORDINATES.match(coordinates):
         raise ProtocolError(DEVICE, f"unreadable {frame} in status report", text.encode())
-    z_mm = float(coordinates.split(",")[2])
+    z_text = coordinates.split(",")[2]
+    z_mm = float(z_text)
+    if len(z_text.partition(".")[2]) == INCH_DECIMALS:  # $13=1: GRBL prints inches with 4 decimals, mm with 3
+        fields["inches"] = "1"
     return Status(state=state, substate=substate or None, z_mm=z_mm, frame=frame, fields=fields)
 
 

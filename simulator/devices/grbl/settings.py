@@ -30,7 +30,7 @@ SOFT_LIMIT_ERROR = 10
 def default_settings(spec: StepperSpec, *, hard_limits: bool) -> dict[int, float]:
     """Return the controller's settings for a scene (GRBL defaults except the Z axis)."""
     values = {
-        0: 10, 1: 25, 2: 0, 3: 0, 4: 0, 5: 0, 6: 0, 10: 1, 11: 0.010, 12: 0.002, 13: 0,
+        0: 10, 1: 25, 2: 0, 3: 0, 4: 0, 5: 0, 6: 0, 10: 1, 11: 0.010, 12: 0.002, 13: int(spec.report_inches),
         20: int(spec.soft_limits), 21: int(hard_limits), 22: int(spec.homing), 23: 0,
         24: spec.homing_feed_mm_min, 25: spec.homing_seek_mm_min, 26: 250, 27: spec.homing_pulloff_mm,
         30: 1000, 31: 0, 32: 0,
