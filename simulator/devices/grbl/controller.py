@@ -48,10 +48,11 @@ from ...world import StageMove
 from ...world.clock import Timer
 from ..base import Device, RigContext, corrupt
 from . import parser as gc
-from .floats import f32, lround_i32, print_float, read_float, steps_to_mm, trunc_u8
+from .floats import f32, lround_i32, read_float, steps_to_mm, trunc_u8
 from .motion import Profile
 from .planner import block_delta_mm, block_profile, target_steps
 from .settings import ORDER, default_settings, format_setting, store_setting
+from .units import coordinate_text, rate_text
 
 WELCOME = "Grbl 1.1h ['$' for help]"
 BUILD_INFO = ("[VER:1.1h.20190830:]", "[OPT:V,15,128]")
@@ -65,6 +66,15 @@ STATUS_GC_LOCK = 9
 STATUS_OVERFLOW = 11
 STATUS_TRAVEL_EXCEEDED = 15
 MOVING = ("Run", "Jog", "Home")
+# stepper.c: a ring of SEGMENT_BUFFER_SIZE (6) step segments, 5 of them filled, each of
+# DT_SEGMENT = 1 / ACCELERATION_TICKS_PER_SECOND (100) s: what is prepared runs 50 ms ahead of
+# a hold or a jog cancel (at the lowering feed of 6 mm/min, 5 um before the deceleration)
+SEGMENT_LEAD_S = 5 * 0.01
+# config.h CMD_*_OVR_*: (override, change); coarse steps of 10 %, fine of 1 %, rapid 100/50/25 %
+OVERRIDES = {0x90: ("feed", "reset"), 0x91: ("feed", "10"), 0x92: ("feed", "-10"), 0x93: ("feed", "1"),
+             0x94: ("feed", "-1"), 0x95: ("rapid", "reset"), 0x96: ("rapid", "50"), 0x97: ("rapid", "25"),
+             0x99: ("spindle", "reset"), 0x9A: ("spindle", "10"), 0x9B: ("spindle", "-10"), 0x9C: ("spindle", "1"),
+             0x9D: ("spindle", "-1")}
 
 
 @dataclass
@@ -74,6 +84,7 @@ class _Plan:
     target_steps: tuple[int, ...]  # X, Y, Z
     feed_mm_min: float
     jog: bool
+    rapid: bool = False
 
 
 @dataclass
@@ -144,6 +155,7 @@ class StepperDevice(Device):
             self._tail.cancel()
             self._tail = None
         self._wco_count = self._ovr_count = 0
+        self._ovr = {"feed": 100, "rapid": 100, "spindle": 100}  # a reset restores the defaults
         self._modal = {"distance": 90, "units": 21, "motion": 0, "coord": 54, "plane": 17}
         self._feed_mm_min = 0.0
         self._sync_gc_position()
@@ -225,8 +237,10 @@ class StepperDevice(Device):
                 self._cycle_start()
             elif b == 0x85:
                 self._jog_cancel()
+            elif b in OVERRIDES:
+                self._override(b)
             elif b >= 0x80:
-                continue  # other extended real-time commands (overrides): not simulated
+                continue  # other extended real-time commands (spindle stop, coolant): not simulated
             elif self.state == "Sleep":
                 continue  # asleep: lines are not read (a reset clears them)
             elif b in (0x0A, 0x0D):
@@ -237,8 +251,10 @@ class StepperDevice(Device):
         self._run_lines()
 
     def _run_lines(self) -> None:
+        # in a feed hold, and while a jog cancel decelerates, the firmware's main loop sits in
+        # protocol_exec_rt_suspend and reads no line: nothing is answered until '~' (or the stop)
         while self._lines and self._waiting is None and not self.critical and not self.wedged \
-                and self.state != "Sleep":
+                and self.state not in ("Sleep", "Hold") and not self._jog_cancelled:
             raw, startup = self._lines.popleft()
             self._current = startup
             status = self._execute(raw)
@@ -312,7 +328,7 @@ class StepperDevice(Device):
         m = self._modal
         motion = "G80" if m["motion"] == gc.MOTION_NONE else f"G{m['motion']}"
         self._reply(f"[GC:{motion} G{m['coord']} G{m['plane']} G{m['units']} G{m['distance']} G94 M5 M9 T0 "
-                    f"F{print_float(self._feed_mm_min, 0)} S0]")
+                    f"F{rate_text(self._feed_mm_min, self._inches)} S0]")
         return 0
 
     def _check_mode(self) -> int | None:
@@ -333,11 +349,19 @@ class StepperDevice(Device):
             self.state = "Idle"
         return 0
 
+    @property
+    def _inches(self) -> bool:
+        """$13=1: positions and rates are reported in inches (print.c printFloat_CoordValue/RateValue)."""
+        return bool(self.settings[13])
+
+    def _coordinates(self, values: list[float]) -> str:
+        return ",".join(coordinate_text(v, self._inches) for v in values)
+
     def _offsets(self) -> int:
-        zero = "0.000,0.000,0.000"
+        zero = self._coordinates([0.0, 0.0, 0.0])
         for name in ("G54", "G55", "G56", "G57", "G58", "G59", "G28", "G30", "G92"):
             self._reply(f"[{name}:{zero}]")
-        self._reply("[TLO:0.000]")
+        self._reply(f"[TLO:{coordinate_text(0.0, self._inches)}]")
         self._reply(f"[PRB:{zero}:0]")
         return 0
 
@@ -499,7 +523,7 @@ class StepperDevice(Device):
         if len(self._planner) + (self._active is not None) >= PLANNER_BLOCKS:
             self._waiting = "full"
             return None
-        self._planner.append(_Plan(steps, feed_mm_min, jog))
+        self._planner.append(_Plan(steps, feed_mm_min, jog, rapid))
         self._plan_steps = steps
         if self.state == "Idle":
             self.state = "Jog" if jog else "Run"
@@ -517,7 +541,9 @@ class StepperDevice(Device):
         plan = self._planner.popleft()
         start = tuple(self.steps)
         delta_mm = block_delta_mm(start, plan.target_steps, self._steps_per_mm())
-        prof = block_profile(delta_mm, plan.feed_mm_min, [self.settings[110 + i] for i in range(3)],
+        # planner.c: overrides scale the nominal speed of G0 (rapid) and G1 (feed) blocks, not of jogs
+        scale = 1.0 if plan.jog else 0.01 * self._ovr["rapid" if plan.rapid else "feed"]
+        prof = block_profile(delta_mm, plan.feed_mm_min * scale, [self.settings[110 + i] for i in range(3)],
                              [self.settings[120 + i] for i in range(3)])
         if prof is None:
             self._wedge()
@@ -591,18 +617,24 @@ class StepperDevice(Device):
 
     def _decel_covered(self, active: _Active, t_s: float) -> float:
         t_stop0 = self._stop_started
+        if t_s <= t_stop0:  # the segments already prepared still run as planned
+            return active.profile.at(t_s - active.t0_s)[0]
         s0, v0 = active.profile.at(t_stop0 - active.t0_s)
-        dt = t_s - t_stop0
+        dt = min(t_s - t_stop0, v0 / active.profile.a_mm_s2)
         return min(s0 + v0 * dt - 0.5 * active.profile.a_mm_s2 * dt * dt, active.stop_mm)
 
     def _decelerate(self) -> None:
-        """Stop the active block at the acceleration limit (feed hold, jog cancel)."""
+        """Stop the active block at the acceleration limit (feed hold, jog cancel).
+
+        As the firmware does: the segments already in its step buffer run as planned
+        (``SEGMENT_LEAD_S``), then the stage decelerates at the block's acceleration.
+        """
         active = self._active
         if active is None or active.stop_s is not None:
             return
         now = self.clock.now_s
-        stop_mm, stop_rel = active.profile.stop_from(now - active.t0_s)
-        self._stop_started = now
+        stop_mm, stop_rel = active.profile.stop_from(now + SEGMENT_LEAD_S - active.t0_s)
+        self._stop_started = now + SEGMENT_LEAD_S
         active.stop_s, active.stop_mm = active.t0_s + stop_rel, stop_mm
         active.timer.cancel()
         if active.trip is not None:
@@ -661,7 +693,7 @@ class StepperDevice(Device):
     def _split_active_for_resume(self, active: _Active) -> None:
         """Keep the unfinished part of the block so that ~ can resume it."""
         plan = active.plan
-        self._planner.appendleft(_Plan(plan.target_steps, plan.feed_mm_min, jog=False))
+        self._planner.appendleft(_Plan(plan.target_steps, plan.feed_mm_min, jog=False, rapid=plan.rapid))
 
     def _cycle_start(self) -> None:
         if self.state == "Hold" and self.hold_done:
@@ -680,6 +712,24 @@ class StepperDevice(Device):
         self._jog_cancelled = True
         if self._active is not None:
             self._decelerate()
+
+    def _override(self, byte: int) -> None:
+        """Feed, rapid and spindle overrides (protocol.c): a changed value is reported at the next ``?``.
+
+        Simplification: a block already moving keeps its speed; the feed override applies to
+        G1 blocks started afterwards and the rapid override to G0 (jogs ignore both, as in GRBL).
+        """
+        kind, change = OVERRIDES[byte]
+        now = self._ovr[kind]
+        if change == "reset":
+            new = 100
+        elif kind == "rapid":
+            new = int(change)
+        else:
+            new = min(max(now + int(change), 10), 200)  # MIN/MAX_*_OVERRIDE
+        if new != now:
+            self._ovr[kind] = new
+            self._ovr_count = 0  # sys.report_ovr_counter = 0: report the change immediately
 
     def _hard_limit(self) -> None:
         self._critical_alarm(1, line_pending=self._waiting is not None)
@@ -709,23 +759,31 @@ class StepperDevice(Device):
             state = "Hold:0" if self.hold_done else "Hold:1"
         pos = [steps_to_mm(s, self._spm(i)) for i, s in enumerate(steps)]
         mask = int(self.settings[10])  # $10 is a bit mask, stored with the other settings as a float
-        fields = [state, f"{'MPos' if mask & 1 else 'WPos'}:" + ",".join(print_float(p, 3) for p in pos)]
+        fields = [state, f"{'MPos' if mask & 1 else 'WPos'}:" + self._coordinates(pos)]
         if mask & 2:
             queued = len(self._planner) + (active is not None)
             fields.append(f"Bf:{PLANNER_BLOCKS - queued},128")
-        fields.append(f"FS:{print_float(self._feed_now(active, now), 0)},0")
+        fields.append(f"FS:{rate_text(self._feed_now(active, now), self._inches)},0")
         fields += self._intermittent(busy)
         return "<" + "|".join(fields) + ">"
 
     def _feed_now(self, active: _Active | None, now: float) -> float:
+        """The ``FS`` feed: st_get_realtime_rate is the speed of the step segment being *prepared*.
+
+        The preparation runs ``SEGMENT_LEAD_S`` ahead of the steps: the report shows the speed
+        the stage will have then (after a jog cancel, 0 while the stage still moves).
+        """
         if active is None:
             return 0.0
+        ahead = now + SEGMENT_LEAD_S
         if active.stop_s is not None:
-            if now >= active.stop_s:
+            if ahead >= active.stop_s:
                 return 0.0
+            if ahead <= self._stop_started:
+                return active.profile.at(ahead - active.t0_s)[1] * 60.0
             v0 = active.profile.at(self._stop_started - active.t0_s)[1]
-            return max(v0 - active.profile.a_mm_s2 * (now - self._stop_started), 0.0) * 60.0
-        return active.profile.at(now - active.t0_s)[1] * 60.0
+            return max(v0 - active.profile.a_mm_s2 * (ahead - self._stop_started), 0.0) * 60.0
+        return active.profile.at(ahead - active.t0_s)[1] * 60.0
 
     def _intermittent(self, busy: bool) -> list[str]:
         """WCO and Ov fields, refreshed as GRBL 1.1h's report counters do."""
@@ -736,12 +794,12 @@ class StepperDevice(Device):
             self._wco_count = (30 if busy else 10) - 1
             if self._ovr_count == 0:
                 self._ovr_count = 1
-            extra.append("WCO:0.000,0.000,0.000")
+            extra.append("WCO:" + self._coordinates([0.0, 0.0, 0.0]))
         if self._ovr_count > 0:
             self._ovr_count -= 1
         else:
             self._ovr_count = (20 if busy else 10) - 1
-            extra.append("Ov:100,100,100")
+            extra.append(f"Ov:{self._ovr['feed']},{self._ovr['rapid']},{self._ovr['spindle']}")
         return extra
 
     def _reply(self, text: str) -> None:

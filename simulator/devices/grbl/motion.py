@@ -46,7 +46,7 @@ class Profile:
         """Decelerate at once from time ``t_s``: return (distance at rest in mm, time of rest in s)."""
         s, v = self.at(t_s)
         if t_s >= self.ramp_s + self.cruise_s:
-            return self.distance_mm, max(self.duration_s, t_s)  # already ramping down
+            return self.distance_mm, self.duration_s  # already ramping down: the planned stop
         return min(s + v * v / (2.0 * self.a_mm_s2), self.distance_mm), t_s + v / self.a_mm_s2
 
 

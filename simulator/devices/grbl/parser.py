@@ -155,6 +155,8 @@ def check_jog(block: Block, modal_motion: int) -> int:
         return UNDEFINED_FEED_RATE
     if block.g.get("non_modal") == 53 and modal_motion not in (0, 1):
         return G53_INVALID_MOTION_MODE
+    if block.axes() and block.words["F"] == 0.0:
+        return UNDEFINED_FEED_RATE  # a jog is a G1: 'F0' with axis words is no feed (gcode.c step 20)
     if set(block.words) - set("FN" + AXES):
         return UNUSED_WORDS
     if block.m or set(block.g) - {"units", "distance", "non_modal"}:
