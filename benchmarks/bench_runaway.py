@@ -40,22 +40,23 @@ garble_command_probability = {p}
 
 
 def _measure_moves(stage, world, worst: list[float], moves: list[int], back: list[float]) -> None:
-    """Wrap the driver's one jog primitive (every lowering, every leg of a return) to compare where
-    the physical stage ends with where that jog was commanded to go."""
-    jog = stage._guarded_jog
+    """Wrap the driver's one move primitive (every lowering, every leg of a return: a fast leg and its
+    final approach) to compare where the physical stage ends with where the move was commanded to go."""
+    move = stage._move
 
-    def measured(line, distance_um, start_um, target_um):
+    def measured(start, target_um, *, relative, from_um=None):
+        start_um = start.z_mm * 1000.0 if from_um is None else from_um
         start_phys_um = world.stage_z_mm * 1000.0
         target_phys_um = start_phys_um + (target_um - start_um)
         try:
-            return jog(line, distance_um, start_um, target_um)
+            return move(start, target_um, relative=relative, from_um=from_um)
         finally:
             direction = 1.0 if target_phys_um >= start_phys_um else -1.0
             worst[0] = max(worst[0], (world.stage_z_mm * 1000.0 - target_phys_um) * direction)
             back[0] = max(back[0], (start_phys_um - world.stage_z_mm * 1000.0) * direction)
             moves[0] += 1
 
-    stage._guarded_jog = measured
+    stage._move = measured
 
 
 def seed_row(scene: str, seed: int, fills: int, db: Path) -> dict[str, object]:
@@ -89,6 +90,7 @@ def seed_row(scene: str, seed: int, fills: int, db: Path) -> dict[str, object]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=10)
+    parser.add_argument("--first-seed", type=int, default=0)
     parser.add_argument("--fills", type=int, default=3)
     parser.add_argument("--garble", type=float, help="probability per command line (default: the scene's 0.3)")
     parser.add_argument("--reasons", action="store_true", help="also print why each failed fill failed")
@@ -98,7 +100,8 @@ def main() -> None:
         if args.garble is not None:
             scene = str(Path(tmp) / "scene.toml")
             Path(scene).write_text(SCENE.format(p=args.garble))
-        rows = [seed_row(scene, seed, args.fills, Path(tmp) / f"s{seed}.db") for seed in range(args.seeds)]
+        seeds = range(args.first_seed, args.first_seed + args.seeds)
+        rows = [seed_row(scene, seed, args.fills, Path(tmp) / f"s{seed}.db") for seed in seeds]
     garble = "0.3" if args.garble is None else f"{args.garble:g}"
     print(f"scene garbled-stepper (paper, stepper command lines garbled with p = {garble}); {args.fills} fill(s) "
           "of 10 x 30 um per seed")

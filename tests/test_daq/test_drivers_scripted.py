@@ -23,9 +23,12 @@ def balance(exchanges, initial=b""):
     return MtSicsBalance(LineChannel(port, device="balance", eol=b"\r\n")), port
 
 
-def stepper(exchanges, initial=b""):
+def stepper(exchanges, initial=b"", *, runaway_bar_um=None):
+    # one jog per move by default: these scripts are about one jog's exchange; the two-leg move
+    # (fast leg and final approach) is the transcript's, and the stage-safety tests'
     port = ScriptedPort(exchanges, initial=initial)
-    return GrblStepper(LineChannel(port, device="stepper", eol=b"\n"), clock=ManualClock()), port
+    return GrblStepper(LineChannel(port, device="stepper", eol=b"\n"), clock=ManualClock(),
+                       runaway_bar_um=runaway_bar_um), port
 
 
 def tapper(exchanges, initial=b""):
@@ -77,7 +80,7 @@ def test_balance_device_refusals_are_not_retried(reply, code):
 
 def test_stepper_connect_and_lower_30um_transcript():
     initial, script = load_transcript("daq_grbl_lower_30um.txt", eol_out=b"\n")
-    drv, port = stepper(script, initial)
+    drv, port = stepper(script, initial, runaway_bar_um=5.0)
     info = drv.connect()
     assert (info["version"], info["build"], info["state"], info["z_um"]) == ("1.1h", "1.1h.20190825:", "Idle", 0.0)
     assert info["settings"]["$130"] == "200.000"

@@ -14,27 +14,86 @@ from daq.procedure.plan import FillPlan
 from daq.store import RunStatus
 
 
-def test_a_corrupted_jog_is_cancelled_within_5_um_of_its_target(sim_rig):
-    # What a dropped byte does to '$J=G91 G21 Z-0.030 F6': the controller reads 'Z-0.30'.
+def _corrupt_jog(stage, which: int, old: str, new: str) -> list[str]:
+    """Make the ``which``-th jog line (0 = first) arrive with ``old`` read as ``new``.
+
+    What a byte lost on the way does (GRBL has no checksum): ``Z-0.021`` read as ``Z-0.21``.
+    Returns the jog lines as sent, for the test to check which legs there were.
+    """
+    send, sent = stage.channel.send_bytes, []
+
+    def corrupting(data: bytes) -> None:
+        if data.startswith(b"$J="):
+            sent.append(data.decode().strip())
+            if len(sent) - 1 == which:
+                assert old.encode() in data, (old, data)
+                data = data.replace(old.encode(), new.encode(), 1)
+        send(data)
+
+    stage.channel.send_bytes = corrupting
+    return sent
+
+
+# the ideal scene's stage: 3200 steps/mm ($102), 5 mm/s^2 ($122); lowering feed 6 mm/min (100 um/s)
+TOLERANCE_UM = 1.0 + 0.5  # the larger of a step (0.31 um) and the 1 um print resolution, + 0.5
+FAST_UM_S, ACCEL_UM_S2 = 100.0, 5000.0
+
+
+def _stopping_um(speed_um_s: float, interval_s: float) -> float:
+    # closed form, written here: one report interval, GRBL's 5 prepared segments of 10 ms, v^2 / 2a
+    return speed_um_s * (interval_s + 0.05) + speed_um_s ** 2 / (2.0 * ACCEL_UM_S2)
+
+
+def test_a_single_fast_jog_could_not_stop_within_5_um_so_a_move_has_a_final_approach(sim_rig):
+    rig, bench = sim_rig("ideal")
+    stage = bench.devices.stage
+    # one poll interval at least (half the tolerance of travel): the bar cannot hold for one jog at F6
+    assert TOLERANCE_UM + _stopping_um(FAST_UM_S, 0.5 * TOLERANCE_UM / FAST_UM_S) > 5.0
+    sent = _corrupt_jog(stage, -1, "", "")  # records the lines, corrupts none
+    start_um = stage.position_um()
+    assert stage.move_by_um(-30) == start_um - 30.0
+    fast, final = sent
+    assert fast.startswith("$J=G91 G21 Z-0.0") and fast.endswith(" F6")
+    assert final.startswith(f"$J=G53 G21 Z{(start_um - 30.0) / 1000.0:.3f} F")
+    slow_um_s = float(final.rsplit("F", 1)[1]) * 1000.0 / 60.0
+    assert TOLERANCE_UM + _stopping_um(slow_um_s, 0.5 * TOLERANCE_UM / slow_um_s) <= 5.0
+
+
+def test_a_corrupted_fast_leg_stops_short_of_the_target_and_the_move_completes(sim_rig):
+    rig, bench = sim_rig("ideal")
+    stage = bench.devices.stage
+    start_um, start_phys_um = stage.position_um(), rig.world.stage_z_mm * 1000.0
+    sent = _corrupt_jog(stage, 0, "Z-0.0", "Z-0.")  # 'Z-0.021' read as 'Z-0.21': 210 um at 6 mm/min
+    assert stage.move_by_um(-30) == start_um - 30.0  # caught, stopped short, finished by the final approach
+    assert len(sent) == 2 and stage.retry_count[0] >= 1
+    assert abs(rig.world.stage_z_mm * 1000.0 - (start_phys_um - 30.0)) <= 1.0  # the plate is where it should be
+
+
+def test_a_corrupted_final_approach_is_cancelled_within_5_um_of_its_target(sim_rig):
     rig, bench = sim_rig("ideal")
     stage = bench.devices.stage
     start_um = stage.position_um()
     start_phys_um = rig.world.stage_z_mm * 1000.0
+    target = f"Z{(start_um - 30.0) / 1000.0:.3f}"  # Z-1.030 after homing
+    _corrupt_jog(stage, 1, target, target.replace(".0", ".", 1))  # read as 'Z-1.30': 270 um further down
     with pytest.raises(RunawayError, match=r"past the commanded") as info:
-        stage._guarded_jog("$J=G91 G21 Z-0.300 F6", 30.0, start_um, start_um - 30.0)
+        stage.move_by_um(-30)
     over_um = (start_phys_um - 30.0) - rig.world.stage_z_mm * 1000.0  # physical, past the target, downwards
     assert 0.0 < over_um <= 5.0, info.value
-    assert stage.status().state == "Idle"  # cancelled, not still running towards -300 um
+    assert stage.status().state == "Idle"  # cancelled, not still running towards -1.300 mm
 
 
-def test_a_wrong_way_jog_is_cancelled(sim_rig):
+def test_a_wrong_way_fast_leg_is_cancelled_within_its_stopping_distance(sim_rig):
     rig, bench = sim_rig("ideal")
     stage = bench.devices.stage
     stage.move_by_um(-100)
-    start_um, start_phys_um = stage.position_um(), rig.world.stage_z_mm * 1000.0
+    start_phys_um = rig.world.stage_z_mm * 1000.0
+    _corrupt_jog(stage, 0, "Z-", "Z")  # the minus sign lost: the fast leg goes up at 6 mm/min
     with pytest.raises(RunawayError, match="the wrong way"):
-        stage._guarded_jog("$J=G91 G21 Z0.030 F6", 30.0, start_um, start_um - 30.0)  # the minus sign lost
-    assert rig.world.stage_z_mm * 1000.0 - start_phys_um <= 5.0
+        stage.move_by_um(-30)
+    # no final approach can help here: bounded by the tolerance and the stopping distance at full speed
+    # (one poll interval of 7.5 ms plus the simulated link's few ms)
+    assert rig.world.stage_z_mm * 1000.0 - start_phys_um <= TOLERANCE_UM + _stopping_um(FAST_UM_S, 0.0075 + 0.01)
 
 
 def test_a_limit_alarm_fails_the_fill_and_the_stage_is_reset_and_homed(sim_rig, store, tmp_path):

@@ -18,9 +18,12 @@ behind its start is failed only if the stage, at rest, is really there.
 from __future__ import annotations
 
 import logging
+import math
+from collections import deque
 
 from daq.errors import DeviceAlarm, DeviceError, DeviceTimeout, PortError, ProtocolError, RunawayError, SafetyLimitError
 from daq.instruments.device import LineDevice
+from daq.instruments.stepper import guard
 from daq.instruments.stepper import protocol as grbl
 from daq.instruments.stepper.config import StageConfig, read_config
 from daq.instruments.transport import LineChannel, TrafficHook
@@ -51,7 +54,8 @@ class GrblStepper(LineDevice):
 
     def __init__(self, channel: LineChannel, *, clock: Clock, feed_mm_min: float = 6.0, max_move_um: float = 200.0,
                  reply_timeout_s: float = 2.0, poll_interval_s: float = 0.2, retries: int = 3,
-                 runaway_tolerance_um: float | None = None, resends: int = 8) -> None:
+                 runaway_tolerance_um: float | None = None, resends: int = 8,
+                 runaway_bar_um: float | None = guard.RUNAWAY_BAR_UM) -> None:
         super().__init__(channel, reply_timeout_s=reply_timeout_s, retries=retries)
         self.clock = clock
         self.feed_mm_min, self.max_move_um, self.poll_interval_s = feed_mm_min, max_move_um, poll_interval_s
@@ -60,6 +64,9 @@ class GrblStepper(LineDevice):
         # refused (garbled-stepper seeds 5 and 55); 8 leave about 1 in 10^6.
         self.resends = resends
         self._runaway_tolerance_um = runaway_tolerance_um
+        # how far past a target a corrupted jog may leave the plate; None: one jog per move, however fast
+        self.runaway_bar_um = runaway_bar_um
+        self._poll_times_s: deque[float] = deque(maxlen=50)  # how long the recent status polls took
         self.settings: dict[int, str] = {}
         self.config: StageConfig = read_config({}, feed_mm_min=feed_mm_min)  # GRBL's defaults until connect
         self.alarm: str | None = None  # the last ALARM:N seen and not yet cleared by a reset
@@ -217,8 +224,7 @@ class GrblStepper(LineDevice):
         start_um = start.z_mm * 1000.0
         target_um = start_um + dz_um
         self._check_travel(target_um, start)
-        line = grbl.jog_z_command(round(dz_um) / 1000.0, self.feed_mm_min)
-        end_um = self._guarded_jog(line, abs(dz_um), start_um, target_um).z_mm * 1000.0
+        end_um = self._move(start, target_um, relative=True)
         if abs(end_um - target_um) > self._tolerance_um():
             raise DeviceError(grbl.DEVICE, "$J", "stall", f"stage stopped at {end_um:.3f} um, commanded "
                               f"{target_um:.3f} um (stall or lost steps)", f"Z {end_um:.3f} um")
@@ -240,14 +246,57 @@ class GrblStepper(LineDevice):
                 return round(position, 3)
             leg = max(-self.max_move_um, min(self.max_move_um, target_um - position))
             leg_target = target_um if abs(leg) >= abs(target_um - position) else float(round(position + leg))
-            line = grbl.jog_z_absolute_command(leg_target / 1000.0, self.feed_mm_min, machine=start.frame == "MPos")
-            position = self._guarded_jog(line, abs(leg_target - position), position, leg_target).z_mm * 1000.0
+            position = self._move(start, leg_target, relative=False, from_um=position)
             if abs(position - leg_target) > self._tolerance_um():
                 break
         if abs(target_um - position) > self._tolerance_um():
             raise DeviceError(grbl.DEVICE, "$J", "stall", f"stage stopped at {position:.3f} um, commanded "
                               f"{target_um:.3f} um", f"Z {position:.3f} um")
         return round(position, 3)
+
+    def plan_move(self, distance_um: float) -> guard.Approach:
+        """How a move of ``distance_um`` is made: a fast leg and a final approach (``guard.plan_move``).
+
+        Planned from the controller's settings (feed limited by ``$112``, acceleration ``$122``,
+        step size ``$102``) and the longest of the recent status polls.
+        """
+        speed = self.config.speed_mm_min
+        if self.runaway_bar_um is None:
+            return guard.Approach(distance_um, speed, 0.0, speed, math.nan)
+        latency_s = max(self._poll_times_s, default=0.0)
+        return guard.plan_move(distance_um, feed_mm_min=speed, accel_mm_s2=self.config.accel_mm_s2,
+                               tolerance_um=self.runaway_tolerance_um, latency_s=latency_s,
+                               longest_poll_s=self.poll_interval_s, bar_um=self.runaway_bar_um)
+
+    def _move(self, start: grbl.Status, target_um: float, *, relative: bool, from_um: float | None = None) -> float:
+        """Move from ``from_um`` (default: ``start``) to ``target_um`` as ``plan_move`` says; return Z at rest in um.
+
+        The fast leg (a relative jog if ``relative``, else absolute) ends ``approach_um`` short; a
+        runaway of it that comes to rest short of the target is not an error, the final approach
+        (an absolute jog at the slow feed) finishes the move from wherever it stopped.
+        """
+        position = start.z_mm * 1000.0 if from_um is None else from_um
+        span = (position, target_um)  # a leg that comes to rest inside it is finished, not failed
+        machine = start.frame == "MPos"
+        direction = 1.0 if target_um >= position else -1.0
+        plan = self.plan_move(abs(target_um - position))
+        if plan.approach_um == 0.0:  # one jog, as fast as configured
+            line = (grbl.jog_z_command(round(target_um - position) / 1000.0, plan.feed_mm_min) if relative else
+                    grbl.jog_z_absolute_command(round(target_um) / 1000.0, plan.feed_mm_min, machine=machine))
+            return self._guarded_jog(line, abs(target_um - position), position, target_um,
+                                     feed_mm_min=plan.feed_mm_min).z_mm * 1000.0
+        if plan.fast_um >= 1.0:
+            leg_target = float(round(position + direction * plan.fast_um))
+            line = (grbl.jog_z_command(round(leg_target - position) / 1000.0, plan.feed_mm_min) if relative else
+                    grbl.jog_z_absolute_command(leg_target / 1000.0, plan.feed_mm_min, machine=machine))
+            position = self._guarded_jog(line, abs(leg_target - position), position, leg_target,
+                                         feed_mm_min=plan.feed_mm_min, span_um=span,
+                                         finish_feed_mm_min=plan.approach_feed_mm_min).z_mm * 1000.0
+            if abs(position - target_um) < 0.5 * grbl.RESOLUTION_MM * 1000.0:
+                return position  # (a runaway of the fast leg stopped right at the target)
+        line = grbl.jog_z_absolute_command(round(target_um) / 1000.0, plan.approach_feed_mm_min, machine=machine)
+        return self._guarded_jog(line, abs(target_um - position), position, target_um,
+                                 feed_mm_min=plan.approach_feed_mm_min, span_um=span).z_mm * 1000.0
 
     def _check_travel(self, target_um: float, start: grbl.Status) -> None:
         """Refuse, before sending it, a move that the controller's soft limits would refuse (``$20``, ``$132``).
@@ -368,7 +417,9 @@ class GrblStepper(LineDevice):
                               f"<{status.state}|...>")
         return status
 
-    def _guarded_jog(self, line: str, distance_um: float, start_um: float, target_um: float) -> grbl.Status:
+    def _guarded_jog(self, line: str, distance_um: float, start_um: float, target_um: float, *,
+                     feed_mm_min: float | None = None, span_um: tuple[float, float] | None = None,
+                     finish_feed_mm_min: float | None = None) -> grbl.Status:
         """Send one jog line and watch the stage until the move is over; return the final status.
 
         GRBL has no checksum: a dropped byte turns ``Z-0.030`` into ``Z-0.30``.  So from the
@@ -381,10 +432,19 @@ class GrblStepper(LineDevice):
         among the status reports; a line rejected as malformed before the stage moved is sent
         again; a lost ``ok`` is harmless (the position says whether the jog was taken).  The
         move is over when the stage reports ``Idle`` and a dwell is acknowledged.
+
+        ``feed_mm_min`` is the line's feed (default the driver's).  ``span_um`` is the whole move
+        (its start and target) this jog is a leg of: a stage caught outside the leg that comes to
+        rest inside the span is not a runaway.  Past the end of a fast leg (one ending short of
+        the span's target), the leg ends there and the status at rest is returned; the wrong way
+        from a final approach's start, the approach is finished as after a corrupted report;
+        ``finish_feed_mm_min`` is the feed of the absolute jog that finishes an interrupted leg.
         """
-        speed_um_s = self.config.speed_mm_min * 1000.0 / 60.0
-        poll_s = min(self.poll_interval_s, max(0.002, 0.5 * self.runaway_tolerance_um / speed_um_s))
-        expected_s = self._move_time_s(distance_um)
+        feed = min(feed_mm_min or self.config.speed_mm_min, self.config.max_rate_mm_min)
+        finish_feed = finish_feed_mm_min or feed
+        speed_um_s = feed * 1000.0 / 60.0
+        poll_s = guard.poll_interval_s(speed_um_s, self.runaway_tolerance_um, self.poll_interval_s)
+        expected_s = self._move_time_s(distance_um, feed)
         # Past this, a move still making progress may go on (a controller stepping slower than its
         # settings say), up to a hard limit; one that has stopped progressing is a fault.
         deadline = self.clock.monotonic() + 2.0 * expected_s + 5.0
@@ -414,7 +474,13 @@ class GrblStepper(LineDevice):
                         break
                     grbl.raise_for(reply, line)
                 replied = True
-            rest = None if status is None else self._check_runaway(status, start_um, target_um)
+            rest = None if status is None else self._check_runaway(status, start_um, target_um, span_um)
+            if rest is not None and span_um is not None and self._past(rest.z_mm * 1000.0, start_um, target_um):
+                log.warning("stepper: the stage ran past the end of a fast leg (%.3f um) and was stopped at %.3f um, "
+                            "short of the move's target %.3f um (a corrupted jog line?); the final approach finishes "
+                            "the move", target_um, rest.z_mm * 1000.0, span_um[1])
+                self.retry_count[0] += 1
+                return rest
             if rest is not None:  # cancelled on a wrong report; the stage is at rest inside the move
                 if resends >= self.retries:
                     raise DeviceError(grbl.DEVICE, "?", "report", f"status reports put the stage outside its move "
@@ -425,7 +491,7 @@ class GrblStepper(LineDevice):
                 status, origin_um = rest, rest.z_mm * 1000.0
                 last_progress_s = self.clock.monotonic()
                 if abs(origin_um - target_um) > self._tolerance_um():
-                    line = grbl.jog_z_absolute_command(round(target_um) / 1000.0, self.feed_mm_min,
+                    line = grbl.jog_z_absolute_command(round(target_um) / 1000.0, finish_feed,
                                                        machine=rest.frame == "MPos")
                     self.channel.send_bytes(grbl.encode_line(line))
                     replied, idle_without_reply, status = False, 0, None
@@ -448,8 +514,10 @@ class GrblStepper(LineDevice):
                             self.retry_count[0] += 1
                             replied = False
                             self.channel.send_bytes(grbl.encode_line(line))
-                    elif not (replied or at_target):
-                        # no reply and not moved: the line may still be on its way, or lost
+                    elif not replied and (not at_target or (at_start and resends < self.retries)):
+                        # no reply and not moved: the line may still be on its way, or lost (a move shorter
+                        # than the tolerance is at its target before it starts: its reply is waited for, or
+                        # a dwell now would take the jog's late 'ok' for its own)
                         idle_without_reply += 1
                         if idle_without_reply > 3 + expected_s / poll_s and resends < self.retries:
                             log.warning("stepper: no reply to %r and the stage did not move; sending it again", line)
@@ -459,7 +527,7 @@ class GrblStepper(LineDevice):
                             self.channel.send_bytes(grbl.encode_line(line))
                     elif self._dwell_accepted():  # (a lost ok is harmless: the stage is where it should be)
                         final = self._agreed_status()
-                        if self._check_runaway(final, start_um, target_um) is None:
+                        if self._check_runaway(final, start_um, target_um, span_um) is None:
                             return final
                         # (two agreeing reports, contradicted at rest: polled again from the top)
                 elif status.state not in MOVING_STATES:
@@ -483,12 +551,14 @@ class GrblStepper(LineDevice):
         An ``ALARM:N`` raises ``DeviceAlarm``.  Never retried here: the caller polls again soon.
         """
         self.channel.send_bytes(grbl.STATUS_QUERY)
+        sent_s = self.clock.monotonic()
         others: list[grbl.Message] = []
         try:
             while True:
                 message = grbl.parse(self.channel.read_line(max(timeout_s, 0.05), waiting_for="stepper status '?'"))
                 if isinstance(message, grbl.Status):
                     self.last_z_um = message.z_mm * 1000.0
+                    self._poll_times_s.append(self.clock.monotonic() - sent_s)  # the guard's report latency
                     return message, others
                 if isinstance(message, (grbl.Ok, grbl.ErrorReply)):
                     others.append(message)
@@ -498,17 +568,24 @@ class GrblStepper(LineDevice):
             log.debug("stepper: status poll lost (%s)", exc)
             return None, others
 
-    def _check_runaway(self, status: grbl.Status, start_um: float, target_um: float) -> grbl.Status | None:
+    def _check_runaway(self, status: grbl.Status, start_um: float, target_um: float,
+                       span_um: tuple[float, float] | None = None) -> grbl.Status | None:
         """Return None if ``status`` puts the stage inside its move (within the runaway tolerance).
 
         Otherwise cancel the jog (0x85) at once, and wait (bounded) for the stage to come to rest:
-        at rest outside the move, it ran away (``RunawayError``); at rest inside it, the report
-        was not where the stage was (a corrupted digit), and the status at rest is returned.
+        at rest outside the move (the whole ``span_um`` if given, of which this jog is a leg), it ran
+        away (``RunawayError``); at rest inside it, the report was not where the stage was (a
+        corrupted digit) or the stage was stopped in time, and the status at rest is returned.
         """
         if self._inside_move(status.z_mm * 1000.0, start_um, target_um):
             return None
         self.channel.send_bytes(grbl.JOG_CANCEL)
         rest, last = self._rest_status()
+        if span_um is not None:
+            if rest is not None and self._past(rest.z_mm * 1000.0, start_um, target_um) \
+                    and self._inside_move(rest.z_mm * 1000.0, *span_um):
+                return rest  # a fast leg that ran past its end, stopped short of the move's target: the caller says so
+            start_um, target_um = span_um
         if rest is not None and self._inside_move(rest.z_mm * 1000.0, start_um, target_um):
             log.warning("stepper: a report put the stage at %.3f um, outside its move from %.3f to %.3f um; jog "
                         "cancelled, but the stage is at rest at %.3f um, inside it (the report was corrupted); "
@@ -524,6 +601,10 @@ class GrblStepper(LineDevice):
                     f"commanded {target_um:.3f} um)")
         raise RunawayError(f"stepper: stage {what}; jog cancelled (0x85), stopped at {where_um:.3f} um "
                            "(a corrupted jog line?)")
+
+    def _past(self, z_um: float, start_um: float, target_um: float) -> bool:
+        direction = 1.0 if target_um >= start_um else -1.0
+        return (z_um - target_um) * direction > self.runaway_tolerance_um
 
     def _inside_move(self, z_um: float, start_um: float, target_um: float) -> bool:
         direction = 1.0 if target_um >= start_um else -1.0
@@ -559,8 +640,8 @@ class GrblStepper(LineDevice):
                 return False
             raise
 
-    def _move_time_s(self, distance_um: float) -> float:
-        feed_mm_s = self.config.speed_mm_min / 60.0
+    def _move_time_s(self, distance_um: float, feed_mm_min: float | None = None) -> float:
+        feed_mm_s = (feed_mm_min or self.config.speed_mm_min) / 60.0
         return distance_um / 1000.0 / feed_mm_s + feed_mm_s / self.config.accel_mm_s2
 
     @property
