@@ -36,7 +36,8 @@ def silent(rig, link, seconds: float) -> bool:
     (b"N10000000 G4 P0", "ok"), (b"G4 G4 P0", "error:21"), (b"Z1-2", "error:1"), (b"G80 Z-1", "error:31"),
     (b"\x7f", "error:1"), (b"G1 Z-1 R5 F10", "error:36"), (b"G2 Z-1 F10", "error:20"),  # firmware: 32 (arcs)
     (b"$J=G91 Z-0.030", "error:22"), (b"$J=G91 G1 Z-0.030 F6", "error:16"), (b"$JG91 Z-0.030 F6", "error:3"),
-    (b"$J=G91 Z-0.01 F6 S10", "error:36"), (b"$=1", "error:2"), (b"$1=", "error:2"), (b"$1=-1", "error:4"),
+    (b"$J=G91 Z-0.01 F6 S10", "error:36"), (b"$J=G91 G21 Z-0.030 F0", "error:22"),
+    (b"$=1", "error:2"), (b"$1=", "error:2"), (b"$1=-1", "error:4"),
     (b"$99=1", "error:3"), (b"$103=1", "error:3"), (b"$0=2", "error:6"), (b"$102=1000000", "ok"),
     (b"$102=0", "ok"), (b"$SLPX", "error:3"), (b"$RST=x", "error:3"), (b"$XX", "error:3"), (b"X" * 85, "error:11"),
 ])
@@ -161,3 +162,73 @@ def test_startup_lines_run_after_a_reset_into_idle() -> None:
     assert exchange(rig, stepper, b"\x18", 4) == [*BANNER, ">G91:ok", ">G4P0.1:ok"]
     assert exchange(rig, stepper, b"$G\n", 2) == ["[GC:G0 G54 G17 G21 G91 G94 M5 M9 T0 F0 S0]", "ok"]
     assert exchange(rig, stepper, b"$N0=G5\n") == ["error:20"]  # checked by running it
+
+
+def test_reports_in_inches_with_13_as_the_firmware() -> None:
+    # recorded from the firmware: after $13=1 and a 30 um jog, 4 decimals of inches and feeds in in/min
+    rig, stepper = unlocked()
+    assert exchange(rig, stepper, b"$13=1\n") == ["ok"]
+    assert exchange(rig, stepper, b"$J=G91 G21 Z-0.030 F6\n") == ["ok"]
+    assert exchange(rig, stepper, b"?")[0].startswith("<Jog|MPos:0.0000,0.0000,")  # 4 decimals, moving
+    rig.clock.sleep(1.0)
+    # 0.030 mm x 0.0393701 in/mm = 0.00118 in
+    report = exchange(rig, stepper, b"?")[0]
+    assert report.startswith("<Idle|MPos:0.0000,0.0000,-0.0012|FS:0.0,0"), report
+    assert exchange(rig, stepper, b"$G\n", 2) == ["[GC:G0 G54 G17 G21 G90 G94 M5 M9 T0 F0.0 S0]", "ok"]
+    assert exchange(rig, stepper, b"$13=0\n") == ["ok"]
+    assert exchange(rig, stepper, b"?")[0].startswith("<Idle|MPos:0.000,0.000,-0.030|FS:0,0")
+
+
+def test_an_override_byte_is_reported_at_the_next_status_report() -> None:
+    rig, stepper = unlocked()
+    assert exchange(rig, stepper, b"?") == ["<Idle|MPos:0.000,0.000,0.000|FS:0,0|WCO:0.000,0.000,0.000>"]
+    stepper.host_write(b"\x91")  # feed override +10 %: no reply of its own
+    assert silent(rig, stepper, 0.1)
+    assert exchange(rig, stepper, b"?") == ["<Idle|MPos:0.000,0.000,0.000|FS:0,0|Ov:110,100,100>"]
+    assert exchange(rig, stepper, b"?") == ["<Idle|MPos:0.000,0.000,0.000|FS:0,0>"]
+    stepper.host_write(b"\x91" * 12 + b"\x97")  # the feed override stops at 200 %; rapid 25 %
+    rig.clock.sleep(0.1)
+    assert exchange(rig, stepper, b"?") == ["<Idle|MPos:0.000,0.000,0.000|FS:0,0|Ov:200,25,100>"]
+
+
+def test_in_a_completed_feed_hold_no_line_is_answered_until_resumed() -> None:
+    # as the firmware: decelerating (Hold:1) lines are answered; once stopped (Hold:0), none until '~'
+    rig, stepper = unlocked()
+    assert exchange(rig, stepper, b"G91 G1 Z-0.5 F30\n") == ["ok"]
+    rig.clock.sleep(0.3)
+    assert exchange(rig, stepper, b"!$$\n") == ["error:8"]  # at once: still decelerating
+    rig.clock.sleep(0.5)
+    stepper.host_write(b"$$\n$J=G91 Z-0.01 F6\n$G\nG4 P0\n")
+    assert silent(rig, stepper, 2.0)  # the main loop waits in protocol_exec_rt_suspend
+    assert exchange(rig, stepper, b"?")[0].startswith("<Hold:0|")  # real-time bytes are still heard
+    gc = "[GC:G1 G54 G17 G21 G91 G94 M5 M9 T0 F30 S0]"
+    assert exchange(rig, stepper, b"~", 4) == ["error:8", "error:8", gc, "ok"]
+    assert read_line(rig, stepper, 3.0) == b"ok\r\n"  # the dwell, once the resumed move is over
+    assert exchange(rig, stepper, b"?")[0].startswith("<Idle|MPos:0.000,0.000,-0.500|")
+
+
+def test_no_line_is_answered_while_a_jog_cancel_decelerates() -> None:
+    rig, stepper = unlocked()
+    assert exchange(rig, stepper, b"$J=G91 Z-0.300 F6\n") == ["ok"]
+    rig.clock.sleep(0.5)
+    stepper.host_write(b"\x85$G\n")
+    assert read_line(rig, stepper, 0.05) is None  # 50 ms of segments and 20 ms of deceleration
+    assert read_line(rig, stepper, 0.5) == b"[GC:G0 G54 G17 G21 G90 G94 M5 M9 T0 F0 S0]\r\n"
+
+
+def test_a_jog_cancel_runs_the_prepared_segments_then_decelerates() -> None:
+    # at 6 mm/min (100 um/s) and $122=5 mm/s^2: 50 ms of prepared segments (5 um), then v^2/2a = 1 um
+    rig, stepper = unlocked()
+    assert exchange(rig, stepper, b"$J=G91 G21 Z-0.300 F6\n") == ["ok"]
+    rig.clock.sleep(1.0)
+    at_cancel = exchange(rig, stepper, b"?")[0]
+    stepper.host_write(b"\x85")
+    rig.clock.sleep(0.03)  # the preparation decelerates at once: 100 um/s at 5 mm/s^2 is 20 ms
+    after = exchange(rig, stepper, b"?")[0]
+    assert after.startswith("<Jog|") and "|FS:0," in after  # still moving, the speed being prepared is 0
+    rig.clock.sleep(1.0)
+    rest = exchange(rig, stepper, b"?")[0]
+    z_cancel = float(at_cancel.split("|")[1].split(",")[2])
+    z_rest = float(rest.split("|")[1].split(",")[2])
+    assert rest.startswith("<Idle|")
+    assert (z_cancel - z_rest) * 1000.0 == pytest.approx(100.0 * 0.05 + 100.0 ** 2 / (2 * 5000.0), abs=1.0)

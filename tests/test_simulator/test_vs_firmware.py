@@ -91,6 +91,25 @@ SCRIPTS = {
         UNLOCK, S(b"$N0=G91\n"), S(b"$N1=G4P0.1\n"), S(b"$N\n"), S(b"\x18", 1.5), S(b"$G\n"),
         S(b"$N0=\n"), S(b"$N1=\n"), S(b"$N\n"), S(b"$N2=G20\n"), S(b"$N0=G5\n"), S(b"$N\n"),
     ],
+    # $13=1: positions in inches with 4 decimals, feeds in in/min with 1 (settings stay in mm); restored,
+    # since the module's firmware keeps its settings in its EEPROM file
+    "report_inches": [
+        UNLOCK, S(b"$13=1\n"), S(b"?"), S(b"$J=G91 G21 Z-0.030 F6\n"), SYNC, S(b"?"), S(b"$G\n"), S(b"$#\n"),
+        S(b"$13=0\n"), S(b"?"),
+    ],
+    "jog_feed_zero": [UNLOCK, S(b"$J=G91 G21 Z-0.030 F0\n"), S(b"$J=G53 Z-0.030 F0\n"), S(b"?")],
+    # once a feed hold is complete (Hold:0) no line is answered until '~'; then '$$' and '$J=' are
+    # refused (error:8: running again), '$G' answered, and the G4 waits for the motion's end
+    "lines_in_a_hold": [
+        UNLOCK, S(b"G91 G1 Z-0.5 F30\n", 0.3), S(b"!"), SYNC, S(b"$$\n", 0.5), S(b"$J=G91 Z-0.01 F6\n", 0.5),
+        S(b"$G\n", 0.5), S(b"G4 P0\n", 0.5), S(b"?", moving=True), S(b"~", 0.5), SYNC, S(b"?"), S(b"$G\n"),
+    ],
+    # an override byte gets no reply; the next report carries Ov: with the new values
+    "override_report": [
+        # (one byte per step: bytes of one kind arriving before the firmware's main loop looks are one change)
+        UNLOCK, S(b"?"), S(b"\x91"), S(b"?"), S(b"?"), S(b"\x91"), S(b"\x97"), S(b"?"), S(b"\x90"), S(b"\x95"),
+        S(b"?"), S(b"?"),
+    ],
     "zero_steps_per_mm": [
         UNLOCK, S(b"$102=0\n"), S(b"$J=G91 Z-0.01 F6\n", 0.6), S(b"?"), S(b"$102=3200\n"), S(b"?"),
         S(b"$J=G53 Z-0.0003 F6\n", 0.6), S(b"?"),

@@ -251,10 +251,12 @@ class StepperDevice(Device):
         self._run_lines()
 
     def _run_lines(self) -> None:
-        # in a feed hold, and while a jog cancel decelerates, the firmware's main loop sits in
-        # protocol_exec_rt_suspend and reads no line: nothing is answered until '~' (or the stop)
+        # protocol.c: once a feed hold is complete (Hold:0), and while a jog cancel decelerates, the main
+        # loop sits in protocol_exec_rt_suspend and reads no line until '~' (or the stop); while a hold
+        # still decelerates (Hold:1) lines are answered ('$$' and '$J=' with error:8)
         while self._lines and self._waiting is None and not self.critical and not self.wedged \
-                and self.state not in ("Sleep", "Hold") and not self._jog_cancelled:
+                and self.state != "Sleep" and not (self.state == "Hold" and self.hold_done) \
+                and not self._jog_cancelled:
             raw, startup = self._lines.popleft()
             self._current = startup
             status = self._execute(raw)
