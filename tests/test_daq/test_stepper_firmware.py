@@ -10,6 +10,8 @@ is beyond them.
 
 from __future__ import annotations
 
+import time
+
 import pytest
 
 from daq.errors import DeviceAlarm
@@ -72,5 +74,80 @@ def test_after_a_soft_limit_alarm_the_stage_is_reset_and_unlocked(firmware):
         status = stage.status()
         assert status.state == "Idle" and status.z_mm == 0.0
         assert stage.move_by_um(-30) == -30.0  # usable again
+    finally:
+        stage.close()
+
+
+# the bridge restarts grbl-sim when the port is opened; on a loaded machine its banner takes seconds
+BOOT_S = 30.0
+
+
+def _write_setting(path: str, line: bytes) -> None:
+    from tests.helpers.grbl_firmware import open_port, read_until
+
+    with open_port(path) as port:
+        port.write(line + b"\n")
+        assert b"ok" in read_until(port, b"ok\r\n", 5.0)
+
+
+def test_a_firmware_reporting_inches_is_refused_in_one_line_before_anything_moves(firmware):
+    from daq.errors import DeviceError
+    from daq.instruments.stepper.driver import GrblStepper
+
+    _write_setting(firmware, b"$13=1")  # kept in the bridge's EEPROM file, as on the board
+    stage = GrblStepper.open(firmware, clock=WallClock())
+    try:
+        with pytest.raises(DeviceError) as info:
+            stage.connect(unlock=True, welcome_timeout_s=BOOT_S)
+        text = str(info.value)
+        assert "$13=1" in text and "inches" in text and "\n" not in text, text
+        status = stage.status()  # still locked where it booted: nothing was unlocked or moved
+        assert status.state == "Alarm" and status.z_mm == 0.0
+    finally:
+        stage.close()
+
+
+def _corrupting(stage, which: set[int], old: bytes, new: bytes) -> list[bytes]:
+    """Jog lines numbered in ``which`` reach the firmware with ``old`` read as ``new`` (a lost byte)."""
+    send, sent = stage.channel.send_bytes, []
+
+    def corrupt(data: bytes) -> None:
+        if data.startswith(b"$J="):
+            if len(sent) in which and old in data:
+                data = data.replace(old, new, 1)
+            sent.append(data)
+        send(data)
+
+    stage.channel.send_bytes = corrupt
+    return sent
+
+
+@pytest.mark.slow
+def test_on_the_firmware_a_corrupted_lowering_stops_within_5_um_or_short_of_its_target(firmware):
+    # every third jog line loses a byte: a fast leg 'Z-0.021' read as 'Z-0.21' is stopped short and
+    # finished; a final approach 'Z-0.xx0' read as 'Z-0.x0' runs on and is cancelled within the bar
+    from daq.errors import RunawayError
+    from daq.instruments.stepper.driver import GrblStepper
+
+    stage = GrblStepper.open(firmware, clock=WallClock())
+    try:
+        stage.connect(unlock=True, welcome_timeout_s=BOOT_S)
+        sent = _corrupting(stage, {0, 3, 6}, b"Z-0.0", b"Z-0.")
+        target_um, over_um = 0.0, []
+        for _ in range(3):
+            target_um -= 30.0
+            try:
+                stage.move_by_um(-30)
+            except RunawayError as exc:
+                print(exc)
+            for _ in range(600):  # grbl-sim on a loaded machine runs slower than the board: wait for rest
+                if stage.status().state == "Idle":
+                    break
+                time.sleep(0.1)
+            rest_um = stage.position_um()  # the firmware's own step count, at rest
+            over_um.append(target_um - rest_um)  # > 0: past the target (downwards)
+            target_um = rest_um
+        assert len(sent) >= 4
+        assert all(o <= 5.0 for o in over_um), (over_um, sent)
     finally:
         stage.close()

@@ -612,16 +612,20 @@ class GrblStepper(LineDevice):
         return past_um <= self.runaway_tolerance_um and back_um <= self.runaway_tolerance_um
 
     def _rest_status(self) -> tuple[grbl.Status | None, grbl.Status | None]:
-        """After a jog cancel, wait (2 s at most) for two consecutive reports of the stage at rest that agree.
+        """After a jog cancel, wait for two consecutive reports of the stage at rest that agree.
 
-        Returns that status (None if there was none in time) and the last report read.
+        The wait follows the controller's own pace: 2 s after the last report that showed the
+        stage still moving (a board stops within 0.1 s; a firmware build on a loaded PC, slower),
+        and 60 s at most.  Returns that status (None if there was none in time) and the last report read.
         """
-        deadline = self.clock.monotonic() + 2.0
+        deadline, hard_deadline = self.clock.monotonic() + 2.0, self.clock.monotonic() + 60.0
         previous: grbl.Status | None = None
         last: grbl.Status | None = None
-        while self.clock.monotonic() < deadline:
+        while self.clock.monotonic() < min(deadline, hard_deadline):
             status, _ = self._poll(0.05)
             if status is not None:
+                if status.state in MOVING_STATES and (last is None or abs(status.z_mm - last.z_mm) > 0):
+                    deadline = self.clock.monotonic() + 2.0  # still stopping: wait on
                 last = status
                 if status.state not in MOVING_STATES:
                     if (previous is not None and previous.state == status.state
