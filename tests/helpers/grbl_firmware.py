@@ -159,6 +159,21 @@ def open_port(path: str, *, timeout_s: float = 20.0, attempts: int = 3) -> seria
     raise RuntimeError(f"GRBL firmware printed no banner within {attempts} x {timeout_s} s (got {got!r})")
 
 
+def _fair_share() -> None:
+    """In the bridge's process (before exec): undo the niceness a test run was started with.
+
+    The suite is run under ``nice`` on a shared machine; the firmware inherits it, and grbl-sim,
+    whose step timer is the host's clock, then runs many times slower than a board, which is what
+    made its motion stall and its output buffer race.  Niceness 0 is the machine's fair share
+    (a process may only lower its niceness with the privilege to; without it, nothing changes).
+    """
+    try:
+        if os.getpriority(os.PRIO_PROCESS, 0) > 0:
+            os.setpriority(os.PRIO_PROCESS, 0, 0)
+    except OSError:
+        pass
+
+
 class FirmwareBridge:
     """One bridge process (own process group) serving the firmware on a pty."""
 
@@ -168,7 +183,7 @@ class FirmwareBridge:
             dies_with_parent([sys.executable, str(folder / "grbl_pty_bridge.py"), str(workdir),
                               str(workdir / "traffic.jsonl")]),
             stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, stdin=subprocess.DEVNULL, text=True,
-            start_new_session=True)
+            start_new_session=True, preexec_fn=_fair_share)
         self.path = self.proc.stdout.readline().strip()
         if not self.path:
             self.stop()

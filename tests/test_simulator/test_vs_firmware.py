@@ -29,6 +29,7 @@ from tests.helpers.grbl_firmware import (  # noqa: F401 - the fixture
 
 from .harness import connect, new_rig
 
+FIRMWARE_ATTEMPTS = 3  # runs voided by a corrupted report (FirmwareCorrupted) before the case fails
 SETTLE = 0.15  # wall/simulated seconds after a plain command (late replies still count: see DRAIN)
 DRAIN = 1.0  # after the last step, what is still on its way is read too
 
@@ -200,6 +201,14 @@ def run_on_simulator(script) -> list[str]:
 @pytest.mark.parametrize("name", sorted(SCRIPTS))
 def test_simulator_answers_as_the_firmware(grbl_firmware, name) -> None:  # noqa: F811 - fixture
     script = SCRIPTS[name]
-    real = run_on_firmware(grbl_firmware, script)
+    # only a run the firmware build itself voided (a status report with a byte changed: grbl-sim's
+    # unlocked output buffer) is run again; a reply that differs is never retried
+    for attempt in range(FIRMWARE_ATTEMPTS):
+        try:
+            real = run_on_firmware(grbl_firmware, script)
+            break
+        except FirmwareCorrupted:
+            if attempt == FIRMWARE_ATTEMPTS - 1:
+                raise
     simulated = run_on_simulator(script)
     assert simulated == real

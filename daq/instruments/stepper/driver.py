@@ -71,6 +71,7 @@ class GrblStepper(LineDevice):
         self.config: StageConfig = read_config({}, feed_mm_min=feed_mm_min)  # GRBL's defaults until connect
         self.alarm: str | None = None  # the last ALARM:N seen and not yet cleared by a reset
         self.last_z_um: float | None = None  # the last position a status report gave
+        self._booting = False
 
     @classmethod
     def open(cls, url: str, *, clock: Clock, baudrate: int = BAUDRATE, traffic: TrafficHook | None = None,
@@ -89,7 +90,11 @@ class GrblStepper(LineDevice):
         otherwise connecting is refused, since its position is unknown.
         """
         version = self._await_welcome(welcome_timeout_s)
-        info = self._query("$I")
+        self._booting = True  # a start-up line arriving late (a slow boot) is not a reset: nothing has moved
+        try:
+            info = self._query("$I")
+        finally:
+            self._booting = False
         settings = self._query("$$")
         self.settings = {m.number: m.value for m in settings if isinstance(m, grbl.Setting)}
         self.config = read_config(self.settings, feed_mm_min=self.feed_mm_min)  # one line for what it cannot honour
@@ -383,6 +388,9 @@ class GrblStepper(LineDevice):
         if isinstance(message, grbl.Alarm):
             self.alarm = str(message.code)  # GRBL now answers nothing but a soft reset (recover)
         grbl.raise_for(message, command)
+        if isinstance(message, grbl.Welcome) and self._booting:
+            log.info("stepper: the start-up line came late (a slow boot); asking again")
+            raise ProtocolError(grbl.DEVICE, "start-up line during the first query", b"")
         if isinstance(message, grbl.Welcome):
             raise PortError(f"stepper: controller reset unexpectedly while waiting for {command!r} "
                             "(power glitch or DTR); its position is lost")
