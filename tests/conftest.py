@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 
 
@@ -32,10 +34,19 @@ def pytest_addoption(parser):
                              f"the hardware tests that need it are skipped without it")
 
 
+# Tests the quick subset measured slow, one node id a line (scripts/slow_tests.py says how to refresh it).
+MEASURED_SLOW = frozenset(
+    line.strip() for line in (Path(__file__).parent / "data" / "slow_tests.txt").read_text().splitlines()
+    if line.strip() and not line.startswith("#"))
+
+
 def pytest_collection_modifyitems(config, items):
     """``@pytest.mark.hardware("balance", ...)`` names the devices a test needs: without their
-    ports on the command line it is skipped, so the suite never touches a serial port by itself."""
+    ports on the command line it is skipped, so the suite never touches a serial port by itself.
+    A test listed in tests/data/slow_tests.txt is marked slow (out of ``-m "not slow"``, still in CI)."""
     for item in items:
+        if item.nodeid in MEASURED_SLOW:
+            item.add_marker(pytest.mark.slow)
         marker = item.get_closest_marker("hardware")
         if marker is None:
             continue
