@@ -114,7 +114,8 @@ class Broadcaster:
                 sent += 1
             while max_events is None or sent < max_events:
                 try:
-                    item = await asyncio.wait_for(queue.get(), KEEPALIVE_S)
+                    async with asyncio.timeout(KEEPALIVE_S):  # not wait_for: see StoreWatcher.run
+                        item = await queue.get()
                 except TimeoutError:
                     yield ": keep-alive\n\n"
                     continue
@@ -167,8 +168,12 @@ class StoreWatcher:
             self._last = await asyncio.to_thread(self._read_store, self._fingerprint)
         failing: str | None = None  # why the last poll failed: logged once, not at every poll
         while True:
+            # asyncio.timeout, not wait_for: on Python 3.11 a wait_for whose inner wait completes
+            # (a poke) just as the task is cancelled (shutdown) swallows the cancellation, and this
+            # loop then outlives the server: a shutdown that never ends, seen under pytest-xdist.
             with contextlib.suppress(TimeoutError):
-                await asyncio.wait_for(self._wake.wait(), self._poll_s)
+                async with asyncio.timeout(self._poll_s):
+                    await self._wake.wait()
             self._wake.clear()
             try:
                 await self.check()
