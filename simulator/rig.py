@@ -148,6 +148,20 @@ class Rig:
             self.sim_clock.catch_up()
             self.world.pour(m, q)
 
+    def add_grains(self, mass_g: float) -> None:
+        """Pour ``mass_g`` (g) of loose grains on top of the column in the tube (grains added mid-run).
+
+        Raises ValueError naming the value, the allowed range and the unit (the tube's total
+        stays within the scene's ``rig.mass_total_max_g``).
+        """
+        with self.lock:
+            c = self.world.column
+            already = 0.0 if c is None else c.mass_total_g + c.added_g
+            limit = max(self.scene.rig.mass_total_max_g - already, 0.0)
+            m = require_range("mass_g", mass_g, 0.0, limit, "g")
+            self.sim_clock.catch_up()
+            self.world.add_grains(m)
+
     def truth_at(self, density_g_cm3: float) -> dict:
         """Return the truth model at a density: model, params, m_inf_g (and how it is evaluated)."""
         rho = require_range("density_g_cm3", density_g_cm3, 0.1, self.scene.rig.grain_density_g_cm3, "g/cm3")

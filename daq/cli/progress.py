@@ -1,7 +1,8 @@
 """Progress of a fill for people: a live status line on a terminal, one line per step otherwise.
 
 Fed ``daq.procedure.fill.Progress`` events.  On a terminal the status line (step k of K, taps,
-density, the relaxing M_e) is redrawn in place, at most ``max_rate_hz`` times per second of
+density, the relaxing M_e, and why a phase is still waiting: "relaxing: M_e still moving
+0.42 g/min") is redrawn in place, at most ``max_rate_hz`` times per second of
 wall time (a new phase is always shown); every completed step also prints a permanent line.  Off a terminal (a log
 file) only the per-step lines are written.
 """
@@ -45,7 +46,8 @@ class ProgressDisplay:
 
     def _status_line(self, e: Progress) -> str:
         parts = [self.run_label, f"step {e.step_index + 1}/{e.steps}" if e.step_index >= 0 else "",
-                 f"taps {e.taps_total}", _PHASE_TEXT.get(e.phase, e.phase)]
+                 f"taps {e.taps_total}",
+                 _PHASE_TEXT.get(e.phase, e.phase) + (f": {e.note}" if e.note else "")]
         if e.density_g_cm3 is not None:
             parts.append(f"rho {e.density_g_cm3:.4f} g/cm3")
         if e.mass_g is not None:

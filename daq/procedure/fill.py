@@ -31,6 +31,7 @@ move.
 
 from __future__ import annotations
 
+import json
 import logging
 import math
 import traceback
@@ -51,8 +52,17 @@ from daq.errors import (
     SafetyLimitError,
 )
 from daq.interfaces import Clock, Operator
-from daq.procedure.plan import FillPlan
-from daq.procedure.relax import RelaxTracker, density_has_plateaued
+from daq.procedure.column_checks import (
+    DriftReport,
+    StepTail,
+    balance_drift,
+    density_floor_problem,
+    height_rise_problem,
+    late_slope_g_per_s,
+    mass_rise_problem,
+)
+from daq.procedure.plan import FillPlan, RelaxCriterion
+from daq.procedure.relax import RelaxState, RelaxTracker, density_has_plateaued
 from daq.procedure.rig import Devices
 from daq.store.plate import PLATE_CHECKED, PLATE_NOT_RETURNED, PlateLeft, UncheckedPlate
 from daq.store.plausibility import apparent_mass_problem, density_problem
@@ -66,6 +76,9 @@ PLATE_AT_START_UM = 1.5  # the stage's own tolerance (one step, GRBL's 1 um prin
 # The first reading after a pour must be at least this fraction of M_t + Q.  A Janssen column
 # of the tallest fill the rig takes (180 g, M_inf ~ 50 g) still puts about 30 % on the plate.
 POUR_MIN_FRACTION = 0.1
+# Run events of the column checks (daq/procedure/column_checks.py), beside the plate's.
+COLUMN_CHECK = "column_check"
+BALANCE_DRIFT = "balance_drift"
 
 
 class StopRequested(Exception):
@@ -137,6 +150,7 @@ class Progress:
     plate_position_um: float = 0.0
     relaxed: bool | None = None  # for "step": whether the criterion was met
     relax_time_s: float | None = None
+    note: str = ""  # why the phase is still going on, e.g. "M_e still moving 0.42 g/min"
 
 
 @dataclass
@@ -214,6 +228,11 @@ def run_fill(plan: FillPlan, devices: Devices, writer: RunWriter, *, clock: Cloc
         unexpected = exc
         result.reason = f"internal error: {exc!r}\n{traceback.format_exc()}"
     finally:
+        drift = fill.drift()
+        if drift is not None:  # whatever the status: the steps acquired so far are off by it
+            result.warnings.append(drift.describe())
+            fill.events.append((BALANCE_DRIFT, json.dumps({"rate_g_per_h": round(drift.rate_g_per_h, 3),
+                                                           "steps": list(drift.steps)})))
         try:
             result.warnings += fill.make_safe(result.status)
         except KeyboardInterrupt:  # the second Ctrl-C, while the stage was being stopped: record, then go
@@ -223,6 +242,7 @@ def run_fill(plan: FillPlan, devices: Devices, writer: RunWriter, *, clock: Cloc
                 result.warnings.append(f"plate {fill.plate_left.describe()}")
         result.plate_left = fill.plate_left
         events = [(PLATE_NOT_RETURNED, fill.plate_left.detail())] if fill.plate_left is not None else []
+        events += fill.events
         _finish(writer, result, events)
     if unexpected is not None:
         raise unexpected
@@ -246,6 +266,9 @@ class _Fill:
         self.phase = "start"
         self.moved = False  # a motion was commanded during this fill
         self.plate_left: PlateLeft | None = None  # set by make_safe
+        self.events: list[tuple[str, str]] = []  # stored with the final status (column checks)
+        self.tails: list[StepTail] = []  # the late slope of each step's relaxation (balance drift)
+        self.last_height_mm: float | None = None
 
     def acquire(self, operator: Operator) -> str:
         """Run the fill; return why it ended normally (raises on faults and stop requests)."""
@@ -433,6 +456,13 @@ class _Fill:
         self._phase("height", k)
         height_mm = self.dev.tapper.height_mm()
         density = self._density(height_mm)
+        # Before the plate moves: a column that grew, or is looser or denser than its grains allow,
+        # is no longer the one poured (daq/procedure/column_checks.py).
+        bead_density = self.plan.metadata.bead_density_g_cm3
+        self._column_check(k, "height", height_rise_problem(self.last_height_mm, height_mm), changed=True)
+        self._column_check(k, "density", density_problem(density, bead_density)
+                           or density_floor_problem(density, bead_density))
+        self.last_height_mm = height_mm
         self._phase("lower", k, density)
         self._check_move()
         self.moved = True
@@ -457,15 +487,39 @@ class _Fill:
         criterion = self.plan.relax
         t_moved = self._t()
         tracker = RelaxTracker(criterion, t_moved)
+        times: list[float] = []
+        masses: list[float] = []
         while True:
             reading = self._read("relax", k)
-            state = tracker.add(self._t(), reading.mass_g)
-            self.report(Progress("relax", k, self.plan.steps, self.taps_total, density, reading.mass_g,
-                                 self.position_um))
+            times.append(self._t())
+            masses.append(reading.mass_g)
+            self._column_check(k, "mass_rise", mass_rise_problem(masses), changed=True)
+            state = tracker.add(times[-1], reading.mass_g)
             waited = self._t() - t_moved
+            self.report(Progress("relax", k, self.plan.steps, self.taps_total, density, reading.mass_g,
+                                 self.position_um, note=_waiting_note(state, criterion, waited)))
             if state.relaxed or waited >= criterion.timeout_s:
+                slope = late_slope_g_per_s(times, masses)
+                if slope is not None:
+                    self.tails.append(StepTail(k, slope, state.relaxed))
                 return state.mass_g, state.relaxed, waited
             self.clock.sleep(criterion.sample_period_s)
+
+    def _column_check(self, k: int, check: str, why: str | None, *, changed: bool = False) -> None:
+        """Fail the fill, with a ``column_check`` event, when a column check found a problem.
+
+        ``changed`` says the problem can only be a change of the column (a density out of bounds
+        may also be wrong metadata or a wrong M_t, so its sentence says so itself).
+        """
+        if why is None:
+            return
+        self.events.append((COLUMN_CHECK, json.dumps({"step_index": k, "check": check, "problem": why})))
+        said = f"the column changed under the fill: {why}" if changed else why
+        raise ImplausibleReading(f"step {k}: {said}; the step is not recorded")
+
+    def drift(self) -> DriftReport | None:
+        """Return the balance drift the relaxations so far show (``DriftReport``), or None."""
+        return balance_drift(self.tails)
 
     def _read(self, phase: str, k: int | None):
         reading = self._keep(self.dev.balance.read_mass(), phase, k)
@@ -513,6 +567,17 @@ class _Fill:
 
     def _t(self) -> float:
         return round(self.clock.monotonic() - self.t0, 6)
+
+
+def _waiting_note(state: RelaxState, criterion: RelaxCriterion, waited_s: float) -> str:
+    """Say why a relaxation is still waiting (for the progress line); empty once it has relaxed."""
+    if state.relaxed:
+        return ""
+    if waited_s < criterion.min_wait_s or state.n < 3 or not math.isfinite(state.drift_g):
+        return f"filling the {criterion.window_s:g} s window"
+    rate = state.drift_g / criterion.window_s * 60.0
+    limit = criterion.tolerance_g / criterion.window_s * 60.0
+    return f"M_e still moving {rate:.3g} g/min (relaxed at <= {limit:.3g} g/min)"
 
 
 def _finish(writer: RunWriter, result: FillResult, events: list[tuple[str, str]]) -> None:

@@ -175,6 +175,7 @@ class RunEvent(Base):
     id: Mapped[int] = mapped_column(primary_key=True)
     run_id: Mapped[int] = mapped_column(ForeignKey("runs.id"), index=True)
     at_utc: Mapped[datetime] = mapped_column(DateTime)
-    # status, excluded, included, recovered; plate_not_returned, plate_checked (daq/store/plate.py)
+    # status, excluded, included, recovered; plate_not_returned, plate_checked (daq/store/plate.py);
+    # column_check, balance_drift (daq/procedure/fill.py, daq/procedure/column_checks.py)
     kind: Mapped[str] = mapped_column(String(30))
     detail: Mapped[str] = mapped_column(Text, default="")

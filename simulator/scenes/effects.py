@@ -168,6 +168,20 @@ class BootDelay:
     tapper_s: float = param(1.0, unit="s", low=0.0, high=30.0, doc="tapper controller boot time")
 
 
+@dataclass(frozen=True)
+class SecondPour:
+    """The operator pours grains once more, ``after_s`` after the rig's first pour (once per rig).
+
+    With ``empty_first`` the tube is emptied and ``mass_g`` poured afresh, loose (pouring the fill
+    twice); without it ``mass_g`` of loose grains go on top of the column (grains added mid-run),
+    which then compact under the taps with the rest. Either way the fill's M_t no longer holds.
+    """
+
+    after_s: float = param(20.0, unit="s", low=0.0, high=1e6, doc="time after the first pour")
+    mass_g: float = param(30.0, unit="g", low=0.0, high=1e5, open_low=True, doc="grains poured")
+    empty_first: bool = param(False, doc="empty the tube first (pour twice) instead of adding on top")
+
+
 EFFECTS: dict[str, type] = {
     "packing_noise": PackingNoise,
     "density_scatter": DensityScatter,
@@ -184,6 +198,7 @@ EFFECTS: dict[str, type] = {
     "limit_alarm": LimitAlarm,
     "serial_faults": SerialFaults,
     "boot_delay": BootDelay,
+    "second_pour": SecondPour,
 }
 
 

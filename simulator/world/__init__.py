@@ -61,6 +61,9 @@ class Column:
     truth_g: float = 0.0  # truth + packing deviation at the current density
     excess_g: float = 0.0  # unmobilised excess right after the last pour/tap
     lowered_um: float = 0.0  # net stage lowering since the last pour/tap
+    added_g: float = 0.0  # grains poured on top later (effect second_pour), loose at added_loose_g_cm3
+    added_loose_g_cm3: float = 0.0
+    added_at_taps: int = 0  # the tap count when they were added (they compact from then on)
 
 
 @dataclass
@@ -120,6 +123,7 @@ class World:
         self._shakes: list[tuple[float, float]] = []  # (t, amplitude) for tap vibration
         self._listeners: list[Callable[[float], None]] = []
         self._fx = {name: scene.effect(name) for name in scene.effect_names}
+        self._second_pour_armed = False
 
     # -- queries ---------------------------------------------------------------------
     def add_listener(self, callback: Callable[[float], None]) -> None:
@@ -131,7 +135,12 @@ class World:
         c = self.column
         if c is None or c.mass_total_g <= 0.0:
             return None
-        return density_after_taps(self.scene.compaction, c.loose_density_g_cm3, c.taps)
+        rho = density_after_taps(self.scene.compaction, c.loose_density_g_cm3, c.taps)
+        if c.added_g <= 0.0:
+            return rho
+        # grains added on top: a layer of their own, compacting from their own loose density
+        rho_added = density_after_taps(self.scene.compaction, c.added_loose_g_cm3, c.taps - c.added_at_taps)
+        return (c.mass_total_g + c.added_g) / (c.mass_total_g / rho + c.added_g / rho_added)
 
     def height_mm(self) -> float | None:
         """Column height H = M_t / (rho pi R^2), in mm (None with no grains)."""
@@ -139,7 +148,7 @@ class World:
         if c is None or rho is None:
             return None
         radius_cm = self.scene.rig.diameter_cm / 2.0
-        return 10.0 * c.mass_total_g / (rho * math.pi * radius_cm**2)
+        return 10.0 * (c.mass_total_g + c.added_g) / (rho * math.pi * radius_cm**2)
 
     def plate_load_g(self, t_s: float) -> float:
         """Return the mass (g) the plate carries at time ``t_s`` (any time in the recent past too)."""
@@ -163,6 +172,42 @@ class World:
             self.column = Column(mass_total_g, overload_g, self._loose_density())
             self._draw_fill_deviation(self.column)
             self._disturbed(self.column)
+            self._arm_second_pour()
+        self._change(jump=True)
+
+    def _arm_second_pour(self) -> None:
+        """Effect ``second_pour``: after the rig's first pour, schedule the operator's second one."""
+        fx = self._fx.get("second_pour")
+        if fx is None or self._second_pour_armed:
+            return
+        self._second_pour_armed = True
+        self.clock.call_later(fx.after_s, lambda: self._second_pour(fx))
+
+    def _second_pour(self, fx) -> None:
+        c = self.column
+        if fx.empty_first or c is None:
+            self.pour(fx.mass_g, 0.0 if c is None else c.overload_g)
+        else:
+            self.add_grains(fx.mass_g)
+
+    def add_grains(self, mass_g: float) -> None:
+        """Pour ``mass_g`` (g) of loose grains on top of the column (a tube with none gets a fresh pour).
+
+        The added layer has its own loose density and compacts under the following taps; the
+        column's mass, height, truth and unmobilised excess are those of everything in the tube.
+        """
+        c = self.column
+        if c is None:
+            self.pour(mass_g, 0.0)
+            return
+        if c.added_g > 0.0:  # a layer added before this one: fold it into one layer at the mean density
+            rho = self.density_g_cm3()
+            c.added_loose_g_cm3 = self.scene.compaction.loose_density_g_cm3 if rho is None else rho
+        else:
+            c.added_loose_g_cm3 = self._loose_density()
+        c.added_g += mass_g
+        c.added_at_taps = c.taps
+        self._disturbed(c)
         self._change(jump=True)
 
     # -- tapper -------------------------------------------------------------------------
@@ -237,16 +282,17 @@ class World:
     def _disturbed(self, c: Column) -> None:
         """Pour or tap: new truth at the new density, friction unmobilised again."""
         rho = self.density_g_cm3()
-        truth = self.truth.apparent_mass_g(c.mass_total_g, c.overload_g, rho) if rho is not None else c.overload_g
+        m = c.mass_total_g + c.added_g  # what is in the tube, grains added later included
+        truth = self.truth.apparent_mass_g(m, c.overload_g, rho) if rho is not None else c.overload_g
         fx = self._fx.get("packing_noise")
         if fx is not None and rho is not None:
-            gravity = self.truth.apparent_mass_g(c.mass_total_g, 0.0, rho)
+            gravity = self.truth.apparent_mass_g(m, 0.0, rho)
             sd = packing_sd_g(fx, gravity, self.truth.m_inf_g(rho))
             w = fx.fill_fraction
             truth += sd * (math.sqrt(w) * c.fill_dev + math.sqrt(1.0 - w) * c.step_dev)
-        c.truth_g = min(max(truth, 0.0), c.mass_total_g + c.overload_g)
+        c.truth_g = min(max(truth, 0.0), m + c.overload_g)
         mob = self._fx.get("mobilisation")
-        c.excess_g = 0.0 if mob is None else mob.excess_fraction * (c.mass_total_g + c.overload_g - c.truth_g)
+        c.excess_g = 0.0 if mob is None else mob.excess_fraction * (m + c.overload_g - c.truth_g)
         c.lowered_um = 0.0
 
     def _target_g(self) -> float:

@@ -30,3 +30,10 @@ def test_on_a_terminal_the_status_line_is_redrawn_then_cleared_for_the_step_line
     assert text.endswith("\r\x1b[Kstep 1/10: taps 5, rho 1.5312 g/cm3, plate -30 um, M_e 48.210 g (relaxed in 4.2 s)\n")
     display(Progress("step", 1, 10, 10, 1.54, 47.0, -60.0, False, 60.0))
     assert out.getvalue().endswith("(NOT relaxed after 60.0 s)\n")
+
+
+def test_the_status_line_says_why_a_relaxation_is_still_waiting():
+    out = io.StringIO()
+    display = ProgressDisplay(out, live=True)
+    display(Progress("relax", 2, 10, 15, 1.55, 40.125, -90.0, note="M_e still moving 0.417 g/min"))
+    assert "relaxing: M_e still moving 0.417 g/min  rho 1.5500 g/cm3  M_e 40.125 g" in out.getvalue()

@@ -29,6 +29,7 @@ STRONG = {
     "limit_alarm": {"probability": 1.0},
     "serial_faults": {"devices": ["balance"], "garble_reply_probability": 0.5, "drop_reply_probability": 0.2},
     "boot_delay": {},
+    "second_pour": {"after_s": 1.0},
 }
 # What each effect may change: device replies, or "stage" (where the plate physically is).
 CHANGES = {
@@ -47,11 +48,12 @@ CHANGES = {
     "limit_alarm": {"stepper", "stage"},
     "serial_faults": {"balance"},
     "boot_delay": {"stepper", "tapper"},
+    "second_pour": {"balance", "tapper"},  # more grains: another load and a taller column
 }
 # The random streams each effect may draw from.
 STREAMS = {name: {name} for name in EFFECTS}
 STREAMS.update({"mobilisation": set(), "relaxation": set(), "settling": set(), "boot_delay": set(),
-                "serial_faults": {"serial_faults.balance"}})
+                "second_pour": set(), "serial_faults": {"serial_faults.balance"}})
 
 
 def scene_with(**effects: dict):

@@ -1,0 +1,164 @@
+"""Checks that the column under a fill is still the one that was poured (pure; no I/O, no clock).
+
+A fill assumes one column of M_t grains, poured once, that taps only compact and lowerings
+only unload.  Each rule below states what that column can do; a reading outside it means the
+column changed under the fill (a second pour, grains added, a knocked tube) or the balance moved:
+
+* **height** (``height_rise_problem``): taps compact, so the gauge's height only falls or stays.
+  A rise beyond ``HEIGHT_RISE_TOLERANCE_MM`` (ten standard deviations of a 0.02 mm gauge, and
+  twenty of its 0.01 mm print resolution) means grains were added or the column was re-poured.
+* **density** (``density_floor_problem``, with ``daq.store.plausibility.density_problem`` for
+  the ceiling): a packing of grains of density rho_s is at least as dense as their loosest
+  stable random packing.  Frictional spheres do not pack looser than about 0.55 rho_s (random
+  loose packing, Onoda & Liniger 1990); ``LOOSEST_PACKING_FRACTION`` = 0.50 leaves room for the
+  looser layer along the wall of a narrow tube (about one grain thick: a few per cent of the
+  volume at D/d = 19) and for angular grains.  A density below it means the column holds more
+  grains than M_t says (grains added) or M_t is wrong.
+* **apparent mass** (``mass_rise_problem``): after a lowering the plate only unloads; the
+  relaxation that follows decays toward a lower value.  So, within one relaxation, a reading may
+  exceed the lowest of the few before it only by the balance noise: ``RISE_NOISE_SIGMAS`` standard
+  deviations of the reading noise, estimated from the readings before it (second differences,
+  which a smooth decay does not enter), and never less than ``RISE_FLOOR_G``.  A larger rise is
+  load put on the plate: a second pour.
+* **drift** (``balance_drift``): the balance's zero moving.  It shows as the slope of M_e over the
+  late half of relaxations that could not relax (steps that timed out): by then a relaxation of
+  the column (seconds) is over, and what still moves is the balance, or a creep slower than the
+  whole timeout.  Reported in g/h with the steps it affected; it is a warning, not a failure,
+  since the plate was zeroed bare before the fill and the rate tells how far later steps are off.
+  A drift slower than the relaxation tolerance (``tolerance_g / window_s``, 18 g/h by default)
+  lets the steps relax and is not seen this way.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+__all__ = ["DRIFT_REPORT_G_PER_H", "HEIGHT_RISE_TOLERANCE_MM", "LOOSEST_PACKING_FRACTION", "RISE_FLOOR_G",
+           "RISE_LOOKBACK_READINGS", "RISE_NOISE_SIGMAS", "DriftReport", "StepTail", "balance_drift",
+           "density_floor_g_cm3", "density_floor_problem", "height_rise_problem", "late_slope_g_per_s",
+           "mass_rise_problem"]
+
+HEIGHT_RISE_TOLERANCE_MM = 0.2
+LOOSEST_PACKING_FRACTION = 0.50
+RISE_FLOOR_G = 0.1  # 100 readability steps of a 1 mg balance; the M_e error bars of a light fill are larger
+RISE_NOISE_SIGMAS = 8.0
+# A pour is sudden, a drift slow: the rise is judged over the last few readings only (2 s at the
+# default 0.5 s period), where even a 100 g/h drift moves the reading by 0.06 g, below RISE_FLOOR_G.
+RISE_LOOKBACK_READINGS = 4
+# Drift worth a warning: over a 15-step fill of about 10 min, 2 g/h moves the last M_e by 0.3 g.
+DRIFT_REPORT_G_PER_H = 2.0
+LATE_FRACTION = 0.5  # the part of a relaxation window the drift is measured on: its second half
+
+
+def height_rise_problem(previous_mm: float | None, height_mm: float,
+                        tolerance_mm: float = HEIGHT_RISE_TOLERANCE_MM) -> str | None:
+    """Return why a height after taps cannot follow ``previous_mm`` (None when it can, or is the first)."""
+    if previous_mm is None or height_mm <= previous_mm + tolerance_mm:
+        return None
+    return (f"the column height rose after taps, {previous_mm:.2f} -> {height_mm:.2f} mm "
+            f"(+{height_mm - previous_mm:.2f} mm; taps only compact, tolerance {tolerance_mm:g} mm): "
+            "grains were added or the column was poured again")
+
+
+def density_floor_g_cm3(bead_density_g_cm3: float | None) -> float | None:
+    """Return the loosest bulk density grains of ``bead_density_g_cm3`` can rest at (None when unknown)."""
+    return None if bead_density_g_cm3 is None else LOOSEST_PACKING_FRACTION * bead_density_g_cm3
+
+
+def density_floor_problem(density_g_cm3: float, bead_density_g_cm3: float | None) -> str | None:
+    """Return why a bulk density is too loose for these grains (None when it is not, or they are unknown)."""
+    floor = density_floor_g_cm3(bead_density_g_cm3)
+    if floor is None or density_g_cm3 >= floor:
+        return None
+    return (f"bulk density {density_g_cm3:.4g} g/cm3 is below the loosest packing of its grains, "
+            f"{LOOSEST_PACKING_FRACTION:.2f} x bead_density_g_cm3 {bead_density_g_cm3:g} = {floor:.4g} g/cm3: "
+            "the tube holds more than M_t (grains added) or M_t is wrong")
+
+
+def _noise_sd_g(masses_g: Sequence[float]) -> float:
+    """Reading noise (g) from second differences, median |d2| / (0.6745 sqrt 6): blind to a smooth decay."""
+    d2 = sorted(abs(c - 2.0 * b + a) for a, b, c in zip(masses_g, masses_g[1:], masses_g[2:], strict=False))
+    if not d2:
+        return 0.0
+    mid = len(d2) // 2
+    median = d2[mid] if len(d2) % 2 else 0.5 * (d2[mid - 1] + d2[mid])
+    return median / (0.6745 * math.sqrt(6.0))
+
+
+def mass_rise_problem(masses_g: Sequence[float]) -> str | None:
+    """Return why the readings of one relaxation (in order) show load added (None when they do not).
+
+    The newest reading is compared with the lowest of the ``RISE_LOOKBACK_READINGS`` before it;
+    the allowed rise is ``max(RISE_FLOOR_G, RISE_NOISE_SIGMAS x noise)``, the noise estimated from
+    the readings before the newest (so that the jump being judged does not widen its own allowance).
+    """
+    if len(masses_g) < 2:
+        return None
+    lowest = min(masses_g[-1 - RISE_LOOKBACK_READINGS:-1])
+    rise = masses_g[-1] - lowest
+    allowed = max(RISE_FLOOR_G, RISE_NOISE_SIGMAS * _noise_sd_g(masses_g[:-1]))
+    if rise <= allowed:
+        return None
+    return (f"M_e rose from {lowest:.3f} to {masses_g[-1]:.3f} g while relaxing after the lowering "
+            f"(+{rise:.3f} g; a lowering only unloads the plate, allowed {allowed:.3f} g of noise): "
+            "load was put on the plate, e.g. grains poured a second time")
+
+
+def late_slope_g_per_s(times_s: Sequence[float], masses_g: Sequence[float],
+                       late_fraction: float = LATE_FRACTION) -> float | None:
+    """Return the least-squares slope (g/s) of the last ``late_fraction`` of a relaxation (None if < 3 readings)."""
+    if len(times_s) < 3:
+        return None
+    t_from = times_s[-1] - late_fraction * (times_s[-1] - times_s[0])
+    pts = [(t, m) for t, m in zip(times_s, masses_g, strict=True) if t >= t_from]
+    if len(pts) < 3:
+        pts = list(zip(times_s[-3:], masses_g[-3:], strict=True))
+    n = len(pts)
+    mt, mm = sum(t for t, _ in pts) / n, sum(m for _, m in pts) / n
+    stt = sum((t - mt) ** 2 for t, _ in pts)
+    return 0.0 if stt == 0.0 else sum((t - mt) * (m - mm) for t, m in pts) / stt
+
+
+@dataclass(frozen=True)
+class StepTail:
+    """The late part of one step's relaxation: its slope (g/s) and whether the step relaxed."""
+
+    step_index: int
+    slope_g_per_s: float
+    relaxed: bool
+
+
+@dataclass(frozen=True)
+class DriftReport:
+    """A balance drift found across relaxations: its rate (g/h, median) and the steps it affected."""
+
+    rate_g_per_h: float
+    steps: tuple[int, ...]
+
+    def describe(self) -> str:
+        """One sentence for the run's warnings."""
+        listed = ", ".join(str(k) for k in self.steps)
+        return (f"balance drift {self.rate_g_per_h:+.1f} g/h (slope of M_e over the late half of the "
+                f"relaxations) in step(s) {listed}, which timed out without relaxing: check the balance (temperature, "
+                "draught, a plate touching) before trusting their M_e")
+
+
+def balance_drift(tails: Sequence[StepTail], report_g_per_h: float = DRIFT_REPORT_G_PER_H) -> DriftReport | None:
+    """Return the drift the relaxations show, or None.
+
+    A step counts when it timed out and its late slope is at least ``report_g_per_h`` (a
+    relaxation of the column still falling then would have to be slower than the whole
+    timeout).  At least two such steps, all of one sign, make a drift; the rate is their median.
+    """
+    counted = [t for t in tails if abs(t.slope_g_per_s) * 3600.0 >= report_g_per_h and not t.relaxed]
+    if len(counted) < 2:
+        return None
+    signs = {t.slope_g_per_s > 0.0 for t in counted}
+    if len(signs) != 1:
+        return None
+    rates = sorted(t.slope_g_per_s * 3600.0 for t in counted)
+    mid = len(rates) // 2
+    median = rates[mid] if len(rates) % 2 else 0.5 * (rates[mid - 1] + rates[mid])
+    return DriftReport(rate_g_per_h=median, steps=tuple(t.step_index for t in counted))
