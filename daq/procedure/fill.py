@@ -12,6 +12,10 @@
    mass has relaxed (``daq/procedure/relax.py``) or the relaxation times out -> commit the step;
    stopping early, *completed*, when the next lowering would exceed the travel budget or
    the density has stopped increasing;
+   at every step the column is checked to be the one poured (``daq/procedure/column_checks.py``):
+   a height that rose after taps, a density outside the grains' packings, or M_e rising while it
+   relaxes fails the run with a ``column_check`` event; a balance drift across the relaxations
+   that timed out is a warning (and a ``balance_drift`` event) naming its rate and the steps;
 5. in all cases (``finally``): stop what may be moving, commit the final status and reason
    (``completed``, ``aborted`` on a stop request or Ctrl-C, ``failed`` on a device fault);
    after a completed fill, return the plate to where the fill started.  A fill that ends with

@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import time
 from contextlib import closing
 
 import pytest
@@ -91,3 +92,64 @@ def test_a_fill_poured_before_daq_started_is_refused_not_zeroed(pty_rig, tmp_pat
     assert "not bare" in result["reason"] and "39.3" in result["reason"]  # the load it saw, in the reason
     failure = [line for line in run.stderr.splitlines() if line.startswith("daq: run")]
     assert len(failure) == 1
+
+
+def _start_simulator(tmp_path, scene: str):
+    proc = subprocess.Popen(dies_with_parent([sys.executable, "-m", "simulator", "--scene", scene, "--seed", "3"]),
+                            cwd=tmp_path, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    for line in proc.stdout:
+        if line.startswith("{"):
+            return proc, json.loads(line)
+    proc.terminate()
+    pytest.fail(f"the simulator printed no device paths: {proc.communicate(timeout=30)[1]}")
+
+
+def _run_pouring(proc, paths, tmp_path, *extra, again_after_s: float | None = None):
+    """``daq run`` on the pseudo-terminals; the operator pours when asked, and again ``again_after_s`` later."""
+    daq = subprocess.Popen(_daq_run(paths, tmp_path / "pty.db", *extra), stdout=subprocess.PIPE,
+                           stderr=subprocess.PIPE, text=True, cwd=tmp_path)
+    said = []
+    for line in daq.stderr:
+        said.append(line)
+        if "pour 60 g now" in line:
+            proc.stdin.write("pour 60g\n")
+            proc.stdin.flush()
+            break
+    if again_after_s is not None:
+        time.sleep(again_after_s)  # not a timing assertion: when the operator's hand comes back
+        proc.stdin.write("pour 60g\n")
+        proc.stdin.flush()
+    out, err = daq.communicate(timeout=120)
+    return daq.returncode, json.loads(out), "".join(said) + err
+
+
+def test_pouring_twice_on_the_console_fails_the_run(pty_rig, tmp_path):
+    # the issue's case, on real serial ports: the operator pours 60 g again mid-fill.  On 'ideal' a step
+    # takes about 4.5 s after a 2 s baseline: 10 s lands the second pour in step 1 or 2 of 6, well after
+    # the first height (a pour before it would be the fill itself) and before the last
+    proc, paths = pty_rig
+    code, result, said = _run_pouring(proc, paths, tmp_path, "--steps", "6", again_after_s=10.0)
+    assert code == 1 and result["status"] == "failed", said
+    assert "the column changed under the fill" in result["reason"]
+    assert 1 <= len(result["steps"]) < 6  # the steps before the second pour are kept
+
+
+def test_a_drifting_balance_on_the_pty_rig_completes_with_the_drift_named(tmp_path):
+    scene = tmp_path / "drifting.toml"
+    scene.write_text('extends = "ideal"\n[effects.drift]\nrate_g_per_h = 25.0\nwalk_g_per_sqrt_h = 0.0\n',
+                     encoding="utf-8")
+    proc, paths = _start_simulator(tmp_path, str(scene))
+    try:
+        code, result, said = _run_pouring(proc, paths, tmp_path, "--relax-timeout", "4s")
+    finally:
+        proc.terminate()
+        proc.communicate(timeout=30)
+    assert code == 0 and result["status"] == "completed", said
+    # 25 g/h moves 0.014 g per 2 s window, above the 0.01 g criterion, yet only 3.5 mg per 0.5 s
+    # stability window (a faster drift leaves the balance never stable, and the bare plate unzeroed)
+    assert not any(s["relaxed"] for s in result["steps"])
+    [warning] = [w for w in result["warnings"] if "balance drift" in w]
+    assert "step(s) 0, 1, 2" in warning
+    # the scene's 25 g/h, measured over 2 s of wall-clock readings per step, to 1 mg
+    assert float(warning.split("drift ")[1].split(" g/h")[0]) == pytest.approx(25.0, rel=0.15)
