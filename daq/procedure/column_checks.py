@@ -14,12 +14,16 @@ column changed under the fill (a second pour, grains added, a knocked tube) or t
   looser layer along the wall of a narrow tube (about one grain thick: a few per cent of the
   volume at D/d = 19) and for angular grains.  A density below it means the column holds more
   grains than M_t says (grains added) or M_t is wrong.
-* **apparent mass** (``mass_rise_problem``): after a lowering the plate only unloads; the
-  relaxation that follows decays toward a lower value.  So, within one relaxation, a reading may
-  exceed the lowest of the few before it only by the balance noise: ``RISE_NOISE_SIGMAS`` standard
-  deviations of the reading noise, estimated from the readings before it (second differences,
-  which a smooth decay does not enter), and never less than ``RISE_FLOOR_G``.  A larger rise is
-  load put on the plate: a second pour.
+* **apparent mass** (``mass_rise_problem``): a lowering only unloads the plate.  The readings
+  after it fall as the column relaxes, or go on rising smoothly where the creep the taps started
+  (friction unmobilised again, the plate loaded back over seconds) has not caught up yet.  What
+  neither does is jump: between two readings, M_e may rise beyond the trend before it only by
+  the balance noise, ``RISE_NOISE_SIGMAS`` standard deviations of it (estimated from the
+  readings before, by second differences, which a smooth decay or creep does not enter), and
+  never less than ``RISE_FLOOR_G``.  A larger jump is load put on the plate: a second pour.  A
+  drift is slow too: 100 g/h moves the reading 0.014 g per 0.5 s reading.  Judged from the third
+  reading of a relaxation on (the first two give the trend); a pour before it shows in the
+  next step's height.
 * **drift** (``balance_drift``): the balance's zero moving.  It shows as the slope of M_e over the
   late half of relaxations that could not relax (steps that timed out): by then a relaxation of
   the column (seconds) is over, and what still moves is the balance, or a creep slower than the
@@ -36,7 +40,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 __all__ = ["DRIFT_REPORT_G_PER_H", "HEIGHT_RISE_TOLERANCE_MM", "LOOSEST_PACKING_FRACTION", "RISE_FLOOR_G",
-           "RISE_LOOKBACK_READINGS", "RISE_NOISE_SIGMAS", "DriftReport", "StepTail", "balance_drift",
+           "RISE_NOISE_SIGMAS", "DriftReport", "StepTail", "balance_drift",
            "density_floor_g_cm3", "density_floor_problem", "height_rise_problem", "late_slope_g_per_s",
            "mass_rise_problem"]
 
@@ -44,9 +48,6 @@ HEIGHT_RISE_TOLERANCE_MM = 0.2
 LOOSEST_PACKING_FRACTION = 0.50
 RISE_FLOOR_G = 0.1  # 100 readability steps of a 1 mg balance; the M_e error bars of a light fill are larger
 RISE_NOISE_SIGMAS = 8.0
-# A pour is sudden, a drift slow: the rise is judged over the last few readings only (2 s at the
-# default 0.5 s period), where even a 100 g/h drift moves the reading by 0.06 g, below RISE_FLOOR_G.
-RISE_LOOKBACK_READINGS = 4
 # Drift worth a warning: over a 15-step fill of about 10 min, 2 g/h moves the last M_e by 0.3 g.
 DRIFT_REPORT_G_PER_H = 2.0
 LATE_FRACTION = 0.5  # the part of a relaxation window the drift is measured on: its second half
@@ -88,22 +89,23 @@ def _noise_sd_g(masses_g: Sequence[float]) -> float:
 
 
 def mass_rise_problem(masses_g: Sequence[float]) -> str | None:
-    """Return why the readings of one relaxation (in order) show load added (None when they do not).
+    """Return why the readings of one relaxation (in order) show load put on the plate (None when they do not).
 
-    The newest reading is compared with the lowest of the ``RISE_LOOKBACK_READINGS`` before it;
-    the allowed rise is ``max(RISE_FLOOR_G, RISE_NOISE_SIGMAS x noise)``, the noise estimated from
-    the readings before the newest (so that the jump being judged does not widen its own allowance).
+    The newest step ``m[-1] - m[-2]`` is judged against the trend before it: a rise beyond
+    ``max(prev_step, 0)`` (the creep the taps started may still be rising, smoothly) by more than
+    ``max(RISE_FLOOR_G, RISE_NOISE_SIGMAS x noise)``, the noise estimated from the readings before
+    the newest (so that the jump being judged does not widen its own allowance).
     """
-    if len(masses_g) < 2:
+    if len(masses_g) < 3:  # no trend yet: the first step after a lowering may still carry the taps' creep
         return None
-    lowest = min(masses_g[-1 - RISE_LOOKBACK_READINGS:-1])
-    rise = masses_g[-1] - lowest
+    step = masses_g[-1] - masses_g[-2]
+    trend = max(masses_g[-2] - masses_g[-3], 0.0)
     allowed = max(RISE_FLOOR_G, RISE_NOISE_SIGMAS * _noise_sd_g(masses_g[:-1]))
-    if rise <= allowed:
+    if step - trend <= allowed:
         return None
-    return (f"M_e rose from {lowest:.3f} to {masses_g[-1]:.3f} g while relaxing after the lowering "
-            f"(+{rise:.3f} g; a lowering only unloads the plate, allowed {allowed:.3f} g of noise): "
-            "load was put on the plate, e.g. grains poured a second time")
+    return (f"M_e jumped from {masses_g[-2]:.3f} to {masses_g[-1]:.3f} g between two readings while relaxing "
+            f"after the lowering (+{step:.3f} g, {step - trend:.3f} g beyond the trend before it; allowed "
+            f"{allowed:.3f} g of noise): load was put on the plate, e.g. grains poured a second time")
 
 
 def late_slope_g_per_s(times_s: Sequence[float], masses_g: Sequence[float],

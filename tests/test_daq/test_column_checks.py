@@ -76,3 +76,13 @@ def test_a_drift_needs_two_timed_out_steps_of_one_sign():
     assert balance_drift([StepTail(0, rate, False)]) is None
     assert balance_drift([StepTail(0, rate, False), StepTail(1, -rate, False)]) is None
     assert balance_drift([StepTail(0, 1.0 / 3600, False), StepTail(1, 1.0 / 3600, False)]) is None  # 1 g/h
+
+
+def test_a_creep_still_rising_after_the_lowering_is_no_jump():
+    # the taps unmobilised friction and the plate is still being loaded back (tau 5 s) when the
+    # lowering ends: M_e goes on rising smoothly by up to 2 g (as on 'paper' under a piston)
+    t = np.arange(40) * 0.5
+    masses = list(33.0 + 2.0 * -np.expm1(-t / 5.0))
+    assert all(mass_rise_problem(masses[: i + 1]) is None for i in range(len(masses)))
+    assert mass_rise_problem([33.0, 34.0]) is None  # two readings give no trend yet: not judged
+    assert mass_rise_problem([*masses[:10], masses[9] + 1.0]) is not None  # a jump on top of it is
