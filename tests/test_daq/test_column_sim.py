@@ -67,7 +67,7 @@ def test_pouring_the_fill_twice_fails_the_run_and_names_the_step(sim_rig, store,
     engine, writer, _ = store
     result = fill(bench, writer)
     assert result.status is RunStatus.FAILED
-    assert "the column changed under the fill" in result.reason and "M_e rose" in result.reason
+    assert "the column changed under the fill" in result.reason and "M_e jumped" in result.reason
     k = int(re.search(r"step (\d+):", result.reason).group(1))
     assert stored_steps(engine, result.run_id) == k  # the steps before it are kept, it is not recorded
     with Session(engine) as s:
