@@ -7,6 +7,7 @@ scene and seed, a second implementation of the same fill.
 
 from __future__ import annotations
 
+import json
 import threading
 from typing import Any
 
@@ -235,10 +236,10 @@ def test_daq_runs_lists_plan_runs_and_the_service_fits_them(RE, sim_rig, db_url,
         RE(fill_plan(sim_rig.balance, sim_rig.stage, sim_rig.tapper, mass_total_g=mass_g, taps=5, lower_um=30.0,
                      steps=3), writer)
     writer.close()
-    assert main(["runs", "--db", db_url]) == 0
-    listed = [line.split() for line in capsys.readouterr().out.splitlines()[1:]]
-    assert [(row[0], row[1], row[4]) for row in listed] == [("2", "completed", "sim-paper"),
-                                                           ("1", "completed", "sim-paper")]
+    assert main(["runs", "--json", "--db", db_url]) == 0  # the JSON rows: no column positions to guess
+    listed = json.loads(capsys.readouterr().out)
+    assert [(row["id"], row["status"], row["rig"]) for row in listed] == [(2, "completed", "sim-paper"),
+                                                                         (1, "completed", "sim-paper")]
 
     from tests.test_service.conftest import make_client
 
