@@ -57,7 +57,7 @@ from daq.errors import (
     RecordingError,
     SafetyLimitError,
 )
-from daq.procedure.fill import BASELINE_READINGS, PLATE_AT_START_UM, POUR_MIN_FRACTION
+from daq.procedure.fill import BASELINE_READINGS, PLATE_AT_START_UM, POUR_MIN_FRACTION, plate_left
 from daq.procedure.plan import FillMetadata, FillPlan, RelaxCriterion
 from daq.procedure.relax import RelaxTracker, density_has_plateaued
 from daq.store.plate import PlateLeft
@@ -262,15 +262,7 @@ class _Fill:
 
     def _plate_left(self, stopped: bool) -> PlateLeft | None:
         """Where the plate is, from the last status report, if not at the fill's start (as ``run_fill``)."""
-        where = self.driver.last_z_um
-        off = None if where is None else where - self.start_um
-        if off is not None and abs(off) <= PLATE_AT_START_UM and (stopped or not self.moved):
-            return None
-        if off is None and not self.moved:
-            return None
-        return PlateLeft(position_um=None if where is None else round(where, 3),
-                         offset_um=None if off is None else round(off, 3), start_um=round(self.start_um, 3),
-                         stopped=stopped)
+        return plate_left(self.driver.last_z_um, self.start_um, moved=self.moved, stopped=stopped)
 
     def _return_to_start(self) -> Plan:
         self.phase = "home"

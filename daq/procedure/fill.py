@@ -77,6 +77,21 @@ log = logging.getLogger(__name__)
 
 BASELINE_READINGS = 4
 PLATE_AT_START_UM = 1.5  # the stage's own tolerance (one step, GRBL's 1 um print resolution, and a half)
+
+
+def plate_left(where_um: float | None, start_um: float, *, moved: bool, stopped: bool) -> PlateLeft | None:
+    """What to record of the plate at a fill's end: None when it is back at ``start_um`` (um).
+
+    ``where_um`` is the last reported position (None: never reported). A plate within
+    ``PLATE_AT_START_UM`` of its start counts as returned if it was seen stopped or never moved;
+    an unknown position counts as returned only if the plate never moved."""
+    off = None if where_um is None else where_um - start_um
+    if off is not None and abs(off) <= PLATE_AT_START_UM and (stopped or not moved):
+        return None
+    if off is None and not moved:
+        return None
+    return PlateLeft(position_um=None if where_um is None else round(where_um, 3),
+                     offset_um=None if off is None else round(off, 3), start_um=round(start_um, 3), stopped=stopped)
 # The first reading after a pour must be at least this fraction of M_t + Q.  A Janssen column
 # of the tallest fill the rig takes (180 g, M_inf ~ 50 g) still puts about 30 % on the plate.
 POUR_MIN_FRACTION = 0.1
@@ -412,15 +427,7 @@ class _Fill:
 
     def _plate_left(self, stopped: bool) -> PlateLeft | None:
         """Where the plate is, from the last status report, if not at the fill's start (or not known to be)."""
-        where = self.dev.stage.last_z_um
-        off = None if where is None else where - self.start_um
-        if off is not None and abs(off) <= PLATE_AT_START_UM and (stopped or not self.moved):
-            return None
-        if off is None and not self.moved:
-            return None
-        return PlateLeft(position_um=None if where is None else round(where, 3),
-                         offset_um=None if off is None else round(off, 3), start_um=round(self.start_um, 3),
-                         stopped=stopped)
+        return plate_left(self.dev.stage.last_z_um, self.start_um, moved=self.moved, stopped=stopped)
 
     def return_to_start(self) -> None:
         """Move the plate back to where the fill started (absolute jog).
