@@ -18,7 +18,7 @@ from .rig import Rig, RigClock, RigMismatch, close_rig, get_rig, load_scene, ope
 from .scenes import BUILTIN_SCENES, Scene
 from .scenes.effects import EFFECTS
 from .scenes.spec import SceneError
-from .wire.urls import DEVICES, SimUrlError, parse_sim_url
+from .wire.urls import DEVICES, SimUrlError, parse_rig_urls, parse_sim_url
 
 if "simulator.wire" not in _serial.protocol_handler_packages:
     _serial.protocol_handler_packages.append("simulator.wire")
@@ -27,5 +27,6 @@ SCENES = BUILTIN_SCENES
 
 __all__ = [
     "BUILTIN_SCENES", "DEVICES", "EFFECTS", "SCENES", "Rig", "RigClock", "RigMismatch", "Scene", "SceneError",
-    "SimUrlError", "close_rig", "get_rig", "load_scene", "open_rig", "open_rigs", "parse_sim_url",
+    "SimUrlError", "close_rig", "get_rig", "load_scene", "open_rig", "open_rigs", "parse_rig_urls",
+    "parse_sim_url",
 ]

@@ -177,13 +177,10 @@ def _profile(name: str) -> tuple[Any, dict[str, Any]]:
 
 def _sim_from_profile(chosen: Any, seed: int | None, realtime: bool) -> tuple[str, int | None, bool]:
     """A profile of three sim:// URLs names one simulated rig: its scene, seed and clock."""
-    from simulator import SimUrlError, parse_sim_url
+    from simulator import DEVICES, SimUrlError, parse_rig_urls
 
     try:
-        parts = [parse_sim_url(getattr(chosen, d)) for d in ("balance", "stepper", "tapper")]
+        first = parse_rig_urls({d: getattr(chosen, d) for d in DEVICES})
     except SimUrlError as exc:
         raise ValueError(f"open_rig: rig {chosen.name!r}: {exc}") from None
-    if len({(p.rig, p.scene, p.seed, p.realtime) for p in parts}) != 1:
-        raise ValueError(f"open_rig: rig {chosen.name!r}: its three sim:// URLs must name one rig, scene and seed")
-    first = parts[0]
     return first.scene or "ideal", seed if seed is not None else first.seed, realtime or bool(first.realtime)

@@ -192,15 +192,12 @@ def apply_profile(args: argparse.Namespace) -> dict[str, object] | None:
 
 def _as_simulated(args: argparse.Namespace, chosen) -> None:
     """Turn a profile of three sim:// URLs into ``--sim SCENE --seed N [--realtime]``."""
-    from simulator import SimUrlError, parse_sim_url
+    from simulator import DEVICES, SimUrlError, parse_rig_urls
 
     try:
-        parts = [parse_sim_url(getattr(chosen, d)) for d in ("balance", "stepper", "tapper")]
+        first = parse_rig_urls({d: getattr(chosen, d) for d in DEVICES})
     except SimUrlError as exc:
         raise UsageError(f"rig {chosen.name!r}: {exc}") from None
-    if len({(p.rig, p.scene, p.seed, p.realtime) for p in parts}) != 1:
-        raise UsageError(f"rig {chosen.name!r}: its three sim:// URLs must name one rig, scene and seed")
-    first = parts[0]
     args.sim = first.scene or "ideal"  # the simulator's defaults for a new rig (simulator.wire.urls)
     if args.seed is None:
         args.seed = first.seed or 0

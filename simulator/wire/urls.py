@@ -48,6 +48,17 @@ def parse_sim_url(url: str) -> SimUrl:
                   _flag(url, options.get("realtime")))
 
 
+def parse_rig_urls(urls: dict[str, str]) -> SimUrl:
+    """Return the one simulated rig that a balance, stepper and tapper URL name together.
+
+    ``urls`` maps each of DEVICES to its sim:// URL; raise SimUrlError when one is malformed or
+    when they do not all name the same rig, scene, seed and clock (a rig profile of sim:// ports)."""
+    parts = [parse_sim_url(urls[d]) for d in DEVICES]
+    if len({(p.rig, p.scene, p.seed, p.realtime) for p in parts}) != 1:
+        raise SimUrlError("its three sim:// URLs must name one rig, scene and seed")
+    return parts[0]
+
+
 def _options(url: str, query: str) -> dict[str, str]:
     pairs = urllib.parse.parse_qsl(query, keep_blank_values=True)
     options: dict[str, str] = {}

@@ -148,3 +148,15 @@ def test_bad_rig_names_are_rejected() -> None:
     for name in ("", "a/b", "x?y"):
         with pytest.raises(ValueError, match="rig name"):
             simulator.open_rig(name)
+
+
+def test_three_urls_name_one_rig_or_are_refused_saying_why():
+    from simulator import SimUrlError, parse_rig_urls
+
+    same = {d: f"sim://bench/{d}?scene=paper&seed=3" for d in ("balance", "stepper", "tapper")}
+    rig = parse_rig_urls(same)
+    assert (rig.rig, rig.scene, rig.seed) == ("bench", "paper", 3)
+    with pytest.raises(SimUrlError, match="must name one rig, scene and seed"):
+        parse_rig_urls({**same, "tapper": "sim://bench/tapper?scene=paper&seed=4"})
+    with pytest.raises(SimUrlError, match="unknown device"):
+        parse_rig_urls({**same, "tapper": "sim://bench/tap"})
