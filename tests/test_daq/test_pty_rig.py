@@ -22,16 +22,8 @@ pytestmark = [pytest.mark.slow,
 
 @pytest.fixture
 def pty_rig(tmp_path):
-    proc = subprocess.Popen(dies_with_parent([sys.executable, "-m", "simulator", "--scene", "ideal", "--seed", "3"]),
-                            cwd=tmp_path,
-                            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc, paths = _start_simulator(tmp_path, "ideal")
     try:
-        for line in proc.stdout:
-            if line.startswith("{"):
-                paths = json.loads(line)
-                break
-        else:
-            pytest.fail(f"the simulator printed no device paths: {proc.stderr.read()}")
         yield proc, paths
     finally:
         proc.terminate()
