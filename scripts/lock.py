@@ -2,8 +2,8 @@
 
 ``pyproject.toml`` keeps honest *ranges* (a user's ``pip install silolab`` resolves freely);
 this file pins *every* package that ``.ci/run`` installs — the runtime set, every extra, their
-dependencies, and pip and setuptools themselves — so that an upstream release cannot turn a
-fresh clone red without a commit of ours. Refreshing it is an upgrade, and so a commit::
+dependencies, and pip, setuptools and uv (the installer ``.ci/run`` uses) themselves — so that an
+upstream release cannot turn a fresh clone red without a commit of ours. Refreshing it is an upgrade, and so a commit::
 
     python -m scripts.lock            # resolve the newest releases in a scratch venv, write the file
     git diff .ci/constraints.txt      # read what moved
@@ -43,7 +43,7 @@ def resolve(python: str) -> list[str]:
         venv = Path(scratch) / "venv"
         subprocess.run([python, "-m", "venv", str(venv)], check=True)
         pip = [str(venv / "bin" / "python"), "-m", "pip", "--quiet", "--disable-pip-version-check"]
-        subprocess.run([*pip, "install", "--upgrade", "pip", "setuptools"], check=True)
+        subprocess.run([*pip, "install", "--upgrade", "pip", "setuptools", "uv"], check=True)  # uv: .ci/run's installer
         spec = f"{ROOT}[{','.join(extras())}]"
         print(f"resolving {spec} ...", file=sys.stderr)
         had_build = (ROOT / "build").exists()

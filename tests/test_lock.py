@@ -43,4 +43,4 @@ def test_every_dependency_is_pinned_within_its_range() -> None:
 
 def test_the_build_tools_are_pinned_too() -> None:
     pins = _pins()
-    assert {"pip", "setuptools"} <= pins.keys()
+    assert {"pip", "setuptools", "uv"} <= pins.keys()  # uv: the installer of .ci/run
