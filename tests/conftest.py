@@ -39,11 +39,34 @@ MEASURED_SLOW = frozenset(
     line.strip() for line in (Path(__file__).parent / "data" / "slow_tests.txt").read_text().splitlines()
     if line.strip() and not line.startswith("#"))
 
+# Seconds per test module in a measured run (scripts/test_order.py): under xdist the long ones start first.
+MODULE_SECONDS = {
+    path: float(seconds)
+    for seconds, path in (line.split() for line in (Path(__file__).parent / "data" / "module_seconds.txt")
+                          .read_text().splitlines() if line.strip() and not line.startswith("#"))}
+
+
+def _longest_modules_first(items) -> None:
+    """Order modules by their measured seconds, longest first, keeping each module's own order: the
+    worksteal scheduler then ends the run on short tests instead of one long module on one core."""
+    first_seen: dict[str, int] = {}
+    for index, item in enumerate(items):
+        first_seen.setdefault(item.nodeid.split("::", 1)[0], index)
+
+    def key(item) -> tuple[float, int]:
+        module = item.nodeid.split("::", 1)[0]
+        return -MODULE_SECONDS.get(module, 0.0), first_seen[module]
+
+    items.sort(key=key)  # stable: within a module, collection order
+
 
 def pytest_collection_modifyitems(config, items):
     """``@pytest.mark.hardware("balance", ...)`` names the devices a test needs: without their
     ports on the command line it is skipped, so the suite never touches a serial port by itself.
-    A test listed in tests/data/slow_tests.txt is marked slow (out of ``-m "not slow"``, still in CI)."""
+    A test listed in tests/data/slow_tests.txt is marked slow (out of ``-m "not slow"``, still in CI).
+    In an xdist worker (``-n 2``), the longest modules go first (every worker sorts alike)."""
+    if hasattr(config, "workerinput"):
+        _longest_modules_first(items)
     for item in items:
         if item.nodeid in MEASURED_SLOW:
             item.add_marker(pytest.mark.slow)
