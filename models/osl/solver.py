@@ -35,15 +35,17 @@ The march has two implementations that give the same bits: numba's compiled ``la
 numpy ``lattice_numpy`` (vectorised along the lattice's anti-diagonals, slower per node).  Importing
 numba and loading the compiled march from its cache costs a fresh process about a second, more than
 ``lattice_numpy`` takes for a curve at the default resolution.  So a process marches with
-``lattice_numpy`` until it has marched about as many nodes as that second would buy (and never a
-large lattice), then with the compiled march: a single ``daq predict`` never loads numba, a fit or
-the service pays the load once (at most twice what it would have cost knowing the future).
+``lattice_numpy`` until it has marched about as many nodes, or spent about as many seconds, as that
+load would cost (and never a large lattice), then with the compiled march: a single ``daq predict``
+never loads numba, a fit or the service pays the load once (at most about twice what it would have
+cost knowing the future).
 """
 
 from __future__ import annotations
 
 import math
 import sys
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from types import ModuleType
@@ -69,7 +71,11 @@ _JANSSEN_LIMIT_RATIO = 0.01  # a front round trip below 1% of H_inf: the curve i
 KERNELS = "auto"  # which march: "auto" (below), "numpy" or "compiled"; tests set it to compare the two
 _NUMPY_NODES_PER_PROCESS = 2.0e6  # ~1 s of numpy march: about what importing numba and loading the march costs
 _NUMPY_NODES_PER_CURVE = 4.0e5  # the numpy march holds the whole lattice (5 arrays of floats per node)
+# ... and until it has spent about what the load costs, in seconds: on a 2-core machine the numpy march runs
+# ~2e5 nodes/s under load, so the node count alone kept a fitting process in numpy for ~10 s
+_NUMPY_SECONDS_PER_PROCESS = 0.6
 _numpy_nodes_marched = 0.0
+_numpy_seconds = 0.0
 
 
 def _kernels(nodes: float) -> ModuleType:
@@ -78,7 +84,7 @@ def _kernels(nodes: float) -> ModuleType:
     global _numpy_nodes_marched
     if KERNELS == "numpy" or (
         KERNELS == "auto" and "models.osl.lattice" not in sys.modules and nodes <= _NUMPY_NODES_PER_CURVE
-        and _numpy_nodes_marched + nodes <= _NUMPY_NODES_PER_PROCESS
+        and _numpy_nodes_marched + nodes <= _NUMPY_NODES_PER_PROCESS and _numpy_seconds < _NUMPY_SECONDS_PER_PROCESS
     ):
         from models.osl import lattice_numpy
 
@@ -178,10 +184,14 @@ def _march(
     probe_z: NDArray[np.float64], q_tension: NDArray[np.float64], z_tension_max: NDArray[np.float64],
     kernels: ModuleType,
 ) -> _Trace:
+    global _numpy_seconds
     ch = characteristics(eta1, eta2)
+    t0 = time.perf_counter()
     h, s, pp, ps, tmin, tr, tz = kernels.march(
         eta1, ch.c_plus, ch.c_minus_abs, mu_w, dimension == 3, n, z_max, probe_z, q_tension, z_tension_max
     )
+    if kernels.__name__.endswith("lattice_numpy"):
+        _numpy_seconds += time.perf_counter() - t0
     c_d = 2.0 if dimension == 3 else 1.0
     m = np.empty_like(s)
     m[0] = 0.0
@@ -390,12 +400,21 @@ class _Marches:
         step = self.coarse.h / 4.0
         offsets = np.arange(-_WINDOW_STEPS, _WINDOW_STEPS + 1)
         centre = np.rint(z / step).astype(np.int64)
-        grid = np.maximum(centre[:, None] + offsets[None, :], 0) * step
-        w0, wq = self.estimate(grid.ravel())
+        index = np.maximum(centre[:, None] + offsets[None, :], 0)
+        grid = index * step
+        # nearby points share most of their windows: estimate each grid node once (``estimate`` is
+        # pointwise, so the values are those of estimating every window apart)
+        lo, hi = int(index.min()), int(index.max())
+        if hi - lo < 4 * index.size:  # a dense span: index the nodes directly
+            nodes, where = np.arange(lo, hi + 1), index - lo
+        else:
+            nodes, where = np.unique(index, return_inverse=True)
+        u0, uq = self.estimate(nodes * step)
+        w0, wq = u0[where.reshape(grid.shape)], uq[where.reshape(grid.shape)]
         # the window is +- 2 h around z itself: grid points just outside it (by rounding) are dropped
         inside = np.abs(grid - z[:, None]) <= 2.0 * self.coarse.h + 1e-12
-        w0 = np.where(inside, w0.reshape(grid.shape), 0.0).max(axis=1)
-        wq = np.where(inside, wq.reshape(grid.shape), 0.0).max(axis=1)
+        w0 = np.where(inside, w0, 0.0).max(axis=1)
+        wq = np.where(inside, wq, 0.0).max(axis=1)
         return np.maximum(e0, w0), np.maximum(eq, wq)
 
     def scan(self, z_march: float) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
