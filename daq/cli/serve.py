@@ -29,6 +29,9 @@ def add_parsers(sub) -> None:
     p.add_argument("--read-only", action="store_true",
                    help="open the store read-only (SQLite mode=ro; automatic for a write-protected file): "
                         "every write is refused with 403")
+    p.add_argument("--no-warm-up", action="store_true",
+                   help="say ready at once instead of first computing what a live page asks first (the campaign, "
+                        "the default fits and figures), which takes seconds on a large store")
     p.add_argument("--log-level", default="info", choices=["critical", "error", "warning", "info", "debug"],
                    help="server log level (default info)")
     p.set_defaults(handler=run)
@@ -83,6 +86,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"daq serve: warning: the store is damaged (quick_check: {damage}); it is served, every reply says so "
               "(X-Store-Warning) and every write is refused. Back it up, then rebuild it with `daq recover`",
               file=sys.stderr)
+    if not getattr(args, "no_warm_up", False):
+        warm_up(app)  # before the ready line: the live page's first GETs are then cache hits
     print(f"daq serve: live page http://{args.host}:{args.port}/   API docs http://{args.host}:{args.port}/docs",
           file=sys.stderr)
     if settings.read_only:
@@ -100,6 +105,47 @@ def run(args: argparse.Namespace) -> int:
     except KeyboardInterrupt:  # uvicorn re-raises the Ctrl-C it handled once it has stopped (so does uvicorn.run)
         pass
     return EXIT_OK
+
+
+WARM_UP_PATHS = ("/campaign", "/fits")  # then the live page's own: /fits and its figures at the suggested density
+
+
+def warm_up(app) -> float:
+    """GET, in process, what a live page asks first, so that those replies are cached when ``daq serve``
+    says it is ready; return the seconds it took.
+
+    The requests go through the app itself (httpx's ASGI transport: the same routes, middleware and
+    cache as a client's), so the cache keys are exactly those of a browser's later GETs: ``/campaign``,
+    ``/fits``, and, at the density the campaign suggests, ``/fits?density_g_cm3=...`` and the page's two
+    figures.  The store watcher is not started (no lifespan), so nothing here bumps the generation.
+    A failure only costs the warm-up: the server starts all the same, and computes on the first request.
+    """
+    import asyncio
+    import time
+
+    t0 = time.perf_counter()
+    token = os.environ.get("SILOLAB_TOKEN")
+    headers = {"Authorization": f"Bearer {token}"} if token else {}
+
+    async def get_all() -> None:
+        import httpx
+
+        transport = httpx.ASGITransport(app=app)
+        async with httpx.AsyncClient(transport=transport, base_url="http://warm-up", headers=headers,
+                                     timeout=None) as client:
+            replies = [await client.get(path) for path in WARM_UP_PATHS]
+            campaign = replies[0].json() if replies[0].status_code == 200 else {}
+            density = campaign.get("suggested_density_g_cm3")
+            if density is not None:
+                q = f"density_g_cm3={density}"
+                for path in (f"/fits?{q}", f"/plots/ensemble.svg?{q}", f"/plots/overload.svg?{q}"):
+                    await client.get(path)
+
+    try:
+        asyncio.run(get_all())
+    except Exception:  # noqa: BLE001 - a warm-up must never stop the server
+        logging.getLogger(__name__).debug("warm-up failed", exc_info=True)
+    return time.perf_counter() - t0
 
 
 class _ForcedStop(logging.Filter):
