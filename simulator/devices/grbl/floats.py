@@ -14,16 +14,22 @@ single ``+ - * /`` done in double and rounded once gives the IEEE single-precisi
 from __future__ import annotations
 
 import math
-
-import numpy as np
+import struct
 
 MAX_INT_DIGITS = 8  # read_float keeps at most this many significant digits
+_FLOAT32 = struct.Struct("<f")  # packing is C's (float) cast: round to nearest even, subnormals included
 
 
 def f32(x: float) -> float:
-    """Round ``x`` to the nearest float32 (overflow gives +-inf, as the FPU does)."""
-    with np.errstate(over="ignore", invalid="ignore"):
-        return float(np.float32(x))
+    """Round ``x`` to the nearest float32 (overflow gives +-inf, as the FPU does).
+
+    ``struct`` rather than ``numpy.float32``: the status reports of a simulated campaign call this
+    over a million times, and numpy's scalar with its ``errstate`` costs ten times as much per call.
+    """
+    try:
+        return float(_FLOAT32.unpack(_FLOAT32.pack(x))[0])
+    except OverflowError:  # rounded past FLT_MAX: the FPU gives an infinity of the same sign
+        return math.copysign(math.inf, x)
 
 
 def read_float(line: str, i: int) -> tuple[float | None, int]:
