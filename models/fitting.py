@@ -151,15 +151,16 @@ class _Problem:
     def params(self, theta: NDArray[np.float64]) -> dict[str, float]:
         return {**self.fixed, **dict(zip(self.free, (float(v) for v in theta)))}
 
-    def model(self, theta: NDArray[np.float64], idx: NDArray[np.int64] | None = None):
+    def model(self, theta: NDArray[np.float64], idx: NDArray[np.int64] | None = None, estimates: bool = True):
         sel = slice(None) if idx is None else idx
         canonical = self.spec.normalise(self.params(theta), self.column)
-        return self.spec.evaluate(canonical, self.column, self.m_t[sel], self.q[sel], self.options)
+        options = self.options if estimates else dataclasses.replace(self.options, estimates=False)
+        return self.spec.evaluate(canonical, self.column, self.m_t[sel], self.q[sel], options)
 
     def residuals(self, theta: NDArray[np.float64], idx: NDArray[np.int64] | None = None) -> NDArray[np.float64]:
         sel = slice(None) if idx is None else idx
-        try:
-            values = self.model(theta, idx).mass_apparent_g
+        try:  # the values alone: the optimiser never reads the error estimates (OSL skips them)
+            values = self.model(theta, idx, estimates=False).mass_apparent_g
         except ValueError:  # outside the admissible domain (the bounds keep the optimiser out)
             return np.full(self.m_t[sel].size, 1e6)
         return (self.m_e[sel] - values) / self.weight_error[sel] / math.sqrt(self.m_t[sel].size)

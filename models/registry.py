@@ -68,6 +68,7 @@ class Options:
     resolution: int = DEFAULT_RESOLUTION
     tolerance: float = DEFAULT_TOLERANCE
     diagnostics: bool = True  # fits switch the OSL diagnostics off (they only need the values)
+    estimates: bool = True  # False: OSL values only (an optimiser's residuals), no errors, nothing flagged converged
     top: str = "free"  # elastic models: 'free' (uniform overload pressure) or 'piston' (rigid)
     bottom: str = "frictionless"  # elastic models: the rigid plate, 'frictionless' or 'rough'
 
@@ -206,7 +207,7 @@ def _osl_evaluate(params, column, m_t, q, options) -> Evaluation:
     curve = osl.osl_curve(m_t / m_inf, eta1=eta1, eta2=eta2, mu_w=mu_w, dimension=column.dimension,
                           resolution=options.resolution, tolerance=options.tolerance,
                           overloads_over_m_inf=[(v / m_inf, deepest[v] / m_inf) for v in loads],
-                          axis_length_r=ell_r, diagnostics=options.diagnostics)
+                          axis_length_r=ell_r, diagnostics=options.diagnostics, estimates=options.estimates)
     m_e = m_inf * curve.f0 + q * curve.fq
     loaded = q > 0.0
     converged = curve.f0_converged & (~loaded | curve.fq_converged)

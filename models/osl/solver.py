@@ -242,6 +242,7 @@ def osl_curve(
     overloads_over_m_inf: Sequence[float] | Sequence[tuple[float, float]] = (),
     axis_length_r: float = 0.0,
     diagnostics: bool = True,
+    estimates: bool = True,
 ) -> OslCurve:
     """Return f0(x) and fQ(x) of the OSL model with error estimates and validity flags.
 
@@ -259,6 +260,10 @@ def osl_curve(
     axis_length_r : axis regularisation length / R; 0 (default) solves the model as stated.
     diagnostics : if False (fits), skip the mass-balance probes and the scan that finds the
         converged depth range between the requested points (per-point flags are still exact).
+    estimates : if False (an optimiser's inner loop, which needs the values only), skip the error
+        estimates and the third march they need: the values are bit for bit those of a full call, but
+        every error is NaN and every value flagged unconverged, so nothing unvouched-for passes as
+        converged.  Ignored (estimates are made) with an axis regularisation length.
     """
     xs = as_finite_array("x", x, non_negative=True)
     mu_w = require_in_range("mu_w", mu_w, 0.0, 10.0, open_low=True)
@@ -272,12 +277,12 @@ def osl_curve(
         from models.osl import grid as _osl_grid  # the regularised solver
 
         return _osl_grid.regularised_curve(xs, e1, e2, mu_w, dimension, n, tol, tuple(overloads_over_m_inf), ell)
-    return _lattice_curve(xs, e1, e2, mu_w, dimension, n, tol, tuple(overloads_over_m_inf), diagnostics)
+    return _lattice_curve(xs, e1, e2, mu_w, dimension, n, tol, tuple(overloads_over_m_inf), diagnostics, estimates)
 
 
 def _lattice_curve(
     xs: NDArray[np.float64], e1: float, e2: float, mu_w: float, dimension: int, n: int, tol: float,
-    overloads: tuple, diagnostics: bool = True,
+    overloads: tuple, diagnostics: bool = True, estimates: bool = True,
 ) -> OslCurve:
     m_inf = m_inf_unit(e1, e2, mu_w, dimension)
     sing = singular_depths(e1, e2, mu_w, dimension)
@@ -300,12 +305,14 @@ def _lattice_curve(
     q_t = np.array([require_non_negative("overload", q) for q, _ in pairs], dtype=np.float64) * m_inf
     z_t = np.array([min(x_q * m_inf, z_field, z_focus) for _, x_q in pairs], dtype=np.float64)
     z_trip = ch.round_trip_depth
-    kernels = _kernels(_lattice_nodes(ch.c_plus, z_trip, n // 2, z_run + 4 * h_coarse)
+    kernels = _kernels(_lattice_nodes(ch.c_plus, z_trip, n // 2, z_run + 4 * h_coarse) * estimates
                        + _lattice_nodes(ch.c_plus, z_trip, n, z_run) + _lattice_nodes(ch.c_plus, z_trip, 2 * n, z_run))
     none = np.zeros(0)
+    coarse = _march(e1, e2, mu_w, dimension, n, z_run, probe_z, none, none, kernels)
     marches = _Marches(
-        _march(e1, e2, mu_w, dimension, n // 2, z_run + 4 * h_coarse, none, none, none, kernels),
-        _march(e1, e2, mu_w, dimension, n, z_run, probe_z, none, none, kernels),
+        _march(e1, e2, mu_w, dimension, n // 2, z_run + 4 * h_coarse, none, none, none, kernels) if estimates
+        else coarse,  # values only: the coarsest march serves the estimates alone
+        coarse,
         _march(e1, e2, mu_w, dimension, 2 * n, z_run, probe_z, q_t, z_t, kernels),
         n, 2.0 if dimension == 3 else 1.0, m_inf)
 
@@ -313,6 +320,8 @@ def _lattice_curve(
     richardson = marches.richardson()
     f0, fq = _interpolate(z, richardson, n, marches.c_d)
     f0 = f0 / m_inf
+    if not estimates:
+        return _values_only(xs, f0, fq, e1, e2, mu_w, dimension, n, tol, m_inf, sing, x_limit)
     f0_err, fq_err = marches.windowed(z)  # per point, independent of the other points asked for
     if diagnostics:  # the converged range between the requested points, from a scan
         z_scan, e0_scan, eq_scan = marches.scan(z_march)
@@ -409,7 +418,7 @@ class _Marches:
             nodes, where = np.arange(lo, hi + 1), index - lo
         else:
             nodes, where = np.unique(index, return_inverse=True)
-        u0, uq = self.estimate(nodes * step)
+        u0, uq = self.estimate(np.asarray(nodes * step, dtype=np.float64))
         w0, wq = u0[where.reshape(grid.shape)], uq[where.reshape(grid.shape)]
         # the window is +- 2 h around z itself: grid points just outside it (by rounding) are dropped
         inside = np.abs(grid - z[:, None]) <= 2.0 * self.coarse.h + 1e-12
@@ -423,6 +432,22 @@ class _Marches:
         z_scan = np.arange(0, int(z_march / step) + 1, dtype=np.float64) * step
         e0, eq = self.windowed(z_scan)
         return z_scan, e0, eq
+
+
+def _values_only(xs, f0, fq, e1, e2, mu_w, dimension, n, tol, m_inf, sing, x_limit) -> OslCurve:
+    """The curve of ``osl_curve(..., estimates=False)``: the values (the deep asymptote past x_limit, as
+    in a full call), NaN errors, every flag False, no converged range, no diagnostics."""
+    beyond = xs > x_limit
+    if beyond.any():
+        f0, fq = np.where(beyond, 1.0, f0), np.where(beyond, 0.0, fq)
+    nan = np.full(xs.size, np.nan)
+    no = np.zeros(xs.size, dtype=bool)
+    return OslCurve(
+        x=xs, f0=f0, fq=fq, f0_error=nan, fq_error=nan.copy(), f0_converged=no, fq_converged=no.copy(),
+        f0_converged_to_x=0.0, fq_converged_to_x=0.0, eta1=e1, eta2=e2, mu_w=mu_w, dimension=dimension,
+        resolution=n, tolerance=tol, m_inf_unit=m_inf, singular=sing, balance_residual=None,
+        warnings=("values only (estimates=False): no error estimates, nothing flagged converged",),
+    )
 
 
 _WINDOW_STEPS = 9  # grid steps of h/4 on each side of a point: covers +- 2 h after rounding to the grid

@@ -1,0 +1,29 @@
+"""``osl_curve(..., estimates=False)``, the values an optimiser's residuals need, and nothing it could mistake.
+
+The values must be those of a full call bit for bit (so a fit takes the same path either way), and
+nothing may pass as vouched for: every error NaN, every flag False, no converged range.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from models.osl.solver import osl_curve
+
+MU_W = math.tan(math.radians(22.0))
+
+
+@pytest.mark.parametrize(("eta1", "eta2"), [(0.55, 1.03), (0.87, 0.49), (0.7, -0.4)])
+def test_values_only_gives_the_full_calls_values_and_vouches_for_none(eta1, eta2):
+    x = np.array([0.05, 0.4, 1.0, 1.9, 2.6, 3.5, 9.0])  # 9.0 lies past M_e's undefined depth for row 1
+    full = osl_curve(x, eta1=eta1, eta2=eta2, mu_w=MU_W, diagnostics=False)
+    bare = osl_curve(x, eta1=eta1, eta2=eta2, mu_w=MU_W, diagnostics=False, estimates=False)
+    assert np.array_equal(bare.f0, full.f0) and np.array_equal(bare.fq, full.fq)
+    assert full.f0_converged.any()  # the full call does vouch for some: the comparison means something
+    assert not bare.f0_converged.any() and not bare.fq_converged.any()
+    assert np.isnan(bare.f0_error).all() and np.isnan(bare.fq_error).all()
+    assert bare.f0_converged_to_x == 0.0 and bare.fq_converged_to_x == 0.0
+    assert any("values only" in w for w in bare.warnings)
