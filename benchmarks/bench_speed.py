@@ -13,8 +13,9 @@ also gives one bare march of the model's own lattice at N = 128 (numba, no Richa
 estimates), the cheapest solve the model's scheme offers.
 
 * OSL evaluation: ``osl_curve`` (default settings) against the reference on the same 200 masses up to
-  x = 4; steady state (medians after a warm-up), and from a fresh process (import + the first 8 calls,
-  at 8 nearby parameter sets as a fit would ask, each side in its own new process).
+  x = 4; steady state (medians after a warm-up, numba's march loaded), and from a fresh process
+  (import + the first 8 calls, at 8 nearby parameter sets as a fit would ask, each side in its own
+  new process).
   Accuracy: the largest error of each against the model's march at N = 512 on the points both flag
   converged.
 * OSL fit of 12 points with single-fill errors against one reference solve of the same 12 points;
@@ -98,6 +99,7 @@ def _model_march(x: np.ndarray, e1: float, e2: float, n: int = REFERENCE_N) -> N
 
 def evaluation_rows(repeat: int, fresh_rounds: int) -> list[str]:
     """Steady-state and fresh-process evaluation rows, with the accuracy of each against N = 512."""
+    from models.osl import lattice  # noqa: F401 - steady state: the compiled march loaded, as a long-lived process has it
     from models.osl.solver import osl_curve
 
     rows = []

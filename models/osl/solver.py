@@ -71,9 +71,10 @@ _JANSSEN_LIMIT_RATIO = 0.01  # a front round trip below 1% of H_inf: the curve i
 KERNELS = "auto"  # which march: "auto" (below), "numpy" or "compiled"; tests set it to compare the two
 _NUMPY_NODES_PER_PROCESS = 2.0e6  # ~1 s of numpy march: about what importing numba and loading the march costs
 _NUMPY_NODES_PER_CURVE = 4.0e5  # the numpy march holds the whole lattice (5 arrays of floats per node)
-# ... and until it has spent about what the load costs, in seconds: on a 2-core machine the numpy march runs
-# ~2e5 nodes/s under load, so the node count alone kept a fitting process in numpy for ~10 s
-_NUMPY_SECONDS_PER_PROCESS = 0.6
+# ... and until it has spent about what the load costs, in seconds (0.8-0.9 s measured on this 2-core machine,
+# several seconds when it is overloaded): the numpy march runs ~2e5 nodes/s there, so the node count alone
+# kept a fitting process in numpy for ~10 s
+_NUMPY_SECONDS_PER_PROCESS = 1.0
 _numpy_nodes_marched = 0.0
 _numpy_seconds = 0.0
 
