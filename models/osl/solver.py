@@ -35,17 +35,15 @@ The march has two implementations that give the same bits: numba's compiled ``la
 numpy ``lattice_numpy`` (vectorised along the lattice's anti-diagonals, slower per node).  Importing
 numba and loading the compiled march from its cache costs a fresh process about a second, more than
 ``lattice_numpy`` takes for a curve at the default resolution.  So a process marches with
-``lattice_numpy`` until it has marched about as many nodes, or spent about as many seconds, as that
-load would cost (and never a large lattice), then with the compiled march: a single ``daq predict``
-never loads numba, a fit or the service pays the load once (at most about twice what it would have
-cost knowing the future).
+``lattice_numpy`` until it has marched about as many nodes as that load would cost in time (and never
+a large lattice), then with the compiled march: a single ``daq predict`` never loads numba, a fit or
+the service pays the load once (at most a few times what it would have cost knowing the future).
 """
 
 from __future__ import annotations
 
 import math
 import sys
-import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from types import ModuleType
@@ -69,14 +67,12 @@ _NODE_BUDGET = 4.0e7  # lattice nodes of the fine march (~0.3 s); deeper columns
 _JANSSEN_LIMIT_RATIO = 0.01  # a front round trip below 1% of H_inf: the curve is Janssen's to 5e-6
 
 KERNELS = "auto"  # which march: "auto" (below), "numpy" or "compiled"; tests set it to compare the two
-_NUMPY_NODES_PER_PROCESS = 2.0e6  # ~1 s of numpy march: about what importing numba and loading the march costs
+# ~1-2 s of numpy march (2.5e5-4e5 nodes/s on this 2-core machine): about what importing numba and loading
+# the march costs (0.8-0.9 s measured; seconds when the machine is overloaded).  2e6 nodes (calibrated as
+# "about a second") kept a fitting process in numpy for ~10 s.  A node count, not a clock: models read none.
+_NUMPY_NODES_PER_PROCESS = 4.5e5
 _NUMPY_NODES_PER_CURVE = 4.0e5  # the numpy march holds the whole lattice (5 arrays of floats per node)
-# ... and until it has spent about what the load costs, in seconds (0.8-0.9 s measured on this 2-core machine,
-# several seconds when it is overloaded): the numpy march runs ~2e5 nodes/s there, so the node count alone
-# kept a fitting process in numpy for ~10 s
-_NUMPY_SECONDS_PER_PROCESS = 1.0
 _numpy_nodes_marched = 0.0
-_numpy_seconds = 0.0
 
 
 def _kernels(nodes: float) -> ModuleType:
@@ -85,7 +81,7 @@ def _kernels(nodes: float) -> ModuleType:
     global _numpy_nodes_marched
     if KERNELS == "numpy" or (
         KERNELS == "auto" and "models.osl.lattice" not in sys.modules and nodes <= _NUMPY_NODES_PER_CURVE
-        and _numpy_nodes_marched + nodes <= _NUMPY_NODES_PER_PROCESS and _numpy_seconds < _NUMPY_SECONDS_PER_PROCESS
+        and _numpy_nodes_marched + nodes <= _NUMPY_NODES_PER_PROCESS
     ):
         from models.osl import lattice_numpy
 
@@ -185,14 +181,10 @@ def _march(
     probe_z: NDArray[np.float64], q_tension: NDArray[np.float64], z_tension_max: NDArray[np.float64],
     kernels: ModuleType,
 ) -> _Trace:
-    global _numpy_seconds
     ch = characteristics(eta1, eta2)
-    t0 = time.perf_counter()
     h, s, pp, ps, tmin, tr, tz = kernels.march(
         eta1, ch.c_plus, ch.c_minus_abs, mu_w, dimension == 3, n, z_max, probe_z, q_tension, z_tension_max
     )
-    if kernels.__name__.endswith("lattice_numpy"):
-        _numpy_seconds += time.perf_counter() - t0
     c_d = 2.0 if dimension == 3 else 1.0
     m = np.empty_like(s)
     m[0] = 0.0
