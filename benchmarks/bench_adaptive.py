@@ -36,8 +36,8 @@ from daq.procedure.rig import open_sim_bench, sim_fill_metadata
 from daq.store import make_engine
 from daq.store.writer import RunWriter
 from models.spacing import sqrt_spaced_masses_g
+from service.analysis.planning import plan
 from service.errors import AnalysisInputError
-from service.planning import plan
 from service.repository import load_runs
 
 ETA2_TARGET = 0.03

@@ -25,7 +25,7 @@ import numpy as np
 import models
 from benchmarks.timing import median_time_s
 from models.design import DesignPoint, ModelFit, candidate_grid, propose_fills
-from service import planning
+from service.analysis import planning
 from tests.helpers.campaign import simulated_runs
 
 

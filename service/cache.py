@@ -144,7 +144,7 @@ class AnalysisCache:
 
         The Accept header is part of the key because ``/ensemble`` and ``/runs/{id}`` answer it
         (JSON, CSV, netCDF: ``service.export.negotiate``); the same header always negotiates the same
-        representation (see ``service.http_cache``).  Weighed in full although the body is shared
+        representation (see ``service.http.caching``).  Weighed in full although the body is shared
         with the result's own entry: a stricter bound.
         """
         key = ("url", path, query, accept)

@@ -147,7 +147,7 @@ def _unlocated(message: str, request: Request) -> str:
 
 
 async def _pool_timeout(_request: Request, exc: Exception) -> JSONResponse:
-    # No pooled connection came free in time.  The gates (service/gate.py) size the work to the
+    # No pooled connection came free in time.  The gates (service/http/gate.py) size the work to the
     # pool so this should not happen; if it does, it is load, not a server fault: 503, retry.
     log.warning("run store: %s", exc)
     return JSONResponse({"detail": "the server is busy: no database connection came free; retry in 1 s"},

@@ -17,15 +17,16 @@ from sqlalchemy.orm import sessionmaker
 
 from daq.store import make_engine
 
-from . import __version__, auth, repository
+from . import __version__, repository
 from .cache import AnalysisCache
 from .errors import register_exception_handlers
-from .gate import Gate
-from .headers import API_HEADERS, SecurityHeaders
-from .http_cache import ServeCached
-from .limits import BodySizeLimit
+from .http import auth
+from .http.caching import ServeCached
+from .http.gate import Gate
+from .http.headers import API_HEADERS, SecurityHeaders
+from .http.limits import BodySizeLimit
+from .http.routes import events, health, page, plan, plots, results, runs, session
 from .live import Broadcaster, StoreWatcher
-from .routes import events, health, page, plan, plots, results, runs, session
 from .schemas import ErrorBody, ValidationErrorBody
 from .settings import Settings
 from .store_check import StoreCheck, StoreWarning
@@ -72,7 +73,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             return repository.fingerprint(session)
 
     cache = AnalysisCache(load_runs, hot_keys=settings.hot_keys, max_bytes=settings.cache_bytes)
-    # Cache misses and database reads wait on the event loop, bounded (service/gate.py).
+    # Cache misses and database reads wait on the event loop, bounded (service/http/gate.py).
     computations = Gate("computations", slots=1, max_waiting=settings.max_queued_computations,
                         max_wait_s=settings.max_queue_s)
     reads = Gate("database reads", slots=settings.read_slots, max_waiting=settings.max_queued_reads,

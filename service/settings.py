@@ -44,7 +44,7 @@ class Settings(BaseModel):
     read_only: bool = False
     # Writes waiting for the writer thread beyond which a write is refused with 503.
     max_pending_writes: int = Field(default=1024, ge=1)
-    # Cache misses (service.gate): one computation at a time (CPU-bound fits; the cache has one
+    # Cache misses (service.http.gate): one computation at a time (CPU-bound fits; the cache has one
     # computation lock anyway), a few distinct ones waiting, none past max_queue_s.
     max_queued_computations: int = Field(default=4, ge=0, le=10_000)
     max_queue_s: float = Field(default=15.0, gt=0.0, le=3600.0)

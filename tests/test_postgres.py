@@ -125,7 +125,7 @@ def test_a_password_in_the_url_is_never_printed(pg_url, capsys):
 def test_the_client_uploads_pages_and_reads_fits_on_postgres(pg_url):
     from service.client import Client, ServiceError
     from service.main import create_app
-    from service.schemas_results import FitsRead
+    from service.schemas.results import FitsRead
     from service.settings import Settings
     from tests.test_service.conftest import TOKEN
     from tests.test_service.livesrv import serving

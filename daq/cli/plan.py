@@ -47,7 +47,8 @@ def run(args: argparse.Namespace) -> int:
     """Print the proposed next fills (``daq plan``)."""
     from sqlalchemy.orm import Session
 
-    from service import analysis, planning
+    from service import analysis
+    from service.analysis import planning
     from service.errors import AnalysisInputError
     from service.repository import load_runs
 

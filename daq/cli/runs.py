@@ -181,7 +181,7 @@ def _export_ensemble(args: argparse.Namespace, files) -> int:
         if density is None:
             analysis.one_tube([r for r in runs if not r.excluded])  # several tubes: name them and the filter
             raise UsageError("the store has no run with two or more steps; give --density or acquire runs first")
-        # Rounded as GET /ensemble rounds its query (service/routes/results.py): the same selection, the same points.
+        # Rounded as GET /ensemble rounds its query (service/http/routes/results.py): the same selection, points.
         sel = analysis.Selection(round(density, 9), round(args.overload, 9), round(args.mass_tolerance, 9), None,
                                  args.include_unrelaxed, overload_tolerance_g=round(args.overload_tolerance, 9),
                                  diameter_cm=args.diameter, rig=args.rig)

@@ -7,7 +7,7 @@ it means and, for numbers, the ``Limit`` a value must lie in.  The rest is deriv
 * the store's columns (``daq/store/schema.py``) carry these names (checked by a test);
 * the fill plan (``daq/procedure/plan.py``) and with it ``daq run``, ``daq rig add`` and the
   rig profiles refuse a value with ``Limit.message``;
-* the service's pydantic models (``service/schemas.py``) build their ``Field`` bounds and
+* the service's pydantic models (``service/schemas/__init__.py``) build their ``Field`` bounds and
   their error messages from the same ``Limit``.
 
 The ranges are sanity limits for a bench-top column, not physics: they exist so that a typo

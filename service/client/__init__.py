@@ -15,7 +15,7 @@ after 503 and dropped connections, errors, the event stream and its resumption) 
 """
 
 from ..schemas import RunCreate, StepCreate
-from ..schemas_events import GapEvent, UpdateEvent
+from ..schemas.events import GapEvent, UpdateEvent
 from .aio import AsyncClient
 from .core import ChangeEvent
 from .errors import ServiceError, ServiceUnreachable

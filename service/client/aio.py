@@ -10,7 +10,7 @@ from typing import Any
 import httpx
 
 from ..schemas import RunCreate, RunRead, RunSummary
-from ..schemas_results import CampaignRead, EnsembleRead, FitsRead, PredictionsRead
+from ..schemas.results import CampaignRead, EnsembleRead, FitsRead, PredictionsRead
 from .core import ChangeEvent, Close, Core, Dropped, Emit, Open, Outcome, Plan, Read, Reply, Send, Sleep
 from .sync import INCLUDE_REASON, _describe
 

@@ -34,8 +34,8 @@ from typing import Any, TypeVar
 from pydantic import BaseModel, ValidationError
 
 from ..schemas import Health, RunCreate, RunList, RunRead
-from ..schemas_events import GapEvent, UpdateEvent
-from ..schemas_results import CampaignRead, EnsembleRead, FitsRead, PredictionsRead
+from ..schemas.events import GapEvent, UpdateEvent
+from ..schemas.results import CampaignRead, EnsembleRead, FitsRead, PredictionsRead
 from .errors import ServiceError, ServiceUnreachable, error_from_reply
 from .sse import SseParser
 

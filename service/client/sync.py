@@ -10,7 +10,7 @@ from typing import Any
 import httpx
 
 from ..schemas import RunCreate, RunRead, RunSummary
-from ..schemas_results import CampaignRead, EnsembleRead, FitsRead, PredictionsRead
+from ..schemas.results import CampaignRead, EnsembleRead, FitsRead, PredictionsRead
 from .core import ChangeEvent, Close, Core, Dropped, Emit, Open, Outcome, Plan, Read, Reply, Send, Sleep
 
 INCLUDE_REASON = "included again from a lab script (silolab client)"
@@ -27,7 +27,7 @@ class Client:
     is passed to httpx (e.g. ``httpx.ASGITransport(app)`` or ``httpx.MockTransport``).
 
     Every result is the service's own response model (``service.schemas``,
-    ``service.schemas_results``).  A repeated read sends the last ``ETag`` as ``If-None-Match``
+    ``service.schemas.results``).  A repeated read sends the last ``ETag`` as ``If-None-Match``
     and, on 304, returns the very object it returned before: treat results as read-only.  An
     error reply raises ``ServiceError``.
     """

@@ -27,7 +27,7 @@ from daq.store import Run, make_engine
 from service.client import AsyncClient, Client, GapEvent, RunCreate, ServiceError, ServiceUnreachable, UpdateEvent
 from service.main import create_app
 from service.schemas import RunRead, RunSummary
-from service.schemas_results import EnsembleRead, FitsRead, PredictionsRead
+from service.schemas.results import EnsembleRead, FitsRead, PredictionsRead
 from service.settings import Settings
 from tests.test_service.conftest import AUTH, TOKEN
 from tests.test_service.factories import add_run, janssen_campaign, janssen_me

@@ -112,7 +112,7 @@ def test_a_304_returns_the_object_of_the_first_reply():
 def test_watch_resumes_from_the_last_id_it_handed_over_and_gives_up_after_the_limit():
     from service.client.core import Close, Emit, Open, Read
     from service.client.errors import ServiceUnreachable
-    from service.schemas_events import UpdateEvent
+    from service.schemas.events import UpdateEvent
 
     core = Core(retries=0, max_retry_after_s=10.0, reconnect_limit=2)
     plan = core.watch()

@@ -9,7 +9,7 @@ from collections.abc import Iterator
 import pytest
 
 from service.live import Broadcaster
-from service.schemas_events import GapEvent, UpdateEvent
+from service.schemas.events import GapEvent, UpdateEvent
 from tests.test_service.conftest import AUTH, TOKEN, make_client
 
 

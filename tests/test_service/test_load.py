@@ -16,7 +16,7 @@ import pytest
 from sqlalchemy.orm import Session
 
 from daq.store import make_engine
-from service.gate import Busy, Gate
+from service.http.gate import Busy, Gate
 from service.main import create_app
 from service.settings import Settings
 from tests.test_service.factories import janssen_campaign

@@ -8,7 +8,7 @@ import pytest
 
 import models
 from daq.cli import main as daq_main
-from service.schemas_plan import PlanRead
+from service.schemas.plan import PlanRead
 
 from .factories import add_run
 

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 import models
-from service.overload import propagated_stderr
+from service.analysis.predictions import propagated_stderr
 
 from .factories import add_run, janssen_campaign
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 import models
-from service.schemas_results import CampaignRead, EnsembleRead, FitsRead, PredictionsRead
+from service.schemas.results import CampaignRead, EnsembleRead, FitsRead, PredictionsRead
 from tests.test_service.factories import add_run, janssen_campaign
 
 pytestmark = pytest.mark.slow  # see pyproject.toml: `pytest -m "not slow"` is the quick subset

@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from service import auth
+from service.http import auth
 from service.settings import Settings
 from tests.test_service.conftest import AUTH, TOKEN, make_client
 from tests.test_service.factories import janssen_campaign

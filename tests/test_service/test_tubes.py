@@ -107,7 +107,7 @@ def test_the_status_filter_spells_every_run_status():
     from typing import get_args
 
     from daq.store import RunStatus
-    from service.routes.runs import StatusName
+    from service.http.routes.runs import StatusName
 
     assert set(get_args(StatusName)) == {s.value for s in RunStatus}
 

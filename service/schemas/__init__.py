@@ -243,7 +243,7 @@ class CacheHealth(BaseModel):
 
 
 class GateHealth(BaseModel):
-    """Work admitted by one of the service's gates since start-up (``service/gate.py``)."""
+    """Work admitted by one of the service's gates since start-up (``service/http/gate.py``)."""
 
     running: int
     waiting: int = Field(description="admitted, waiting for a slot")

@@ -33,7 +33,7 @@ from typing import Any, TypeVar
 
 from fastapi.concurrency import run_in_threadpool
 
-from .errors import ServiceError
+from ..errors import ServiceError
 
 T = TypeVar("T")
 _MEAN_WEIGHT = 0.2  # exponential moving average of durations: the last ~5 pieces of work dominate

@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from .analysis import clean, curve, numerics
+from .fits import clean, curve, numerics
 
 GRID_POINTS = 121
 

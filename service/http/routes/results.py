@@ -8,14 +8,15 @@ from typing import Annotated, Literal
 
 from fastapi import APIRouter, Depends, Query, Request, Response
 
-from .. import analysis, export, overload
-from ..cache import AnalysisCache, CachedReply
+from ... import analysis, export
+from ...analysis import predictions as overload
+from ...cache import AnalysisCache, CachedReply
+from ...errors import AnalysisInputError
+from ...schemas import ErrorBody
+from ...schemas.results import CampaignRead, EnsembleRead, FitsRead, PredictionsRead
+from ..caching import respond
 from ..deps import Reader
-from ..errors import AnalysisInputError
-from ..http_cache import respond
 from ..negotiation import FILES, NOT_ACCEPTABLE, VARY, negotiated
-from ..schemas import ErrorBody
-from ..schemas_results import CampaignRead, EnsembleRead, FitsRead, PredictionsRead
 
 router = APIRouter(tags=["analysis"], dependencies=[Reader])
 
@@ -180,7 +181,7 @@ async def cached_json(request: Request, key: tuple, compute, *, vary: bool = Fal
     """Serve fresh cached bytes straight from the event loop; compute a miss once, admitted by the gate.
 
     Identical misses meanwhile join that one computation; too many distinct ones waiting get
-    503 with ``Retry-After`` (``service/gate.py``).
+    503 with ``Retry-After`` (``service/http/gate.py``).
     """
     cache: AnalysisCache = request.app.state.cache
     reply: CachedReply | None = cache.peek(("json", key))

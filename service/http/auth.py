@@ -15,7 +15,7 @@ import hashlib
 import hmac
 import time
 
-from .settings import Settings
+from ..settings import Settings
 
 COOKIE = "silolab_session"
 

@@ -19,9 +19,9 @@ import models
 from models.design import DesignPoint, ModelFit, Targets, candidate_grid, point_delta_g, propose_fills, spread_line
 from models.spacing import sqrt_spaced_masses_g
 
-from .analysis import clean, curves_of, rig_of
-from .errors import AnalysisInputError
-from .repository import RunData
+from ..errors import AnalysisInputError
+from ..repository import RunData
+from .fits import clean, curves_of, rig_of
 
 REFERENCE = "osl"
 RIVALS = ("janssen", "elastic")  # the ones the models provide are used

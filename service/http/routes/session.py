@@ -6,9 +6,9 @@ from datetime import UTC, datetime
 
 from fastapi import APIRouter, Request, Response, status
 
+from ...errors import NotAuthorised, WritesDisabled
+from ...schemas import ErrorBody, SessionRead
 from .. import auth
-from ..errors import NotAuthorised, WritesDisabled
-from ..schemas import ErrorBody, SessionRead
 
 router = APIRouter(tags=["session"])
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import json
 
-from .errors import BodyTooLarge
+from ..errors import BodyTooLarge
 
 
 class BodySizeLimit:

@@ -7,11 +7,11 @@ from typing import Annotated, Literal
 
 from fastapi import APIRouter, Query, Request, Response
 
-from .. import analysis, plots
-from ..cache import AnalysisCache, CachedReply
+from ... import analysis, plots
+from ...cache import AnalysisCache, CachedReply
+from ...errors import AnalysisInputError
+from ..caching import respond
 from ..deps import Reader
-from ..errors import AnalysisInputError
-from ..http_cache import respond
 from .results import BUSY, ETAG_HEADER, TargetDep, Tube, campaign, ensemble_of, fits_of
 
 router = APIRouter(tags=["plots"], dependencies=[Reader])

@@ -16,8 +16,8 @@ from collections.abc import Callable
 from fastapi import Request, Response
 from starlette.requests import cookie_parser
 
+from ..cache import AnalysisCache, CachedReply
 from . import auth
-from .cache import AnalysisCache, CachedReply
 
 CACHE_CONTROL = "no-cache"  # clients may keep a copy but must revalidate (cheap: a 304)
 

@@ -17,10 +17,8 @@ from sqlalchemy.orm import Session
 from daq.store.plausibility import run_problems
 from daq.store.queries import run_record
 
-from .. import export, repository
-from ..deps import Reader, Writer, in_read_session
-from ..negotiation import FILES, NOT_ACCEPTABLE, negotiated
-from ..schemas import (
+from ... import export, repository
+from ...schemas import (
     ErrorBody,
     ExcludeRequest,
     RunCreate,
@@ -31,6 +29,8 @@ from ..schemas import (
     StepRead,
     ValidationErrorBody,
 )
+from ..deps import Reader, Writer, in_read_session
+from ..negotiation import FILES, NOT_ACCEPTABLE, negotiated
 
 router = APIRouter(tags=["runs"])
 NOT_FOUND: dict = {404: {"model": ErrorBody, "description": "no run with this id"}}

@@ -17,8 +17,8 @@ import numpy as np
 import models
 import models.table1  # a submodule: since models loads lazily (daq start-up), it is bound only when imported
 
-from .errors import AnalysisInputError
-from .repository import RunData
+from ..errors import AnalysisInputError
+from ..repository import RunData
 
 numerics: Any = models
 

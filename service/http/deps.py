@@ -10,17 +10,17 @@ from fastapi import Depends, Request
 from fastapi.concurrency import run_in_threadpool
 from sqlalchemy.orm import Session
 
+from ..errors import NotAuthorised, WritesDisabled
+from ..settings import Settings
+from ..writes import ReadOnlyService
 from . import auth
-from .errors import NotAuthorised, WritesDisabled
-from .settings import Settings
-from .writes import ReadOnlyService
 
 T = TypeVar("T")
 
 
 async def in_read_session(request: Request, work: Callable[[Session], T]) -> T:
     """Return ``work(session)``, run in one read transaction (a deferred ``BEGIN``: readers never wait
-    for writers) inside one worker-thread call, admitted by ``app.state.reads`` (``service/gate.py``).
+    for writers) inside one worker-thread call, admitted by ``app.state.reads`` (``service/http/gate.py``).
 
     Not a ``yield`` dependency: its teardown would need a second worker call to give the
     connection back, and under a burst the workers all waited for connections held by
@@ -66,7 +66,7 @@ async def require_writer(request: Request) -> None:
 async def require_reader(request: Request) -> None:
     """Allow reads freely unless the operator closed them (``SILOLAB_OPEN_READS=0``).
 
-    Closed reads accept the bearer token or a read-session cookie (``service.auth``).
+    Closed reads accept the bearer token or a read-session cookie (``service.http.auth``).
     """
     settings: Settings = request.app.state.settings
     if settings.open_reads:

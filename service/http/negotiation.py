@@ -9,9 +9,9 @@ from __future__ import annotations
 
 from fastapi import Request
 
-from . import export
-from .errors import NotAcceptable
-from .schemas import ErrorBody
+from .. import export
+from ..errors import NotAcceptable
+from ..schemas import ErrorBody
 
 FILES: dict = {
     "description": "JSON by default; `Accept: text/csv` gives CSV with a `#` header (units, provenance) for "

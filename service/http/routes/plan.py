@@ -6,10 +6,11 @@ from typing import Annotated
 
 from fastapi import APIRouter, Query, Request, Response
 
-from .. import analysis, planning
+from ... import analysis
+from ...analysis import planning
+from ...errors import AnalysisInputError
+from ...schemas.plan import PlanRead
 from ..deps import Reader
-from ..errors import AnalysisInputError
-from ..schemas_plan import PlanRead
 from .results import BUSY, TargetDep, cached_json
 
 router = APIRouter(tags=["analysis"], dependencies=[Reader])

@@ -12,8 +12,8 @@ from sqlalchemy.engine import make_url
 
 from daq.store.engine import store_file_state
 
-from .. import __version__, analysis
-from ..schemas import CacheHealth, DatabaseHealth, GateHealth, Health
+from ... import __version__, analysis
+from ...schemas import CacheHealth, DatabaseHealth, GateHealth, Health
 from .results import campaign
 
 router = APIRouter(tags=["health"])

@@ -21,7 +21,7 @@ router = APIRouter(tags=["live"], dependencies=[Reader])
             responses={200: {"content": {"text/event-stream": {}},
                              "description": "`hello` first (current generation), then what was missed since "
                                             "`Last-Event-ID` (or one `gap` event when that is no longer held), "
-                                            "then `update` events; data shapes: `service.schemas_events`"}})
+                                            "then `update` events; data shapes: `service.schemas.events`"}})
 async def events(request: Request,
                  max_events: Annotated[int | None, Query(ge=1, le=100_000,
                                                          description="close after this many events "
