@@ -170,12 +170,13 @@ def grid_wall_trace(
     return dz, s, m
 
 
-def regularised_curve(xs, e1, e2, mu_w, dimension, n, tol, overloads, ell):
-    """OslCurve from the regularised grid solver at N and 2N (Richardson, order 1)."""
-    from models.osl.solver import X_CAP, OslCurve
+def regularised_curve(xs, e1, e2, mu_w, dimension, n, tol, overloads, ell, x_cap):
+    """The fields of an ``OslCurve`` from the regularised grid solver at N and 2N (Richardson, order 1).
 
+    Marched no deeper than ``x_cap``.  The solver (``models.osl.solver``) owns the result type and
+    builds it: this module imports nothing of it, so the two form no import cycle."""
     m_inf = m_inf_unit(e1, e2, mu_w, dimension)
-    x_max = min(float(xs.max(initial=0.0)), X_CAP)
+    x_max = min(float(xs.max(initial=0.0)), x_cap)
     z_max = x_max * m_inf
     c_d = 2.0 if dimension == 3 else 1.0
     results = []
@@ -195,7 +196,7 @@ def regularised_curve(xs, e1, e2, mu_w, dimension, n, tol, overloads, ell):
         warnings.append("the regularised solver does not check the combined field for tension: no "
                         "compatibility verdict for the overloads")
     examined = float(xs.max(initial=0.0))
-    return OslCurve(
+    return dict(
         x=xs, f0=f0, fq=fq, f0_error=f0_err, fq_error=fq_err, f0_converged=f0_ok, fq_converged=fq_ok,
         f0_converged_to_x=float(xs[~f0_ok].min()) if (~f0_ok).any() else examined,
         fq_converged_to_x=float(xs[~fq_ok].min()) if (~fq_ok).any() else examined,

@@ -261,7 +261,8 @@ def osl_curve(
     if ell > 0.0:
         from models.osl import grid as _osl_grid  # the regularised solver
 
-        return _osl_grid.regularised_curve(xs, e1, e2, mu_w, dimension, n, tol, tuple(overloads_over_m_inf), ell)
+        return OslCurve(**_osl_grid.regularised_curve(xs, e1, e2, mu_w, dimension, n, tol,
+                                                       tuple(overloads_over_m_inf), ell, X_CAP))
     return _lattice_curve(xs, e1, e2, mu_w, dimension, n, tol, tuple(overloads_over_m_inf), diagnostics)
 
 
