@@ -6,64 +6,40 @@ criterion), ``build_ensemble`` (averages at a target density) and ``overshoot`` 
 
 Names are loaded on first use (PEP 562): ``import models`` is cheap, and ``models.predict`` for a
 closed-form model never loads the compiled solvers (numba) or the fitter (scipy.optimize).
+
+The public names are declared once, in ``__init__.pyi`` beside this file: type checkers read it
+as the package's interface, and this module reads its ``from .module import name as name``
+lines to know which module defines each name (``_WHERE``) and what ``__all__`` is.
 """
 
 from __future__ import annotations
 
+import ast
 import importlib
 import importlib.util
-from typing import TYPE_CHECKING, Any
+from pathlib import Path
+from typing import Any
 
-_WHERE = {  # public name -> the module that defines it
-    "InadmissibleParameters": "models._checks",
-    "SPARSE_N": "models.dispersion",
-    "DispersionModel": "models.dispersion",
-    "fit_dispersion": "models.dispersion",
-    "point_errors": "models.dispersion",
-    "empirical_apparent_mass_g": "models.empirical",
-    "empirical_m_inf_g": "models.empirical",
-    "Ensemble": "models.ensemble",
-    "EnsemblePoint": "models.ensemble",
-    "RunCurve": "models.ensemble",
-    "build_ensemble": "models.ensemble",
-    "value_at_density": "models.ensemble",
-    "FitResult": "models.fitting",
-    "fit_model": "models.fitting",
-    "janssen_apparent_mass_g": "models.janssen",
-    "janssen_f0": "models.janssen",
-    "janssen_fq": "models.janssen",
-    "janssen_k": "models.janssen",
-    "janssen_m_inf_g": "models.janssen",
-    "wall_friction": "models.janssen",
-    "osl2d_exact_f": "models.osl.exact2d",
-    "angles_from_eta": "models.osl.params",
-    "eta_from_angles": "models.osl.params",
-    "osl_m_inf_g": "models.osl.params",
-    "OslCurve": "models.osl.solver",
-    "OslField": "models.osl.solver",
-    "TensionCheck": "models.osl.solver",
-    "osl_curve": "models.osl.solver",
-    "osl_field": "models.osl.solver",
-    "OslValidity": "models.osl.validity",
-    "osl_validity": "models.osl.validity",
-    "Overshoot": "models.overload",
-    "collapse": "models.overload",
-    "overshoot": "models.overload",
-    "sqrt_spaced_masses_g": "models.spacing",
-    "Column": "models.registry",
-    "MODELS": "models.registry",
-    "ModelSpec": "models.registry",
-    "ParamSpec": "models.registry",
-    "get_model": "models.registry",
-    "TABLE1": "models.table1",
-    "Table1Row": "models.table1",
-    "janssen_k_at": "models.table1",
-    "osl_parameters_at": "models.table1",
-}
+
+def _declared(stub: Path) -> dict[str, str]:
+    """Return public name -> defining module, from the stub's ``from .module import name as name`` lines."""
+    where: dict[str, str] = {}
+    for node in ast.parse(stub.read_text(encoding="utf-8")).body:
+        if isinstance(node, ast.ImportFrom) and node.level == 1 and node.module:
+            for alias in node.names:
+                if alias.asname != alias.name:  # in a stub only ``x as x`` re-exports; keep the two in step
+                    raise ImportError(f"{stub.name}: write 'from .{node.module} import {alias.name} as "
+                                      f"{alias.name}' so that {alias.name} is exported")
+                where[alias.name] = f"models.{node.module}"
+    return where
+
+
+_WHERE = _declared(Path(__file__).with_name("__init__.pyi"))
+__all__ = sorted(_WHERE)
 
 # ``predict`` names both a submodule and its function: bound here, once, so that importing the
 # submodule from elsewhere (``from models.predict import ...``) cannot leave ``models.predict`` a module.
-from models.predict import Prediction, predict  # noqa: E402  (cheap: loads no compiled solver)
+from models.predict import Prediction, predict  # noqa: E402, F401  (cheap: loads no compiled solver; exported via __all__)
 
 
 def __getattr__(name: str) -> Any:
@@ -78,78 +54,3 @@ def __getattr__(name: str) -> Any:
 
 def __dir__() -> list[str]:
     return sorted(set(globals()) | set(_WHERE))
-
-
-if TYPE_CHECKING:  # for type checkers and editors: the same names, imported eagerly
-    from models.osl.exact2d import osl2d_exact_f
-    from models.osl.params import angles_from_eta, eta_from_angles, osl_m_inf_g
-    from models.osl.solver import OslCurve, OslField, TensionCheck, osl_curve, osl_field
-    from models.osl.validity import OslValidity, osl_validity
-
-    from ._checks import InadmissibleParameters
-    from .dispersion import SPARSE_N, DispersionModel, fit_dispersion, point_errors
-    from .empirical import empirical_apparent_mass_g, empirical_m_inf_g
-    from .ensemble import Ensemble, EnsemblePoint, RunCurve, build_ensemble, value_at_density
-    from .fitting import FitResult, fit_model
-    from .janssen import (
-        janssen_apparent_mass_g,
-        janssen_f0,
-        janssen_fq,
-        janssen_k,
-        janssen_m_inf_g,
-        wall_friction,
-    )
-    from .overload import Overshoot, collapse, overshoot
-    from .predict import Prediction, predict
-    from .registry import MODELS, Column, ModelSpec, ParamSpec, get_model
-    from .spacing import sqrt_spaced_masses_g
-    from .table1 import TABLE1, Table1Row, janssen_k_at, osl_parameters_at
-
-__all__ = [
-    "MODELS",
-    "SPARSE_N",
-    "TABLE1",
-    "Column",
-    "DispersionModel",
-    "Ensemble",
-    "EnsemblePoint",
-    "FitResult",
-    "InadmissibleParameters",
-    "ModelSpec",
-    "OslCurve",
-    "OslField",
-    "OslValidity",
-    "Overshoot",
-    "ParamSpec",
-    "Prediction",
-    "RunCurve",
-    "Table1Row",
-    "TensionCheck",
-    "angles_from_eta",
-    "build_ensemble",
-    "collapse",
-    "empirical_apparent_mass_g",
-    "empirical_m_inf_g",
-    "eta_from_angles",
-    "fit_dispersion",
-    "fit_model",
-    "get_model",
-    "janssen_apparent_mass_g",
-    "janssen_f0",
-    "janssen_fq",
-    "janssen_k",
-    "janssen_k_at",
-    "janssen_m_inf_g",
-    "osl2d_exact_f",
-    "osl_curve",
-    "osl_field",
-    "osl_m_inf_g",
-    "osl_parameters_at",
-    "osl_validity",
-    "overshoot",
-    "point_errors",
-    "predict",
-    "sqrt_spaced_masses_g",
-    "value_at_density",
-    "wall_friction",
-]

@@ -6,6 +6,9 @@ functions (lazily), so that driving real hardware never loads them; the Bluesky 
 (``daq/bluesky/``) is the one place that imports Bluesky (``bluesky``, ``ophyd_async``,
 ``event_model``), may import ``simulator`` lazily for ``sim=SCENE`` rigs, and is imported by no
 other module of the packages, the benchmarks or the scripts.
+
+Two rules on the whole import graph of the four packages (module-level and lazy imports alike):
+it has no cycle, and no module outside ``service`` imports the service except the CLI's.
 """
 
 from __future__ import annotations
@@ -117,3 +120,100 @@ def test_acquiring_and_storing_load_no_bluesky_module() -> None:
             "or m.startswith('daq.bluesky')))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, check=True)
     assert out.stdout.strip() == "[]"
+
+
+PACKAGES = ("daq", "models", "service", "simulator")
+
+
+def _module_name(path: Path, root: Path = ROOT) -> str:
+    parts = list(path.relative_to(root).with_suffix("").parts)
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def _import_graph(root: Path = ROOT, packages: tuple[str, ...] = PACKAGES) -> dict[str, set[str]]:
+    """Module -> the modules of ``packages`` it imports (at module level or inside functions).
+
+    Relative imports are resolved; ``from package import name`` counts as importing the submodule
+    ``package.name`` where there is one, else the package itself.
+    """
+    paths = {_module_name(p, root): p for pkg in packages for p in sorted((root / pkg).rglob("*.py"))}
+    graph: dict[str, set[str]] = {name: set() for name in paths}
+    for name, path in paths.items():
+        package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if isinstance(node, ast.Import):
+                targets = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom):
+                base = node.module or ""
+                if node.level:
+                    up = package.split(".")[: len(package.split(".")) - (node.level - 1)]
+                    base = ".".join(up + ([base] if base else []))
+                targets = [f"{base}.{a.name}" if f"{base}.{a.name}" in paths else base for a in node.names]
+            else:
+                continue
+            for target in targets:
+                while target and target not in paths:  # import a.b.c where only a.b is ours
+                    target = target.rpartition(".")[0]
+                if target and target != name:
+                    graph[name].add(target)
+    return graph
+
+
+def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """The strongly connected components of more than one module (Tarjan), each sorted."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on_stack: set[str] = set()
+    found: list[list[str]] = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on_stack.add(v)
+        for w in sorted(graph[v]):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on_stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            component = []
+            while True:
+                w = stack.pop()
+                on_stack.discard(w)
+                component.append(w)
+                if w == v:
+                    break
+            if len(component) > 1:
+                found.append(sorted(component))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return found
+
+
+def test_the_import_graph_of_the_packages_has_no_cycle() -> None:
+    # Lazy imports inside functions count: a cycle hidden in a function is still two modules that
+    # cannot be understood (or moved) one without the other.
+    assert _cycles(_import_graph()) == []
+
+
+def test_the_cycle_check_sees_a_cycle(tmp_path: Path) -> None:
+    pkg = tmp_path / "pkg"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text("")
+    (pkg / "a.py").write_text("from . import b\n")
+    (pkg / "b.py").write_text("def f():\n    from pkg.a import g\n")
+    (pkg / "c.py").write_text("import pkg.a\n")
+    graph = _import_graph(tmp_path, ("pkg",))
+    assert graph["pkg.a"] == {"pkg.b"} and graph["pkg.b"] == {"pkg.a"}
+    assert _cycles(graph) == [["pkg.a", "pkg.b"]]
+
+
+def test_only_the_cli_imports_the_service() -> None:
+    graph = _import_graph()
+    importers = sorted(name for name, targets in graph.items() if not name.startswith("service")
+                       and any(t == "service" or t.startswith("service.") for t in targets))
+    assert importers and all(name.startswith("daq.cli.") for name in importers), importers
