@@ -57,11 +57,11 @@ def campaign(scene: str, seed: int, db_path: Path, rounds: list[int], density: f
             with Session(engine) as session:
                 runs = load_runs(session)
             doc = analysis.fits(runs, analysis.Selection(density), analysis.default_models())
-            bic = {f["model"]: f["bic"] for f in doc["fits"] if f.get("success") and f.get("bic") is not None}
-            nu = next((f["params"]["nu"]["value"] for f in doc["fits"] if f["model"] == "elastic" and f["success"]),
+            bic = {f.model: f.bic for f in doc.fits if f.success and f.bic is not None}
+            nu = next((f.params["nu"].value for f in doc.fits if f.model == "elastic" and f.success and f.params),
                       float("nan"))
-            rows.append({"scene": scene, "seed": seed, "fills": r, "points": len(doc["ensemble"]["points"]),
-                         "bic": bic, "best": doc["comparison"]["best"], "nu": nu,
+            rows.append({"scene": scene, "seed": seed, "fills": r, "points": len(doc.ensemble.points),
+                         "bic": bic, "best": doc.comparison.best if doc.comparison else None, "nu": nu,
                          "truth": rig.truth_at(density)["model"]})
     finally:
         bench.devices.close()

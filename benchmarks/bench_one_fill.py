@@ -14,6 +14,7 @@ tests/test_service/test_upload_one_fill.py checks the in-span cases through POST
 from __future__ import annotations
 
 from service import analysis
+from service.schemas.results import FitsRead
 from tests.helpers.campaign import offset_fill, simulated_runs
 
 MASSES_G = (10, 25, 50, 75, 100, 125, 175, 200)
@@ -22,9 +23,9 @@ Z = (-2.0, -1.0, 0.0, 1.0, 2.0)
 RHO = 1.55
 
 
-def _params(doc: dict) -> dict[str, tuple[float, float]]:
-    return {f"{f['model']} {k}": (p["value"], p["stderr"]) for f in doc["fits"] if f["success"]
-            for k, p in f["params"].items() if k in f["free"]}
+def _params(doc: FitsRead) -> dict[str, tuple[float | None, float | None]]:
+    return {f"{f.model} {k}": (p.value, p.stderr) for f in doc.fits if f.success
+            for k, p in (f.params or {}).items() if k in (f.free or [])}
 
 
 def main() -> None:

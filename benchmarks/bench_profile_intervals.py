@@ -19,6 +19,7 @@ import numpy as np
 
 from benchmarks.timing import median_time_s
 from service import analysis
+from service.schemas.results import FitRead
 from tests.helpers.campaign import simulated_runs
 
 RHO = 1.55
@@ -30,19 +31,19 @@ def run(repeat: int) -> str:
     sel = analysis.Selection(RHO)
     used, _ = analysis.select_runs(runs, sel)
     rig = analysis.rig_of(used, None)
-    pts = analysis.ensemble(runs, sel)["points"]
-    m_t, m_e, delta, sem = (np.array([p[k] for p in pts], float)
+    pts = analysis.ensemble(runs, sel).points
+    m_t, m_e, delta, sem = (np.array([getattr(p, k) for p in pts], float)
                             for k in ("mass_total_g", "mass_apparent_g", "delta_used_g", "sem_used_g"))
     lines = ["| model | free parameters | linearised (s) | with profile intervals (s) | ratio | auto (s) | check |",
              "|---|---:|---:|---:|---:|---:|---|"]
     for name in analysis.default_models():
-        def one(profile: bool, auto: bool = False, name: str = name) -> dict:
+        def one(profile: bool, auto: bool = False, name: str = name) -> FitRead:
             return analysis.fit_one(name, m_t, m_e, delta, rig=rig, sel=sel, sem=sem, profile=profile, auto=auto)
         doc = one(True)  # warm-up (numba, the elastic table)
         fast, slow = median_time_s(lambda: one(False), repeat), median_time_s(lambda: one(True), repeat)
         auto = median_time_s(lambda: one(False, True), repeat)
-        n_free = len(doc.get("free") or [])
-        check = {True: "passed", False: "failed", None: "-"}[doc.get("linearised_trusted")]
+        n_free = len(doc.free or [])
+        check = {True: "passed", False: "failed", None: "-"}[doc.linearised_trusted]
         lines.append(f"| {name} | {n_free} | {fast:.2f} | {slow:.2f} | {slow / fast:.1f} | {auto:.2f} | {check} |")
     names = analysis.default_models()
     fast = median_time_s(lambda: analysis.fits(runs, sel, names, "linearised"), repeat)

@@ -31,8 +31,8 @@ import httpx
 import numpy as np
 from sqlalchemy.orm import Session
 
+import models as numerics  # the models the service fits, as the service reaches them
 from daq.store import Run, Step, make_engine, utc_now
-from service.analysis import numerics
 
 DENSITIES = np.linspace(1.49, 1.60, 12)
 BARE_APP = """

@@ -25,6 +25,8 @@ from collections.abc import Callable, Hashable
 from dataclasses import dataclass
 from typing import Any
 
+from pydantic import BaseModel
+
 from .repository import RunData
 
 log = logging.getLogger(__name__)
@@ -63,6 +65,8 @@ def approx_size(value: Any, _depth: int = 0) -> int:
         return size + sum(approx_size(v, _depth + 1) for v in value)
     if isinstance(value, CachedReply):
         return size + len(value.body) + len(value.etag) + 64
+    if isinstance(value, BaseModel):  # a typed result (service.schemas.results): its fields
+        return size + approx_size(value.__dict__, _depth + 1)
     return size
 
 
@@ -130,10 +134,17 @@ class AnalysisCache:
         return hit[1] if hit is not None and hit[0] == self.generation else None
 
     def get_json(self, key: Hashable, compute: Compute) -> CachedReply:
-        """Return ``compute``'s dict as a JSON reply with the generation, cached like ``get``."""
+        """Return ``compute``'s result as a JSON reply with the generation, cached like ``get``.
+
+        A typed result (a pydantic model) is serialised with the fields it was built with (unset
+        optional ones are left out, as a dict would not have had them); a dict as it is."""
 
         def render(cache: AnalysisCache) -> CachedReply:
-            doc = {**cache.get(key, compute), "generation": cache.generation}
+            value = cache.get(key, compute)
+            if isinstance(value, BaseModel):
+                body = value.model_copy(update={"generation": cache.generation}).model_dump_json(exclude_unset=True)
+                return CachedReply.of(body.encode(), "application/json")
+            doc = {**value, "generation": cache.generation}
             return CachedReply.of(json.dumps(doc, separators=(",", ":"), allow_nan=False).encode(),
                                   "application/json")
 

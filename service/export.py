@@ -2,7 +2,7 @@
 
 Both ``daq export`` and the service's content negotiation (``Accept: text/csv``,
 ``application/x-netcdf``) call the builders and writers here, so a file is the same whichever
-path made it.  Pure: dicts in (``daq.store.queries.run_record``, ``service.analysis.ensemble``),
+path made it.  Pure: records in (``daq.store.queries.run_record``, ``service.analysis.ensemble``),
 text or bytes out; no HTTP and no database.
 
 * **netCDF**: netCDF-3 classic, written by ``scipy.io.netcdf_file`` (scipy is already a
@@ -35,6 +35,7 @@ from daq.store.queries import utc_text as store_utc_text
 from daq.store.record import STEP
 
 from . import __version__
+from .schemas.results import EnsembleRead
 
 JSON = "application/json"
 CSV = "text/csv"
@@ -223,10 +224,11 @@ SELECTION_KEYS = ("density_g_cm3", "overload_g", "mass_tolerance_g", "overload_t
                   "diameter_cm", "rig")
 
 
-def ensemble_document(doc: Mapping[str, Any], *, selection: Mapping[str, Any] | None = None) -> Document:
-    """The ensemble (``analysis.ensemble``'s dict) as one table of points with its provenance.
+def ensemble_document(ensemble: EnsembleRead, *, selection: Mapping[str, Any] | None = None) -> Document:
+    """The ensemble (``analysis.ensemble``'s result) as one table of points with its provenance.
 
     ``selection``: extra selection filters to record beside the document's own (e.g. a rig)."""
+    doc = ensemble.model_dump(exclude_unset=True)  # a file's rows and attributes are records
     chosen = {k: doc[k] for k in SELECTION_KEYS if k in doc}
     chosen.update({k: v for k, v in (selection or {}).items() if v is not None})
     points = doc["points"]

@@ -17,6 +17,7 @@ from models.planning import accuracy_vs_fills
 
 from . import analysis, plots
 from .repository import RunData
+from .schemas.results import FitRead, FitsRead
 
 PAPER_DENSITIES_G_CM3 = (1.51, 1.53, 1.56, 1.59)
 LABELS = {"ife": "IFE", "janssen": "Janssen", "osl": "OSL", "empirical": "empirical", "elastic": "elastic"}
@@ -48,81 +49,83 @@ def choose_densities(runs: Sequence[RunData], candidates: Sequence[float] = PAPE
     return chosen, notes
 
 
-def summary(runs: Sequence[RunData], density_g_cm3: float, truth: dict[str, Any] | None = None) -> tuple[str, dict]:
+def summary(runs: Sequence[RunData], density_g_cm3: float,
+            truth: dict[str, Any] | None = None) -> tuple[str, FitsRead]:
     """Return the Table-1-like text block for one target density and the fits behind it."""
     doc = analysis.fits(runs, analysis.Selection(density_g_cm3), analysis.default_models())
-    ens = doc["ensemble"]
-    head = (f"rho* = {density_g_cm3:.3f} g/cm3: {len(ens['points'])} poured masses, {ens['n_runs_used']} fills "
-            f"(phi_w {doc['phi_w_deg']:g} deg)")
+    ens = doc.ensemble
+    head = (f"rho* = {density_g_cm3:.3f} g/cm3: {len(ens.points)} poured masses, {ens.n_runs_used} fills "
+            f"(phi_w {doc.phi_w_deg:g} deg)")
     if truth:
         params = ", ".join(f"{k} {v:.3f}" for k, v in truth["params"].items())
         head += f"; simulated truth: {truth['model'].upper()} {params}, M_inf {truth['m_inf_g']:.1f} g"
     lines = [head, f"  {'model':<10} {'E':>6} {'k':>2} {'BIC':>8}  parameters"]
-    for fit in doc["fits"]:
-        bic = f"{fit['bic']:.1f}" if fit.get("success") and fit.get("bic") is not None else "-"
-        lines.append(f"  {LABELS.get(fit['model'], fit['model']):<10} {_e(fit):>6} {fit.get('n_params', '-'):>2} "
+    for fit in doc.fits:
+        bic = f"{fit.bic:.1f}" if fit.success and fit.bic is not None else "-"
+        n_params = "-" if fit.n_params is None else fit.n_params
+        lines.append(f"  {LABELS.get(fit.model, fit.model):<10} {_e(fit):>6} {n_params:>2} "
                      f"{bic:>8}  {_params_text(fit, truth, _chi2_at_truth(fit, truth, doc))}")
-    comp = doc.get("comparison") or {}
-    lines += [f"  {s}" for s in comp.get("statements", [])]
-    lines += [f"  {t['statement']}" for t in comp.get("nested", [])]
-    sparse = sum(1 for p in ens["points"] if p.get("delta_from_model"))
-    if sparse:
-        lines.append(f"  {sparse} of {len(ens['points'])} point(s) weighted by the dispersion model's Delta (fewer "
-                     f"than {ens['dispersion']['sparse_n']} fills, or the model more precise than their own spread)")
-    outside = [p["mass_apparent_g"] for p in ens["points"] if p.get("delta_extrapolated")]
-    if outside and ens["dispersion"].get("calibrated_mass_range_g"):
-        lines.append(f"  {analysis.extrapolation_warning(outside, ens['dispersion']['calibrated_mass_range_g'])}")
+    if doc.comparison is not None:
+        lines += [f"  {s}" for s in doc.comparison.statements]
+        lines += [f"  {t.statement}" for t in doc.comparison.nested]
+    sparse = sum(1 for p in ens.points if p.delta_from_model)
+    if sparse and ens.dispersion is not None:
+        lines.append(f"  {sparse} of {len(ens.points)} point(s) weighted by the dispersion model's Delta (fewer "
+                     f"than {ens.dispersion.sparse_n} fills, or the model more precise than their own spread)")
+    outside = [p.mass_apparent_g for p in ens.points if p.delta_extrapolated]
+    if outside and ens.dispersion is not None and ens.dispersion.calibrated_mass_range_g:
+        lines.append(f"  {analysis.extrapolation_warning(outside, ens.dispersion.calibrated_mass_range_g)}")
     return "\n".join(lines), doc
 
 
-def _e(fit: dict) -> str:
-    return f"{fit['e']:.2f}" if fit.get("success") and fit.get("e") is not None else "-"
+def _e(fit: FitRead) -> str:
+    return f"{fit.e:.2f}" if fit.success and fit.e is not None else "-"
 
 
-def _chi2_at_truth(fit: dict, truth: dict[str, Any] | None, doc: dict) -> float | None:
+def _chi2_at_truth(fit: FitRead, truth: dict[str, Any] | None, doc: FitsRead) -> float | None:
     """chi^2 of the truth's curve on the fit's points and errors (sem_used), for the likelihood-ratio test."""
-    if not truth or truth.get("model") != fit["model"] or not fit.get("success") or fit.get("chi2") is None:
+    if not truth or truth.get("model") != fit.model or not fit.success or fit.chi2 is None:
         return None
-    pts = doc["ensemble"]["points"]
-    params = {k: {"value": truth["params"].get(k, p["value"])} for k, p in fit["params"].items()}
-    m_t = np.array([p["mass_total_g"] for p in pts], float)
+    pts = doc.ensemble.points
+    params = {k: truth["params"].get(k, v) for k, v in analysis.fitted_params(fit).items()}
+    m_t = np.array([p.mass_total_g for p in pts], float)
     try:
-        values, _ = analysis.curve({"model": fit["model"], "params": params},
-                                   {"density_g_cm3": doc["density_g_cm3"], "diameter_cm": doc["diameter_cm"],
-                                    "phi_w_deg": doc["phi_w_deg"]}, m_t, doc["overload_g"])
+        values, _ = analysis.curve(fit.model, params, {"density_g_cm3": doc.density_g_cm3,
+                                                       "diameter_cm": doc.diameter_cm, "phi_w_deg": doc.phi_w_deg},
+                                   m_t, doc.overload_g)
     except ValueError:
         return None
-    m_e = np.array([p["mass_apparent_g"] for p in pts], float)
-    sem = np.array([p["sem_used_g"] for p in pts], float)
+    m_e = np.array([p.mass_apparent_g for p in pts], float)
+    sem = np.array([p.sem_used_g for p in pts], float)
     return float(np.sum(((m_e - values) / sem) ** 2))
 
 
-def _params_text(fit: dict, truth: dict[str, Any] | None, chi2_truth: float | None = None) -> str:
-    if not fit.get("success"):
-        return f"fit failed: {fit.get('message', '')}"
+def _params_text(fit: FitRead, truth: dict[str, Any] | None, chi2_truth: float | None = None) -> str:
+    if not fit.success:
+        return f"fit failed: {fit.message}"
     parts = []
-    for name, p in fit["params"].items():
-        unit = {"deg": " deg", "g": " g"}.get(p.get("unit", ""), "")
+    for name, p in (fit.params or {}).items():
+        unit = {"deg": " deg", "g": " g"}.get(p.unit, "")
         short = name.removesuffix("_g").removesuffix("_deg")
-        if p.get("fixed") or p.get("stderr") is None:
-            parts.append(f"{short} {p['value']:.4g}{unit}" + (" (fixed)" if p.get("fixed") else ""))
-        elif (fit.get("linearised_trusted") is False and p.get("interval_kind") == "profile"
-              and p.get("interval_95") and None not in p["interval_95"]):
+        if p.fixed or p.stderr is None:
+            parts.append(f"{short} {p.value:.4g}{unit}" + (" (fixed)" if p.fixed else ""))
+        elif (fit.linearised_trusted is False and p.interval_kind == "profile"
+              and p.interval_95 and None not in p.interval_95):
             # where stderr cannot be trusted, the interval the fit vouches for: the profile's (asymmetric; a
             # limit at the parameter's bound is one-sided)
             ends = [f"{v:.3g}" + (" (bound)" if hit else "")
-                    for v, hit in zip(p["interval_95"], p.get("profile_interval_95_at_bound") or (False, False))]
-            parts.append(f"{short} {p['value']:.4g} (95 % {ends[0]} to {ends[1]}{unit}, profile)")
+                    for v, hit in zip(p.interval_95, p.profile_interval_95_at_bound or (False, False))]
+            parts.append(f"{short} {p.value:.4g} (95 % {ends[0]} to {ends[1]}{unit}, profile)")
         else:
-            parts.append(f"{short} {p['value']:.4g} +- {p['stderr']:.2g}{unit}")
-    derived = fit.get("derived") or {}
-    if fit["model"] == "janssen" and "k" in derived:
+            parts.append(f"{short} {p.value:.4g} +- {p.stderr:.2g}{unit}")
+    derived = fit.derived or {}
+    if fit.model == "janssen" and "k" in derived:
         parts.append(f"K {derived['k']:.3f}")
-    if fit["model"] in ("osl", "ife", "empirical") and fit.get("m_inf_g"):
-        parts.append(f"M_inf {fit['m_inf_g']:.1f} g")
-    if fit["model"] in PULLED and truth and truth.get("model") == fit["model"]:
+    if fit.model in ("osl", "ife", "empirical") and fit.m_inf_g:
+        parts.append(f"M_inf {fit.m_inf_g:.1f} g")
+    if fit.model in PULLED and truth and truth.get("model") == fit.model:
         parts.append(_pulls(fit, truth["params"], chi2_truth))
-    if not fit.get("all_converged", True):
+    if fit.all_converged is False:
         parts.append("[some model values not converged]")
     return ", ".join(parts)
 
@@ -130,7 +133,7 @@ def _params_text(fit: dict, truth: dict[str, Any] | None, chi2_truth: float | No
 _CHI2_95 = {1: 3.841, 2: 5.991, 3: 7.815}  # 95% quantiles of chi-square with k degrees of freedom
 
 
-def _pulls(fit: dict, true: dict[str, float], chi2_truth: float | None = None) -> str:
+def _pulls(fit: FitRead, true: dict[str, float], chi2_truth: float | None = None) -> str:
     """Compare the fit with the truth jointly: OSL's eta1 and eta2 are strongly correlated, so the test is
     a joint 95% region, not each parameter on its own (one parameter: its interval).
 
@@ -139,13 +142,14 @@ def _pulls(fit: dict, true: dict[str, float], chi2_truth: float | None = None) -
     eta1-eta2 valley of sparse OSL campaigns, where the linearised ellipse (chi2 = d^T C^-1 d, the
     fallback) is too narrow along the valley and missed the truth 4 times in 27 demo fits.  For a model
     linear in its parameters the two are the same."""
-    free, cov = fit.get("free") or [], fit.get("covariance")
+    free, cov = fit.free or [], fit.covariance
     names = [n for n in free if n in true]
-    pulls = ", ".join(f"{n} {(fit['params'][n]['value'] - true[n]) / fit['params'][n]['stderr']:+.1f} sigma"
-                      for n in names if fit["params"][n].get("stderr"))
+    values = analysis.fitted_params(fit)
+    stderr = {k: p.stderr for k, p in (fit.params or {}).items() if p.stderr}
+    pulls = ", ".join(f"{n} {(values[n] - true[n]) / stderr[n]:+.1f} sigma" for n in names if n in stderr)
     if names and len(names) == len(free) and len(names) in _CHI2_95 and chi2_truth is not None \
-            and fit.get("chi2") is not None:
-        lr = max(chi2_truth - float(fit["chi2"]), 0.0) / _error_scale(fit)
+            and fit.chi2 is not None:
+        lr = max(chi2_truth - float(fit.chi2), 0.0) / _error_scale(fit)
         verdict = "within" if lr <= _CHI2_95[len(names)] else "OUTSIDE"
         return (f"[truth {verdict} the 95% likelihood region: 2 ln LR {lr:.1f} for {len(names)} parameter(s); "
                 f"{pulls}]")
@@ -153,20 +157,20 @@ def _pulls(fit: dict, true: dict[str, float], chi2_truth: float | None = None) -
         return f"[truth: {pulls or 'no error to compare with'}]"
     idx = [free.index(n) for n in names]
     c = np.array(cov)[np.ix_(idx, idx)]
-    d = np.array([fit["params"][n]["value"] - true[n] for n in names])
+    d = np.array([values[n] - true[n] for n in names])
     chi2 = float(d @ np.linalg.solve(c, d))
     verdict = "within" if chi2 <= _CHI2_95[len(names)] else "OUTSIDE"
     region, count = ("error ellipse", f"{len(names)} parameters") if len(names) > 1 else ("interval", "1 parameter")
     return f"[truth {verdict} the 95% {region}: chi2 {chi2:.1f} for {count}; {pulls}]"
 
 
-def _error_scale(fit: dict) -> float:
+def _error_scale(fit: FitRead) -> float:
     """The square of the Birge ratio where the fit's errors were scaled for misfit (chi-square p < 0.01), else 1:
     the likelihood-ratio threshold carries the same scale as the fit's errors."""
     from scipy.stats import chi2 as chi2_dist
 
-    dof = int(fit.get("n", 0)) - len(fit.get("free") or [])
-    chi2 = fit.get("chi2")
+    dof = int(fit.n) - len(fit.free or [])
+    chi2 = fit.chi2
     if chi2 is None or dof < 1 or chi2_dist.sf(chi2, dof) >= 0.01:
         return 1.0
     return float(chi2) / dof

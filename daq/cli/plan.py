@@ -56,7 +56,7 @@ def run(args: argparse.Namespace) -> int:
     with reading_store(args.db, read_only=args.read_only) as (engine, _writable), Session(engine) as session:
         runs = analysis.in_tube(load_runs(session), args.diameter, args.rig)
     try:
-        density = args.density or analysis.campaign(runs)["suggested_density_g_cm3"]
+        density = args.density or analysis.campaign(runs).suggested_density_g_cm3
         if density is None:
             analysis.one_tube([r for r in runs if not r.excluded])  # several tubes: name them and the filter
             raise AnalysisInputError("the store has no run with two or more steps; give --density or acquire runs")

@@ -177,7 +177,7 @@ def _export_ensemble(args: argparse.Namespace, files) -> int:
     with _session(args) as session:
         runs = analysis.in_tube(load_runs(session), args.diameter, args.rig)
     try:
-        density = args.density or analysis.campaign(runs)["suggested_density_g_cm3"]
+        density = args.density or analysis.campaign(runs).suggested_density_g_cm3
         if density is None:
             analysis.one_tube([r for r in runs if not r.excluded])  # several tubes: name them and the filter
             raise UsageError("the store has no run with two or more steps; give --density or acquire runs first")
@@ -189,7 +189,7 @@ def _export_ensemble(args: argparse.Namespace, files) -> int:
     except AnalysisInputError as exc:  # e.g. a store of several tubes and no --diameter
         raise UsageError(str(exc)) from None
     if args.format == "json":
-        _emit(json.dumps(doc, indent=1) + "\n", args.output)
+        _emit(json.dumps(doc.model_dump(mode="json", exclude_unset=True), indent=1) + "\n", args.output)
     else:
         document = files.ensemble_document(doc)
         _emit(files.to_netcdf(document) if args.format == "nc" else files.to_csv(document), args.output)

@@ -21,7 +21,9 @@ from models.spacing import sqrt_spaced_masses_g
 
 from ..errors import AnalysisInputError
 from ..repository import RunData
-from .fits import clean, curves_of, rig_of
+from .clean import clean
+from .ensemble import curves_of
+from .selection import Column, rig_of
 
 REFERENCE = "osl"
 RIVALS = ("janssen", "elastic")  # the ones the models provide are used
@@ -78,7 +80,7 @@ def plan(runs: Sequence[RunData], *, density_g_cm3: float,
     })
 
 
-def _fit(name: str, points: Sequence[DesignPoint], line: tuple[float, float], column: dict) -> ModelFit | None:
+def _fit(name: str, points: Sequence[DesignPoint], line: tuple[float, float], column: Column) -> ModelFit | None:
     delta = np.array([point_delta_g(p, line) for p in points])
     sem = delta / np.sqrt([p.fills for p in points])
     fit = models.fit_model(name, [p.mass_total_g for p in points], [p.mass_apparent_g for p in points], delta,

@@ -11,6 +11,7 @@ to FastAPI unchanged, which gives the proper reply or error.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 
 from fastapi import Request, Response
@@ -18,6 +19,7 @@ from starlette.requests import cookie_parser
 
 from ..cache import AnalysisCache, CachedReply
 from . import auth
+from .negotiation import VARY
 
 CACHE_CONTROL = "no-cache"  # clients may keep a copy but must revalidate (cheap: a 304)
 
@@ -96,3 +98,19 @@ async def _send(send, reply: CachedReply, not_modified: bool,
     headers += [(b"content-type", reply.media_type.encode()), (b"content-length", str(len(reply.body)).encode())]
     await send({"type": "http.response.start", "status": 200, "headers": headers})
     await send({"type": "http.response.body", "body": reply.body})
+
+
+async def cached_json(request: Request, key: tuple, compute, *, vary: bool = False) -> Response:
+    """Serve fresh cached bytes straight from the event loop; compute a miss once, admitted by the gate.
+
+    Identical misses meanwhile join that one computation; too many distinct ones waiting get
+    503 with ``Retry-After`` (``service/http/gate.py``).
+    """
+    cache: AnalysisCache = request.app.state.cache
+    reply: CachedReply | None = cache.peek(("json", key))
+    if reply is None:
+        reply = await request.app.state.computations.run(lambda: cache.get_json(key, compute),
+                                                         key=(cache.generation, "json", key))
+    if vary:  # a negotiated resource: its JSON says so too, for caches between us and the client
+        reply = dataclasses.replace(reply, headers=VARY)
+    return respond(request, reply)

@@ -205,6 +205,11 @@ class FitsRead(_Strict):
     generation: int | None = None
 
 
+# How a predicted point's standard error was obtained, or why it is null (service.analysis.predictions).
+ErrorMethod = Literal["delta_method", "no_free_parameters", "unconverged", "parameter_at_bound", "no_covariance",
+                      "derivative_failed"]
+
+
 class PredictionPoint(_Strict):
     """One predicted point: M_e (g, None where not computed) at M_t and Q (g), and its standard error (g).
 
@@ -217,8 +222,7 @@ class PredictionPoint(_Strict):
     mass_apparent_g: float | None
     converged: bool
     mass_apparent_stderr_g: float | None
-    error_method: Literal["delta_method", "no_free_parameters", "unconverged", "parameter_at_bound",
-                          "no_covariance", "derivative_failed"]
+    error_method: ErrorMethod
 
 
 class ComparisonRow(_Strict):

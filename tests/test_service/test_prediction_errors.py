@@ -15,6 +15,7 @@ import pytest
 
 import models
 from service.analysis.predictions import propagated_stderr
+from service.schemas.results import FitRead
 
 from .factories import add_run, janssen_campaign
 
@@ -22,6 +23,14 @@ RHO = 1.54
 Q_G = 20.0
 MASSES = [20.0, 40.0, 80.0, 150.0, 300.0]  # above M_b (the empirical model's kink) by many sigma
 RIG = {"density_g_cm3": RHO, "diameter_cm": 3.8, "phi_w_deg": 22.0}
+
+
+def _fit(**doc) -> FitRead:
+    """A fit result with only the fields a test names (the rest: a successful fit with nothing else)."""
+    params = {k: {"stderr": None, "bootstrap_stderr": None, "unit": "", "fixed": False, **p}
+              for k, p in doc.pop("params", {}).items()}
+    return FitRead.model_validate({"version": "", "description": "", "success": True, "message": "", "n": 0,
+                                   **doc, "params": params})
 
 
 def _janssen_dme_dminf(m_t: float, m_inf: float, q: float) -> float:
@@ -89,15 +98,17 @@ def test_empirical_errors_agree_with_a_monte_carlo_over_the_covariance(client, b
 def test_no_number_is_made_up_where_the_linearisation_does_not_hold():
     grid = np.array([10.0, 50.0])
     me = np.array([9.0, 30.0])
-    fit = {"model": "janssen", "free": ["m_inf_g"], "covariance": [[4.0]], "params": {"m_inf_g": {"value": 60.0}}}
+    fit = _fit(model="janssen", free=["m_inf_g"], covariance=[[4.0]], params={"m_inf_g": {"value": 60.0}})
     stderr, methods, _ = propagated_stderr(fit, RIG, grid, 0.0, me, np.array([True, False]))
     assert stderr[1] is None and methods == ["delta_method", "unconverged"]
 
-    at_bound = {**fit, "params": {"m_inf_g": {"value": 1e-3}}}  # the lower end of M_inf's range
+    at_bound = _fit(model="janssen", free=["m_inf_g"], covariance=[[4.0]],
+                    params={"m_inf_g": {"value": 1e-3}})  # the lower end of M_inf's range
     stderr, methods, note = propagated_stderr(at_bound, RIG, grid, 0.0, me, np.array([True, True]))
     assert stderr == [None, None] and methods == ["parameter_at_bound"] * 2 and "m_inf_g" in note
 
-    stderr, methods, _ = propagated_stderr({**fit, "covariance": None}, RIG, grid, 0.0, me, np.array([True, True]))
+    stderr, methods, _ = propagated_stderr(fit.model_copy(update={"covariance": None}), RIG, grid, 0.0, me,
+                                           np.array([True, True]))
     assert stderr == [None, None] and methods == ["no_covariance"] * 2
 
 

@@ -6,6 +6,15 @@ import pytest
 
 from service import report
 from service.repository import RunData
+from service.schemas.results import FitRead
+
+
+def _fit(**doc) -> FitRead:
+    """A fit result with only the fields a test names (the rest: a successful fit with nothing else)."""
+    params = {k: {"stderr": None, "bootstrap_stderr": None, "unit": "", "fixed": False, **p}
+              for k, p in doc.pop("params", {}).items()}
+    return FitRead.model_validate({"model": "osl", "version": "", "description": "", "success": True,
+                                   "message": "", "n": 0, **doc, "params": params})
 
 
 def _run(run_id: int, densities: tuple[float, ...]) -> RunData:
@@ -23,12 +32,12 @@ def test_edge_densities_that_few_fills_bracket_are_left_out() -> None:
 
 def test_the_truth_test_is_the_joint_chi_square() -> None:
     # uncorrelated: chi2 = sum of squared pulls; correlated: the ellipse, by hand
-    fit = {"free": ["eta1", "eta2"], "covariance": [[0.01**2, 0.0], [0.0, 0.1**2]],
-           "params": {"eta1": {"value": 0.62, "stderr": 0.01}, "eta2": {"value": 1.05, "stderr": 0.1}}}
+    fit = _fit(free=["eta1", "eta2"], covariance=[[0.01**2, 0.0], [0.0, 0.1**2]],
+               params={"eta1": {"value": 0.62, "stderr": 0.01}, "eta2": {"value": 1.05, "stderr": 0.1}})
     text = report._pulls(fit, {"eta1": 0.64, "eta2": 0.97})
     assert "chi2 4.6 for 2 parameters" in text and "within" in text  # (-2)^2 + 0.8^2 = 4.64
     rho = -0.9
-    fit["covariance"] = [[1e-4, rho * 1e-3], [rho * 1e-3, 1e-2]]
+    fit.covariance = [[1e-4, rho * 1e-3], [rho * 1e-3, 1e-2]]
     d1, d2 = -2.0, 0.8  # in units of the errors
     chi2 = (d1 * d1 - 2 * rho * d1 * d2 + d2 * d2) / (1 - rho * rho)
     assert f"chi2 {chi2:.1f}" in report._pulls(fit, {"eta1": 0.64, "eta2": 0.97})
@@ -37,17 +46,17 @@ def test_the_truth_test_is_the_joint_chi_square() -> None:
 
 @pytest.mark.parametrize("fit", [{"free": [], "covariance": None, "params": {}}])
 def test_no_errors_to_compare_with_is_said(fit) -> None:
-    assert "no error to compare with" in report._pulls(fit, {"eta1": 0.6})
+    assert "no error to compare with" in report._pulls(_fit(**fit), {"eta1": 0.6})
 
 
 def test_with_the_truths_chi2_the_joint_test_is_the_likelihood_ratio() -> None:
     # issue 18: the linearised ellipse missed the truth 4 times in 27 sparse demo fits; the likelihood-ratio
     # region 2 ln LR = chi2(truth) - chi2_min <= 5.99 follows the bent valley instead
-    fit = {"free": ["eta1", "eta2"], "covariance": [[0.01**2, 0.0], [0.0, 0.1**2]], "chi2": 7.0, "n": 10,
-           "params": {"eta1": {"value": 0.62, "stderr": 0.01}, "eta2": {"value": 1.05, "stderr": 0.1}}}
+    fit = _fit(free=["eta1", "eta2"], covariance=[[0.01**2, 0.0], [0.0, 0.1**2]], chi2=7.0, n=10,
+               params={"eta1": {"value": 0.62, "stderr": 0.01}, "eta2": {"value": 1.05, "stderr": 0.1}})
     true = {"eta1": 0.64, "eta2": 0.97}  # the ellipse says chi2 4.6
     assert "within the 95% likelihood region: 2 ln LR 5.5 for 2" in report._pulls(fit, true, chi2_truth=12.5)
     assert "OUTSIDE the 95% likelihood region: 2 ln LR 6.5" in report._pulls(fit, true, chi2_truth=13.5)
     # a fit whose errors were scaled for misfit (chi2 40 for 8 dof, p < 0.01): the threshold carries the scale
-    misfit = {**fit, "chi2": 40.0}
+    misfit = fit.model_copy(update={"chi2": 40.0})
     assert "within the 95% likelihood region: 2 ln LR 5.6 for 2" in report._pulls(misfit, true, chi2_truth=68.0)

@@ -14,7 +14,7 @@ from daq.store.engine import store_file_state
 
 from ... import __version__, analysis
 from ...schemas import CacheHealth, DatabaseHealth, GateHealth, Health
-from .results import campaign
+from ..query import campaign
 
 router = APIRouter(tags=["health"])
 log = logging.getLogger(__name__)
@@ -32,7 +32,7 @@ async def health(request: Request) -> Health | JSONResponse:
     if file_problem is None:  # a deleted file is not read again: SQLite would create an empty one at its path
         try:
             await run_in_threadpool(state.fingerprint)  # a real read now, not a cached result
-            n_runs = (await run_in_threadpool(campaign, state.cache))["n_runs"]
+            n_runs = (await run_in_threadpool(campaign, state.cache)).n_runs
             ok = True
         except Exception as exc:  # the reason goes to the log; the reply names no path
             log.warning("health: the run store cannot be read: %s", exc)

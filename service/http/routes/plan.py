@@ -10,8 +10,10 @@ from ... import analysis
 from ...analysis import planning
 from ...errors import AnalysisInputError
 from ...schemas.plan import PlanRead
+from ..caching import cached_json
 from ..deps import Reader
-from .results import BUSY, TargetDep, cached_json
+from ..query import TargetDep
+from ..responses import BUSY
 
 router = APIRouter(tags=["analysis"], dependencies=[Reader])
 MAX_OVERLOAD_G = 1.0e6  # the bound on overload_g everywhere else

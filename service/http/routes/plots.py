@@ -10,9 +10,11 @@ from fastapi import APIRouter, Query, Request, Response
 from ... import analysis, plots
 from ...cache import AnalysisCache, CachedReply
 from ...errors import AnalysisInputError
+from ...results import ensemble_of, fits_of
 from ..caching import respond
 from ..deps import Reader
-from .results import BUSY, ETAG_HEADER, TargetDep, Tube, campaign, ensemble_of, fits_of
+from ..query import TargetDep, Tube, campaign
+from ..responses import BUSY, ETAG_HEADER
 
 router = APIRouter(tags=["plots"], dependencies=[Reader])
 MEDIA = {"svg": "image/svg+xml", "png": "image/png"}
@@ -62,7 +64,7 @@ async def overload_plot(fmt: Fmt, request: Request, t: TargetDep,
 
     def draw(c: AnalysisCache) -> bytes:
         by_q = [(q, ensemble_of(c, dataclasses.replace(sel, overload_g=q)))
-                for q in campaign(c, Tube(sel.diameter_cm, sel.rig))["overloads_g"]]
+                for q in campaign(c, Tube(sel.diameter_cm, sel.rig)).overloads_g]
         return plots.render(plots.overload_figure(fits_of(c, q0, names), by_q, chosen), fmt)
 
     return await _cached_plot(request, ("plot", "overload", fmt, q0, chosen), draw, fmt)
