@@ -2,7 +2,7 @@
 
 Run:  python -m benchmarks.bench_elastic [--quick] [--overshoot]
 
-Prints markdown tables (docs/elastic.md quotes them).  Times are medians of repeated calls on this
+Prints markdown tables (docs/theory/elastic.md quotes them).  Times are medians of repeated calls on this
 shared machine: compare rows of one run with each other.  Errors are against a reference mesh of 16
 cells across the radius (graded); the table's own error bound is the one stored by
 ``python -m models.elastic.build_table``.  ``--overshoot`` adds the Coulomb-wall scan (minutes).

@@ -90,7 +90,7 @@ def explain(reason: str) -> str:
     """``reason`` (why a run against the firmware failed), with the firmware's fault named if it is one."""
     if "stopped stepping" in reason:
         return (f"{reason} [the firmware build stopped stepping: grbl-sim's known race on a loaded machine, "
-                "see docs/simulator-vs-firmware.md; not a fault of daq]")
+                "see docs/protocols/simulator-vs-firmware.md; not a fault of daq]")
     return reason
 
 

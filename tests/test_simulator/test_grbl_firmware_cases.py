@@ -1,7 +1,7 @@
 """The simulated GRBL reproduces answers recorded from the real GRBL 1.1h firmware.
 
 The expected lines below were recorded by driving the real firmware (grbl-sim build, see
-docs/simulator-vs-firmware.md) with the same bytes; test_vs_firmware.py re-checks them
+docs/protocols/simulator-vs-firmware.md) with the same bytes; test_vs_firmware.py re-checks them
 against the firmware itself when it is available. These run everywhere, on the simulated
 clock, in milliseconds.
 """

@@ -8,7 +8,7 @@ triggered) and, in steps marked ``moving``, the position and feed numbers of a r
 while the stage moves or just after motion was interrupted (the firmware's clock is the
 host's; its timing is not the AVR's). Waits are generous: grbl-sim runs slower than real time.
 
-The scripts are the case table of docs/simulator-vs-firmware.md.
+The scripts are the case table of docs/protocols/simulator-vs-firmware.md.
 """
 
 from __future__ import annotations
@@ -168,7 +168,7 @@ def run_on_firmware(path: str, script) -> list[str]:
             out.add(chunk, moving)
         out.add(read_until(port, b"\x00", DRAIN), script[-1][2])
     bad = corrupted_reports(out.raw)
-    if bad:  # a fault of the firmware build, not a difference to compare (docs/simulator-vs-firmware.md)
+    if bad:  # a fault of the firmware build, not a difference to compare (docs/protocols/simulator-vs-firmware.md)
         raise FirmwareCorrupted(f"the real GRBL firmware printed {bad[0]!r}, not a GRBL 1.1 status report (grbl-sim's "
                                 "unlocked output buffer, on a loaded machine): this comparison is void")
     return out.lines

@@ -2,7 +2,7 @@
 
 Behaviour follows the GRBL 1.1h firmware (gnea/grbl: protocol.c, system.c, gcode.c, jog.c,
 limits.c, report.c) and was checked case by case against the firmware itself, compiled for
-a PC (docs/simulator-vs-firmware.md has the table; docs/protocols/grbl.md the subset the
+a PC (docs/protocols/simulator-vs-firmware.md has the table; docs/protocols/grbl.md the subset the
 drivers use):
 
 * Opening the port resets the Arduino (DTR): ``\\r\\nGrbl 1.1h ['$' for help]``; with homing

@@ -1,7 +1,7 @@
 """GRBL 1.1h line pre-parsing and the part of its G-code parser the rig uses, as pure functions.
 
 Written from GRBL 1.1h's protocol.c and gcode.c (and checked against the firmware itself,
-docs/simulator-vs-firmware.md): the protocol layer drops spaces, control characters and
+docs/protocols/simulator-vs-firmware.md): the protocol layer drops spaces, control characters and
 ``/``, strips ``(...)`` and ``;`` comments and upper-cases letters; a block is a sequence of
 words, a letter followed by a number read by GRBL's own ``read_float`` (single precision,
 see :mod:`simulator.devices.grbl.floats`). Checks run in the firmware's order, so a bad block gets the
