@@ -6,11 +6,14 @@ from typing import Annotated
 
 from fastapi import APIRouter, Query, Request, Response
 
-from .. import analysis, planning
+from ... import analysis
+from ...analysis import planning
+from ...errors import AnalysisInputError
+from ...schemas.plan import PlanRead
+from ..caching import cached_json
 from ..deps import Reader
-from ..errors import AnalysisInputError
-from ..schemas_plan import PlanRead
-from .results import BUSY, TargetDep, cached_json
+from ..query import TargetDep
+from ..responses import BUSY
 
 router = APIRouter(tags=["analysis"], dependencies=[Reader])
 MAX_OVERLOAD_G = 1.0e6  # the bound on overload_g everywhere else

@@ -19,9 +19,11 @@ import models
 from models.design import DesignPoint, ModelFit, Targets, candidate_grid, point_delta_g, propose_fills, spread_line
 from models.spacing import sqrt_spaced_masses_g
 
-from .analysis import clean, curves_of, rig_of
-from .errors import AnalysisInputError
-from .repository import RunData
+from ..errors import AnalysisInputError
+from ..repository import RunData
+from .clean import clean
+from .ensemble import curves_of
+from .selection import Column, rig_of
 
 REFERENCE = "osl"
 RIVALS = ("janssen", "elastic")  # the ones the models provide are used
@@ -78,7 +80,7 @@ def plan(runs: Sequence[RunData], *, density_g_cm3: float,
     })
 
 
-def _fit(name: str, points: Sequence[DesignPoint], line: tuple[float, float], column: dict) -> ModelFit | None:
+def _fit(name: str, points: Sequence[DesignPoint], line: tuple[float, float], column: Column) -> ModelFit | None:
     delta = np.array([point_delta_g(p, line) for p in points])
     sem = delta / np.sqrt([p.fills for p in points])
     fit = models.fit_model(name, [p.mass_total_g for p in points], [p.mass_apparent_g for p in points], delta,
