@@ -27,7 +27,9 @@ _WHERE = {  # public name -> the module that defines it
     "RunCurve": "models.ensemble",
     "build_ensemble": "models.ensemble",
     "value_at_density": "models.ensemble",
+    "FitOptions": "models.fitting",
     "FitResult": "models.fitting",
+    "compare_fits": "models.fitting",
     "fit_model": "models.fitting",
     "janssen_apparent_mass_g": "models.janssen",
     "janssen_f0": "models.janssen",
@@ -90,7 +92,7 @@ if TYPE_CHECKING:  # for type checkers and editors: the same names, imported eag
     from .dispersion import SPARSE_N, DispersionModel, fit_dispersion, point_errors
     from .empirical import empirical_apparent_mass_g, empirical_m_inf_g
     from .ensemble import Ensemble, EnsemblePoint, RunCurve, build_ensemble, value_at_density
-    from .fitting import FitResult, fit_model
+    from .fitting import FitOptions, FitResult, compare_fits, fit_model
     from .janssen import (
         janssen_apparent_mass_g,
         janssen_f0,
@@ -113,6 +115,7 @@ __all__ = [
     "DispersionModel",
     "Ensemble",
     "EnsemblePoint",
+    "FitOptions",
     "FitResult",
     "InadmissibleParameters",
     "ModelSpec",
@@ -128,6 +131,7 @@ __all__ = [
     "angles_from_eta",
     "build_ensemble",
     "collapse",
+    "compare_fits",
     "empirical_apparent_mass_g",
     "empirical_m_inf_g",
     "eta_from_angles",

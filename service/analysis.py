@@ -309,66 +309,10 @@ def extrapolation_warning(masses_g: Sequence[float], calibrated_g: Sequence[floa
             "extrapolating there, so their error bars are less certain (ensemble.points[].delta_extrapolated)")
 
 
-# Rival explanations a lab wants weighed against each other even when a third model fits best: OSL
-# (the paper's) against the isotropic elastic column.  When one of them is the best model its
-# statement already says it; otherwise the pair gets a statement of its own.
-RIVALS = (("osl", "elastic"),)
-
-# Nested pairs (smaller model, larger model, the constraint that turns the larger into the smaller,
-# whether that constraint sits on the boundary of the larger model's parameter space).
-NESTED = (("janssen", "empirical", "m_b_g = 0", True),)
-
-
 def compare(results: Sequence[dict]) -> dict:
-    """AIC/BIC of every successful fit, the best by BIC, and likelihood ratios between nested pairs.
-
-    All fits in one call use the same points and errors, so their -2 ln L share one constant and
-    differences are meaningful.  Wording of a BIC difference after Kass & Raftery (1995).
-    """
-    from scipy.stats import chi2 as chi2_dist
-
-    ok = sorted((f for f in results if f.get("success") and f.get("bic") is not None), key=lambda f: f["bic"])
-    rows = [{"model": f["model"], "n_params": f["n_params"], "minus_two_log_l": f["minus_two_log_l"],
-             "aic": f["aic"], "bic": f["bic"], "delta_aic": f["aic"] - min(g["aic"] for g in ok),
-             "delta_bic": f["bic"] - ok[0]["bic"], "all_converged": f.get("all_converged")} for f in ok]
-    statements = [f"{ok[0]['model'].upper()} preferred over {f['model'].upper()} by dBIC = "
-                  f"{f['bic'] - ok[0]['bic']:.1f} ({_strength(f['bic'] - ok[0]['bic'])})" for f in ok[1:]]
-    by_name = {f["model"]: f for f in ok}
-    for one, other in RIVALS:
-        if one in by_name and other in by_name and ok[0]["model"] not in (one, other):
-            win, lose = sorted((by_name[one], by_name[other]), key=lambda f: f["bic"])
-            d_bic = lose["bic"] - win["bic"]
-            statements.append(f"{win['model'].upper()} preferred over {lose['model'].upper()} by dBIC = "
-                              f"{d_bic:.1f} ({_strength(d_bic)})")
-    nested = []
-    for small, big, constraint, boundary in NESTED:
-        if small in by_name and big in by_name:
-            a, b = by_name[small], by_name[big]
-            lr = max(a["minus_two_log_l"] - b["minus_two_log_l"], 0.0)
-            df = b["n_params"] - a["n_params"]
-            # a constraint on the boundary (m_b >= 0): LR ~ 1/2 chi2(0) + 1/2 chi2(1) (Self & Liang 1987)
-            if boundary:
-                p = 1.0 if lr <= 0.0 else float(0.5 * chi2_dist.sf(lr, df))
-            else:
-                p = float(chi2_dist.sf(lr, df))
-            nested.append({"smaller": small, "larger": big, "constraint": constraint, "lr_statistic": lr, "df": df,
-                           "p_value": p, "boundary": boundary,
-                           "statement": f"likelihood ratio {big.upper()} vs {small.upper()} ({constraint}): "
-                                        f"2 ln LR = {lr:.2f} on {df} df, p = {p:.3g}"})
-    if ok and any(not f.get("all_converged", True) for f in ok):
-        statements.append("some model values are not converged: their -2 ln L is approximate")
-    return {"criterion": "BIC = -2 ln L + k ln N; AIC = -2 ln L + 2 k (Gaussian errors, the points' sem)",
-            "best": ok[0]["model"] if ok else None, "models": rows, "statements": statements, "nested": nested}
-
-
-def _strength(d_bic: float) -> str:
-    if d_bic > 10:
-        return "very strong"
-    if d_bic > 6:
-        return "strong"
-    if d_bic > 2:
-        return "positive"
-    return "not worth more than a mention"
+    """The models compared (AIC/BIC, the best by BIC, likelihood ratios of nested pairs): the numerics'
+    comparison of the fit documents, as a dict."""
+    return dict(numerics.compare_fits(results).to_dict())
 
 
 # Profile-likelihood intervals are always served for the closed-form models (a profile costs ~100 model

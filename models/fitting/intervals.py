@@ -1,0 +1,268 @@
+"""Which intervals a fit can vouch for: the linearisation check, profile-likelihood intervals, the choice.
+
+* ``linearity``: chi^2 at the linearised 68 / 95 % limits against the rise a quadratic gives;
+* ``profile``: profile-likelihood intervals (chi^2 re-minimised over the other parameters);
+* ``choose_intervals``: the profile where it was asked for, or (``auto_profile_levels``) where the check
+  fails, else the linearised errors with a warning where they are not reliable; and a warning naming
+  each parameter for which neither interval can be vouched for.
+
+Both the check and the profile evaluate chi^2 away from the optimum.  Where that finds a chi^2 below the
+fit's minimum (OSL's likelihood has more than one valley with single fills, and the optimiser can stop
+short), they raise ``LowerMinimum`` with the point, and the fit restarts from it (solve.fit_model):
+intervals drawn around a point that is not the minimum are too wide, by exactly the missed drop.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.optimize import least_squares
+
+from .options import LINEARITY_TOLERANCE, LINEARITY_Z, RESTART_CHI2_DROP
+from .problem import Problem, misfit_scale, with_values
+from .result import FitResult
+
+AT_BOUND_SHARE = 1e-3  # an estimate this many linearised errors from a bound sits at the bound
+
+
+class LowerMinimum(Exception):
+    """chi^2 at ``theta`` (found while profiling ``name``) is below the fit's minimum by ``drop``."""
+
+    def __init__(self, theta: NDArray[np.float64], name: str, drop: float) -> None:
+        """Keep the point, the parameter whose check or profile found it, and the drop of chi^2."""
+        super().__init__(f"{name}: chi2 {drop:.3g} below the fit's minimum at {theta}")
+        self.theta, self.name, self.drop = theta, name, drop
+
+
+def _watch(theta: NDArray[np.float64], rise: float, name: str, restart: bool, scale: float) -> None:
+    """Raise LowerMinimum where a point's chi^2 is clearly below the minimum (and restarts are allowed);
+    ``scale``: the errors' scale (chi^2 of relative errors is in units of it)."""
+    if restart and rise < -RESTART_CHI2_DROP * max(scale, 1.0):
+        raise LowerMinimum(theta.copy(), name, -rise)
+
+
+def linearity(problem: Problem, theta: NDArray[np.float64], cov: NDArray[np.float64], lo: NDArray[np.float64],
+              hi: NDArray[np.float64], restart: bool = True,
+              ) -> tuple[dict[str, dict[str, tuple[float | None, float | None]]], bool]:
+    """How far chi^2 is from the quadratic the linearised errors assume, per parameter and level.
+
+    Along the linearised profile path of theta_j, theta_hat + t cov[:, j] / sqrt(cov[j, j]) (theta_j moves
+    by t stderr_j, the others by their regression on it), a quadratic chi^2 rises by t^2 s, with s the
+    scale the covariance carries (1 with known errors, the Birge ratio squared where the model does not
+    fit, the reduced chi-square with relative errors).  The ratio of the actual rise to t^2 s, at t = -+1
+    and -+1.96, is 1 for a linear model; far from 1 the straight line has left the likelihood's valley
+    (OSL's bent eta1-eta2 valley with single fills: ratios of 2-10) or the valley flattens (ratios below
+    1).  The rise along the path bounds the profile's from above, so a ratio above 1 can mean a profile
+    interval wider than the linearised one.  Costs 4 model evaluations per free parameter.  Returns
+    (ratios, trusted): None where the path leaves the bounds or the model cannot be evaluated there.  With
+    ``restart``, a point below the minimum raises LowerMinimum."""
+    n, p = problem.m_t.size, len(problem.free)
+
+    def chi2_of(t: NDArray[np.float64]) -> float:
+        return float(n * np.sum(problem.residuals(t) ** 2))
+
+    chi2_min = chi2_of(theta)
+    if problem.sigma is not None:
+        birge, _ = misfit_scale(problem, problem.model(theta).mass_apparent_g)
+        scale = max(birge, 1.0) ** 2
+    else:
+        scale = chi2_min / max(n - p, 1)
+    out: dict[str, dict[str, tuple[float | None, float | None]]] = {}
+    trusted = True
+    for j, name in enumerate(problem.free):
+        if not cov[j, j] > 0.0:
+            trusted = False
+            continue
+        path = cov[:, j] / math.sqrt(cov[j, j])
+        levels: dict[str, tuple[float | None, float | None]] = {}
+        for level, z in LINEARITY_Z.items():
+            ratios: list[float | None] = []
+            for side in (-1.0, 1.0):
+                t = theta + side * z * path
+                ratio: float | None = None
+                if np.all(t >= lo) and np.all(t <= hi):
+                    try:
+                        rise = chi2_of(t) - chi2_min
+                    except ValueError:
+                        rise = math.nan
+                    _watch(t, rise, name, restart, scale)
+                    ratio = rise / (z * z * scale) if math.isfinite(rise) else None
+                if ratio is None or not math.isfinite(ratio) or abs(ratio - 1.0) > LINEARITY_TOLERANCE:
+                    trusted = False
+                ratios.append(ratio if ratio is None or math.isfinite(ratio) else None)
+            levels[level] = (ratios[0], ratios[1])
+        out[name] = levels
+    return out, trusted
+
+def worst_linearity(linearity: Mapping[str, Mapping[str, tuple[float | None, float | None]]]) -> str:
+    """The ratio furthest from 1 as text (for the warning), e.g. "3.2 times (eta2, 95 % high side)"."""
+    worst, where = 1.0, ""
+    for name, levels in linearity.items():
+        for level, pair in levels.items():
+            for side, r in zip(("low", "high"), pair):
+                if r is None:
+                    return f"an unknown share ({name}, {level} % {side} side: outside the bounds or not evaluable)"
+                if abs(math.log(max(r, 1e-9))) > abs(math.log(max(worst, 1e-9))):
+                    worst, where = r, f"{name}, {level} % {side} side"
+    return f"{worst:.2g} times ({where})" if where else "1 times"
+
+
+
+def profile(problem: Problem, best: NDArray[np.float64], lo: NDArray[np.float64], hi: NDArray[np.float64],
+            fit: FitResult, levels: Sequence[float], restart: bool = True,
+            ) -> tuple[dict[str, dict[str, tuple[float, float]]], dict[str, dict[str, tuple[bool, bool]]], list[str]]:
+    """Profile-likelihood intervals: for each free parameter theta_j the values where
+    chi2_prof(theta_j) = min over the others of chi2 exceeds the minimum by the chi2(1) quantile of
+    the level (1 at 68.3 %, 3.84 at 95 %).  With errors known only up to a common scale the
+    threshold is multiplied by chi2_min / (N - p).  Unlike the linearised error this follows the
+    curvature of the model (OSL's eta1-eta2 valley is bent).
+
+    Returns (intervals, at_bound, notes).  Where chi2_prof stays below the threshold all the way to a
+    bound of the parameter (the empirical model's m_b >= 0 with m_b ~ 0), that limit is the bound and
+    ``at_bound`` says so per (level, side): the interval is one-sided there.  A limit that cannot be
+    found is NaN, with a note; the fit itself stands.  With ``restart``, a profile point below the minimum
+    raises LowerMinimum."""
+    from scipy.optimize import brentq
+    from scipy.stats import chi2 as chi2_dist
+
+    n, p = problem.m_t.size, len(problem.free)
+
+    def chi2_of(theta: NDArray[np.float64]) -> float:
+        return float(n * np.sum(problem.residuals(theta) ** 2))
+
+    chi2_min = chi2_of(best)
+    # the same scale as the linearised errors: a common error scale when the errors are relative, the
+    # Birge ratio where a model with known errors does not fit
+    birge, _ = misfit_scale(problem, problem.model(best).mass_apparent_g)
+    scale = birge * birge if problem.sigma is not None else chi2_min / max(n - p, 1)
+    out: dict[str, dict[str, tuple[float, float]]] = {}
+    at_bound: dict[str, dict[str, tuple[bool, bool]]] = {}
+    notes: list[str] = []
+    for i, name in enumerate(problem.free):
+        others = [j for j in range(p) if j != i]
+        warm = {+1: best[others].copy(), -1: best[others].copy()}
+        # The profile at the optimum is the minimum, by definition.  Evaluated afresh (brentq asks for its
+        # bracket's inner end) it would be re-minimised from the warm start of the side's last, outer point;
+        # where chi^2 over the others has more than one valley (the empirical model's m_b: the points on
+        # either side of M_t = m_b) that can end in another valley, above the threshold, and the bracket
+        # then shows no sign change.
+        memo: dict[tuple[int, float], float] = {(-1, float(best[i])): 0.0, (+1, float(best[i])): 0.0}
+
+        def prof(v: float, side: int, i: int = i, others: list[int] = others, warm: dict = warm,
+                 memo: dict = memo, name: str = name) -> float:
+            v = float(v)
+            if (side, v) in memo:  # brentq starts from the bracket the search just evaluated
+                return memo[side, v]
+            theta = best.copy()
+            theta[i] = v
+            if others:
+                sol = least_squares(lambda t: problem.residuals(with_values(theta, others, t)), warm[side],
+                                    bounds=(lo[others], hi[others]), x_scale="jac", method="trf",
+                                    xtol=1e-10, ftol=1e-10, gtol=1e-10)
+                warm[side] = sol.x
+                theta = with_values(theta, others, sol.x)
+            memo[side, v] = chi2_of(theta) - chi2_min
+            _watch(theta, memo[side, v], name, restart, scale)
+            return memo[side, v]
+
+        step = fit.stderr.get(name) or 0.05 * max(abs(best[i]), 1e-3)
+        reach = {-1: step, +1: step}  # the distance to the previous level's limit on each side
+        q_prev = scale  # the linearised stderr carries the same error scale
+        limits: dict[str, tuple[float, float]] = {}
+        bounded: dict[str, tuple[bool, bool]] = {}
+        for level in sorted(levels):
+            q = float(chi2_dist.ppf(level, 1)) * scale
+            ends, hit = [], []
+            for side in (-1, +1):
+                bound = lo[i] if side < 0 else hi[i]
+                # the signed root sqrt(chi2_prof - chi2_min) is nearly linear in the parameter, so the previous
+                # limit scaled by sqrt(q / q_prev) (and 10 % more) usually brackets this one at the first try
+                inner = best[i]
+                outer = best[i] + side * 1.1 * reach[side] * math.sqrt(q / q_prev)
+                while (outer - bound) * side < 0 and prof(outer, side) < q:
+                    inner, outer = outer, best[i] + 2.0 * (outer - best[i])
+                if (outer - bound) * side >= 0:
+                    outer = bound
+                    if prof(bound, side) < q:  # chi2 does not rise enough before the bound: one-sided
+                        ends.append(float(bound))
+                        hit.append(True)
+                        continue
+                hit.append(False)
+                # root of sqrt(chi2_prof) - sqrt(q): near linear, so brentq's interpolation converges in a few steps
+                try:
+                    ends.append(float(brentq(lambda v, side=side, q=q: math.sqrt(max(prof(v, side), 0.0))
+                                             - math.sqrt(q), inner, outer, xtol=1e-4 * step, maxiter=40)))
+                except (ValueError, RuntimeError) as exc:  # no sign change or no convergence: say so, keep the fit
+                    ends.append(math.nan)
+                    notes.append(f"{name}: the {100 * level:.3g} % profile limit on the {'low' if side < 0 else 'high'}"
+                                 f" side was not found ({exc})")
+            limits[f"{100 * level:.3g}"] = (ends[0], ends[1])
+            bounded[f"{100 * level:.3g}"] = (hit[0], hit[1])
+            reach = {-1: max(best[i] - ends[0], 1e-12) if math.isfinite(ends[0]) else step,
+                     +1: max(ends[1] - best[i], 1e-12) if math.isfinite(ends[1]) else step}
+            q_prev = q
+        out[name] = limits
+        at_bound[name] = bounded
+        sides = sorted({s for b in bounded.values() for s, h in zip(("low", "high"), b) if h})
+        if sides:
+            levels_hit = [lv for lv, b in bounded.items() if any(b)]
+            values = ", ".join(f"{name} = {lo[i] if s == 'low' else hi[i]:g}" for s in sides)
+            notes.append(f"{name}: the profile interval ({' and '.join(f'{lv} %' for lv in levels_hit)}) reaches "
+                         f"the bound {values}: one-sided there (the limit is the bound)")
+    return out, at_bound, notes
+
+
+def choose_intervals(problem: Problem, best: NDArray[np.float64], lo: NDArray[np.float64], hi: NDArray[np.float64],
+                     result: FitResult, profile_levels: Sequence[float], auto_profile_levels: Sequence[float],
+                     restart: bool = True) -> FitResult:
+    """``result`` with its linearisation check, and the profile intervals where asked for or (auto) where the
+    check fails; ``interval_kind`` says which the fit vouches for, and the warnings say where neither can be.
+
+    May raise LowerMinimum (with ``restart``): the check or a profile found a chi^2 below the minimum."""
+    if result.success and result.covariance is not None:
+        ratios, trusted = linearity(problem, best, np.array(result.covariance), lo, hi, restart)
+        result = dataclasses.replace(result, linearity=ratios, linearised_trusted=trusted)
+    levels = tuple(profile_levels) or (tuple(auto_profile_levels) if result.linearised_trusted is False else ())
+    if levels and result.success:
+        limits, at_bound, notes = profile(problem, best, lo, hi, result, levels, restart)
+        if result.linearised_trusted is False:
+            notes += neither_notes(problem, best, lo, hi, result, limits)
+        return dataclasses.replace(result, profile=limits, profile_at_bound=at_bound, interval_kind="profile",
+                                   warnings=tuple(result.warnings) + tuple(notes))
+    if result.linearised_trusted is False:
+        worst = worst_linearity(result.linearity or {})
+        notes = [f"the linearised errors are not reliable intervals here: chi^2 at the linearised 68/95 % limits "
+                 f"rises by {worst} of what a quadratic gives (or a limit reaches a bound); profile-likelihood "
+                 f"intervals were not requested"]
+        return dataclasses.replace(result, warnings=(*result.warnings, *notes,
+                                                     *neither_notes(problem, best, lo, hi, result, None)))
+    return result
+
+
+def neither_notes(problem: Problem, best: NDArray[np.float64], lo: NDArray[np.float64], hi: NDArray[np.float64],
+                  result: FitResult, limits: Mapping[str, Mapping[str, tuple[float, float]]] | None) -> list[str]:
+    """One warning per parameter for which neither interval can be vouched for, given that the linearisation
+    check failed: its profile limit was not found (``limits``: the profile's, None when not computed), or
+    its estimate sits at a bound, where the linearised error has no meaning (chi^2 is not a parabola around
+    a point where its slope is not zero) and the profile's chi^2(1) threshold does not give the nominal
+    level either (at a boundary the likelihood ratio follows a mixture, Self & Liang 1987).  At the bound
+    means within AT_BOUND_SHARE of the parameter's linearised error (or of 1e-9 of the bound's size)."""
+    notes = []
+    for i, name in enumerate(problem.free):
+        se = result.stderr.get(name)
+        reach = AT_BOUND_SHARE * se if se is not None and math.isfinite(se) else 1e-9 * max(abs(lo[i]), abs(hi[i]), 1.0)
+        edge = next((b for b in (lo[i], hi[i]) if abs(best[i] - b) <= reach), None)
+        missing = limits is not None and any(not math.isfinite(v) for pair in limits.get(name, {}).values()
+                                             for v in pair)
+        if edge is not None:
+            notes.append(f"neither interval of {name} can be vouched for: the estimate sits at its bound {name} = "
+                         f"{float(edge):g}, where the linearised error has no meaning and the profile interval "
+                         f"is one-sided, with a level that is only approximate")
+        elif missing:
+            notes.append(f"neither interval of {name} can be vouched for: the linearisation check failed (chi^2 is "
+                         f"not quadratic within the 95 % interval) and a profile limit of {name} was not found")
+    return notes

@@ -1,0 +1,88 @@
+"""How a fit is run: one options object (``FitOptions``) and the numbers that tune the fits.
+
+The data (poured and apparent masses, their dispersion and standard errors) and the column are the
+fit's arguments; everything that says *how* to fit them (which parameters are free, where to start,
+the bounds, the error floor, the solver's resolution, which intervals to compute) is one
+``FitOptions``, so that a caller builds it once and passes it on, and a new option does not add a
+keyword to every function on the way.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+DELTA_FLOOR_FRACTION = 0.02
+DELTA_FLOOR_MIN_G = 1e-3
+DEFAULT_FIT_TOLERANCE = 1e-8
+MISFIT_P = 0.01  # chi-square p-value below which the parameter errors are scaled by the Birge ratio
+FIT_ERROR_FRACTION = 0.1  # a model value is good enough for a fit if its error is below 10% of Delta_i
+# The covariance Jacobian of a numerically solved model (see solve._solver_jacobian): central differences
+# with this relative step (the planner's; the OSL lattice solution is smooth in its parameters: steps
+# 1e-8..1e-3 agree to 4 digits), at a solver resolution raised until each model value's estimated error
+# is below JACOBIAN_ERROR_SHARE of its point's error.  Measured (benchmarks/bench_jacobian.py): at 0.02 the
+# errors agree within 3 % with derivatives at resolution 1024, from every fit resolution 32-256.
+JACOBIAN_STEP = 1e-3
+JACOBIAN_ERROR_SHARE = 0.02
+JACOBIAN_MAX_RESOLUTION = 512
+# The linearisation check (intervals.linearity): chi^2 is evaluated at theta_hat +- z along each parameter's
+# linearised profile path (theta_j moved by z stderr_j, the others by their regression on it), z = 1 and
+# 1.96.  A quadratic chi^2 rises there by exactly z^2 (times the errors' scale); where the rise is off by
+# more than this share, or the path leaves the bounds, the linearised interval is not trusted and
+# ``auto_profile_levels`` switches that fit to its profile-likelihood intervals.
+LINEARITY_TOLERANCE = 0.25
+LINEARITY_Z = {"68.3": 1.0, "95": 1.959964}
+# A point of the linearisation check or of a profile whose chi^2 is below the fit's minimum by more than
+# this shows that the optimiser stopped short of the minimum (OSL's likelihood has more than one valley
+# with single fills); the fit restarts from that point, at most MAX_RESTARTS times.
+RESTART_CHI2_DROP = 1e-3
+MAX_RESTARTS = 3
+JACOBIANS = ("solver", "optimiser")
+
+
+@dataclass(frozen=True)
+class FitOptions:
+    """How to fit: free and fixed parameters, starts, bounds, error floor, solver and intervals.
+
+    ``fixed``: values of parameters held; ``free``: the parameters fitted (default: the model's own,
+    minus the fixed ones); ``start``, ``bounds``: per parameter, overriding the model's.  ``delta_floor_g``:
+    the floor of the Delta_i (default: DELTA_FLOOR_FRACTION of the largest, at least DELTA_FLOOR_MIN_G).
+    ``bootstrap``: case-resampling replicates (0: none), drawn with ``seed``.  ``tolerance``: the
+    optimiser's x, f and gradient tolerances.  ``axis_length_cm``, ``resolution``, ``top``, ``bottom``: the
+    model's own options (see ``predict``).  ``profile_levels``: profile-likelihood intervals at these
+    levels, always; ``auto_profile_levels``: at these levels only where the linearisation check fails.
+    ``jacobian``: the covariance Jacobian of numerically solved models, "solver" (central differences at a
+    resolution where the values are accurate) or "optimiser" (least_squares' own, for comparison).
+    """
+
+    fixed: Mapping[str, float] | None = None
+    free: Sequence[str] | None = None
+    start: Mapping[str, float] | None = None
+    bounds: Mapping[str, tuple[float, float]] | None = None
+    delta_floor_g: float | None = None
+    bootstrap: int = 0
+    seed: int | None = None
+    tolerance: float = DEFAULT_FIT_TOLERANCE
+    axis_length_cm: float = 0.0
+    resolution: int | None = None
+    top: str = "free"
+    bottom: str = "frictionless"
+    profile_levels: Sequence[float] = ()
+    auto_profile_levels: Sequence[float] = ()
+    jacobian: str = "solver"
+
+    def __post_init__(self) -> None:
+        """Reject a Jacobian choice that does not exist (the other options are checked where they are used)."""
+        if self.jacobian not in JACOBIANS:
+            raise ValueError(f"jacobian={self.jacobian!r} must be 'solver' or 'optimiser'")
+
+    def with_settings(self, settings: Mapping[str, Any]) -> FitOptions:
+        """These options with some replaced by name (the keywords ``fit_model`` accepts); an unknown name
+        raises ValueError naming it and the options that exist."""
+        names = {f.name for f in dataclasses.fields(self)}
+        unknown = sorted(set(settings) - names)
+        if unknown:
+            raise ValueError(f"unknown fit option(s) {', '.join(unknown)}: allowed {', '.join(sorted(names))}")
+        return dataclasses.replace(self, **settings) if settings else self

@@ -1,0 +1,471 @@
+"""The fit itself: weighted least squares of a registered model, and the numbers at its optimum.
+
+Criterion (seed paper, eq. 4):  E^2 = N^-1 sum_i ((M_e_i - model_i) / Delta_i)^2, minimised over the
+free parameters (scipy ``least_squares``, trust-region reflective, bounded).  Given each point's
+standard error sigma_i (for a mean of n_i fills, Delta_i / sqrt(n_i)) the fit instead minimises
+chi^2 = sum_i ((M_e_i - model_i) / sigma_i)^2, the maximum-likelihood criterion for Gaussian means:
+a point of one fill then weighs 1/n of a point of n fills, where E would weigh them alike.  With
+equal n_i the two criteria have the same minimum.  E is always reported by the paper's definition.
+Delta_i is the ensemble
+dispersion of point i; tiny Delta_i at small M_t would let the first points dominate, so they are
+floored (default: 2% of the largest Delta, and never below 1 mg, the balance's readability).  If every
+Delta_i is zero the fit is unweighted (Delta := 1 g) and says so.
+
+Standard errors come from the Jacobian at the optimum: the optimiser's own for closed forms; for a
+model solved numerically (OSL, the elastic table, IFE's characteristics) central differences at a
+resolution where the model values are accurate (``_solver_jacobian``: the derivatives of a discrete
+solution converge more slowly than its values).  Given each point's standard error sigma_i
+(for an ensemble mean, sem = Delta/sqrt(n)), cov = (J^T diag(1/sigma^2) J)^-1: the errors then do
+not depend on how well the model happens to fit.  Without it, cov = (J^T W J)^-1 with W = 1/Delta^2,
+scaled by the reduced chi-square N E^2 / (N - p) (lmfit's default), which is right when the Delta_i
+are right up to a common factor but noisy when N - p is small.  On request they are also estimated
+by a case-resampling bootstrap.  Where the minimum is shallow (OSL's eta2) the fit
+starts from several points and keeps the best.  A fit that fails returns a result that says so; only
+invalid input raises.
+
+How the fit runs is one ``FitOptions`` (options.py); the intervals it vouches for are chosen in
+intervals.py, the bootstrap is bootstrap.py, the result type result.py.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.optimize import OptimizeResult, least_squares
+
+from .._checks import as_finite_array, require_non_negative
+from ..predict import broadcast_overload
+from ..registry import Column, Evaluation, ModelSpec, Options, get_model
+from .bootstrap import bootstrap_stderr
+from .intervals import LowerMinimum, choose_intervals
+from .options import (
+    DELTA_FLOOR_FRACTION,
+    DELTA_FLOOR_MIN_G,
+    FIT_ERROR_FRACTION,
+    JACOBIAN_ERROR_SHARE,
+    JACOBIAN_MAX_RESOLUTION,
+    JACOBIAN_STEP,
+    MAX_RESTARTS,
+    FitOptions,
+)
+from .problem import Problem, misfit_scale
+from .result import FitResult
+
+
+def fit_model(
+    model: str,
+    mass_total_g: ArrayLike,
+    mass_apparent_g: ArrayLike,
+    delta_g: ArrayLike,
+    *,
+    density_g_cm3: float,
+    diameter_cm: float,
+    phi_w_deg: float,
+    overload_g: ArrayLike = 0.0,
+    dimension: int = 3,
+    sigma_g: ArrayLike | None = None,
+    options: FitOptions | None = None,
+    **settings: Any,
+) -> FitResult:
+    """Fit ``model`` to the curve (M_t_i, M_e_i, Delta_i) by minimising the paper's E.
+
+    ``sigma_g`` (optional) is each point's standard error, e.g. the ensemble's sem = Delta/sqrt(n):
+    the standard errors of the parameters are then computed from it rather than from the scatter of
+    the residuals (see the module docstring).  How to fit is ``options`` (a ``FitOptions``: free and fixed
+    parameters, starts, bounds, the error floor, the solver's options, the intervals); ``settings`` are
+    the same options by name (``fixed=``, ``profile_levels=``, ...), overriding ``options``.  Raises
+    ValueError only for invalid input (bad arrays, unknown parameter or option names, bounds that exclude
+    the start); a fit that does not converge returns ``success=False`` with a message.
+    ``profile_levels``: profile-likelihood intervals at these levels, always.  ``auto_profile_levels``: at
+    these levels only where the linearisation check fails (``linearised_trusted`` False: chi^2 off the
+    quadratic at +-1 and +-1.96 stderr, or a bound within reach); ``interval_kind`` then says "profile".
+    Where the check or a profile finds a chi^2 below the optimum's, the fit restarts from there.
+    """
+    opts = (options or FitOptions()).with_settings(settings)
+    column = Column(density_g_cm3, diameter_cm, phi_w_deg, dimension)
+    problem, floor, warnings = _problem(get_model(model), column, mass_total_g, mass_apparent_g, delta_g,
+                                        overload_g, sigma_g, opts)
+    lo, hi = _bounds(problem.spec, column, problem.free, opts.bounds or {})
+    if not problem.free:
+        return _result(problem, np.zeros(0), None, True, "no free parameters: model evaluated", 1, floor, warnings,
+                       None)
+    starts = _starts(problem, opts.start or {}, lo, hi)
+    refusal = problem.spec.fit_refusal(column) if problem.spec.fit_refusal else None
+    if refusal:
+        return _failed(problem, np.array(starts[0]), refusal, len(starts), floor, warnings, None)
+    n_starts = len(starts)
+    for attempt in range(MAX_RESTARTS + 1):
+        best = _optimise(problem, starts, lo, hi, opts.tolerance, warnings)
+        if best is None:
+            return _result(problem, np.array(starts[0]), None, False, "every start failed", n_starts, floor,
+                           warnings, None)
+        try:
+            return _finish(problem, best, lo, hi, opts, n_starts, floor, warnings, restart=attempt < MAX_RESTARTS)
+        except LowerMinimum as lower:  # the optimiser stopped short of the minimum: go on from the lower point
+            starts = [lower.theta]
+            n_starts += 1
+    raise AssertionError("unreachable: the last attempt does not restart")  # pragma: no cover
+
+
+def _problem(spec: ModelSpec, column: Column, mass_total_g: ArrayLike, mass_apparent_g: ArrayLike,
+             delta_g: ArrayLike, overload_g: ArrayLike, sigma_g: ArrayLike | None,
+             opts: FitOptions) -> tuple[Problem, float, list[str]]:
+    """The checked points, floored errors and split parameters as a Problem, the floor and the notes so far."""
+    m_t = as_finite_array("mass_total_g", mass_total_g, "g", non_negative=True)
+    m_e = as_finite_array("mass_apparent_g", mass_apparent_g, "g")
+    delta = as_finite_array("delta_g", delta_g, "g", non_negative=True)
+    if not (m_t.size == m_e.size == delta.size) or m_t.size == 0:
+        raise ValueError(f"need equal, non-zero numbers of mass_total_g ({m_t.size}), mass_apparent_g "
+                         f"({m_e.size}) and delta_g ({delta.size})")
+    q = broadcast_overload(overload_g, m_t.size)
+    free_names, fixed_values = _split_parameters(spec, opts.free, opts.fixed or {})
+    floor, floored, floor_note = _floor_delta(delta, opts.delta_floor_g)
+    options = Options(axis_length_cm=opts.axis_length_cm, resolution=opts.resolution or Options.resolution,
+                      diagnostics=False, top=opts.top, bottom=opts.bottom)
+    sigma, sigma_note = _sigma(sigma_g, delta, floor, m_t.size)
+    problem = Problem(spec, column, m_t, m_e, floored, q, free_names, fixed_values, options, sigma)
+    return problem, floor, [w for w in (floor_note, sigma_note) if w]
+
+
+def _optimise(problem: Problem, starts: Sequence[NDArray[np.float64]], lo: NDArray[np.float64],
+              hi: NDArray[np.float64], tolerance: float, warnings: list[str]) -> OptimizeResult | None:
+    """The best least_squares solution over ``starts`` (None if every start failed; failures noted)."""
+    best = None
+    for x0 in starts:
+        try:
+            sol = least_squares(problem.residuals, x0, bounds=(lo, hi), x_scale="jac", method="trf",
+                                xtol=tolerance, ftol=tolerance, gtol=tolerance, max_nfev=200 * (len(x0) + 1))
+        except (ValueError, FloatingPointError) as exc:  # pragma: no cover - defensive
+            warnings.append(f"start {dict(zip(problem.free, x0))} failed: {exc}")
+            continue
+        if best is None or sol.cost < best.cost:
+            best = sol
+    return best
+
+
+def _finish(problem: Problem, best: OptimizeResult, lo: NDArray[np.float64], hi: NDArray[np.float64],
+            opts: FitOptions, n_starts: int, floor: float, warnings: list[str], restart: bool) -> FitResult:
+    """The result at the optimum ``best``: errors (bootstrap, Jacobian), then the intervals it vouches for.
+    Raises LowerMinimum (with ``restart``) where the intervals' search finds a lower chi^2."""
+    message = best.message if best.success else f"optimiser did not converge: {best.message}"
+    boot = (bootstrap_stderr(problem, best.x, lo, hi, opts.bootstrap, opts.seed, opts.tolerance)
+            if opts.bootstrap else None)
+    jac, how, jac_note = (_solver_jacobian(problem, best.x, best.jac, lo, hi) if opts.jacobian == "solver"
+                          else (best.jac, None, ""))
+    notes = [*warnings, jac_note] if jac_note else list(warnings)
+    result = _result(problem, best.x, jac, bool(best.success), message, n_starts, floor, notes, boot)
+    if how:
+        result = dataclasses.replace(result, jacobian=how)
+    return choose_intervals(problem, best.x, lo, hi, result, opts.profile_levels, opts.auto_profile_levels, restart)
+
+
+def _split_parameters(
+    spec: ModelSpec, free: Sequence[str] | None, fixed: Mapping[str, float]
+) -> tuple[tuple[str, ...], dict[str, float]]:
+    for name in list(fixed) + list(free or ()):
+        spec.param(name)  # raises for unknown names
+    free_names = tuple(free) if free is not None else tuple(n for n in spec.default_free if n not in fixed)
+    both = set(free_names) & set(fixed)
+    if both:
+        raise ValueError(f"parameters {sorted(both)} cannot be both free and fixed")
+    fixed_values = {n: float(v) for n, v in fixed.items()}
+    for p in spec.params:  # parameters neither free nor fixed are held at their start value
+        if p.name not in free_names and p.name not in fixed_values and p.start is not None:
+            fixed_values[p.name] = p.start
+    return free_names, fixed_values
+
+
+def _floor_delta(delta: NDArray[np.float64], floor_g: float | None) -> tuple[float, NDArray[np.float64], str]:
+    if not (delta > 0).any() and floor_g is None:
+        return 1.0, np.ones_like(delta), "every Delta is zero: unweighted fit (Delta := 1 g); E is then in grams"
+    floor = (max(DELTA_FLOOR_FRACTION * float(delta.max()), DELTA_FLOOR_MIN_G) if floor_g is None
+             else require_non_negative("delta_floor_g", floor_g, "g"))
+    if floor <= 0.0 and not (delta > 0).all():
+        raise ValueError("delta_floor_g=0 g with some Delta_i = 0 would divide by zero; give a positive floor")
+    raised = int((delta < floor).sum())
+    note = f"{raised} of {delta.size} error bars raised to the floor {floor:.3g} g" if raised else ""
+    return floor, np.maximum(delta, floor), note
+
+
+def _sigma(sigma_g: ArrayLike | None, delta: NDArray[np.float64], floor: float,
+           n: int) -> tuple[NDArray[np.float64] | None, str]:
+    """The points' standard errors, floored like Delta: sigma is kept above the Delta floor times the
+    typical sigma/Delta of the points (a single-fill group has Delta = sem = 0)."""
+    if sigma_g is None:
+        return None, ""
+    sigma = as_finite_array("sigma_g", sigma_g, "g", non_negative=True)
+    if sigma.size != n:
+        raise ValueError(f"sigma_g has {sigma.size} values for {n} points")
+    usable = (sigma > 0) & (delta > 0)
+    if not usable.any():
+        return None, "no point has a positive sigma_g: errors scaled by the reduced chi-square instead"
+    ratio = float(np.median(sigma[usable] / delta[usable]))
+    return np.maximum(sigma, ratio * floor), ""
+
+
+def _bounds(spec: ModelSpec, column: Column, free: tuple[str, ...],
+            given: Mapping[str, tuple[float, float]]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    dynamic = spec.column_bounds(column) if spec.column_bounds else {}
+    lo, hi = [], []
+    for name in free:
+        b = given.get(name, dynamic.get(name, spec.param(name).bounds))
+        base = dynamic.get(name, spec.param(name).bounds)
+        low, high = max(float(b[0]), base[0]), min(float(b[1]), base[1])
+        if not low < high:
+            raise ValueError(f"bounds for {name} are empty: ({b[0]}, {b[1]}) within the admissible "
+                             f"({base[0]}, {base[1]})")
+        lo.append(low)
+        hi.append(high)
+    return np.array(lo), np.array(hi)
+
+
+def _starts(problem: Problem, start: Mapping[str, float], lo: NDArray[np.float64],
+            hi: NDArray[np.float64]) -> list[NDArray[np.float64]]:
+    """Starting points: the user's, else a data-based guess; OSL adds a spread in eta2."""
+    guess = {p.name: (p.start if p.start is not None else problem.column.phi_w_deg) for p in problem.spec.params}
+    guess.update(_data_guess(problem))
+    guess.update(start)
+    x0 = np.clip([guess[n] for n in problem.free], lo + 1e-9 * (hi - lo), hi - 1e-9 * (hi - lo))
+    starts = [x0]
+    if "eta2" in problem.free and "eta2" not in start:
+        i = problem.free.index("eta2")
+        j = problem.free.index("eta1") if "eta1" in problem.free else None
+        for eta2 in (0.0, 0.9 * min(hi[i], 1.2)):
+            x = x0.copy()
+            x[i] = np.clip(eta2, lo[i], hi[i])
+            if j is not None:  # keep the deep asymptote of the guess: eta1 ~ K_eff (1 - 2/3 mu_w eta2)
+                x[j] = np.clip(guess["eta1"] * (1.0 - 2.0 / 3.0 * problem.column.mu_w * x[i]), lo[j], hi[j])
+            if not any(np.allclose(x, s) for s in starts):
+                starts.append(x)
+    return starts
+
+
+def _data_guess(problem: Problem) -> dict[str, float]:
+    """Rough parameters from the data: a saturation mass, and the K it implies."""
+    base = problem.m_e - problem.q  # gravity part, roughly
+    m_inf = float(max(np.max(base), 1e-3)) * 1.05
+    k = (problem.column.density_g_cm3 * math.pi * problem.column.diameter_cm**3 / 16.0) / (m_inf * problem.column.mu_w)
+    return {"m_inf_g": m_inf, "eta1": float(np.clip(k, 0.05, 5.0)), "m_b_g": 0.1 * m_inf}
+
+
+def _solver_jacobian(problem: Problem, theta: NDArray[np.float64], ls_jac: NDArray[np.float64] | None,
+                     lo: NDArray[np.float64], hi: NDArray[np.float64],
+                     closed_forms: bool = False) -> tuple[Any, dict[str, Any] | None, str]:
+    """The Jacobian of the residuals for the covariance of a numerically solved model.
+
+    What varies with the solver's resolution is not the optimiser's differencing: at a fixed resolution
+    the OSL lattice solution is smooth in (eta1, eta2), and steps from 1e-8 to 1e-3 give the same
+    derivatives to 4 digits.  It is the derivative of the discrete solution itself, which converges more
+    slowly than the values: near a front return a change of eta moves the cusp across the lattice cells,
+    and d M_e / d eta there is off by up to ~20 % while M_e is converged to its tolerance (stderr(eta2)
+    came out 26 % high at resolution 64 and 12 % low at 128 on benchmarks/bench_jacobian.py's
+    front-return campaign).  So the
+    covariance takes its own resolution: doubled from the fit's until every model value's estimated
+    error eps_i is below JACOBIAN_ERROR_SHARE of the error sigma_i (or Delta_i) it is weighed with
+    (points past the model's trustworthy range excluded), up to JACOBIAN_MAX_RESOLUTION; then central
+    differences with the relative step JACOBIAN_STEP.  The optimum itself is the fit's.
+
+    Models without a resolution (the elastic table, IFE's characteristics) get the same central
+    differences at their own accuracy.  Closed forms (no error estimate) keep the optimiser's Jacobian,
+    or with ``closed_forms`` get the same central differences (for callers without an optimiser's).
+    Returns (jacobian, how, note): ``how`` names the resolution and steps, the note says when the
+    error share could not be reached.
+    """
+    try:
+        ev = problem.model(theta)
+    except ValueError:
+        return ls_jac, None, ""
+    if ev.error_g is None and not closed_forms:
+        return ls_jac, None, ""
+    inside = np.ones(problem.m_t.size, bool) if ev.in_range is None else np.asarray(ev.in_range, bool)
+
+    def share(e: Evaluation) -> float:
+        if e.error_g is None:  # a closed form: exact values
+            return 0.0
+        ratio = np.asarray(e.error_g) / problem.weight_error
+        return float(ratio[inside].max()) if inside.any() else 0.0
+
+    worst = share(ev)
+    if "resolution" in ev.derived:  # the solver has a resolution: raise it until the values are accurate
+        while worst > JACOBIAN_ERROR_SHARE and 2 * problem.options.resolution <= JACOBIAN_MAX_RESOLUTION:
+            problem = dataclasses.replace(problem, options=dataclasses.replace(
+                problem.options, resolution=2 * problem.options.resolution))
+            try:
+                ev = problem.model(theta)
+            except ValueError:
+                return ls_jac, None, ""
+            worst = share(ev)
+    n = problem.m_t.size
+    w = problem.weight_error * math.sqrt(n)  # the residuals carry 1/sqrt(N)
+    cols, steps = [], {}
+    for j, name in enumerate(problem.free):
+        # relative to the value; near zero, to a hundredth of the bounds' span (at most 1: a span like
+        # M_inf's (0, 1e6) g says nothing about the scale)
+        h = JACOBIAN_STEP * max(abs(float(theta[j])), min(0.01 * float(hi[j] - lo[j]), 1.0))
+
+        def at(v: float, j: int = j) -> NDArray[np.float64]:
+            t = theta.copy()
+            t[j] = v
+            return problem.model(t).mass_apparent_g
+
+        x = float(theta[j])
+        try:
+            if x - h >= lo[j] and x + h <= hi[j]:
+                d = (at(x + h) - at(x - h)) / (2.0 * h)
+            elif x + 2.0 * h <= hi[j]:  # at the lower bound: forward, second order
+                d = (-3.0 * ev.mass_apparent_g + 4.0 * at(x + h) - at(x + 2.0 * h)) / (2.0 * h)
+            else:  # at the upper bound: backward, second order
+                d = (3.0 * ev.mass_apparent_g - 4.0 * at(x - h) + at(x - 2.0 * h)) / (2.0 * h)
+        except ValueError as exc:  # a step left the admissible domain
+            return ls_jac, None, f"standard errors from the optimiser's Jacobian ({name}: {exc})"
+        cols.append(-d / w)  # residual = (M_e - model) / w
+        steps[name] = h
+    how: dict[str, Any] = {"step": steps, "max_error_share": worst}
+    note = ""
+    if "resolution" in ev.derived:
+        how["resolution"] = int(problem.options.resolution)
+        if worst > JACOBIAN_ERROR_SHARE:
+            note = (f"the standard errors' Jacobian, at resolution {problem.options.resolution}, still has model "
+                    f"values with an estimated error of {worst:.2g} of their point's error (aim: "
+                    f"{JACOBIAN_ERROR_SHARE:g}); the errors may be off by several per cent")
+    return np.column_stack(cols), how, note
+
+
+def model_jacobian_g(
+    model: str,
+    params: Mapping[str, float],
+    free: Sequence[str],
+    mass_total_g: ArrayLike,
+    error_g: ArrayLike,
+    *,
+    overload_g: ArrayLike = 0.0,
+    density_g_cm3: float,
+    diameter_cm: float,
+    phi_w_deg: float,
+    dimension: int = 3,
+) -> tuple[NDArray[np.float64], dict[str, Any]]:
+    """d M_e / d theta (g per parameter unit; rows: the poured masses, columns: ``free``) as the fits'
+    standard errors take it (``_solver_jacobian``): central differences at a solver resolution where each
+    model value's error is below JACOBIAN_ERROR_SHARE of ``error_g``, the error the point is weighed with.
+
+    For callers that weigh points by these derivatives without fitting them (the planner's Fisher
+    information, models.design).  ``params``: canonical names, as ``fit_model`` returns them; the ones
+    not in ``free`` are held.  Returns (derivatives, how: step per parameter and, for a solver with a
+    resolution, the one used)."""
+    spec = get_model(model)
+    column = Column(density_g_cm3, diameter_cm, phi_w_deg, dimension)
+    m_t = as_finite_array("mass_total_g", mass_total_g, "g", non_negative=True)
+    err = as_finite_array("error_g", error_g, "g", non_negative=True)
+    if err.size != m_t.size or not (err > 0).all():
+        raise ValueError(f"need one positive error_g per mass_total_g ({m_t.size}), got {err.size}")
+    free_names = tuple(free)
+    fixed = {k: float(v) for k, v in params.items() if k not in free_names}
+    free_names, fixed = _split_parameters(spec, free_names, fixed)
+    q = broadcast_overload(overload_g, m_t.size)
+    problem = Problem(spec, column, m_t, np.zeros_like(m_t), err, q, free_names, fixed,
+                       Options(diagnostics=False), err)
+    lo, hi = _bounds(spec, column, free_names, {})
+    theta = np.array([float(params[n]) for n in free_names])
+    jac, how, note = _solver_jacobian(problem, theta, None, lo, hi, closed_forms=True)
+    if how is None:
+        raise ValueError(f"{model}: no derivatives at {dict(zip(free_names, theta))}: {note or 'model not evaluable'}")
+    weight = (err * math.sqrt(m_t.size))[:, None]  # undo the residuals' scaling: residual = (M_e - model) / weight
+    return -np.asarray(jac) * weight, how
+
+def _failed(problem: Problem, theta: NDArray[np.float64], message: str, n_starts: int, floor: float,
+            warnings: Sequence[str], boot: dict[str, float] | None) -> FitResult:
+    """A fit that did not happen or cannot be evaluated: parameters at ``theta``, no curve, ``message``."""
+    return FitResult(problem.spec.name, problem.spec.version, problem.params(theta), {}, boot,
+                     tuple(problem.fixed), None, problem.m_t.size, (), (), False, message, None,
+                     warnings=tuple(warnings), delta_floor_g=floor, n_starts=n_starts,
+                     axis_length_cm=problem.options.axis_length_cm)
+
+
+def _result(problem: Problem, theta, jac, success, message, n_starts, floor, warnings, boot) -> FitResult:
+    n = problem.m_t.size
+    try:
+        ev = problem.model(theta)
+    except ValueError as exc:
+        return _failed(problem, theta, f"model not evaluable: {exc}", n_starts, floor, warnings, boot)
+    residuals = (problem.m_e - ev.mass_apparent_g) / problem.delta
+    e = float(math.sqrt(np.mean(residuals**2)))
+    # a model value counts as converged for the fit if its numerical error is small against the data's
+    # error bar (and it is inside the model's trustworthy range)
+    converged = ev.converged
+    if ev.error_g is not None:
+        converged = ev.in_range & (ev.error_g <= FIT_ERROR_FRACTION * problem.delta)
+    stderr: dict[str, float | None] = {name: None for name in problem.fixed}
+    cov = _covariance(problem.free, jac, e, n, problem)
+    scale, misfit_note = misfit_scale(problem, ev.mass_apparent_g)
+    if cov is not None and scale > 1.0:
+        cov = cov * scale * scale
+    if misfit_note:
+        warnings = [*warnings, misfit_note]
+    stderr.update({name: (float(math.sqrt(cov[i, i])) if cov is not None and cov[i, i] >= 0 else None)
+                   for i, name in enumerate(problem.free)})
+    if not converged.all():
+        warnings = [*warnings, f"{int((~converged).sum())} of {n} model values are not converged to "
+                               f"{FIT_ERROR_FRACTION:g} of their error bar (OSL-3D beyond its trustworthy depth?)"]
+    if len(problem.free) >= n:  # say what the errors are (or are not), never contradict the stderr
+        if cov is None:
+            warnings = [*warnings, f"{n} point(s) for {len(problem.free)} free parameter(s): no error estimate"]
+        else:
+            warnings = [*warnings, f"{n} point(s) for {len(problem.free)} free parameter(s): no degree of freedom "
+                                   "left, so E does not test the model; the errors come from the points' "
+                                   "standard errors alone"]
+    canonical = problem.spec.normalise(problem.params(theta), problem.column)
+    info = _information(problem, ev.mass_apparent_g)
+    return FitResult(**info,
+        model=problem.spec.name, version=problem.spec.version, params=canonical, stderr=stderr,
+        bootstrap_stderr=boot, fixed=tuple(sorted(problem.fixed)), e=e, n=n,
+        residuals=tuple(float(r) for r in residuals), model_values_g=tuple(float(v) for v in ev.mass_apparent_g),
+        success=success, message=message, m_inf_g=float(ev.m_inf_g), derived=dict(ev.derived),
+        converged=bool(converged.all()), warnings=tuple(warnings) + tuple(ev.warnings), delta_floor_g=floor,
+        n_starts=n_starts, axis_length_cm=problem.options.axis_length_cm,
+        error_model="sigma" if problem.sigma is not None else "scaled",
+        covariance=None if cov is None else tuple(tuple(float(v) for v in row) for row in cov),
+        free=problem.free,
+    )
+
+
+def _information(problem: Problem, values: NDArray[np.float64]) -> dict[str, Any]:
+    """-2 ln L, AIC and BIC of the fit (Gaussian errors).
+
+    Known sigma_i: -2 ln L = chi^2 + const, k = free parameters.  Otherwise the errors are Delta_i
+    times one unknown scale, profiled out: -2 ln L = N ln(sum r_i^2 / N) + const, k = free + 1.
+    The constants are the same for every model fitted to the same points with the same errors, so
+    differences of AIC or BIC between such fits are meaningful; their absolute values are not.
+    """
+    n = problem.m_t.size
+    r = (problem.m_e - values) / problem.weight_error
+    rss = float(np.sum(r * r))
+    known = problem.sigma is not None
+    k = len(problem.free) + (0 if known else 1)
+    if known:
+        m2ll = rss
+    else:
+        m2ll = n * math.log(max(rss, 1e-300) / n)
+    return {"chi2": rss if known else None, "minus_two_log_l": m2ll, "aic": m2ll + 2 * k,
+            "bic": m2ll + k * math.log(n), "n_params": k}
+
+
+def _covariance(free: tuple[str, ...], jac, e: float, n: int, problem: Problem):
+    """Covariance of the free parameters from the Jacobian of the residuals (which carry 1/sqrt(N)),
+    or None when it cannot be had (no Jacobian, too few points, singular, not finite)."""
+    p = len(free)
+    known = problem.sigma is not None
+    if jac is None or p == 0 or n < p or (n == p and not known):
+        return None
+    try:
+        if known:  # sum_i (d model_i / d theta)^2 / sigma_i^2 (the residuals are already over sigma_i)
+            cov = np.linalg.inv(n * (jac.T @ jac))
+        else:  # sum_i (d model_i / d theta)^2 / Delta_i^2, scaled by the reduced chi-square
+            cov = np.linalg.inv(n * (jac.T @ jac)) * (n * e * e / (n - p))
+    except np.linalg.LinAlgError:
+        return None
+    return cov if np.all(np.isfinite(cov)) else None
