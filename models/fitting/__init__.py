@@ -9,16 +9,10 @@
 """
 
 from .compare import Comparison, compare_fits
-from .options import (
-    DEFAULT_FIT_TOLERANCE,
-    FIT_ERROR_FRACTION,
-    JACOBIAN_ERROR_SHARE,
-    LINEARITY_TOLERANCE,
-    MISFIT_P,
-    FitOptions,
-)
+from .fit import fit_model
+from .options import DEFAULT_FIT_TOLERANCE, LINEARITY_TOLERANCE, FitOptions
 from .result import FitResult
-from .solve import fit_model, model_jacobian_g
+from .solve import FIT_ERROR_FRACTION, JACOBIAN_ERROR_SHARE, MISFIT_P, model_jacobian_g
 
 __all__ = [
     "DEFAULT_FIT_TOLERANCE",

@@ -23,8 +23,8 @@ from numpy.typing import NDArray
 from scipy.optimize import least_squares
 
 from .options import LINEARITY_TOLERANCE, LINEARITY_Z, RESTART_CHI2_DROP
-from .problem import Problem, misfit_scale, with_values
 from .result import FitResult
+from .solve import Problem, misfit_scale, with_values
 
 AT_BOUND_SHARE = 1e-3  # an estimate this many linearised errors from a bound sits at the bound
 

@@ -14,19 +14,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-DELTA_FLOOR_FRACTION = 0.02
-DELTA_FLOOR_MIN_G = 1e-3
 DEFAULT_FIT_TOLERANCE = 1e-8
-MISFIT_P = 0.01  # chi-square p-value below which the parameter errors are scaled by the Birge ratio
-FIT_ERROR_FRACTION = 0.1  # a model value is good enough for a fit if its error is below 10% of Delta_i
-# The covariance Jacobian of a numerically solved model (see solve._solver_jacobian): central differences
-# with this relative step (the planner's; the OSL lattice solution is smooth in its parameters: steps
-# 1e-8..1e-3 agree to 4 digits), at a solver resolution raised until each model value's estimated error
-# is below JACOBIAN_ERROR_SHARE of its point's error.  Measured (benchmarks/bench_jacobian.py): at 0.02 the
-# errors agree within 3 % with derivatives at resolution 1024, from every fit resolution 32-256.
-JACOBIAN_STEP = 1e-3
-JACOBIAN_ERROR_SHARE = 0.02
-JACOBIAN_MAX_RESOLUTION = 512
 # The linearisation check (intervals.linearity): chi^2 is evaluated at theta_hat +- z along each parameter's
 # linearised profile path (theta_j moved by z stderr_j, the others by their regression on it), z = 1 and
 # 1.96.  A quadratic chi^2 rises there by exactly z^2 (times the errors' scale); where the rise is off by

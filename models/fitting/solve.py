@@ -23,8 +23,10 @@ by a case-resampling bootstrap.  Where the minimum is shallow (OSL's eta2) the f
 starts from several points and keeps the best.  A fit that fails returns a result that says so; only
 invalid input raises.
 
-How the fit runs is one ``FitOptions`` (options.py); the intervals it vouches for are chosen in
-intervals.py, the bootstrap is bootstrap.py, the result type result.py.
+This module is the problem (the points, their floored errors, the weighted residuals), the optimiser
+over several starts, and the numbers at its optimum: the covariance, the Birge scaling, -2 ln L, AIC and
+BIC.  ``fit_model`` (fit.py) runs it with one ``FitOptions`` (options.py), then chooses the intervals
+(intervals.py); the bootstrap is bootstrap.py, the result type result.py.
 """
 
 from __future__ import annotations
@@ -32,6 +34,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -41,81 +44,98 @@ from scipy.optimize import OptimizeResult, least_squares
 from .._checks import as_finite_array, require_non_negative
 from ..predict import broadcast_overload
 from ..registry import Column, Evaluation, ModelSpec, Options, get_model
-from .bootstrap import bootstrap_stderr
-from .intervals import LowerMinimum, choose_intervals
-from .options import (
-    DELTA_FLOOR_FRACTION,
-    DELTA_FLOOR_MIN_G,
-    FIT_ERROR_FRACTION,
-    JACOBIAN_ERROR_SHARE,
-    JACOBIAN_MAX_RESOLUTION,
-    JACOBIAN_STEP,
-    MAX_RESTARTS,
-    FitOptions,
-)
-from .problem import Problem, misfit_scale
+from .options import FitOptions
 from .result import FitResult
 
+DELTA_FLOOR_FRACTION = 0.02
+DELTA_FLOOR_MIN_G = 1e-3
+MISFIT_P = 0.01  # chi-square p-value below which the parameter errors are scaled by the Birge ratio
+FIT_ERROR_FRACTION = 0.1  # a model value is good enough for a fit if its error is below 10% of Delta_i
+# The covariance Jacobian of a numerically solved model (see _solver_jacobian): central differences
+# with this relative step (the planner's; the OSL lattice solution is smooth in its parameters: steps
+# 1e-8..1e-3 agree to 4 digits), at a solver resolution raised until each model value's estimated error
+# is below JACOBIAN_ERROR_SHARE of its point's error.  Measured (benchmarks/bench_jacobian.py): at 0.02 the
+# errors agree within 3 % with derivatives at resolution 1024, from every fit resolution 32-256.
+JACOBIAN_STEP = 1e-3
+JACOBIAN_ERROR_SHARE = 0.02
+JACOBIAN_MAX_RESOLUTION = 512
 
-def fit_model(
-    model: str,
-    mass_total_g: ArrayLike,
-    mass_apparent_g: ArrayLike,
-    delta_g: ArrayLike,
-    *,
-    density_g_cm3: float,
-    diameter_cm: float,
-    phi_w_deg: float,
-    overload_g: ArrayLike = 0.0,
-    dimension: int = 3,
-    sigma_g: ArrayLike | None = None,
-    options: FitOptions | None = None,
-    **settings: Any,
-) -> FitResult:
-    """Fit ``model`` to the curve (M_t_i, M_e_i, Delta_i) by minimising the paper's E.
 
-    ``sigma_g`` (optional) is each point's standard error, e.g. the ensemble's sem = Delta/sqrt(n):
-    the standard errors of the parameters are then computed from it rather than from the scatter of
-    the residuals (see the module docstring).  How to fit is ``options`` (a ``FitOptions``: free and fixed
-    parameters, starts, bounds, the error floor, the solver's options, the intervals); ``settings`` are
-    the same options by name (``fixed=``, ``profile_levels=``, ...), overriding ``options``.  Raises
-    ValueError only for invalid input (bad arrays, unknown parameter or option names, bounds that exclude
-    the start); a fit that does not converge returns ``success=False`` with a message.
-    ``profile_levels``: profile-likelihood intervals at these levels, always.  ``auto_profile_levels``: at
-    these levels only where the linearisation check fails (``linearised_trusted`` False: chi^2 off the
-    quadratic at +-1 and +-1.96 stderr, or a bound within reach); ``interval_kind`` then says "profile".
-    Where the check or a profile finds a chi^2 below the optimum's, the fit restarts from there.
-    """
-    opts = (options or FitOptions()).with_settings(settings)
-    column = Column(density_g_cm3, diameter_cm, phi_w_deg, dimension)
-    problem, floor, warnings = _problem(get_model(model), column, mass_total_g, mass_apparent_g, delta_g,
-                                        overload_g, sigma_g, opts)
-    lo, hi = _bounds(problem.spec, column, problem.free, opts.bounds or {})
-    if not problem.free:
-        return _result(problem, np.zeros(0), None, True, "no free parameters: model evaluated", 1, floor, warnings,
-                       None)
-    starts = _starts(problem, opts.start or {}, lo, hi)
-    refusal = problem.spec.fit_refusal(column) if problem.spec.fit_refusal else None
-    if refusal:
-        return _failed(problem, np.array(starts[0]), refusal, len(starts), floor, warnings, None)
-    n_starts = len(starts)
-    for attempt in range(MAX_RESTARTS + 1):
-        best = _optimise(problem, starts, lo, hi, opts.tolerance, warnings)
-        if best is None:
-            return _result(problem, np.array(starts[0]), None, False, "every start failed", n_starts, floor,
-                           warnings, None)
+@dataclass(frozen=True)
+class Problem:
+    """The points (floored Delta_i, optional sigma_i), the model, its free and held parameters and options."""
+
+    spec: ModelSpec
+    column: Column
+    m_t: NDArray[np.float64]
+    m_e: NDArray[np.float64]
+    delta: NDArray[np.float64]  # floored
+    q: NDArray[np.float64]
+    free: tuple[str, ...]
+    fixed: dict[str, float]
+    options: Options
+    sigma: NDArray[np.float64] | None = None  # standard error of each point (floored), for the errors
+
+    def params(self, theta: NDArray[np.float64]) -> dict[str, float]:
+        """Every parameter by name: the held ones and ``theta`` for the free ones."""
+        return {**self.fixed, **dict(zip(self.free, (float(v) for v in theta)))}
+
+    def model(self, theta: NDArray[np.float64], idx: NDArray[np.int64] | None = None):
+        """The model at ``theta`` at every point (or the points ``idx``)."""
+        sel = slice(None) if idx is None else idx
+        canonical = self.spec.normalise(self.params(theta), self.column)
+        return self.spec.evaluate(canonical, self.column, self.m_t[sel], self.q[sel], self.options)
+
+    def residuals(self, theta: NDArray[np.float64], idx: NDArray[np.int64] | None = None) -> NDArray[np.float64]:
+        """(M_e_i - model_i) / sigma_i / sqrt(N); 1e6 everywhere where the model cannot be evaluated."""
+        sel = slice(None) if idx is None else idx
         try:
-            return _finish(problem, best, lo, hi, opts, n_starts, floor, warnings, restart=attempt < MAX_RESTARTS)
-        except LowerMinimum as lower:  # the optimiser stopped short of the minimum: go on from the lower point
-            starts = [lower.theta]
-            n_starts += 1
-    raise AssertionError("unreachable: the last attempt does not restart")  # pragma: no cover
+            values = self.model(theta, idx).mass_apparent_g
+        except ValueError:  # outside the admissible domain (the bounds keep the optimiser out)
+            return np.full(self.m_t[sel].size, 1e6)
+        return (self.m_e[sel] - values) / self.weight_error[sel] / math.sqrt(self.m_t[sel].size)
+
+    @property
+    def weight_error(self) -> NDArray[np.float64]:
+        """The error each residual is divided by in the objective: sigma_i when known, else Delta_i."""
+        return self.delta if self.sigma is None else self.sigma
+    def chi2(self, theta: NDArray[np.float64]) -> float:
+        """sum_i ((M_e_i - model_i) / sigma_i)^2 at ``theta`` (the residuals carry 1/sqrt(N))."""
+        return float(self.m_t.size * np.sum(self.residuals(theta) ** 2))
 
 
-def _problem(spec: ModelSpec, column: Column, mass_total_g: ArrayLike, mass_apparent_g: ArrayLike,
+def with_values(theta: NDArray[np.float64], idx: list[int], values: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``theta`` with the entries ``idx`` replaced by ``values``."""
+    out = theta.copy()
+    out[idx] = values
+    return out
+
+
+def misfit_scale(problem: Problem, values: NDArray[np.float64]) -> tuple[float, str]:
+    """With known sigma_i, a chi-square far above its degrees of freedom (p < MISFIT_P) means the model
+    does not follow the points within their errors; its parameters are then less certain than the
+    noise alone says, and the errors are scaled by sqrt(chi^2 / dof) (the Birge ratio).  For a model
+    that fits, this happens in 1 % of campaigns and leaves the coverage of the intervals intact."""
+    from scipy.stats import chi2 as chi2_dist  # here, not at import: scipy.stats is slow to load
+
+    dof = problem.m_t.size - len(problem.free)
+    if problem.sigma is None or dof < 1:
+        return 1.0, ""
+    r = (problem.m_e - values) / problem.sigma
+    chi2 = float(np.sum(r * r))
+    p = float(chi2_dist.sf(chi2, dof))
+    if p >= MISFIT_P:
+        return 1.0, ""
+    ratio = math.sqrt(chi2 / dof)
+    return ratio, (f"the model does not follow the points within their errors (chi2 {chi2:.1f} for {dof} dof, "
+                   f"p = {p:.2g}): parameter errors scaled by sqrt(chi2/dof) = {ratio:.2f}")
+
+
+def prepare(spec: ModelSpec, column: Column, mass_total_g: ArrayLike, mass_apparent_g: ArrayLike,
              delta_g: ArrayLike, overload_g: ArrayLike, sigma_g: ArrayLike | None,
              opts: FitOptions) -> tuple[Problem, float, list[str]]:
-    """The checked points, floored errors and split parameters as a Problem, the floor and the notes so far."""
+    """The checked points, floored errors and split parameters as a Problem, the floor and the notes so far
+    (raises ValueError for invalid input)."""
     m_t = as_finite_array("mass_total_g", mass_total_g, "g", non_negative=True)
     m_e = as_finite_array("mass_apparent_g", mass_apparent_g, "g")
     delta = as_finite_array("delta_g", delta_g, "g", non_negative=True)
@@ -132,7 +152,7 @@ def _problem(spec: ModelSpec, column: Column, mass_total_g: ArrayLike, mass_appa
     return problem, floor, [w for w in (floor_note, sigma_note) if w]
 
 
-def _optimise(problem: Problem, starts: Sequence[NDArray[np.float64]], lo: NDArray[np.float64],
+def optimise(problem: Problem, starts: Sequence[NDArray[np.float64]], lo: NDArray[np.float64],
               hi: NDArray[np.float64], tolerance: float, warnings: list[str]) -> OptimizeResult | None:
     """The best least_squares solution over ``starts`` (None if every start failed; failures noted)."""
     best = None
@@ -148,20 +168,17 @@ def _optimise(problem: Problem, starts: Sequence[NDArray[np.float64]], lo: NDArr
     return best
 
 
-def _finish(problem: Problem, best: OptimizeResult, lo: NDArray[np.float64], hi: NDArray[np.float64],
-            opts: FitOptions, n_starts: int, floor: float, warnings: list[str], restart: bool) -> FitResult:
-    """The result at the optimum ``best``: errors (bootstrap, Jacobian), then the intervals it vouches for.
-    Raises LowerMinimum (with ``restart``) where the intervals' search finds a lower chi^2."""
+def at_optimum(problem: Problem, best: OptimizeResult, lo: NDArray[np.float64], hi: NDArray[np.float64],
+               opts: FitOptions, n_starts: int, floor: float, warnings: list[str],
+               boot: dict[str, float] | None) -> FitResult:
+    """The result at the optimum ``best``: the curve, E, the errors (from the Jacobian; ``boot``: the
+    bootstrap's) and the likelihood figures; the intervals are chosen afterwards (intervals.py)."""
     message = best.message if best.success else f"optimiser did not converge: {best.message}"
-    boot = (bootstrap_stderr(problem, best.x, lo, hi, opts.bootstrap, opts.seed, opts.tolerance)
-            if opts.bootstrap else None)
     jac, how, jac_note = (_solver_jacobian(problem, best.x, best.jac, lo, hi) if opts.jacobian == "solver"
                           else (best.jac, None, ""))
     notes = [*warnings, jac_note] if jac_note else list(warnings)
-    result = _result(problem, best.x, jac, bool(best.success), message, n_starts, floor, notes, boot)
-    if how:
-        result = dataclasses.replace(result, jacobian=how)
-    return choose_intervals(problem, best.x, lo, hi, result, opts.profile_levels, opts.auto_profile_levels, restart)
+    result = result_at(problem, best.x, jac, bool(best.success), message, n_starts, floor, notes, boot)
+    return dataclasses.replace(result, jacobian=how) if how else result
 
 
 def _split_parameters(
@@ -208,8 +225,9 @@ def _sigma(sigma_g: ArrayLike | None, delta: NDArray[np.float64], floor: float,
     return np.maximum(sigma, ratio * floor), ""
 
 
-def _bounds(spec: ModelSpec, column: Column, free: tuple[str, ...],
-            given: Mapping[str, tuple[float, float]]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+def bounds_of(spec: ModelSpec, column: Column, free: tuple[str, ...],
+              given: Mapping[str, tuple[float, float]]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The (low, high) bounds of the free parameters: the given ones within the model's admissible ones."""
     dynamic = spec.column_bounds(column) if spec.column_bounds else {}
     lo, hi = [], []
     for name in free:
@@ -224,8 +242,8 @@ def _bounds(spec: ModelSpec, column: Column, free: tuple[str, ...],
     return np.array(lo), np.array(hi)
 
 
-def _starts(problem: Problem, start: Mapping[str, float], lo: NDArray[np.float64],
-            hi: NDArray[np.float64]) -> list[NDArray[np.float64]]:
+def starts_of(problem: Problem, start: Mapping[str, float], lo: NDArray[np.float64],
+              hi: NDArray[np.float64]) -> list[NDArray[np.float64]]:
     """Starting points: the user's, else a data-based guess; OSL adds a spread in eta2."""
     guess = {p.name: (p.start if p.start is not None else problem.column.phi_w_deg) for p in problem.spec.params}
     guess.update(_data_guess(problem))
@@ -369,7 +387,7 @@ def model_jacobian_g(
     q = broadcast_overload(overload_g, m_t.size)
     problem = Problem(spec, column, m_t, np.zeros_like(m_t), err, q, free_names, fixed,
                        Options(diagnostics=False), err)
-    lo, hi = _bounds(spec, column, free_names, {})
+    lo, hi = bounds_of(spec, column, free_names, {})
     theta = np.array([float(params[n]) for n in free_names])
     jac, how, note = _solver_jacobian(problem, theta, None, lo, hi, closed_forms=True)
     if how is None:
@@ -377,7 +395,7 @@ def model_jacobian_g(
     weight = (err * math.sqrt(m_t.size))[:, None]  # undo the residuals' scaling: residual = (M_e - model) / weight
     return -np.asarray(jac) * weight, how
 
-def _failed(problem: Problem, theta: NDArray[np.float64], message: str, n_starts: int, floor: float,
+def failed(problem: Problem, theta: NDArray[np.float64], message: str, n_starts: int, floor: float,
             warnings: Sequence[str], boot: dict[str, float] | None) -> FitResult:
     """A fit that did not happen or cannot be evaluated: parameters at ``theta``, no curve, ``message``."""
     return FitResult(problem.spec.name, problem.spec.version, problem.params(theta), {}, boot,
@@ -386,12 +404,14 @@ def _failed(problem: Problem, theta: NDArray[np.float64], message: str, n_starts
                      axis_length_cm=problem.options.axis_length_cm)
 
 
-def _result(problem: Problem, theta, jac, success, message, n_starts, floor, warnings, boot) -> FitResult:
+def result_at(problem: Problem, theta, jac, success, message, n_starts, floor, warnings, boot) -> FitResult:
+    """The FitResult at ``theta``: curve, E, convergence, errors from ``jac`` (Birge-scaled where the model
+    does not fit) and the likelihood figures, with every warning so far."""
     n = problem.m_t.size
     try:
         ev = problem.model(theta)
     except ValueError as exc:
-        return _failed(problem, theta, f"model not evaluable: {exc}", n_starts, floor, warnings, boot)
+        return failed(problem, theta, f"model not evaluable: {exc}", n_starts, floor, warnings, boot)
     residuals = (problem.m_e - ev.mass_apparent_g) / problem.delta
     e = float(math.sqrt(np.mean(residuals**2)))
     # a model value counts as converged for the fit if its numerical error is small against the data's
