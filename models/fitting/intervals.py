@@ -15,8 +15,9 @@ intervals drawn around a point that is not the minimum are too wide, by exactly 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 
 import numpy as np
 from numpy.typing import NDArray
@@ -126,7 +127,6 @@ def profile(problem: Problem, best: NDArray[np.float64], lo: NDArray[np.float64]
     ``at_bound`` says so per (level, side): the interval is one-sided there.  A limit that cannot be
     found is NaN, with a note; the fit itself stands.  With ``restart``, a profile point below the minimum
     raises LowerMinimum."""
-    from scipy.optimize import brentq
     from scipy.stats import chi2 as chi2_dist
 
     n, p = problem.m_t.size, len(problem.free)
@@ -178,28 +178,16 @@ def profile(problem: Problem, best: NDArray[np.float64], lo: NDArray[np.float64]
             q = float(chi2_dist.ppf(level, 1)) * scale
             ends, hit = [], []
             for side in (-1, +1):
-                bound = lo[i] if side < 0 else hi[i]
                 # the signed root sqrt(chi2_prof - chi2_min) is nearly linear in the parameter, so the previous
                 # limit scaled by sqrt(q / q_prev) (and 10 % more) usually brackets this one at the first try
-                inner = best[i]
-                outer = best[i] + side * 1.1 * reach[side] * math.sqrt(q / q_prev)
-                while (outer - bound) * side < 0 and prof(outer, side) < q:
-                    inner, outer = outer, best[i] + 2.0 * (outer - best[i])
-                if (outer - bound) * side >= 0:
-                    outer = bound
-                    if prof(bound, side) < q:  # chi2 does not rise enough before the bound: one-sided
-                        ends.append(float(bound))
-                        hit.append(True)
-                        continue
-                hit.append(False)
-                # root of sqrt(chi2_prof) - sqrt(q): near linear, so brentq's interpolation converges in a few steps
-                try:
-                    ends.append(float(brentq(lambda v, side=side, q=q: math.sqrt(max(prof(v, side), 0.0))
-                                             - math.sqrt(q), inner, outer, xtol=1e-4 * step, maxiter=40)))
-                except (ValueError, RuntimeError) as exc:  # no sign change or no convergence: say so, keep the fit
-                    ends.append(math.nan)
+                end, at, failure = _limit(functools.partial(prof, side=side), side, float(best[i]),
+                                          float(lo[i] if side < 0 else hi[i]),
+                                          best[i] + side * 1.1 * reach[side] * math.sqrt(q / q_prev), q, step)
+                ends.append(end)
+                hit.append(at)
+                if failure:
                     notes.append(f"{name}: the {100 * level:.3g} % profile limit on the {'low' if side < 0 else 'high'}"
-                                 f" side was not found ({exc})")
+                                 f" side was not found ({failure})")
             limits[f"{100 * level:.3g}"] = (ends[0], ends[1])
             bounded[f"{100 * level:.3g}"] = (hit[0], hit[1])
             reach = {-1: max(best[i] - ends[0], 1e-12) if math.isfinite(ends[0]) else step,
@@ -214,6 +202,30 @@ def profile(problem: Problem, best: NDArray[np.float64], lo: NDArray[np.float64]
             notes.append(f"{name}: the profile interval ({' and '.join(f'{lv} %' for lv in levels_hit)}) reaches "
                          f"the bound {values}: one-sided there (the limit is the bound)")
     return out, at_bound, notes
+
+
+def _limit(prof: Callable[[float], float], side: int, centre: float, bound: float, outer: float, q: float,
+           step: float) -> tuple[float, bool, str]:
+    """Where the profile ``prof`` (chi^2_prof - chi^2_min) rises to ``q`` on ``side`` (-1 low, +1 high).
+
+    Doubles the distance from ``centre`` until ``prof`` exceeds ``q`` or the bound is reached, then finds
+    the root of sqrt(prof) - sqrt(q) by Brent's method (near linear: a few steps).  Returns (limit, at
+    the bound, failure): the bound itself where chi^2 does not rise enough before it (one-sided there),
+    NaN and the reason where the root search failed."""
+    from scipy.optimize import brentq
+
+    inner = centre
+    while (outer - bound) * side < 0 and prof(outer) < q:
+        inner, outer = outer, centre + 2.0 * (outer - centre)
+    if (outer - bound) * side >= 0:
+        outer = bound
+        if prof(bound) < q:  # chi2 does not rise enough before the bound: one-sided
+            return bound, True, ""
+    try:
+        return float(brentq(lambda v: math.sqrt(max(prof(v), 0.0)) - math.sqrt(q), inner, outer, xtol=1e-4 * step,
+                            maxiter=40)), False, ""
+    except (ValueError, RuntimeError) as exc:  # no sign change or no convergence: say so, keep the fit
+        return math.nan, False, str(exc)
 
 
 def choose_intervals(problem: Problem, best: NDArray[np.float64], lo: NDArray[np.float64], hi: NDArray[np.float64],

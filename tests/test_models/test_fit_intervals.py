@@ -10,6 +10,7 @@ import math
 
 import numpy as np
 import pytest
+from scipy.optimize import least_squares
 
 from models import fit_model, predict
 from models.fitting import LINEARITY_TOLERANCE
@@ -68,3 +69,28 @@ def test_sparse_osl_switches_to_its_profile_and_a_precise_campaign_keeps_the_lin
                         **RIG)
     assert precise.linearised_trusted is True and precise.interval_kind == "linearised" and precise.profile is None
     assert not any("not reliable" in w for w in precise.warnings)
+
+
+def _empirical_by_hand(m_t: np.ndarray, m_inf: float, m_b: float) -> np.ndarray:
+    # the empirical model (Janssen above an unscreened bottom mass m_b) written out for m_b below every M_t;
+    # the same formula continues to m_b < 0, which the model's bound m_b >= 0 excludes
+    return m_b + m_inf * (1.0 - np.exp(-(m_t - m_b) / m_inf))
+
+
+def test_an_estimate_at_its_bound_is_said_to_have_neither_interval_vouched_for_by_name() -> None:
+    sem = 0.02 + 0.05 * _janssen(MASSES, 55.0)
+    for seed, at_bound in ((2, True), (0, False)):
+        m_e = _janssen(MASSES, 55.0) + sem * np.random.default_rng(seed).standard_normal(MASSES.size)
+        # reference, without the code under test: the unconstrained least squares of the formula by hand puts
+        # m_b below 0 (so the bounded optimum is the bound) for seed 2, above it for seed 0
+        free = least_squares(lambda t, m_e=m_e: (m_e - _empirical_by_hand(MASSES, t[0], t[1])) / sem, [50.0, 5.0]).x
+        assert bool(free[1] < 0.0) is at_bound
+        fit = fit_model("empirical", MASSES, m_e, sem, sigma_g=sem, profile_levels=(0.6827, 0.95), **RIG)
+        assert fit.linearised_trusted is False  # the linearised path leaves the bound m_b >= 0
+        neither = [w for w in fit.warnings if w.startswith("neither interval")]
+        if at_bound:
+            assert fit.params["m_b_g"] < 1e-6 and len(neither) == 1, fit.warnings
+            assert "neither interval of m_b_g can be vouched for" in neither[0] and "m_b_g = 0" in neither[0]
+            assert "m_inf_g" not in neither[0]
+        else:
+            assert fit.params["m_b_g"] > 0.1 and not neither, fit.warnings
