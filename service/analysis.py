@@ -241,7 +241,7 @@ def fits(runs: Sequence[RunData], sel: Selection, model_names: Sequence[str], in
     Each point is weighted by its standard error, Delta_used / sqrt(n), with Delta_used from the
     dispersion model for points with few fills (see ``models.dispersion``).  ``intervals``: "auto"
     (profile-likelihood intervals for the closed-form models and for every fit whose linearisation check
-    fails, models.fitting._linearity), "linearised" (profiles for the closed-form models only) or
+    fails, models.fitting.intervals.linearity), "linearised" (profiles for the closed-form models only) or
     "profile" (for every model with free parameters: OSL's cost seconds, see INTERVALS)."""
     if intervals not in INTERVALS:
         raise AnalysisInputError(f"intervals={intervals!r}: allowed {', '.join(INTERVALS)}")

@@ -94,3 +94,22 @@ def test_an_estimate_at_its_bound_is_said_to_have_neither_interval_vouched_for_b
             assert "m_inf_g" not in neither[0]
         else:
             assert fit.params["m_b_g"] > 0.1 and not neither, fit.warnings
+
+
+@pytest.mark.slow
+def test_a_profile_that_finds_a_lower_chi2_restarts_the_fit_from_there() -> None:
+    # single fills in a 2D slab (sd = 20 mg + 5 % of M_e): the likelihood has two valleys, and from its three
+    # starts the optimiser stops at (0.65, 0.25), where the truth itself has a lower chi^2
+    truth = predict("osl", {"eta1": 0.55, "eta2": 1.03}, mass_total_g=MASSES, tolerance=1e-3, dimension=2, **RIG)
+    sd = 0.02 + 0.05 * truth.mass_apparent_g
+    m_e = truth.mass_apparent_g + sd * np.random.default_rng(1002).standard_normal(MASSES.size)
+    kw = dict(sigma_g=sd, dimension=2, **RIG)
+    plain = fit_model("osl", MASSES, m_e, sd, **kw)  # no profile: nothing looks beyond the optimiser's point
+    chi2_truth = float(np.sum(((m_e - truth.mass_apparent_g) / sd) ** 2))
+    assert chi2_truth < plain.chi2 - 0.1, (chi2_truth, plain.chi2, plain.params)
+    auto = fit_model("osl", MASSES, m_e, sd, auto_profile_levels=(0.6827, 0.95), **kw)
+    assert auto.chi2 <= chi2_truth and auto.n_starts > plain.n_starts
+    # the served intervals are drawn around the new minimum: both hold it
+    for name, value in auto.params.items():
+        low, high = auto.profile[name]["68.3"]
+        assert low <= value <= high
