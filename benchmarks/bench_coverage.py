@@ -1,7 +1,7 @@
 """Do the fits' intervals cover?  Coverage of the linearised, profile-likelihood and default intervals.
 
 Run:  python -m benchmarks.bench_coverage [--seeds 300] [--fills 1 30] [--models janssen osl elastic osl2d]
-      [--first-seed 0]
+      [--first-seed 0] [--only 'row 4']
 
 For each truth and each number of fills per point, ``--seeds`` campaigns are simulated and fitted
 with the truth's own model.  A point is the mean of n fills at one poured mass (10 masses, 10-120 g).
@@ -30,9 +30,16 @@ Three intervals per parameter:
   the parameter held at its true value rises by less than the chi^2(1) quantile (1, 3.84; times the
   errors' scale where the model does not fit) above the minimum, so one constrained fit per parameter
   decides it for both levels: z_prof = sign(estimate - truth) sqrt(that rise) is the profile's pivot;
-* default: what /fits serves by default (intervals=auto): the profile for the closed forms whose
+* default: what /fits serves by default (intervals=auto), judged by the pivot: the profile for the closed forms whose
   profiles are always computed (Janssen) and where the fit's linearisation check fails
-  (models.fitting._linearity), else the linearised one.
+  (models.fitting.intervals.linearity), else the linearised one.
+
+A line per row also counts the served intervals themselves (the fit's own profile limits, found by its
+root search, or value -+ z stderr): where they and the default row differ, the root search missed.
+
+Every campaign is fitted as /fits fits it by default, with its profiles where they are served; so the
+optimum of every row is the served one, including where a profile found a lower chi^2 and the fit
+restarted from there (models.fitting.intervals.LowerMinimum).
 
 Coverage: the share of campaigns whose interval contains the true parameter, for the 68.3 % and 95 %
 intervals; +- is the binomial standard deviation of that share.  Targets: 68 +- 3 % and 95 +- 2 %.
@@ -56,7 +63,7 @@ from scipy.stats import chi2 as chi2_dist
 from models.dispersion import fit_dispersion, point_errors
 from models.fitting import MISFIT_P, FitResult, fit_model
 from models.predict import predict
-from service.analysis import PROFILED
+from service.analysis import PROFILE_LEVELS, PROFILED
 
 MASSES_G = np.linspace(10.0, 120.0, 10)
 DIAMETER_CM, PHI_W_DEG = 3.8, 22.0
@@ -192,20 +199,25 @@ def profile_pivot(truth: Truth, fit: FitResult, name: str, m_e, sem, delta) -> f
 
 
 def run(seeds: int, fills_list: list[int], models: tuple[str, ...] = ("janssen", "osl", "elastic", "osl2d"),
-        first_seed: int = 0) -> list[dict]:
+        first_seed: int = 0, only: str = "") -> list[dict]:
     rows = []
-    for truth in (t for t in truths() if t.key in models):
+    for truth in (t for t in truths() if t.key in models and only in t.label):
         curve = truth.curve()
         for fills in fills_list:
             t0 = time.perf_counter()
             z: dict[tuple[str, str], list[float]] = {(kind, name): [] for kind in ("linearised", "profile", "default")
                                                      for name in truth.params}
             flagged = 0
+            served: dict[str, list[int]] = {name: [0, 0, 0] for name in truth.params}  # hits at 68, 95; campaigns
             for seed in range(first_seed, first_seed + seeds):
                 rng = np.random.default_rng(1000 * fills + seed)
                 m_e, sem, delta = draw(truth, curve, fills, rng)
+                # fitted as /fits does by default (intervals=auto): profiles for the closed forms and where the
+                # linearisation check fails; a profile that finds a lower chi^2 restarts the fit from there
                 fit = fit_model(truth.model, MASSES_G, m_e, delta, sigma_g=sem, density_g_cm3=truth.density_g_cm3,
-                                diameter_cm=DIAMETER_CM, phi_w_deg=PHI_W_DEG, dimension=truth.dimension)
+                                diameter_cm=DIAMETER_CM, phi_w_deg=PHI_W_DEG, dimension=truth.dimension,
+                                profile_levels=PROFILE_LEVELS if truth.model in PROFILED else (),
+                                auto_profile_levels=PROFILE_LEVELS)
                 if not fit.success or fit.chi2 is None:
                     continue
                 flagged += fit.linearised_trusted is False
@@ -218,6 +230,12 @@ def run(seeds: int, fills_list: list[int], models: tuple[str, ...] = ("janssen",
                     z[("linearised", name)].append(z_lin)
                     z[("profile", name)].append(z_prof)
                     served_profile = truth.model in PROFILED or fit.linearised_trusted is False
+                    # the served interval itself (the fit's own profile limits, or value -+ z stderr): what
+                    # /fits returns, as a check on the pivot's ideal profile
+                    for k, level in enumerate(("68.3", "95")):
+                        low, high = fit.interval(name, level) or (math.nan, math.nan)
+                        served[name][k] += int(low <= true <= high)
+                    served[name][2] += 1
                     z[("default", name)].append(z_prof if served_profile else z_lin)
                 if (seed - first_seed + 1) % 10 == 0:  # progress, so a long run can be timed early
                     print(f"#   seed {seed}: {time.perf_counter() - t0:.0f} s", file=sys.stderr, flush=True)
@@ -234,6 +252,9 @@ def run(seeds: int, fills_list: list[int], models: tuple[str, ...] = ("janssen",
                                      "flagged": flagged})
             print(f"# {truth.label}, {fills} fill(s): {time.perf_counter() - t0:.0f} s, linearisation check failed "
                   f"on {flagged} campaign(s)", flush=True)
+            for name, (h68, h95, n) in served.items():
+                print(f"# {truth.label}, {fills} fill(s), served interval {name}: 68 % {h68}/{n}, 95 % {h95}/{n}",
+                      flush=True)
     return rows
 
 
@@ -259,8 +280,10 @@ def main() -> None:
     ap.add_argument("--models", nargs="+", default=["janssen", "osl", "elastic", "osl2d"],
                     choices=["janssen", "osl", "elastic", "osl2d"])
     ap.add_argument("--first-seed", type=int, default=0)
+    ap.add_argument("--only", default="", metavar="TEXT", help="only the truths whose label contains TEXT "
+                    "(e.g. 'row 4')")
     args = ap.parse_args()
-    print(table(run(args.seeds, args.fills, tuple(args.models), args.first_seed)))
+    print(table(run(args.seeds, args.fills, tuple(args.models), args.first_seed, args.only)))
 
 
 if __name__ == "__main__":
