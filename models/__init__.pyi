@@ -20,7 +20,9 @@ from .ensemble import EnsemblePoint as EnsemblePoint
 from .ensemble import RunCurve as RunCurve
 from .ensemble import build_ensemble as build_ensemble
 from .ensemble import value_at_density as value_at_density
+from .fitting import FitOptions as FitOptions
 from .fitting import FitResult as FitResult
+from .fitting import compare_fits as compare_fits
 from .fitting import fit_model as fit_model
 from .janssen import janssen_apparent_mass_g as janssen_apparent_mass_g
 from .janssen import janssen_f0 as janssen_f0

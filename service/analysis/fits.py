@@ -69,7 +69,7 @@ def fits(runs: Sequence[RunData], sel: Selection, model_names: Sequence[str], in
     Each point is weighted by its standard error, Delta_used / sqrt(n), with Delta_used from the
     dispersion model for points with few fills (see ``models.dispersion``).  ``intervals``: "auto"
     (profile-likelihood intervals for the closed-form models and for every fit whose linearisation check
-    fails, models.fitting._linearity), "linearised" (profiles for the closed-form models only) or
+    fails, models.fitting.intervals.linearity), "linearised" (profiles for the closed-form models only) or
     "profile" (for every model with free parameters: OSL's cost seconds, see INTERVALS)."""
     if intervals not in INTERVALS:
         raise AnalysisInputError(f"intervals={intervals!r}: allowed {', '.join(INTERVALS)}")
@@ -139,81 +139,11 @@ def extrapolation_warning(masses_g: Sequence[float], calibrated_g: Sequence[floa
             "extrapolating there, so their error bars are less certain (ensemble.points[].delta_extrapolated)")
 
 
-# Rival explanations a lab wants weighed against each other even when a third model fits best: OSL
-# (the paper's) against the isotropic elastic column.  When one of them is the best model its
-# statement already says it; otherwise the pair gets a statement of its own.
-RIVALS = (("osl", "elastic"),)
-
-# Nested pairs (smaller model, larger model, the constraint that turns the larger into the smaller,
-# whether that constraint sits on the boundary of the larger model's parameter space).
-NESTED = (("janssen", "empirical", "m_b_g = 0", True),)
-
-
 def compare(results: Sequence[FitRead]) -> ComparisonRead:
-    """AIC/BIC of every successful fit, the best by BIC, and likelihood ratios between nested pairs.
-
-    All fits in one call use the same points and errors, so their -2 ln L share one constant and
-    differences are meaningful.  Wording of a BIC difference after Kass & Raftery (1995).
-    """
-    from scipy.stats import chi2 as chi2_dist
-
-    ok = sorted((_Scored(f) for f in results if f.success and f.bic is not None), key=lambda f: f.bic)
-    rows = [ModelScore(model=f.model, n_params=f.n_params, minus_two_log_l=f.minus_two_log_l, aic=f.aic, bic=f.bic,
-                       delta_aic=f.aic - min(g.aic for g in ok), delta_bic=f.bic - ok[0].bic,
-                       all_converged=f.fit.all_converged) for f in ok]
-    statements = [f"{ok[0].model.upper()} preferred over {f.model.upper()} by dBIC = "
-                  f"{f.bic - ok[0].bic:.1f} ({_strength(f.bic - ok[0].bic)})" for f in ok[1:]]
-    by_name = {f.model: f for f in ok}
-    for one, other in RIVALS:
-        if one in by_name and other in by_name and ok[0].model not in (one, other):
-            win, lose = sorted((by_name[one], by_name[other]), key=lambda f: f.bic)
-            d_bic = lose.bic - win.bic
-            statements.append(f"{win.model.upper()} preferred over {lose.model.upper()} by dBIC = "
-                              f"{d_bic:.1f} ({_strength(d_bic)})")
-    nested = []
-    for small, big, constraint, boundary in NESTED:
-        if small in by_name and big in by_name:
-            a, b = by_name[small], by_name[big]
-            lr = max(a.minus_two_log_l - b.minus_two_log_l, 0.0)
-            df = b.n_params - a.n_params
-            # a constraint on the boundary (m_b >= 0): LR ~ 1/2 chi2(0) + 1/2 chi2(1) (Self & Liang 1987)
-            if boundary:
-                p = 1.0 if lr <= 0.0 else float(0.5 * chi2_dist.sf(lr, df))
-            else:
-                p = float(chi2_dist.sf(lr, df))
-            nested.append(NestedTest(smaller=small, larger=big, constraint=constraint, lr_statistic=lr, df=df,
-                                     p_value=p, boundary=boundary,
-                                     statement=f"likelihood ratio {big.upper()} vs {small.upper()} ({constraint}): "
-                                               f"2 ln LR = {lr:.2f} on {df} df, p = {p:.3g}"))
-    if ok and any(f.fit.all_converged is False for f in ok):
-        statements.append("some model values are not converged: their -2 ln L is approximate")
-    return ComparisonRead(criterion="BIC = -2 ln L + k ln N; AIC = -2 ln L + 2 k (Gaussian errors, the points' sem)",
-                          best=ok[0].model if ok else None, models=rows, statements=statements, nested=nested)
-
-
-class _Scored:
-    """A successful fit's information criteria as plain numbers (a successful fit has them all)."""
-
-    def __init__(self, fit: FitRead) -> None:
-        self.fit, self.model = fit, fit.model
-        self.bic = _number(fit.bic)
-        self.aic = _number(fit.aic)
-        self.minus_two_log_l = _number(fit.minus_two_log_l)
-        self.n_params = int(fit.n_params or 0)
-
-
-def _number(value: float | None) -> float:
-    return float("nan") if value is None else value
-
-
-def _strength(d_bic: float) -> str:
-    if d_bic > 10:
-        return "very strong"
-    if d_bic > 6:
-        return "strong"
-    if d_bic > 2:
-        return "positive"
-    return "not worth more than a mention"
+    """The models compared (AIC/BIC, the best by BIC, likelihood ratios of nested pairs): the models'
+    own comparison (``models.compare_fits``) of the served fits, in its wire type."""
+    comparison = models.compare_fits([fit.model_dump() for fit in results])
+    return ComparisonRead.model_validate(comparison.to_dict())
 
 
 # Profile-likelihood intervals are always served for the closed-form models (a profile costs ~100 model
