@@ -47,7 +47,8 @@ def run(args: argparse.Namespace) -> int:
     """Print the proposed next fills (``daq plan``)."""
     from sqlalchemy.orm import Session
 
-    from service import analysis, planning
+    from service import analysis
+    from service.analysis import planning
     from service.errors import AnalysisInputError
     from service.repository import load_runs
 
@@ -55,7 +56,7 @@ def run(args: argparse.Namespace) -> int:
     with reading_store(args.db, read_only=args.read_only) as (engine, _writable), Session(engine) as session:
         runs = analysis.in_tube(load_runs(session), args.diameter, args.rig)
     try:
-        density = args.density or analysis.campaign(runs)["suggested_density_g_cm3"]
+        density = args.density or analysis.campaign(runs).suggested_density_g_cm3
         if density is None:
             analysis.one_tube([r for r in runs if not r.excluded])  # several tubes: name them and the filter
             raise AnalysisInputError("the store has no run with two or more steps; give --density or acquire runs")

@@ -177,11 +177,11 @@ def _export_ensemble(args: argparse.Namespace, files) -> int:
     with _session(args) as session:
         runs = analysis.in_tube(load_runs(session), args.diameter, args.rig)
     try:
-        density = args.density or analysis.campaign(runs)["suggested_density_g_cm3"]
+        density = args.density or analysis.campaign(runs).suggested_density_g_cm3
         if density is None:
             analysis.one_tube([r for r in runs if not r.excluded])  # several tubes: name them and the filter
             raise UsageError("the store has no run with two or more steps; give --density or acquire runs first")
-        # Rounded as GET /ensemble rounds its query (service/routes/results.py): the same selection, the same points.
+        # Rounded as GET /ensemble rounds its query (service/http/routes/results.py): the same selection, points.
         sel = analysis.Selection(round(density, 9), round(args.overload, 9), round(args.mass_tolerance, 9), None,
                                  args.include_unrelaxed, overload_tolerance_g=round(args.overload_tolerance, 9),
                                  diameter_cm=args.diameter, rig=args.rig)
@@ -189,7 +189,7 @@ def _export_ensemble(args: argparse.Namespace, files) -> int:
     except AnalysisInputError as exc:  # e.g. a store of several tubes and no --diameter
         raise UsageError(str(exc)) from None
     if args.format == "json":
-        _emit(json.dumps(doc, indent=1) + "\n", args.output)
+        _emit(json.dumps(doc.model_dump(mode="json", exclude_unset=True), indent=1) + "\n", args.output)
     else:
         document = files.ensemble_document(doc)
         _emit(files.to_netcdf(document) if args.format == "nc" else files.to_csv(document), args.output)
