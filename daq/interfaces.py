@@ -34,12 +34,21 @@ class TrafficStatus(Protocol):
         ...
 
 
+class LinkStatistics(Protocol):
+    """A device's link statistics, as the run's record reports them."""
+
+    @property
+    def recovered(self) -> int:
+        """Link faults recovered by a resend or a check."""
+        ...
+
+
 class Device(Protocol):
     """What every device of a rig has besides its own commands: link statistics and ``close``."""
 
     @property
-    def retry_count(self) -> list[int]:
-        """Link faults recovered by a resend or a check, in its one element (reported with the run)."""
+    def link_stats(self) -> LinkStatistics:
+        """The link's statistics (reported with the run)."""
         ...
 
     @property

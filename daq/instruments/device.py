@@ -11,6 +11,7 @@ its own driver.
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import ClassVar, TypeVar
 
 from daq.instruments.retry import with_retries
@@ -19,8 +20,23 @@ from daq.instruments.transport import LineChannel, TrafficHook, open_port
 T = TypeVar("T")
 
 
+@dataclass
+class LinkStats:
+    """A link's statistics for the run's record: ``recovered``, the faults recovered from.
+
+    A fault is recovered by a resend (a line refused as corrupted, a reply lost or garbled) or by
+    a check (a position or a count read back instead of repeating a command with effects).
+    """
+
+    recovered: int = 0
+
+    def count(self) -> None:
+        """Note one fault recovered from."""
+        self.recovered += 1
+
+
 class LineDevice:
-    """Base of the drivers: ``channel``, ``reply_timeout_s``, ``retries`` and ``retry_count``.
+    """Base of the drivers: ``channel``, ``reply_timeout_s``, ``retries`` and ``link_stats``.
 
     Parameters
     ----------
@@ -38,7 +54,7 @@ class LineDevice:
 
     def __init__(self, channel: LineChannel, *, reply_timeout_s: float, retries: int) -> None:
         self.channel, self.reply_timeout_s, self.retries = channel, reply_timeout_s, retries
-        self.retry_count = [0]  # link faults recovered by a resend or a check (reported with the run)
+        self.link_stats = LinkStats()  # reported with the run
 
     @classmethod
     def open_channel(cls, url: str, *, baudrate: int, timeout_s: float, traffic: TrafficHook | None) -> LineChannel:
@@ -49,7 +65,7 @@ class LineDevice:
     def retried(self, attempt: Callable[[], T], what: str) -> T:
         """Run ``attempt`` (an exchange safe to repeat), resyncing and resending after a link fault."""
         return with_retries(attempt, channel=self.channel, retries=self.retries, quiet_s=self.RESYNC_QUIET_S,
-                            what=f"{self.DEVICE} {what}", counter=self.retry_count)
+                            what=f"{self.DEVICE} {what}", stats=self.link_stats)
 
     def close(self) -> None:
         """Close the port."""

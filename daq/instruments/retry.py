@@ -11,10 +11,13 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Callable
-from typing import TypeVar
+from typing import TYPE_CHECKING, TypeVar
 
 from daq.errors import DeviceError, DeviceTimeout, ProtocolError
 from daq.instruments.transport import LineChannel
+
+if TYPE_CHECKING:  # (device.py imports this module)
+    from daq.instruments.device import LinkStats
 
 log = logging.getLogger(__name__)
 T = TypeVar("T")
@@ -30,10 +33,10 @@ def is_retryable(exc: Exception) -> bool:
 
 
 def with_retries(attempt: Callable[[], T], *, channel: LineChannel, retries: int, quiet_s: float,
-                 what: str, counter: list[int] | None = None) -> T:
+                 what: str, stats: LinkStats | None = None) -> T:
     """Run ``attempt`` up to ``1 + retries`` times, resyncing ``channel`` between tries.
 
-    ``counter`` (a one-element list) is incremented per retry, for the run's link statistics.
+    ``stats`` counts each retry, for the run's link statistics.
     The last error is re-raised unchanged when every try failed.
     """
     for n in range(retries + 1):
@@ -44,6 +47,6 @@ def with_retries(attempt: Callable[[], T], *, channel: LineChannel, retries: int
                 raise
             log.warning("%s: %s; resync and retry (%d of %d)", what, exc, n + 1, retries)
             channel.discard_input(quiet_s)
-            if counter is not None:
-                counter[0] += 1
+            if stats is not None:
+                stats.count()
     raise AssertionError("unreachable")

@@ -58,8 +58,8 @@ class Devices:
 
     def link_retries(self) -> dict[str, int]:
         """Return the link faults each driver recovered from by a resend or a check."""
-        return {"balance": self.balance.retry_count[0], "stepper": self.stage.retry_count[0],
-                "tapper": self.tapper.retry_count[0]}
+        return {"balance": self.balance.link_stats.recovered, "stepper": self.stage.link_stats.recovered,
+                "tapper": self.tapper.link_stats.recovered}
 
     def traffic_error(self) -> str | None:
         """Return why the raw traffic log stopped being written on some device's link, if it did."""

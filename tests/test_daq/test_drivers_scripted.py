@@ -56,7 +56,7 @@ def test_balance_session_transcript():
 def test_balance_resends_a_reading_after_a_link_fault(fault):
     drv, port = balance([(b"SI\r\n", fault), (b"SI\r\n", b"S S      10.000 g\r\n")])
     assert drv.read_mass().mass_g == 10.0
-    assert drv.retry_count == [1]
+    assert drv.link_stats.recovered == 1
     port.assert_done()
 
 
@@ -109,7 +109,7 @@ def test_stepper_resends_a_line_rejected_as_malformed_but_not_a_travel_error():
                          (b"G4 P0.01\n", b"error:20\r\n"), (b"G4 P0.01\n", b"ok\r\n"), (b"?", _idle(-0.030)),
                          (b"?", _idle(-0.030))])
     assert drv.move_by_um(-30) == -30.0
-    assert drv.retry_count == [2]
+    assert drv.link_stats.recovered == 2
     port.assert_done()
 
 
@@ -127,7 +127,7 @@ def test_stepper_system_line_refused_as_corrupted_is_resent_then_fails_saying_so
     welcome = b"Grbl 1.1h ['$' for help]\r\n[MSG:'$H'|'$X' to unlock]\r\n"
     drv, port = stepper([(b"$I\n", b"error:9\r\n")] * 5 + [(b"$I\n", b"ok\r\n"), (b"$$\n", b"ok\r\n"),
                         (b"?", _idle(0))], welcome)
-    assert drv.connect()["state"] == "Idle" and drv.retry_count == [5]
+    assert drv.connect()["state"] == "Idle" and drv.link_stats.recovered == 5
     port.assert_done()
     drv, port = stepper([(b"$I\n", b"error:9\r\n")] * (drv.resends + 1), welcome)
     with pytest.raises(DeviceError, match=r"refused 9 times in a row.*serial line to the stepper"):

@@ -45,7 +45,7 @@ def test_each_opened_driver_has_every_member_of_its_protocol(sim_rig, device, pr
         elif inspect.isfunction(member):
             problems += [f"{type(driver).__name__}.{name}: {p}" for p in _accepts(getattr(driver, name), member)]
     assert problems == []
-    assert driver.channel.traffic_error is None and driver.retry_count == [0]
+    assert driver.channel.traffic_error is None and driver.link_stats.recovered == 0
 
 
 def test_the_check_sees_a_missing_parameter():

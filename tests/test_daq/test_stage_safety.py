@@ -65,7 +65,7 @@ def test_a_corrupted_fast_leg_stops_short_of_the_target_and_the_move_completes(s
     start_um, start_phys_um = stage.position_um(), rig.world.stage_z_mm * 1000.0
     sent = _corrupt_jog(stage, 0, "Z-0.0", "Z-0.")  # 'Z-0.021' read as 'Z-0.21': 210 um at 6 mm/min
     assert stage.move_by_um(-30) == start_um - 30.0  # caught, stopped short, finished by the final approach
-    assert len(sent) == 2 and stage.retry_count[0] >= 1
+    assert len(sent) == 2 and stage.link_stats.recovered >= 1
     assert abs(rig.world.stage_z_mm * 1000.0 - (start_phys_um - 30.0)) <= 1.0  # the plate is where it should be
 
 
@@ -114,7 +114,7 @@ def test_a_stage_behind_a_line_corrupting_30_percent_of_commands_connects(sim_ri
     rig, bench = sim_rig("garbled-stepper", seed)
     stage = bench.devices.stage
     assert stage.status().state == "Idle" and bench.devices.identities["stepper"]["version"] == "1.1h"
-    assert stage.retry_count[0] >= 4  # the corrupted lines were met, and resent
+    assert stage.link_stats.recovered >= 4  # the corrupted lines were met, and resent
 
 
 def _corrupt_one_report(rig, *, state: bytes, at_or_below_mm: float, digit_at: int, digit: bytes, skip: int = 0):
@@ -157,11 +157,11 @@ def test_a_jog_is_not_failed_on_one_corrupted_report_that_the_stage_at_rest_cont
     start_phys_um = rig.world.stage_z_mm * 1000.0
     corrupted = _corrupt_one_report(rig, state=b"Jog", at_or_below_mm=(start_um - 10.0) / 1000.0,
                                     digit_at=digit_at, digit=digit)
-    retries = stage.retry_count[0]
+    retries = stage.link_stats.recovered
     assert stage.move_by_um(-30) == start_um - 30.0
     assert corrupted, "no report was corrupted"
     assert abs(rig.world.stage_z_mm * 1000.0 - (start_phys_um - 30.0)) <= 1.0  # physically at the target
-    assert stage.retry_count[0] > retries  # the contradicted report is counted as a link fault
+    assert stage.link_stats.recovered > retries  # the contradicted report is counted as a link fault
     assert stage.status().state == "Idle"
 
 

@@ -13,6 +13,12 @@ GRBL has no checksum in either direction, and a status report can arrive with a 
 (``-0.279`` read as ``-0.179``): a position the driver records or moves from is read from two
 reports that agree, and a jog cancelled on a report that puts the stage past its target or
 behind its start is failed only if the stage, at rest, is really there.
+
+The layers: ``protocol.py`` encodes lines and parses replies; ``session.py`` keeps the
+conversation (``GrblSession``: lines awaiting a reply, the alarm, the last report) and one
+jog's bookkeeping (``JogWatch``: resends, replies, progress, deadlines), deciding without I/O;
+``guard.py`` plans a move and judges positions (``RunawayGuard``); ``config.py`` reads ``$$``.
+This driver owns only the I/O: it sends, polls, sleeps and raises, as those parts decide.
 """
 
 from __future__ import annotations
@@ -26,6 +32,7 @@ from daq.instruments.device import LineDevice
 from daq.instruments.stepper import guard
 from daq.instruments.stepper import protocol as grbl
 from daq.instruments.stepper.config import StageConfig, read_config
+from daq.instruments.stepper.session import Answered, GrblSession, IdleAction, JogWatch, Pushed, Reported, Unreadable
 from daq.instruments.transport import LineChannel, TrafficHook
 from daq.interfaces import Clock
 
@@ -69,9 +76,18 @@ class GrblStepper(LineDevice):
         self._poll_times_s: deque[float] = deque(maxlen=50)  # how long the recent status polls took
         self.settings: dict[int, str] = {}
         self.config: StageConfig = read_config({}, feed_mm_min=feed_mm_min)  # GRBL's defaults until connect
-        self.alarm: str | None = None  # the last ALARM:N seen and not yet cleared by a reset
+        self.session = GrblSession()  # the conversation's state: lines awaiting a reply, the alarm, the last report
         self.last_z_um: float | None = None  # the last position a status report gave
         self._booting = False
+
+    @property
+    def alarm(self) -> str | None:
+        """The last ``ALARM:N`` seen and not yet cleared by a reset."""
+        return self.session.alarm
+
+    @alarm.setter
+    def alarm(self, code: str | None) -> None:
+        self.session.alarm = code
 
     @classmethod
     def open(cls, url: str, *, clock: Clock, baudrate: int = BAUDRATE, traffic: TrafficHook | None = None,
@@ -130,7 +146,7 @@ class GrblStepper(LineDevice):
             if status.state == "Idle":
                 return round(status.z_mm * 1000.0, 3)
             log.warning("stepper: %s after $H; homing again", status.state)
-            self.retry_count[0] += 1
+            self.link_stats.count()
         raise DeviceError(grbl.DEVICE, "$H", status.state, f"still {status.state} after homing "
                           f"{self.resends + 1} times (a '$H' corrupted on the way in is answered 'ok' without "
                           "homing: check the serial line, or the homing switch)", f"<{status.state}|...>")
@@ -165,7 +181,7 @@ class GrblStepper(LineDevice):
         for _ in range(3):
             # GRBL enters its "Reset to continue" wait only after reporting the alarm, and clears
             # any reset already received as it does: a reset sent too early is lost, so resend.
-            self.channel.send_bytes(grbl.SOFT_RESET)
+            self.channel.send_bytes(self.session.realtime(grbl.SOFT_RESET))
             if self._await_welcome(welcome_timeout_s) is not None:
                 break
         self.channel.discard_input(0.1)  # the [MSG:...] lines and a pending line's late ok
@@ -191,7 +207,7 @@ class GrblStepper(LineDevice):
         A controller in alarm, or one that does not answer ``?``, is reset and then homed or
         unlocked as allowed (``recover``), within a bounded time.
         """
-        self.channel.send_bytes(grbl.JOG_CANCEL)
+        self.channel.send_bytes(self.session.realtime(grbl.JOG_CANCEL))
         if self.alarm is None:
             deadline = self.clock.monotonic() + 5.0
             try:
@@ -359,34 +375,32 @@ class GrblStepper(LineDevice):
                                     f"{exc.detail}; refused {attempt + 1} times in a row, as a line corrupted on "
                                     "the way in is (check the serial line to the stepper)", exc.reply) from exc
                 log.warning("stepper: %s; sending the line again", exc)
-                self.retry_count[0] += 1
+                self.link_stats.count()
         raise AssertionError("unreachable")
 
     def _command_once(self, text: str, timeout_s: float | None) -> list[grbl.Message]:
-        self.channel.send_bytes(grbl.encode_line(text))
+        self._send_line(text)
         collected: list[grbl.Message] = []
         while True:
-            line = self.channel.read_line(timeout_s or self.reply_timeout_s, waiting_for=f"stepper {text!r}")
-            message = grbl.parse(line)
-            if isinstance(message, grbl.Ok):
+            event = self._receive(timeout_s or self.reply_timeout_s, f"stepper {text!r}")
+            if isinstance(event, Answered):
+                grbl.raise_for(event.reply, text)
                 return collected
-            self._check_push(message, text)
-            if not isinstance(message, grbl.Status):  # a stray status report answers an earlier '?'
-                collected.append(message)
+            if isinstance(event, Pushed):  # (a stray status report answers an earlier '?')
+                self._check_push(event.message, text)
+                collected.append(event.message)
 
     def _status_once(self, timeout_s: float | None = None) -> grbl.Status:
-        self.channel.send_bytes(grbl.STATUS_QUERY)
+        self.channel.send_bytes(self.session.realtime(grbl.STATUS_QUERY))
         while True:
-            message = grbl.parse(self.channel.read_line(timeout_s or self.reply_timeout_s,
-                                                        waiting_for="stepper status '?'"))
-            if isinstance(message, grbl.Status):
-                self.last_z_um = message.z_mm * 1000.0
-                return message
-            self._check_push(message, "?")
+            event = self._receive(timeout_s or self.reply_timeout_s, "stepper status '?'")
+            if isinstance(event, Reported):
+                self.last_z_um = event.status.z_mm * 1000.0
+                return event.status
+            self._check_push(event.reply if isinstance(event, Answered) else event.message, "?")
 
     def _check_push(self, message: grbl.Message, command: str) -> None:
-        if isinstance(message, grbl.Alarm):
-            self.alarm = str(message.code)  # GRBL now answers nothing but a soft reset (recover)
+        # (an ALARM:N is noted by the session: GRBL now answers nothing but a soft reset, see recover)
         grbl.raise_for(message, command)
         if isinstance(message, grbl.Welcome) and self._booting:
             log.info("stepper: the start-up line came late (a slow boot); asking again")
@@ -413,7 +427,7 @@ class GrblStepper(LineDevice):
                 return current
             log.warning("stepper: status reports disagree (%s at %.3f mm, then %s at %.3f mm); asking again",
                         previous.state, previous.z_mm, current.state, current.z_mm)
-            self.retry_count[0] += 1
+            self.link_stats.count()
             previous = current
         raise ProtocolError(grbl.DEVICE, f"no two consecutive status reports agreed in {self.retries + 3} "
                             "(a serial line corrupting the replies?)", f"<{previous.state}|Z:{previous.z_mm}>".encode())
@@ -430,194 +444,165 @@ class GrblStepper(LineDevice):
                      finish_feed_mm_min: float | None = None) -> grbl.Status:
         """Send one jog line and watch the stage until the move is over; return the final status.
 
-        GRBL has no checksum: a dropped byte turns ``Z-0.030`` into ``Z-0.30``.  So from the
-        moment the line is sent, ``?`` is polled often enough that the stage travels at most
-        half of ``runaway_tolerance_um`` between two polls at the jog's feed rate, and the jog
-        is cancelled (0x85) as soon as a report shows the stage past the target, or moving the
-        wrong way, by more than that tolerance; ``RunawayError`` if the stage, once at rest, is
-        there (a report that was wrong, the stage at rest inside the move: the move is finished
-        with an absolute jog to the target, at most ``retries`` times).  The jog's reply is read
-        among the status reports; a line rejected as malformed before the stage moved is sent
-        again; a lost ``ok`` is harmless (the position says whether the jog was taken).  The
-        move is over when the stage reports ``Idle`` and a dwell is acknowledged.
-
-        ``feed_mm_min`` is the line's feed (default the driver's).  ``span_um`` is the whole move
-        (its start and target) this jog is a leg of: a stage caught outside the leg that comes to
-        rest inside the span is not a runaway.  Past the end of a fast leg (one ending short of
-        the span's target), the leg ends there and the status at rest is returned; the wrong way
-        from a final approach's start, the approach is finished as after a corrupted report;
-        ``finish_feed_mm_min`` is the feed of the absolute jog that finishes an interrupted leg.
+        ``?`` is polled often enough that the stage travels at most half of ``runaway_tolerance_um``
+        between two polls; a report outside the move (``guard.RunawayGuard``) cancels the jog and the
+        position at rest is judged (``_cancel_and_judge``).  Replies are read among the reports
+        (``_take_replies``); the move is over when the stage is Idle and a dwell is acknowledged
+        (``_on_report``; ``session.JogWatch`` keeps the bookkeeping and decides, this method acts).
+        ``span_um`` is the whole move this jog is a leg of: past a fast leg's end but inside the
+        span, the status at rest is returned; ``finish_feed_mm_min`` is the feed of the absolute
+        jog that finishes a move interrupted by a wrong report.
         """
         feed = min(feed_mm_min or self.config.speed_mm_min, self.config.max_rate_mm_min)
-        finish_feed = finish_feed_mm_min or feed
-        speed_um_s = feed * 1000.0 / 60.0
-        poll_s = guard.poll_interval_s(speed_um_s, self.runaway_tolerance_um, self.poll_interval_s)
-        expected_s = self._move_time_s(distance_um, feed)
-        # Past this, a move still making progress may go on (a controller stepping slower than its
-        # settings say), up to a hard limit; one that has stopped progressing is a fault.
-        deadline = self.clock.monotonic() + 2.0 * expected_s + 5.0
-        hard_deadline = self.clock.monotonic() + 10.0 * expected_s + 30.0
-        last_z_um, last_progress_s = start_um, self.clock.monotonic()
-        origin_um = start_um  # where the stage was when the line now in force was sent
-        resends = 0
-        self.channel.send_bytes(grbl.encode_line(line))
-        replied = False
-        idle_without_reply = 0
-        last_status: grbl.Status | None = None
+        poll_s = guard.poll_interval_s(feed * 1000.0 / 60.0, self.runaway_tolerance_um, self.poll_interval_s)
+        watch = JogWatch(line, start_um, target_um, self._tolerance_um(), self.retries,
+                         self._move_time_s(distance_um, feed), poll_s, self.clock.monotonic())
+        rule = guard.RunawayGuard(start_um, target_um, self.runaway_tolerance_um, span_um)
+        self._send_line(line)
         while True:
             status, replies = self._poll(poll_s)
-            for reply in replies:
-                if isinstance(reply, grbl.ErrorReply):
-                    moved = status is not None and abs(status.z_mm * 1000.0 - origin_um) > self._tolerance_um()
-                    # GRBL has no checksum: a line it refuses before the stage moved may be a line that
-                    # was corrupted on the way in (even error:15, for Z-0.030 read as Z-0030), and it was
-                    # not executed.  Sent again, a correct line refused for the machine's state is refused
-                    # again, with the same code, and raised.
-                    if not moved and resends < self.retries:
-                        log.warning("stepper: error:%d to %r; sending the line again", reply.code, line)
-                        resends += 1
-                        self.retry_count[0] += 1
-                        self.channel.send_bytes(grbl.encode_line(line))
-                        replied = False
-                        break
-                    grbl.raise_for(reply, line)
-                replied = True
-            rest = None if status is None else self._check_runaway(status, start_um, target_um, span_um)
-            if rest is not None and span_um is not None and self._past(rest.z_mm * 1000.0, start_um, target_um):
-                log.warning("stepper: the stage ran past the end of a fast leg (%.3f um) and was stopped at %.3f um, "
-                            "short of the move's target %.3f um (a corrupted jog line?); the final approach finishes "
-                            "the move", target_um, rest.z_mm * 1000.0, span_um[1])
-                self.retry_count[0] += 1
-                return rest
-            if rest is not None:  # cancelled on a wrong report; the stage is at rest inside the move
-                if resends >= self.retries:
-                    raise DeviceError(grbl.DEVICE, "?", "report", f"status reports put the stage outside its move "
-                                      f"from {start_um:.3f} to {target_um:.3f} um {resends + 1} times while it was "
-                                      f"inside it (a serial line corrupting the replies?); stopped at "
-                                      f"{rest.z_mm * 1000.0:.3f} um", f"<{rest.state}|...>")
-                resends += 1
-                status, origin_um = rest, rest.z_mm * 1000.0
-                last_progress_s = self.clock.monotonic()
-                if abs(origin_um - target_um) > self._tolerance_um():
-                    line = grbl.jog_z_absolute_command(round(target_um) / 1000.0, finish_feed,
-                                                       machine=rest.frame == "MPos")
-                    self.channel.send_bytes(grbl.encode_line(line))
-                    replied, idle_without_reply, status = False, 0, None
-                else:
-                    replied = True  # at the target already: the end-of-move sync below
+            self._take_replies(watch, replies, status)
+            if status is not None and not rule.inside(status.z_mm * 1000.0):
+                verdict, rest = self._cancel_and_judge(rule, status)
+                if verdict is guard.Verdict.LEG_ENDED_EARLY:
+                    log.warning("stepper: the stage ran past the end of a fast leg (%.3f um) and was stopped at "
+                                "%.3f um, short of the move's target %.3f um (a corrupted jog line?); the final "
+                                "approach finishes the move", target_um, rest.z_mm * 1000.0, rule.span_um[1] if
+                                rule.span_um else target_um)
+                    self.link_stats.count()
+                    return rest
+                status = self._restart(watch, rule, rest, finish_feed_mm_min or feed)
             if status is not None:
-                last_status = status
-                if abs(status.z_mm * 1000.0 - last_z_um) > 0.5:
-                    last_z_um, last_progress_s = status.z_mm * 1000.0, self.clock.monotonic()
-                if status.state == "Idle":
-                    at_target = abs(status.z_mm * 1000.0 - target_um) <= self._tolerance_um()
-                    at_start = abs(status.z_mm * 1000.0 - origin_um) <= self._tolerance_um()
-                    if replied and at_start and not at_target and resends < self.retries:
-                        # accepted but not moved at all: Z-0.030 read as Z-0.00 (a dropped digit), or
-                        # a stage that does not move; once more, then the stall check decides
-                        idle_without_reply = 0
-                        if self._dwell_accepted():
-                            log.warning("stepper: %r accepted but the stage did not move; sending it again", line)
-                            resends += 1
-                            self.retry_count[0] += 1
-                            replied = False
-                            self.channel.send_bytes(grbl.encode_line(line))
-                    elif not replied and (not at_target or (at_start and resends < self.retries)):
-                        # no reply and not moved: the line may still be on its way, or lost (a move shorter
-                        # than the tolerance is at its target before it starts: its reply is waited for, or
-                        # a dwell now would take the jog's late 'ok' for its own)
-                        idle_without_reply += 1
-                        if idle_without_reply > 3 + expected_s / poll_s and resends < self.retries:
-                            log.warning("stepper: no reply to %r and the stage did not move; sending it again", line)
-                            resends += 1
-                            self.retry_count[0] += 1
-                            idle_without_reply = 0
-                            self.channel.send_bytes(grbl.encode_line(line))
-                    elif self._dwell_accepted():  # (a lost ok is harmless: the stage is where it should be)
-                        final = self._agreed_status()
-                        if self._check_runaway(final, start_um, target_um, span_um) is None:
-                            return final
-                        # (two agreeing reports, contradicted at rest: polled again from the top)
-                elif status.state not in MOVING_STATES:
-                    raise DeviceError(grbl.DEVICE, "?", status.state, f"stage went to {status.state} during a move",
-                                      f"<{status.state}|...>")
-            now = self.clock.monotonic()
-            if now > hard_deadline or (now > deadline and now - last_progress_s > 2.0):
-                self.channel.send_bytes(grbl.JOG_CANCEL)
-                if last_status is not None and last_status.state in MOVING_STATES:
-                    z_um = last_status.z_mm * 1000.0
-                    raise DeviceError(grbl.DEVICE, "$J", "stall", f"controller still reports {last_status.state} at "
-                                      f"{z_um:.3f} um (commanded {target_um:.3f} um) but the stage has not moved for "
-                                      f"{now - last_progress_s:.1f} s: it stopped stepping; jog cancelled (0x85)",
-                                      f"<{last_status.state}|...>")
-                raise DeviceTimeout(grbl.DEVICE, "the end of a move", round(2.0 * expected_s + 5.0, 3))
+                final = self._on_report(watch, rule, status)
+                if final is not None:
+                    return final
+            self._check_overdue(watch)
             self.clock.sleep(poll_s)
+
+    def _send_line(self, text: str) -> None:
+        self.channel.send_bytes(self.session.send(text))
+
+    def _take_replies(self, watch: JogWatch, replies: list[grbl.Message], status: grbl.Status | None) -> None:
+        """The jog's replies read among the reports: an ``ok`` is noted; an ``error:N`` resends or raises."""
+        for reply in replies:
+            if isinstance(reply, grbl.ErrorReply):
+                if not watch.on_error(None if status is None else status.z_mm * 1000.0):
+                    grbl.raise_for(reply, watch.line)
+                log.warning("stepper: error:%d to %r; sending the line again", reply.code, watch.line)
+                watch.resent(after_error=True)
+                self.link_stats.count()
+                self._send_line(watch.line)
+                return
+            watch.replied = True
+
+    def _restart(self, watch: JogWatch, rule: guard.RunawayGuard, rest: grbl.Status,
+                 finish_feed_mm_min: float) -> grbl.Status | None:
+        """Go on from ``rest`` after a jog cancelled on a wrong report; return it if nothing was sent."""
+        if watch.resends >= self.retries:
+            raise DeviceError(grbl.DEVICE, "?", "report", f"status reports put the stage outside its move from "
+                              f"{rule.start_um:.3f} to {rule.target_um:.3f} um {watch.resends + 1} times while it "
+                              f"was inside it (a serial line corrupting the replies?); stopped at "
+                              f"{rest.z_mm * 1000.0:.3f} um", f"<{rest.state}|...>")
+        rest_um = rest.z_mm * 1000.0
+        if abs(rest_um - rule.target_um) <= self._tolerance_um():
+            watch.restart(None, rest_um, self.clock.monotonic())  # at the target already: the end-of-move sync
+            return rest
+        line = grbl.jog_z_absolute_command(round(rule.target_um) / 1000.0, finish_feed_mm_min,
+                                           machine=rest.frame == "MPos")
+        watch.restart(line, rest_um, self.clock.monotonic())
+        self._send_line(line)
+        return None
+
+    def _on_report(self, watch: JogWatch, rule: guard.RunawayGuard, status: grbl.Status) -> grbl.Status | None:
+        """A report during the jog; return the final status when the move is over."""
+        watch.on_report(status, self.clock.monotonic())
+        if status.state in MOVING_STATES:
+            return None
+        if status.state != "Idle":
+            raise DeviceError(grbl.DEVICE, "?", status.state, f"stage went to {status.state} during a move",
+                              f"<{status.state}|...>")
+        action = watch.on_idle(status.z_mm * 1000.0)
+        if action is IdleAction.RESEND_IF_DWELL and self._dwell_accepted():
+            log.warning("stepper: %r accepted but the stage did not move; sending it again", watch.line)
+        elif action is IdleAction.RESEND:
+            log.warning("stepper: no reply to %r and the stage did not move; sending it again", watch.line)
+        elif action is IdleAction.FINISH and self._dwell_accepted():  # (a lost ok is harmless: the position says)
+            final = self._agreed_status()
+            if rule.inside(final.z_mm * 1000.0):
+                return final
+            self._cancel_and_judge(rule, final)  # (two agreeing reports, contradicted at rest: polled again)
+            return None
+        else:
+            return None
+        watch.resent()
+        self.link_stats.count()
+        self._send_line(watch.line)
+        return None
+
+    def _check_overdue(self, watch: JogWatch) -> None:
+        """Cancel the jog and raise if the move has run out of time (``JogWatch.overdue``)."""
+        now = self.clock.monotonic()
+        if not watch.overdue(now):
+            return
+        self.channel.send_bytes(grbl.JOG_CANCEL)
+        last = watch.last_status
+        if last is not None and last.state in MOVING_STATES:
+            raise DeviceError(grbl.DEVICE, "$J", "stall", f"controller still reports {last.state} at "
+                              f"{last.z_mm * 1000.0:.3f} um (commanded {watch.target_um:.3f} um) but the stage has "
+                              f"not moved for {now - watch.last_progress_s:.1f} s: it stopped stepping; jog "
+                              "cancelled (0x85)", f"<{last.state}|...>")
+        raise DeviceTimeout(grbl.DEVICE, "the end of a move", round(watch.soft_timeout_s, 3))
 
     def _poll(self, timeout_s: float) -> tuple[grbl.Status | None, list[grbl.Message]]:
         """Send ``?`` once; return its report (None if garbled or lost) and the replies read meanwhile.
 
         An ``ALARM:N`` raises ``DeviceAlarm``.  Never retried here: the caller polls again soon.
         """
-        self.channel.send_bytes(grbl.STATUS_QUERY)
+        self.channel.send_bytes(self.session.realtime(grbl.STATUS_QUERY))
         sent_s = self.clock.monotonic()
         others: list[grbl.Message] = []
         try:
             while True:
-                message = grbl.parse(self.channel.read_line(max(timeout_s, 0.05), waiting_for="stepper status '?'"))
-                if isinstance(message, grbl.Status):
-                    self.last_z_um = message.z_mm * 1000.0
+                event = self._receive(max(timeout_s, 0.05), "stepper status '?'")
+                if isinstance(event, Reported):
+                    self.last_z_um = event.status.z_mm * 1000.0
                     self._poll_times_s.append(self.clock.monotonic() - sent_s)  # the guard's report latency
-                    return message, others
-                if isinstance(message, (grbl.Ok, grbl.ErrorReply)):
-                    others.append(message)
+                    return event.status, others
+                if isinstance(event, Answered):
+                    others.append(event.reply)
                 else:
-                    self._check_push(message, "$J")
+                    self._check_push(event.message, "$J")
         except (ProtocolError, DeviceTimeout) as exc:
             log.debug("stepper: status poll lost (%s)", exc)
             return None, others
 
-    def _check_runaway(self, status: grbl.Status, start_um: float, target_um: float,
-                       span_um: tuple[float, float] | None = None) -> grbl.Status | None:
-        """Return None if ``status`` puts the stage inside its move (within the runaway tolerance).
+    def _receive(self, timeout_s: float, waiting_for: str) -> Answered | Reported | Pushed:
+        """Read one line into the session; an unreadable one raises its ``ProtocolError``."""
+        event = self.session.receive_line(self.channel.read_line(timeout_s, waiting_for=waiting_for))
+        if isinstance(event, Unreadable):
+            raise event.error
+        return event
 
-        Otherwise cancel the jog (0x85) at once, and wait (bounded) for the stage to come to rest:
-        at rest outside the move (the whole ``span_um`` if given, of which this jog is a leg), it ran
-        away (``RunawayError``); at rest inside it, the report was not where the stage was (a
-        corrupted digit) or the stage was stopped in time, and the status at rest is returned.
+    def _cancel_and_judge(self, rule: guard.RunawayGuard, status: grbl.Status) -> tuple[guard.Verdict, grbl.Status]:
+        """Cancel the jog (0x85) on ``status``, outside the move; wait (bounded) for rest and judge it.
+
+        At rest outside the move (the whole span, for a leg), it ran away: ``RunawayError``.  Past
+        a fast leg's end but inside its span, or inside the move (the report was not where the
+        stage was, or it was stopped in time), the verdict and the status at rest are returned.
         """
-        if self._inside_move(status.z_mm * 1000.0, start_um, target_um):
-            return None
-        self.channel.send_bytes(grbl.JOG_CANCEL)
+        self.channel.send_bytes(self.session.realtime(grbl.JOG_CANCEL))
         rest, last = self._rest_status()
-        if span_um is not None:
-            if rest is not None and self._past(rest.z_mm * 1000.0, start_um, target_um) \
-                    and self._inside_move(rest.z_mm * 1000.0, *span_um):
-                return rest  # a fast leg that ran past its end, stopped short of the move's target: the caller says so
-            start_um, target_um = span_um
-        if rest is not None and self._inside_move(rest.z_mm * 1000.0, start_um, target_um):
+        judgement = rule.judge(_um(rest), _um(last), status.z_mm * 1000.0)
+        if judgement.verdict is guard.Verdict.RUNAWAY or rest is None:
+            raise RunawayError(f"stepper: stage {judgement.what}; jog cancelled (0x85), stopped at "
+                               f"{judgement.where_um:.3f} um (a corrupted jog line?)")
+        if judgement.verdict is guard.Verdict.REPORT_WAS_WRONG:
+            start_um, target_um = rule.span_um or (rule.start_um, rule.target_um)
             log.warning("stepper: a report put the stage at %.3f um, outside its move from %.3f to %.3f um; jog "
                         "cancelled, but the stage is at rest at %.3f um, inside it (the report was corrupted); "
                         "finishing the move", status.z_mm * 1000.0, start_um, target_um, rest.z_mm * 1000.0)
-            self.retry_count[0] += 1
-            return rest
-        where_um = (rest or last or status).z_mm * 1000.0
-        direction = 1.0 if target_um >= start_um else -1.0
-        if (where_um - target_um) * direction > self.runaway_tolerance_um:
-            what = f"ran {(where_um - target_um) * direction:.1f} um past the commanded {target_um:.3f} um"
-        else:
-            what = (f"moved {(start_um - where_um) * direction:.1f} um the wrong way (start {start_um:.3f} um, "
-                    f"commanded {target_um:.3f} um)")
-        raise RunawayError(f"stepper: stage {what}; jog cancelled (0x85), stopped at {where_um:.3f} um "
-                           "(a corrupted jog line?)")
-
-    def _past(self, z_um: float, start_um: float, target_um: float) -> bool:
-        direction = 1.0 if target_um >= start_um else -1.0
-        return (z_um - target_um) * direction > self.runaway_tolerance_um
-
-    def _inside_move(self, z_um: float, start_um: float, target_um: float) -> bool:
-        direction = 1.0 if target_um >= start_um else -1.0
-        past_um, back_um = (z_um - target_um) * direction, (start_um - z_um) * direction
-        return past_um <= self.runaway_tolerance_um and back_um <= self.runaway_tolerance_um
+            self.link_stats.count()
+        return judgement.verdict, rest
 
     def _rest_status(self) -> tuple[grbl.Status | None, grbl.Status | None]:
         """After a jog cancel, wait for two consecutive reports of the stage at rest that agree.
@@ -670,3 +655,7 @@ class GrblStepper(LineDevice):
     def _tolerance_um(self) -> float:
         # One motor step plus GRBL's 1 um print resolution.
         return self.config.step_um + 1.0
+
+
+def _um(status: grbl.Status | None) -> float | None:
+    return None if status is None else status.z_mm * 1000.0

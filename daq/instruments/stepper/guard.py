@@ -14,12 +14,17 @@ exceeds the bar is made in two legs: a fast leg that ends ``approach_um`` short 
 far enough that its own runaway stops short of (or at) the final target, and a final approach at
 a feed slow enough that a runaway of that leg stops within the bar.  A stage that moves where
 it is told pays one more short jog per move.
+
+``RunawayGuard`` is the rule the driver applies while a jog runs: a report outside the move
+cancels it, and the position at rest is judged (a corrupted report, a fast leg that ended
+early inside the whole move, or a runaway).
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from enum import Enum
 
 SEGMENT_LEAD_S = 5 * 0.01  # stepper.c: SEGMENT_BUFFER_SIZE 6 (5 filled) x DT_SEGMENT (1 / 100 s)
 RUNAWAY_BAR_UM = 5.0  # how far past its target the plate may ever come to rest
@@ -89,3 +94,77 @@ def _approach_feed(feed_mm_min: float, accel_um_s2: float, tolerance_um: float, 
     while feed > MIN_FEED_MM_MIN and _worst_um(feed, accel_um_s2, tolerance_um, latency_s, longest_poll_s) > bar_um:
         feed = round(feed - 0.1, 1)
     return max(feed, MIN_FEED_MM_MIN)
+
+
+class Verdict(Enum):
+    """What a position at rest, after a jog was cancelled on a report outside its move, means."""
+
+    LEG_ENDED_EARLY = "a fast leg ran past its end and stopped inside the whole move: the approach finishes it"
+    REPORT_WAS_WRONG = "the stage is at rest inside the move: the report was corrupted, or it was stopped in time"
+    RUNAWAY = "the stage is at rest outside the move: it ran away"
+
+
+@dataclass(frozen=True)
+class Judgement:
+    """A ``Verdict`` with the position it is about and, for a runaway, the sentence that says so."""
+
+    verdict: Verdict
+    where_um: float
+    what: str = ""
+
+
+@dataclass(frozen=True)
+class RunawayGuard:
+    """The runaway rule of one jog from ``start_um`` to ``target_um``: positions in, a verdict out.
+
+    A report further than ``tolerance_um`` past the target, or back past the start, is outside the
+    move: the driver cancels the jog (0x85) and, once the stage is at rest, asks ``judge`` what the
+    position at rest means.  ``span_um`` is the whole move (start, target) this jog is a leg of,
+    if it is one: a fast leg that stops inside the span has not run away.
+    """
+
+    start_um: float
+    target_um: float
+    tolerance_um: float
+    span_um: tuple[float, float] | None = None
+
+    def inside(self, z_um: float) -> bool:
+        """Whether ``z_um`` is within the move (the tolerance beyond its target and behind its start)."""
+        return _inside(z_um, self.start_um, self.target_um, self.tolerance_um)
+
+    def past(self, z_um: float) -> bool:
+        """Whether ``z_um`` is beyond this jog's target by more than the tolerance."""
+        return _past(z_um, self.start_um, self.target_um, self.tolerance_um)
+
+    def judge(self, rest_um: float | None, last_um: float | None, reported_um: float) -> Judgement:
+        """Judge the stage at rest at ``rest_um`` (None: it did not come to rest in time).
+
+        ``last_um`` is the last report read while waiting, ``reported_um`` the report that made
+        the driver cancel; the runaway is described at the first of rest, last and reported known.
+        """
+        start_um, target_um = self.start_um, self.target_um
+        if self.span_um is not None:
+            if rest_um is not None and self.past(rest_um) and _inside(rest_um, *self.span_um, self.tolerance_um):
+                return Judgement(Verdict.LEG_ENDED_EARLY, rest_um)
+            start_um, target_um = self.span_um
+        if rest_um is not None and _inside(rest_um, start_um, target_um, self.tolerance_um):
+            return Judgement(Verdict.REPORT_WAS_WRONG, rest_um)
+        where_um = next(z for z in (rest_um, last_um, reported_um) if z is not None)
+        direction = 1.0 if target_um >= start_um else -1.0
+        if (where_um - target_um) * direction > self.tolerance_um:
+            what = f"ran {(where_um - target_um) * direction:.1f} um past the commanded {target_um:.3f} um"
+        else:
+            what = (f"moved {(start_um - where_um) * direction:.1f} um the wrong way (start {start_um:.3f} um, "
+                    f"commanded {target_um:.3f} um)")
+        return Judgement(Verdict.RUNAWAY, where_um, what)
+
+
+def _past(z_um: float, start_um: float, target_um: float, tolerance_um: float) -> bool:
+    direction = 1.0 if target_um >= start_um else -1.0
+    return (z_um - target_um) * direction > tolerance_um
+
+
+def _inside(z_um: float, start_um: float, target_um: float, tolerance_um: float) -> bool:
+    direction = 1.0 if target_um >= start_um else -1.0
+    past_um, back_um = (z_um - target_um) * direction, (start_um - z_um) * direction
+    return past_um <= tolerance_um and back_um <= tolerance_um

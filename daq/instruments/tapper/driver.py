@@ -110,7 +110,7 @@ class TaprTapper(LineDevice):
                 if exc.code != GAUGE_OUT_OF_RANGE or attempt == self.gauge_retries:
                     raise
                 log.warning("tapper: %s; asking the gauge again", exc)
-                self.retry_count[0] += 1
+                self.link_stats.count()
                 self.clock.sleep(0.2)
         raise AssertionError("unreachable")
 
@@ -154,7 +154,7 @@ class TaprTapper(LineDevice):
 
     def _note_retry(self, exc: Exception, action: str) -> None:
         log.warning("tapper: %s; %s", exc, action)
-        self.retry_count[0] += 1
+        self.link_stats.count()
 
     def _count_when_idle(self, n: int) -> int:
         # A reply lost mid-sequence: the controller may still be tapping (ERR 4 busy).
