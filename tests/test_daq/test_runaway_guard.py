@@ -65,3 +65,10 @@ def test_a_fast_leg_that_stops_past_its_end_inside_the_whole_move_ended_early():
     beyond = leg.judge(rest_um=-33.0, last_um=-33.0, reported_um=-23.6)
     assert beyond.verdict is Verdict.RUNAWAY and "past the commanded -30.000 um" in beyond.what
 
+
+def test_stopped_the_wrong_way_within_the_slack_the_move_is_finished_beyond_it_it_ran_away():
+    slow = RunawayGuard(start_um=0.0, target_um=-30.0, tolerance_um=1.5, slack_um=5.0)
+    assert slow.judge(rest_um=3.3, last_um=3.3, reported_um=1.6).verdict is Verdict.STOPPED_IN_TIME
+    assert slow.judge(rest_um=5.0, last_um=5.0, reported_um=1.6).verdict is Verdict.STOPPED_IN_TIME
+    assert slow.judge(rest_um=5.4, last_um=5.4, reported_um=1.6).verdict is Verdict.RUNAWAY
+    assert slow.judge(rest_um=-33.0, last_um=-33.0, reported_um=-31.6).verdict is Verdict.RUNAWAY  # past: no slack

@@ -44,17 +44,27 @@ def _stopping_um(speed_um_s: float, interval_s: float) -> float:
     return speed_um_s * (interval_s + 0.05) + speed_um_s ** 2 / (2.0 * ACCEL_UM_S2)
 
 
+def _near_zero(stage) -> float:
+    """Bring the stage to -60 um (machine frame), where a lowering has a fast leg no lost byte reverses."""
+    assert stage.move_to_um(-60) == -60.0
+    return -60.0
+
+
 def test_a_single_fast_jog_could_not_stop_within_5_um_so_a_move_has_a_final_approach(sim_rig):
     rig, bench = sim_rig("ideal")
     stage = bench.devices.stage
     # one poll interval at least (half the tolerance of travel): the bar cannot hold for one jog at F6
     assert TOLERANCE_UM + _stopping_um(FAST_UM_S, 0.5 * TOLERANCE_UM / FAST_UM_S) > 5.0
+    start_um = _near_zero(stage)
     sent = _corrupt_jog(stage, -1, "", "")  # records the lines, corrupts none
-    start_um = stage.position_um()
     assert stage.move_by_um(-30) == start_um - 30.0
     fast, final = sent
-    assert fast.startswith("$J=G91 G21 Z-0.0") and fast.endswith(" F6")
-    assert final.startswith(f"$J=G53 G21 Z{(start_um - 30.0) / 1000.0:.3f} F")
+    # the fast leg ends the worst case short of -90 (at -82), but 'Z-0.022' loses its minus sign to a
+    # jog up, and 'Z-0.082' its 8 to 'Z-0.02', above the start; so do -81 and -80 ('Z-0.01', 'Z-0.00').
+    # 'Z-0.079' loses its 7 to 'Z-0.09', its 9 to 'Z-0.07', a 0 to 'Z-0.79' or 'Z-.079': all downwards;
+    # its minus sign to 'Z0.079', above machine zero: refused (error:15, soft limits)
+    assert fast == "$J=G53 G21 Z-0.079 F6"
+    assert final.startswith("$J=G53 G21 Z-0.090 F")
     slow_um_s = float(final.rsplit("F", 1)[1]) * 1000.0 / 60.0
     assert TOLERANCE_UM + _stopping_um(slow_um_s, 0.5 * TOLERANCE_UM / slow_um_s) <= 5.0
 
@@ -62,38 +72,56 @@ def test_a_single_fast_jog_could_not_stop_within_5_um_so_a_move_has_a_final_appr
 def test_a_corrupted_fast_leg_stops_short_of_the_target_and_the_move_completes(sim_rig):
     rig, bench = sim_rig("ideal")
     stage = bench.devices.stage
-    start_um, start_phys_um = stage.position_um(), rig.world.stage_z_mm * 1000.0
-    sent = _corrupt_jog(stage, 0, "Z-0.0", "Z-0.")  # 'Z-0.021' read as 'Z-0.21': 210 um at 6 mm/min
+    start_um = _near_zero(stage)
+    start_phys_um = rig.world.stage_z_mm * 1000.0
+    recovered = stage.link_stats.recovered
+    sent = _corrupt_jog(stage, 0, "Z-0.0", "Z-0.")  # 'Z-0.079' read as 'Z-0.79': 790 um at 6 mm/min
     assert stage.move_by_um(-30) == start_um - 30.0  # caught, stopped short, finished by the final approach
-    assert len(sent) == 2 and stage.link_stats.recovered >= 1
+    assert len(sent) == 2 and stage.link_stats.recovered >= recovered + 1
     assert abs(rig.world.stage_z_mm * 1000.0 - (start_phys_um - 30.0)) <= 1.0  # the plate is where it should be
 
 
 def test_a_corrupted_final_approach_is_cancelled_within_5_um_of_its_target(sim_rig):
     rig, bench = sim_rig("ideal")
     stage = bench.devices.stage
-    start_um = stage.position_um()
+    _near_zero(stage)
     start_phys_um = rig.world.stage_z_mm * 1000.0
-    target = f"Z{(start_um - 30.0) / 1000.0:.3f}"  # Z-1.030 after homing
-    _corrupt_jog(stage, 1, target, target.replace(".0", ".", 1))  # read as 'Z-1.30': 270 um further down
+    _corrupt_jog(stage, 1, "Z-0.090", "Z-0.90")  # read as 'Z-0.90': 810 um further down
     with pytest.raises(RunawayError, match=r"past the commanded") as info:
         stage.move_by_um(-30)
     over_um = (start_phys_um - 30.0) - rig.world.stage_z_mm * 1000.0  # physical, past the target, downwards
     assert 0.0 < over_um <= 5.0, info.value
-    assert stage.status().state == "Idle"  # cancelled, not still running towards -1.300 mm
+    assert stage.status().state == "Idle"  # cancelled, not still running towards -0.900 mm
 
 
-def test_a_wrong_way_fast_leg_is_cancelled_within_its_stopping_distance(sim_rig):
+def test_a_fast_leg_that_loses_its_minus_sign_is_refused_by_the_soft_limits_and_sent_again(sim_rig):
     rig, bench = sim_rig("ideal")
     stage = bench.devices.stage
-    stage.move_by_um(-100)
+    start_um = _near_zero(stage)
     start_phys_um = rig.world.stage_z_mm * 1000.0
-    _corrupt_jog(stage, 0, "Z-", "Z")  # the minus sign lost: the fast leg goes up at 6 mm/min
-    with pytest.raises(RunawayError, match="the wrong way"):
-        stage.move_by_um(-30)
-    # no final approach can help here: bounded by the tolerance and the stopping distance at full speed
-    # (one poll interval of 7.5 ms plus the simulated link's few ms)
-    assert rig.world.stage_z_mm * 1000.0 - start_phys_um <= TOLERANCE_UM + _stopping_um(FAST_UM_S, 0.0075 + 0.01)
+    sent = _corrupt_jog(stage, 0, "Z-", "Z")  # 'Z0.079': above machine zero, error:15, nothing moved
+    assert stage.move_by_um(-30) == start_um - 30.0
+    assert sent[:2] == ["$J=G53 G21 Z-0.079 F6"] * 2  # (as sent) refused, then sent again
+    assert abs(rig.world.stage_z_mm * 1000.0 - (start_phys_um - 30.0)) <= 1.0
+
+
+def test_deeper_than_1_mm_a_lowering_is_one_slow_jog_and_a_wrong_way_one_is_stopped_within_5_um(sim_rig, caplog):
+    rig, bench = sim_rig("ideal")
+    stage = bench.devices.stage
+    start_um = stage.move_to_um(-1100)
+    start_phys_um = rig.world.stage_z_mm * 1000.0
+    # every fast leg from -1100 loses its leading 1 to a target near machine zero ('Z-1.122' read as
+    # 'Z-.122'): the move is one absolute jog at the approach feed, here losing exactly that byte
+    sent = _corrupt_jog(stage, 0, "Z-1.1", "Z-.1")
+    with caplog.at_level("WARNING", logger="daq.instruments.stepper.driver"):
+        assert stage.move_by_um(-30) == start_um - 30.0  # stopped the wrong way, then finished
+    assert len(sent) == 2 and all(line.startswith("$J=G53 G21 Z-1.130 F") for line in sent)  # (as sent)
+    feed_um_s = float(sent[0].rsplit("F", 1)[1]) * 1000.0 / 60.0
+    assert feed_um_s < FAST_UM_S
+    (warning,) = [r.getMessage() for r in caplog.records if "the wrong way" in r.getMessage()]
+    rest_um = float(warning.split("stopped at ")[1].split(" um")[0])
+    assert 0.0 < rest_um - start_um <= 5.0  # the wrong way, stopped within the bar
+    assert abs(rig.world.stage_z_mm * 1000.0 - (start_phys_um - 30.0)) <= 1.0
 
 
 def test_a_limit_alarm_fails_the_fill_and_the_stage_is_reset_and_homed(sim_rig, store, tmp_path):

@@ -29,7 +29,7 @@ from collections import deque
 
 from daq.errors import DeviceAlarm, DeviceError, DeviceTimeout, PortError, ProtocolError, RunawayError, SafetyLimitError
 from daq.instruments.device import LineDevice
-from daq.instruments.stepper import guard
+from daq.instruments.stepper import guard, jogline
 from daq.instruments.stepper import protocol as grbl
 from daq.instruments.stepper.config import StageConfig, read_config
 from daq.instruments.stepper.session import Answered, GrblSession, IdleAction, JogWatch, Pushed, Reported, Unreadable
@@ -306,10 +306,10 @@ class GrblStepper(LineDevice):
                     grbl.jog_z_absolute_command(round(target_um) / 1000.0, plan.feed_mm_min, machine=machine))
             return self._guarded_jog(line, abs(target_um - position), position, target_um,
                                      feed_mm_min=plan.feed_mm_min).z_mm * 1000.0
-        if plan.fast_um >= 1.0:
-            leg_target = float(round(position + direction * plan.fast_um))
-            line = (grbl.jog_z_command(round(leg_target - position) / 1000.0, plan.feed_mm_min) if relative else
-                    grbl.jog_z_absolute_command(leg_target / 1000.0, plan.feed_mm_min, machine=machine))
+        leg = self._fast_leg(position, position + direction * plan.fast_um, plan.feed_mm_min, relative=relative,
+                             machine=machine) if plan.fast_um >= 1.0 else None
+        if leg is not None:
+            line, leg_target = leg
             position = self._guarded_jog(line, abs(leg_target - position), position, leg_target,
                                          feed_mm_min=plan.feed_mm_min, span_um=span,
                                          finish_feed_mm_min=plan.approach_feed_mm_min).z_mm * 1000.0
@@ -318,6 +318,21 @@ class GrblStepper(LineDevice):
         line = grbl.jog_z_absolute_command(round(target_um) / 1000.0, plan.approach_feed_mm_min, machine=machine)
         return self._guarded_jog(line, abs(target_um - position), position, target_um,
                                  feed_mm_min=plan.approach_feed_mm_min, span_um=span).z_mm * 1000.0
+
+    def _fast_leg(self, start_um: float, end_um: float, feed_mm_min: float, *, relative: bool,
+                  machine: bool) -> tuple[str, float] | None:
+        """The fast leg's line and end, spelled so that no lost byte reverses it (``jogline.safe_leg``).
+
+        None if it cannot be: the move is then made whole at the approach's feed, whose wrong-way
+        travel is within the bar, as its over-travel is.
+        """
+        travel_mm = self.config.max_travel_mm if self.config.soft_limits and machine else None
+        leg = jogline.safe_leg(start_um, float(round(end_um)), feed_mm_min, relative=relative, machine=machine,
+                               travel_mm=travel_mm)
+        if leg is None:
+            log.info("stepper: no spelling of a fast leg from %.3f um that a lost byte cannot reverse; the move is "
+                     "made at the approach's feed", start_um)
+        return leg
 
     def _check_travel(self, target_um: float, start: grbl.Status) -> None:
         """Refuse, before sending it, a move that the controller's soft limits would refuse (``$20``, ``$132``).
@@ -448,16 +463,15 @@ class GrblStepper(LineDevice):
         between two polls; a report outside the move (``guard.RunawayGuard``) cancels the jog and the
         position at rest is judged (``_cancel_and_judge``).  Replies are read among the reports
         (``_take_replies``); the move is over when the stage is Idle and a dwell is acknowledged
-        (``_on_report``; ``session.JogWatch`` keeps the bookkeeping and decides, this method acts).
-        ``span_um`` is the whole move this jog is a leg of: past a fast leg's end but inside the
-        span, the status at rest is returned; ``finish_feed_mm_min`` is the feed of the absolute
-        jog that finishes a move interrupted by a wrong report.
+        (``_on_report``; ``session.JogWatch`` keeps the bookkeeping and decides).  ``span_um`` is
+        the whole move this jog is a leg of: past a fast leg's end inside the span, the status at
+        rest is returned; ``finish_feed_mm_min`` is the feed of the jog that finishes an interrupted move.
         """
         feed = min(feed_mm_min or self.config.speed_mm_min, self.config.max_rate_mm_min)
         poll_s = guard.poll_interval_s(feed * 1000.0 / 60.0, self.runaway_tolerance_um, self.poll_interval_s)
         watch = JogWatch(line, start_um, target_um, self._tolerance_um(), self.retries,
                          self._move_time_s(distance_um, feed), poll_s, self.clock.monotonic())
-        rule = guard.RunawayGuard(start_um, target_um, self.runaway_tolerance_um, span_um)
+        rule = guard.RunawayGuard(start_um, target_um, self.runaway_tolerance_um, span_um, self.runaway_bar_um or 0.0)
         self._send_line(line)
         while True:
             status, replies = self._poll(poll_s)
@@ -471,6 +485,8 @@ class GrblStepper(LineDevice):
                                 rule.span_um else target_um)
                     self.link_stats.count()
                     return rest
+                if verdict is guard.Verdict.STOPPED_IN_TIME:  # the move now starts where the stage stopped
+                    rule = rule.restarted_at(rest.z_mm * 1000.0)
                 status = self._restart(watch, rule, rest, finish_feed_mm_min or feed)
             if status is not None:
                 final = self._on_report(watch, rule, status)
@@ -601,6 +617,10 @@ class GrblStepper(LineDevice):
             log.warning("stepper: a report put the stage at %.3f um, outside its move from %.3f to %.3f um; jog "
                         "cancelled, but the stage is at rest at %.3f um, inside it (the report was corrupted); "
                         "finishing the move", status.z_mm * 1000.0, start_um, target_um, rest.z_mm * 1000.0)
+            self.link_stats.count()
+        elif judgement.verdict is guard.Verdict.STOPPED_IN_TIME:
+            log.warning("stepper: the stage went the wrong way (a corrupted jog line?) and was stopped at %.3f um, "
+                        "within %.1f um of its start; finishing the move", rest.z_mm * 1000.0, rule.slack_um)
             self.link_stats.count()
         return judgement.verdict, rest
 

@@ -14,10 +14,6 @@ exceeds the bar is made in two legs: a fast leg that ends ``approach_um`` short 
 far enough that its own runaway stops short of (or at) the final target, and a final approach at
 a feed slow enough that a runaway of that leg stops within the bar.  A stage that moves where
 it is told pays one more short jog per move.
-
-``RunawayGuard`` is the rule the driver applies while a jog runs: a report outside the move
-cancels it, and the position at rest is judged (a corrupted report, a fast leg that ended
-early inside the whole move, or a runaway).
 """
 
 from __future__ import annotations
@@ -101,6 +97,7 @@ class Verdict(Enum):
 
     LEG_ENDED_EARLY = "a fast leg ran past its end and stopped inside the whole move: the approach finishes it"
     REPORT_WAS_WRONG = "the stage is at rest inside the move: the report was corrupted, or it was stopped in time"
+    STOPPED_IN_TIME = "the stage went the wrong way and was stopped within the bar behind its start: finish the move"
     RUNAWAY = "the stage is at rest outside the move: it ran away"
 
 
@@ -120,13 +117,16 @@ class RunawayGuard:
     A report further than ``tolerance_um`` past the target, or back past the start, is outside the
     move: the driver cancels the jog (0x85) and, once the stage is at rest, asks ``judge`` what the
     position at rest means.  ``span_um`` is the whole move (start, target) this jog is a leg of,
-    if it is one: a fast leg that stops inside the span has not run away.
+    if it is one: a fast leg that stops inside the span has not run away.  ``slack_um`` is how far
+    behind the start a stage sent the wrong way may come to rest and the move still be finished
+    from there (the runaway bar: a lost byte that reversed a slow jog).
     """
 
     start_um: float
     target_um: float
     tolerance_um: float
     span_um: tuple[float, float] | None = None
+    slack_um: float = 0.0
 
     def inside(self, z_um: float) -> bool:
         """Whether ``z_um`` is within the move (the tolerance beyond its target and behind its start)."""
@@ -135,6 +135,11 @@ class RunawayGuard:
     def past(self, z_um: float) -> bool:
         """Whether ``z_um`` is beyond this jog's target by more than the tolerance."""
         return _past(z_um, self.start_um, self.target_um, self.tolerance_um)
+
+    def restarted_at(self, z_um: float) -> RunawayGuard:
+        """The rule for finishing the move from ``z_um``, where the stage stopped behind its start."""
+        span = None if self.span_um is None else (z_um, self.span_um[1])
+        return RunawayGuard(z_um, self.target_um, self.tolerance_um, span, self.slack_um)
 
     def judge(self, rest_um: float | None, last_um: float | None, reported_um: float) -> Judgement:
         """Judge the stage at rest at ``rest_um`` (None: it did not come to rest in time).
@@ -151,6 +156,8 @@ class RunawayGuard:
             return Judgement(Verdict.REPORT_WAS_WRONG, rest_um)
         where_um = next(z for z in (rest_um, last_um, reported_um) if z is not None)
         direction = 1.0 if target_um >= start_um else -1.0
+        if rest_um is not None and 0.0 < (start_um - rest_um) * direction <= self.slack_um:
+            return Judgement(Verdict.STOPPED_IN_TIME, rest_um)
         if (where_um - target_um) * direction > self.tolerance_um:
             what = f"ran {(where_um - target_um) * direction:.1f} um past the commanded {target_um:.3f} um"
         else:
