@@ -7,13 +7,9 @@ column changed under the fill (a second pour, grains added, a knocked tube) or t
 * **height** (``height_rise_problem``): taps compact, so the gauge's height only falls or stays.
   A rise beyond ``HEIGHT_RISE_TOLERANCE_MM`` (ten standard deviations of a 0.02 mm gauge, and
   twenty of its 0.01 mm print resolution) means grains were added or the column was re-poured.
-* **density** (``density_floor_problem``, with ``daq.store.plausibility.density_problem`` for
-  the ceiling): a packing of grains of density rho_s is at least as dense as their loosest
-  stable random packing.  Frictional spheres do not pack looser than about 0.55 rho_s (random
-  loose packing, Onoda & Liniger 1990); ``LOOSEST_PACKING_FRACTION`` = 0.50 leaves room for the
-  looser layer along the wall of a narrow tube (about one grain thick: a few per cent of the
-  volume at D/d = 19) and for angular grains.  A density below it means the column holds more
-  grains than M_t says (grains added) or M_t is wrong.
+* **density** (``daq.store.plausibility.density_problem``, the rule an upload is checked by
+  too): between the loosest and the densest packing of the grains.  A density below the floor
+  means the column holds more grains than M_t says (grains added) or M_t is wrong.
 * **apparent mass** (``mass_rise_problem``): a lowering only unloads the plate.  The readings
   after it fall as the column relaxes, or go on rising smoothly where the creep the taps started
   (friction unmobilised again, the plate loaded back over seconds) has not caught up yet.  What
@@ -39,13 +35,10 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-__all__ = ["DRIFT_REPORT_G_PER_H", "HEIGHT_RISE_TOLERANCE_MM", "LOOSEST_PACKING_FRACTION", "RISE_FLOOR_G",
-           "RISE_NOISE_SIGMAS", "DriftReport", "StepTail", "balance_drift",
-           "density_floor_g_cm3", "density_floor_problem", "height_rise_problem", "late_slope_g_per_s",
-           "mass_rise_problem"]
+__all__ = ["DRIFT_REPORT_G_PER_H", "HEIGHT_RISE_TOLERANCE_MM", "RISE_FLOOR_G", "RISE_NOISE_SIGMAS", "DriftReport",
+           "StepTail", "balance_drift", "height_rise_problem", "late_slope_g_per_s", "mass_rise_problem"]
 
 HEIGHT_RISE_TOLERANCE_MM = 0.2
-LOOSEST_PACKING_FRACTION = 0.50
 RISE_FLOOR_G = 0.1  # 100 readability steps of a 1 mg balance; the M_e error bars of a light fill are larger
 RISE_NOISE_SIGMAS = 8.0
 # Drift worth a warning: over a 15-step fill of about 10 min, 2 g/h moves the last M_e by 0.3 g.
@@ -61,21 +54,6 @@ def height_rise_problem(previous_mm: float | None, height_mm: float,
     return (f"the column height rose after taps, {previous_mm:.2f} -> {height_mm:.2f} mm "
             f"(+{height_mm - previous_mm:.2f} mm; taps only compact, tolerance {tolerance_mm:g} mm): "
             "grains were added or the column was poured again")
-
-
-def density_floor_g_cm3(bead_density_g_cm3: float | None) -> float | None:
-    """Return the loosest bulk density grains of ``bead_density_g_cm3`` can rest at (None when unknown)."""
-    return None if bead_density_g_cm3 is None else LOOSEST_PACKING_FRACTION * bead_density_g_cm3
-
-
-def density_floor_problem(density_g_cm3: float, bead_density_g_cm3: float | None) -> str | None:
-    """Return why a bulk density is too loose for these grains (None when it is not, or they are unknown)."""
-    floor = density_floor_g_cm3(bead_density_g_cm3)
-    if floor is None or density_g_cm3 >= floor:
-        return None
-    return (f"bulk density {density_g_cm3:.4g} g/cm3 is below the loosest packing of its grains, "
-            f"{LOOSEST_PACKING_FRACTION:.2f} x bead_density_g_cm3 {bead_density_g_cm3:g} = {floor:.4g} g/cm3: "
-            "the tube holds more than M_t (grains added) or M_t is wrong")
 
 
 def _noise_sd_g(masses_g: Sequence[float]) -> float:

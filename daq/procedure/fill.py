@@ -60,7 +60,6 @@ from daq.procedure.column_checks import (
     DriftReport,
     StepTail,
     balance_drift,
-    density_floor_problem,
     height_rise_problem,
     late_slope_g_per_s,
     mass_rise_problem,
@@ -471,8 +470,7 @@ class _Fill:
         # is no longer the one poured (daq/procedure/column_checks.py).
         bead_density = self.plan.metadata.bead_density_g_cm3
         self._column_check(k, "height", height_rise_problem(self.last_height_mm, height_mm), changed=True)
-        self._column_check(k, "density", density_problem(density, bead_density)
-                           or density_floor_problem(density, bead_density))
+        self._column_check(k, "density", density_problem(density, bead_density))
         self.last_height_mm = height_mm
         self._phase("lower", k, density)
         self._check_move()

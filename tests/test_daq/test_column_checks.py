@@ -15,7 +15,6 @@ from daq.procedure.column_checks import (
     StepTail,
     _noise_sd_g,
     balance_drift,
-    density_floor_problem,
     height_rise_problem,
     late_slope_g_per_s,
     mass_rise_problem,
@@ -34,10 +33,10 @@ def test_a_height_may_fall_or_stay_within_the_gauge_noise_but_not_rise():
 def test_the_density_bounds_are_the_packing_fractions_times_the_grains_density():
     # 2.6 g/cm3 glass: loosest 0.50 x 2.6 = 1.30, densest pi / (3 sqrt 2) x 2.6 = 1.9254 g/cm3
     ceiling = math.pi / (3 * math.sqrt(2)) * 2.6
-    assert density_floor_problem(1.31, 2.6) is None and density_floor_problem(1.29, 2.6) is not None
-    assert "1.3 g/cm3" in density_floor_problem(1.0, 2.6)
+    assert density_problem(1.31, 2.6) is None and density_problem(1.29, 2.6) is not None
+    assert "1.3 g/cm3" in density_problem(1.0, 2.6)
     assert density_problem(ceiling - 1e-6, 2.6) is None and density_problem(ceiling + 1e-3, 2.6) is not None
-    assert density_floor_problem(0.2, None) is None  # grains unknown: no bound
+    assert density_problem(0.2, None) is None  # grains unknown: no bound
 
 
 def test_the_noise_estimate_matches_the_drawn_noise_and_ignores_a_smooth_decay():

@@ -13,7 +13,7 @@ import itertools
 import pytest
 
 from daq.cli import main
-from daq.store.plausibility import DENSEST_PACKING_FRACTION
+from daq.store.plausibility import DENSEST_PACKING_FRACTION, LOOSEST_PACKING_FRACTION
 from daq.store.record import RUN, STEP_FIELDS, Limit, limit_of
 from daq.store.schema import Run
 from service.schemas import RunCreate, RunRead, StepCreate, StepRead
@@ -61,9 +61,12 @@ def test_cli_and_service_refuse_the_same_values_in_the_same_words(capsys, client
     r = client.post("/runs", json=body, headers=AUTH)
     if accepted:
         assert "--db:" in err  # the plan took it; the CLI stopped at the store URL
-        if name == "bead_density_g_cm3" and value * DENSEST_PACKING_FRACTION < 0.01:
-            # grains this light pack below the lowest bulk density a step may record: in range, yet no
-            # step of such grains is possible (daq run refuses the step it measures the same way)
+        step_density = RUN_BASE["steps"][0]["density_g_cm3"]
+        if name == "bead_density_g_cm3" and not (LOOSEST_PACKING_FRACTION * value <= step_density
+                                                 <= DENSEST_PACKING_FRACTION * value):
+            # the base step's bulk density (0.01 g/cm3) is impossible for these grains, denser than their
+            # densest packing or looser than their loosest: in range, yet the upload's step is refused
+            # (daq run refuses the step it measures the same way)
             assert r.status_code == 422 and r.json()["detail"][0]["type"] == "implausible", r.text
             return
         assert r.status_code == 201, r.text

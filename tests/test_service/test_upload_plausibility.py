@@ -39,7 +39,10 @@ def _with(run: dict | None = None, step: int | None = None, **changes) -> dict:
     # glass of 2.5 g/cm3 packs to at most 0.7405 x 2.5 = 1.851 g/cm3
     (_with({"bead_density_g_cm3": 2.5}, 1, density_g_cm3=1.9), ["body", "steps", 1, "density_g_cm3"], 1.9,
      "1.851 g/cm3"),
-], ids=["kg-typo", "me-400-on-mt-40", "me-negative", "denser-than-any-packing"])
+    # ... and to at least 0.50 x 2.5 = 1.25 g/cm3: 1.1 means more grains than M_t (or M_t wrong)
+    (_with({"bead_density_g_cm3": 2.5}, 0, density_g_cm3=1.1), ["body", "steps", 0, "density_g_cm3"], 1.1,
+     "1.25 g/cm3"),
+], ids=["kg-typo", "me-400-on-mt-40", "me-negative", "denser-than-any-packing", "looser-than-any-packing"])
 def test_impossible_step_is_refused_by_name_and_nothing_is_stored(client, db_url, body, loc, value, limit_text):
     response = client.post("/runs", json=body, headers=AUTH)
     assert response.status_code == 422, response.text
@@ -66,6 +69,7 @@ def test_the_window_edges_are_accepted(client, db_url):
     body = _with({"overload_g": 10.0}, 0, mass_apparent_g=-0.5)
     body["steps"][1]["mass_apparent_g"] = 40.0 + 10.0 + 0.5
     body["steps"][1]["density_g_cm3"] = math.pi / (3 * math.sqrt(2)) * 2.5 - 1e-9
+    body["steps"][0]["density_g_cm3"] = 0.50 * 2.5  # the loosest packing allowed, exactly
     body["bead_density_g_cm3"] = 2.5
     assert client.post("/runs", json=body, headers=AUTH).status_code == 201
     assert _rows(db_url) == (1, 2)
