@@ -26,7 +26,11 @@ column changed under the fill (a second pour, grains added, a knocked tube) or t
   whole timeout.  Reported in g/h with the steps it affected; it is a warning, not a failure,
   since the plate was zeroed bare before the fill and the rate tells how far later steps are off.
   A drift slower than the relaxation tolerance (``tolerance_g / window_s``, 18 g/h by default)
-  lets the steps relax and is not seen this way.
+  lets the steps relax and is not seen this way, nor is a drift up while the column relaxes
+  down: the two cancel in the slope.  So the drift is also measured where no column moves, on the
+  bare plate just after its zero (``bare_plate_drift``: the least-squares slope of a few seconds
+  of readings, reported when it is at least ``DRIFT_REPORT_G_PER_H`` and ``BARE_DRIFT_SIGMAS``
+  standard errors): it affects every step's M_e.
 """
 
 from __future__ import annotations
@@ -35,14 +39,16 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-__all__ = ["DRIFT_REPORT_G_PER_H", "HEIGHT_RISE_TOLERANCE_MM", "RISE_FLOOR_G", "RISE_NOISE_SIGMAS", "DriftReport",
-           "StepTail", "balance_drift", "height_rise_problem", "late_slope_g_per_s", "mass_rise_problem"]
+__all__ = ["BARE_DRIFT_SIGMAS", "DRIFT_REPORT_G_PER_H", "HEIGHT_RISE_TOLERANCE_MM", "RISE_FLOOR_G",
+           "RISE_NOISE_SIGMAS", "DriftReport", "StepTail", "balance_drift", "bare_plate_drift", "height_rise_problem",
+           "late_slope_g_per_s", "mass_rise_problem"]
 
 HEIGHT_RISE_TOLERANCE_MM = 0.2
 RISE_FLOOR_G = 0.1  # 100 readability steps of a 1 mg balance; the M_e error bars of a light fill are larger
 RISE_NOISE_SIGMAS = 8.0
 # Drift worth a warning: over a 15-step fill of about 10 min, 2 g/h moves the last M_e by 0.3 g.
 DRIFT_REPORT_G_PER_H = 2.0
+BARE_DRIFT_SIGMAS = 4.0  # a bare-plate slope this many standard errors from zero is not noise
 LATE_FRACTION = 0.5  # the part of a relaxation window the drift is measured on: its second half
 
 
@@ -112,14 +118,23 @@ class StepTail:
 
 @dataclass(frozen=True)
 class DriftReport:
-    """A balance drift found across relaxations: its rate (g/h, median) and the steps it affected."""
+    """A balance drift: its rate (g/h), the steps it affected, and where it was measured.
+
+    ``source`` is ``"relaxations"`` (the median late slope of the steps that timed out) or
+    ``"bare plate"`` (the slope of the bare plate's readings after its zero: every step is affected).
+    """
 
     rate_g_per_h: float
     steps: tuple[int, ...]
+    source: str = "relaxations"
 
     def describe(self) -> str:
         """One sentence for the run's warnings."""
-        listed = ", ".join(str(k) for k in self.steps)
+        listed = ", ".join(str(k) for k in self.steps) or "none yet"
+        if self.source == "bare plate":
+            return (f"balance drift {self.rate_g_per_h:+.1f} g/h measured on the bare plate after its zero, before "
+                    f"the pour: it offsets the M_e of step(s) {listed} by the drift since the zero; check the "
+                    "balance (temperature, draught, a plate touching) before trusting their M_e")
         return (f"balance drift {self.rate_g_per_h:+.1f} g/h (slope of M_e over the late half of the "
                 f"relaxations) in step(s) {listed}, which timed out without relaxing: check the balance (temperature, "
                 "draught, a plate touching) before trusting their M_e")
@@ -142,3 +157,26 @@ def balance_drift(tails: Sequence[StepTail], report_g_per_h: float = DRIFT_REPOR
     mid = len(rates) // 2
     median = rates[mid] if len(rates) % 2 else 0.5 * (rates[mid - 1] + rates[mid])
     return DriftReport(rate_g_per_h=median, steps=tuple(t.step_index for t in counted))
+
+
+def bare_plate_drift(times_s: Sequence[float], masses_g: Sequence[float], report_g_per_h: float = DRIFT_REPORT_G_PER_H,
+                     sigmas: float = BARE_DRIFT_SIGMAS) -> float | None:
+    """Return the drift (g/h) the bare plate's readings show, or None when it is noise or below ``report_g_per_h``.
+
+    The least-squares slope of M_e over time; its standard error from the residuals.  A slope
+    counts when it is at least ``report_g_per_h`` and ``sigmas`` standard errors from zero.
+    """
+    n = len(times_s)
+    if n < 4:
+        return None
+    mt, mm = sum(times_s) / n, sum(masses_g) / n
+    stt = sum((t - mt) ** 2 for t in times_s)
+    if stt == 0.0:
+        return None
+    slope = sum((t - mt) * (m - mm) for t, m in zip(times_s, masses_g, strict=True)) / stt
+    residual = sum((m - mm - slope * (t - mt)) ** 2 for t, m in zip(times_s, masses_g, strict=True))
+    se = math.sqrt(residual / (n - 2) / stt)
+    rate_g_per_h = slope * 3600.0
+    if abs(rate_g_per_h) < report_g_per_h or abs(slope) < sigmas * se:
+        return None
+    return rate_g_per_h

@@ -60,6 +60,7 @@ from daq.procedure.column_checks import (
     DriftReport,
     StepTail,
     balance_drift,
+    bare_plate_drift,
     height_rise_problem,
     late_slope_g_per_s,
     mass_rise_problem,
@@ -75,6 +76,7 @@ from daq.store.writer import RigInfo, RunHeader, RunWriter, StepRecord
 log = logging.getLogger(__name__)
 
 BASELINE_READINGS = 4
+BARE_DRIFT_READINGS = 8  # readings of the bare plate after its zero, for its drift (column_checks.bare_plate_drift)
 PLATE_AT_START_UM = 1.5  # the stage's own tolerance (one step, GRBL's 1 um print resolution, and a half)
 
 
@@ -250,7 +252,7 @@ def run_fill(plan: FillPlan, devices: Devices, writer: RunWriter, *, clock: Cloc
         if drift is not None:  # whatever the status: the steps acquired so far are off by it
             result.warnings.append(drift.describe())
             fill.events.append((BALANCE_DRIFT, json.dumps({"rate_g_per_h": round(drift.rate_g_per_h, 3),
-                                                           "steps": list(drift.steps)})))
+                                                           "steps": list(drift.steps), "source": drift.source})))
         try:
             result.warnings += fill.make_safe(result.status)
         except KeyboardInterrupt:  # the second Ctrl-C, while the stage was being stopped: record, then go
@@ -286,6 +288,7 @@ class _Fill:
         self.plate_left: PlateLeft | None = None  # set by make_safe
         self.events: list[tuple[str, str]] = []  # stored with the final status (column checks)
         self.tails: list[StepTail] = []  # the late slope of each step's relaxation (balance drift)
+        self.bare_drift_g_per_h: float | None = None  # the bare plate's drift after its zero, if any
         self.last_height_mm: float | None = None
 
     def acquire(self, operator: Operator) -> str:
@@ -340,6 +343,7 @@ class _Fill:
                         "it is "
                         "not bare, and daq zeroes only a bare plate (empty the tube, start daq run, pour when asked)")
                 self.dev.balance.zero()
+                self._measure_bare_drift()
                 return
             except DeviceError as exc:
                 if exc.code in ("+", "-"):
@@ -492,6 +496,20 @@ class _Fill:
                              relaxed, relax_s))
         return step
 
+    def _measure_bare_drift(self) -> None:
+        """Read the zeroed bare plate for a few seconds: its slope is the balance's own drift.
+
+        Nothing on the plate moves then, so a drift shows here even where the relaxations hide it
+        (a drift up while the column relaxes down).
+        """
+        times: list[float] = []
+        masses: list[float] = []
+        for _ in range(BARE_DRIFT_READINGS):
+            self.clock.sleep(self.plan.relax.sample_period_s)
+            masses.append(self._read("bare", None).mass_g)
+            times.append(self._t())
+        self.bare_drift_g_per_h = bare_plate_drift(times, masses)
+
     def _relax(self, k: int, density: float) -> tuple[float, bool, float]:
         criterion = self.plan.relax
         t_moved = self._t()
@@ -527,8 +545,11 @@ class _Fill:
         raise ImplausibleReading(f"step {k}: {said}; the step is not recorded")
 
     def drift(self) -> DriftReport | None:
-        """Return the balance drift the relaxations so far show (``DriftReport``), or None."""
-        return balance_drift(self.tails)
+        """Return the balance drift the relaxations so far show, else the bare plate's (``DriftReport``), or None."""
+        found = balance_drift(self.tails)
+        if found is None and self.bare_drift_g_per_h is not None:
+            return DriftReport(self.bare_drift_g_per_h, tuple(s.step_index for s in self.steps), "bare plate")
+        return found
 
     def _read(self, phase: str, k: int | None):
         reading = self._keep(self.dev.balance.read_mass(), phase, k)

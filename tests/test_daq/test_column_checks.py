@@ -15,6 +15,7 @@ from daq.procedure.column_checks import (
     StepTail,
     _noise_sd_g,
     balance_drift,
+    bare_plate_drift,
     height_rise_problem,
     late_slope_g_per_s,
     mass_rise_problem,
@@ -85,3 +86,14 @@ def test_a_creep_still_rising_after_the_lowering_is_no_jump():
     assert all(mass_rise_problem(masses[: i + 1]) is None for i in range(len(masses)))
     assert mass_rise_problem([33.0, 34.0]) is None  # two readings give no trend yet: not judged
     assert mass_rise_problem([*masses[:10], masses[9] + 1.0]) is not None  # a jump on top of it is
+
+
+def test_the_bare_plate_drift_is_the_slope_in_g_per_h_when_it_stands_out_of_the_noise():
+    rng = np.random.default_rng(3)
+    t = 0.5 * np.arange(8)  # 8 readings, 0.5 s apart
+    drifting = 25.0 / 3600.0 * t + rng.normal(0.0, 0.001, t.size)  # 25 g/h under 1 mg of noise
+    assert bare_plate_drift(list(t), list(drifting)) == pytest.approx(25.0, rel=0.2)
+    assert bare_plate_drift(list(t), list(rng.normal(0.0, 0.001, t.size))) is None  # noise only
+    slow = 1.0 / 3600.0 * t  # 1 g/h, exactly: below the 2 g/h worth a warning
+    assert bare_plate_drift(list(t), list(slow)) is None
+    assert bare_plate_drift(list(t[:3]), list(drifting[:3])) is None  # too few readings to tell

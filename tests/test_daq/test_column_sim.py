@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import re
+import statistics
 
 import pytest
 from sqlalchemy import select
@@ -125,8 +126,9 @@ def test_a_drifting_balance_completes_with_a_warning_naming_the_drift_and_the_st
     [stored] = events(engine, result.run_id)["balance_drift"]
     assert stored["steps"] == [0, 1, 2, 3] and stored["rate_g_per_h"] == pytest.approx(rate_g_per_h, abs=1.0)
     # the progress line said why each step waited: M_e still moving at about the drift, 25 g/h = 0.417 g/min
-    rate = float(re.search(r"M_e still moving ([\d.]+) g/min", notes[-1]).group(1))
-    assert rate == pytest.approx(abs(rate_g_per_h) / 60.0, rel=0.15)
+    # (the median of the last 20 notes: one 2 s window's slope carries the balance noise)
+    rates = [float(m.group(1)) for n in notes[-20:] if (m := re.search(r"M_e still moving ([\d.]+) g/min", n))]
+    assert len(rates) >= 10 and statistics.median(rates) == pytest.approx(abs(rate_g_per_h) / 60.0, rel=0.15)
 
 
 @pytest.mark.parametrize("seed", [0, 5, 11, 23])
