@@ -32,6 +32,11 @@ from .harness import connect, new_rig
 FIRMWARE_ATTEMPTS = 3  # runs voided by a corrupted report (FirmwareCorrupted) before the case fails
 SETTLE = 0.15  # wall/simulated seconds after a plain command (late replies still count: see DRAIN)
 DRAIN = 1.0  # after the last step, what is still on its way is read too
+# GRBL answers every line it reads with one ok or error:N.  On the firmware a step ends once its lines
+# are answered (the firmware's own pace: a loaded machine answers late, and a line sent before the one
+# ahead is read can overflow its 128-byte buffer), and its wait is over; a line that gets no answer (in
+# a hold, after a reset) is waited for this long at most, and then the comparison shows it unanswered.
+ANSWER_WAIT_S = 5.0
 
 
 def S(data: bytes, wait: float = SETTLE, *, moving: bool = False) -> tuple[bytes, float, bool]:
@@ -162,9 +167,12 @@ def run_on_firmware(path: str, script) -> list[str]:
                 wait_for_rest(port, RESTING)  # fails, naming the report, if the firmware stops stepping
                 continue
             port.write(data)
-            chunk, deadline = b"", time.monotonic() + wait
-            while time.monotonic() < deadline:
+            chunk, start, lines = b"", time.monotonic(), data.count(b"\n")
+            while True:
                 chunk += port.read(4096)
+                waited = time.monotonic() - start
+                if waited >= wait and (_answers(chunk) >= lines or waited >= ANSWER_WAIT_S):
+                    break
             out.add(chunk, moving)
         out.add(read_until(port, b"\x00", DRAIN), script[-1][2])
     bad = corrupted_reports(out.raw)
@@ -172,6 +180,11 @@ def run_on_firmware(path: str, script) -> list[str]:
         raise FirmwareCorrupted(f"the real GRBL firmware printed {bad[0]!r}, not a GRBL 1.1 status report (grbl-sim's "
                                 "unlocked output buffer, on a loaded machine): this comparison is void")
     return out.lines
+
+
+def _answers(chunk: bytes) -> int:
+    """How many of the lines in ``chunk`` are answers to a line (``ok`` or ``error:N``)."""
+    return sum(1 for line in chunk.split(b"\r\n") if line == b"ok" or line.startswith(b"error:"))
 
 
 def run_on_simulator(script) -> list[str]:
