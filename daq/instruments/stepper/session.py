@@ -25,7 +25,10 @@ from daq.instruments.stepper import protocol as grbl
 class Answered:
     """The reply (``Ok`` or ``ErrorReply``) to ``line``, the oldest line sent and not yet answered.
 
-    ``line`` is None for a reply nothing was waiting for (a late reply after a reset or a resync).
+    ``line`` is None for a reply nothing was waiting for (a late reply after a reset).  GRBL has no
+    sequence numbers: after a reply lost on the way, the replies that follow are matched one line
+    too early until ``forget`` or a reset; the driver therefore decides by positions and states,
+    and uses ``line`` only to know that a reply came.
     """
 
     line: str | None
