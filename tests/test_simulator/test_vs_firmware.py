@@ -32,10 +32,10 @@ from .harness import connect, new_rig
 FIRMWARE_ATTEMPTS = 3  # runs voided by a corrupted report (FirmwareCorrupted) before the case fails
 SETTLE = 0.15  # wall/simulated seconds after a plain command (late replies still count: see DRAIN)
 DRAIN = 1.0  # after the last step, what is still on its way is read too
-# GRBL answers every line it reads with one ok or error:N.  On the firmware a step ends once its lines
-# are answered (the firmware's own pace: a loaded machine answers late, and a line sent before the one
-# ahead is read can overflow its 128-byte buffer), and its wait is over; a line that gets no answer (in
-# a hold, after a reset) is waited for this long at most, and then the comparison shows it unanswered.
+# GRBL answers every line it reads with one ok or error:N.  A step ends once its lines are answered
+# (on the firmware at its own pace: a loaded machine answers late, and a line sent before the one ahead
+# is read can overflow its 128-byte buffer) and its wait is over, on both sides alike; a line that gets
+# no answer (in a hold, after a reset) is waited for this long at most (simulated seconds on ours).
 ANSWER_WAIT_S = 5.0
 
 
@@ -205,7 +205,12 @@ def run_on_simulator(script) -> list[str]:
             continue
         link.host_write(data)
         rig.clock.sleep(wait)
-        out.add(link.take(len(link.rx)), moving)
+        chunk, waited = link.take(len(link.rx)), wait
+        while _answers(chunk) < data.count(b"\n") and waited < ANSWER_WAIT_S:  # as on the firmware
+            rig.clock.sleep(0.01)
+            waited += 0.01
+            chunk += link.take(len(link.rx))
+        out.add(chunk, moving)
     rig.clock.sleep(DRAIN)
     out.add(link.take(len(link.rx)), script[-1][2])
     return out.lines
