@@ -30,7 +30,14 @@ def firmware():
     yield from start_firmware()
 
 
-def test_a_15_step_fill_under_the_real_firmware_returns_to_its_start(firmware, tmp_path):
+# A fill voided by the firmware build itself (grbl-sim stops stepping mid-jog: a race of its simulated
+# interrupts, reported by the driver as "stopped stepping", see explain()) is run again on a freshly
+# restarted firmware; any other failure, and every wrong answer, fails at once.
+FILL_ATTEMPTS = 4
+
+
+def _fill_15_steps(firmware: str, db_path):
+    """One 15-step fill on the firmware (reopening its pty restarts it); the result and the final report."""
     import simulator
     from daq.store import make_engine
     from daq.store.writer import RunWriter
@@ -45,16 +52,30 @@ def test_a_15_step_fill_under_the_real_firmware_returns_to_its_start(firmware, t
             assert devices.home_um == 0.0
             plan = FillPlan(mass_total_g=60.0, taps_per_step=1, lower_um=30, steps=15, density_plateau_g_cm3=0.0,
                             relax=RelaxCriterion(window_s=0.2, sample_period_s=0.05, timeout_s=2.0, min_wait_s=0.0))
-            writer = RunWriter(make_engine(f"sqlite:///{tmp_path / 'fw.db'}"), heartbeat_interval_s=0)
+            writer = RunWriter(make_engine(f"sqlite:///{db_path}"), heartbeat_interval_s=0)
             result = run_fill(plan, devices, writer, clock=bench.clock, operator=bench.operator)
-            assert result.status is RunStatus.COMPLETED, explain(result.reason)
-            assert [s.plate_position_um for s in result.steps] == [-30.0 * (k + 1) for k in range(15)]
-            status = devices.stage.status()  # the firmware's own report, after the fill
-            assert status.state == "Idle" and abs(status.z_mm) < 0.0005, status
+            status = devices.stage.status() if result.status is RunStatus.COMPLETED else None
+            return result, status
         finally:
             devices.close()
     finally:
         simulator.close_rig("fw-fill")
+
+
+def test_a_15_step_fill_under_the_real_firmware_returns_to_its_start(firmware, tmp_path):
+    stalls = []
+    for attempt in range(FILL_ATTEMPTS):
+        result, status = _fill_15_steps(firmware, tmp_path / f"fw{attempt}.db")
+        if result.status is RunStatus.FAILED and "stopped stepping" in (result.reason or ""):
+            stalls.append(explain(result.reason))
+            continue
+        break
+    else:
+        pytest.fail(f"the firmware build stalled in all {FILL_ATTEMPTS} fills: " + " | ".join(stalls))
+    assert result.status is RunStatus.COMPLETED, explain(result.reason)
+    assert [s.plate_position_um for s in result.steps] == [-30.0 * (k + 1) for k in range(15)]
+    # the firmware's own report, after the fill
+    assert status is not None and status.state == "Idle" and abs(status.z_mm) < 0.0005, status
 
 
 def test_after_a_soft_limit_alarm_the_stage_is_reset_and_unlocked(firmware):

@@ -20,6 +20,7 @@ import pytest
 
 from tests.helpers.grbl_firmware import (  # noqa: F401 - the fixture
     FirmwareCorrupted,
+    FirmwareStalled,
     corrupted_reports,
     grbl_firmware,
     open_port,
@@ -29,7 +30,7 @@ from tests.helpers.grbl_firmware import (  # noqa: F401 - the fixture
 
 from .harness import connect, new_rig
 
-FIRMWARE_ATTEMPTS = 3  # runs voided by a corrupted report (FirmwareCorrupted) before the case fails
+FIRMWARE_ATTEMPTS = 3  # runs voided by the firmware build (FirmwareCorrupted, FirmwareStalled) before the case fails
 SETTLE = 0.15  # wall/simulated seconds after a plain command (late replies still count: see DRAIN)
 DRAIN = 1.0  # after the last step, what is still on its way is read too
 # GRBL answers every line it reads with one ok or error:N.  A step ends once its lines are answered
@@ -220,12 +221,13 @@ def run_on_simulator(script) -> list[str]:
 def test_simulator_answers_as_the_firmware(grbl_firmware, name) -> None:  # noqa: F811 - fixture
     script = SCRIPTS[name]
     # only a run the firmware build itself voided (a status report with a byte changed: grbl-sim's
-    # unlocked output buffer) is run again; a reply that differs is never retried
+    # unlocked output buffer; or a stall, its step timer stopped by a race) is run again; a reply
+    # that differs is never retried
     for attempt in range(FIRMWARE_ATTEMPTS):
         try:
             real = run_on_firmware(grbl_firmware, script)
             break
-        except FirmwareCorrupted:
+        except (FirmwareCorrupted, FirmwareStalled):
             if attempt == FIRMWARE_ATTEMPTS - 1:
                 raise
     simulated = run_on_simulator(script)
