@@ -11,28 +11,12 @@ its own driver.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
 from typing import ClassVar, TypeVar
 
-from daq.instruments.retry import with_retries
+from daq.instruments.retry import LinkStats, with_retries
 from daq.instruments.transport import LineChannel, TrafficHook, open_port
 
 T = TypeVar("T")
-
-
-@dataclass
-class LinkStats:
-    """A link's statistics for the run's record: ``recovered``, the faults recovered from.
-
-    A fault is recovered by a resend (a line refused as corrupted, a reply lost or garbled) or by
-    a check (a position or a count read back instead of repeating a command with effects).
-    """
-
-    recovered: int = 0
-
-    def count(self) -> None:
-        """Note one fault recovered from."""
-        self.recovered += 1
 
 
 class LineDevice:

@@ -11,18 +11,31 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Callable
-from typing import TYPE_CHECKING, TypeVar
+from dataclasses import dataclass
+from typing import TypeVar
 
 from daq.errors import DeviceError, DeviceTimeout, ProtocolError
 from daq.instruments.transport import LineChannel
-
-if TYPE_CHECKING:  # (device.py imports this module)
-    from daq.instruments.device import LinkStats
 
 log = logging.getLogger(__name__)
 T = TypeVar("T")
 
 RETRYABLE = (ProtocolError, DeviceTimeout)
+
+
+@dataclass
+class LinkStats:
+    """A link's statistics for the run's record: ``recovered``, the faults recovered from.
+
+    A fault is recovered by a resend (a line refused as corrupted, a reply lost or garbled) or by
+    a check (a position or a count read back instead of repeating a command with effects).
+    """
+
+    recovered: int = 0
+
+    def count(self) -> None:
+        """Note one fault recovered from."""
+        self.recovered += 1
 
 
 def is_retryable(exc: Exception) -> bool:
