@@ -1,15 +1,15 @@
-"""Let the two test workers finish together: the longest test modules start first.
+"""Let the test workers finish together: the longest test modules start first.
 
-pytest-xdist's ``worksteal`` scheduler gives each worker half of the collected tests and lets a
-worker that runs dry take tests from the end of the other's queue. A run ends well when the
-tests at the ends of the queues are short; one long module collected late (the real-firmware
-tests, a demo) leaves a core idle while it finishes. ``tests/conftest.py`` therefore orders the
+pytest-xdist hands the collected tests out in their order, here one at a time
+(``--maxschedchunk 1``): a worker that finishes a test takes the next. A run ends well when the
+last tests are short; one long module collected late (the real-firmware tests, a demo) leaves
+the other workers idle while it finishes. ``tests/conftest.py`` therefore orders the
 modules by the seconds they took in a measured run, longest first (tests keep their order within
 a module, so module fixtures are built once per worker), from ``tests/data/module_seconds.txt``.
 
 Refresh it from a measurement of the whole suite, ideally with the real firmware::
 
-    python -m pytest -q -n 2 -p no:cacheprovider --durations=0 > durations.log
+    python -m pytest -q -n 3 -p no:cacheprovider --durations=0 > durations.log
     python -m scripts.test_order durations.log
 
 A module's time is the sum of its tests' setup, call and teardown. Modules missing from the file

@@ -47,8 +47,8 @@ MODULE_SECONDS = {
 
 
 def _longest_modules_first(items) -> None:
-    """Order modules by their measured seconds, longest first, keeping each module's own order: the
-    worksteal scheduler then ends the run on short tests instead of one long module on one core."""
+    """Order modules by their measured seconds, longest first, keeping each module's own order: handed
+    out one at a time, the run then ends on short tests instead of one long module on one worker."""
     first_seen: dict[str, int] = {}
     for index, item in enumerate(items):
         first_seen.setdefault(item.nodeid.split("::", 1)[0], index)
@@ -64,7 +64,7 @@ def pytest_collection_modifyitems(config, items):
     """``@pytest.mark.hardware("balance", ...)`` names the devices a test needs: without their
     ports on the command line it is skipped, so the suite never touches a serial port by itself.
     A test listed in tests/data/slow_tests.txt is marked slow (out of ``-m "not slow"``, still in CI).
-    In an xdist worker (``-n 2``), the longest modules go first (every worker sorts alike)."""
+    In an xdist worker (``-n 3``), the longest modules go first (every worker sorts alike)."""
     if hasattr(config, "workerinput"):
         _longest_modules_first(items)
     for item in items:

@@ -23,8 +23,6 @@ from ..schemas.results import (
     EnsembleRead,
     FitRead,
     FitsRead,
-    ModelScore,
-    NestedTest,
 )
 from .clean import clean
 from .ensemble import ensemble

@@ -5,7 +5,7 @@ starting, a sleep), and on a loaded machine with other jobs. A test's CPU time (
 the test process and of the processes it waited for, such as ``daq`` subprocesses) says what it
 costs the two cores. Use it with::
 
-    python -m pytest -q -n 2 -p tests.helpers.cpu_log -p no:cacheprovider
+    python -m pytest -q -n 3 -p tests.helpers.cpu_log -p no:cacheprovider
     sort -rn "$TMPDIR/silolab-cpu-gw*.tsv" | head -40   # seconds, wall seconds, node id
 
 Each worker writes ``silolab-cpu-<worker>.tsv`` in the temporary folder (``SILOLAB_CPU_LOG_DIR`` to
