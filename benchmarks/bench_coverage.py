@@ -63,7 +63,7 @@ from scipy.stats import chi2 as chi2_dist
 from models.dispersion import fit_dispersion, point_errors
 from models.fitting import MISFIT_P, FitResult, fit_model
 from models.predict import predict
-from service.analysis import PROFILE_LEVELS, PROFILED
+from service.analysis.fits import PROFILE_LEVELS, PROFILED
 
 MASSES_G = np.linspace(10.0, 120.0, 10)
 DIAMETER_CM, PHI_W_DEG = 3.8, 22.0

@@ -26,12 +26,13 @@ from sqlalchemy.orm import Session
 
 import simulator
 from daq.cli.demo import LOWER_UM, RELAX, TAP_SCHEDULE, _smallest_gaugeable_mass_g
-from daq.procedure.campaign import FillSpec, run_campaign, spread_masses_g
+from daq.procedure.campaign import FillSpec, run_campaign
 from daq.procedure.fill import StopToken
 from daq.procedure.plan import FillPlan, RelaxCriterion
 from daq.procedure.rig import open_sim_bench, sim_fill_metadata
 from daq.store import make_engine
 from daq.store.writer import RunWriter
+from models.spacing import sqrt_spaced_masses_g
 from service import analysis
 from service.repository import load_runs
 
@@ -46,7 +47,7 @@ def campaign(scene: str, seed: int, db_path: Path, rounds: list[int], density: f
     engine = make_engine(f"sqlite:///{db_path}")
     template = FillPlan(mass_total_g=1.0, tap_schedule=TAP_SCHEDULE, lower_um=LOWER_UM, relax=RelaxCriterion(**RELAX),
                         diameter_cm=float(rig.scene.rig.diameter_cm), metadata=sim_fill_metadata(rig))
-    masses = spread_masses_g(rig.scene.rig.mass_total_max_g, 12, _smallest_gaugeable_mass_g(rig.scene))
+    masses = sqrt_spaced_masses_g(_smallest_gaugeable_mass_g(rig.scene), rig.scene.rig.mass_total_max_g, 12)
     rows = []
     try:
         for r in range(1, max(rounds) + 1):
