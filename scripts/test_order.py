@@ -1,9 +1,9 @@
 """Let the test workers finish together: the longest test modules start first.
 
-pytest-xdist hands the collected tests out in their order, here one at a time
-(``--maxschedchunk 1``): a worker that finishes a test takes the next. A run ends well when the
-last tests are short; one long module collected late (the real-firmware tests, a demo) leaves
-the other workers idle while it finishes. ``tests/conftest.py`` therefore orders the
+pytest-xdist's ``worksteal`` scheduler gives each worker a contiguous share of the collected tests
+and lets a worker that runs dry take tests from the end of another's. A run ends well when the
+tests at the ends of the shares are short; one long module collected late (the real-firmware
+tests, a demo) leaves the other workers idle while it finishes. ``tests/conftest.py`` therefore orders the
 modules by the seconds they took in a measured run, longest first (tests keep their order within
 a module, so module fixtures are built once per worker), from ``tests/data/module_seconds.txt``.
 

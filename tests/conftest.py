@@ -47,8 +47,8 @@ MODULE_SECONDS = {
 
 
 def _longest_modules_first(items) -> None:
-    """Order modules by their measured seconds, longest first, keeping each module's own order: handed
-    out one at a time, the run then ends on short tests instead of one long module on one worker."""
+    """Order modules by their measured seconds, longest first, keeping each module's own order: the
+    worksteal scheduler then ends the run on short tests instead of one long module on one worker."""
     first_seen: dict[str, int] = {}
     for index, item in enumerate(items):
         first_seen.setdefault(item.nodeid.split("::", 1)[0], index)
