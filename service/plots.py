@@ -56,7 +56,7 @@ def ensemble_figure(fits_doc: FitsRead) -> Figure:
     for fit in fits_doc.fits:
         _model_line(ax, fit, fits_doc, line_grid, fits_doc.overload_g, _label(fit))
     ax.set_xlim(0.0, None)
-    ax.set_ylim(0.0, 1.08 * float(np.max(m_e + delta)))
+    _set_y_top(ax, 1.08 * float(np.max(m_e + delta)))
     fig.legend(*ax.get_legend_handles_labels(), loc="outside lower center", fontsize=8, ncol=3)
     own = np.array([p.delta_g for p in pts], float)
     n = np.array([p.n for p in pts], int)
@@ -171,7 +171,7 @@ def overload_figure(fits_q0: FitsRead, by_q: list[tuple[float, EnsembleRead]], m
     panel.tick_params(labelsize=7)
     ax.set_xlim(0.0, None)
     top = max(p.mass_apparent_g + _point_delta(p) for _, e in by_q for p in e.points)
-    ax.set_ylim(0.0, 1.1 * top)  # unconverged spikes are clipped, data never
+    _set_y_top(ax, 1.1 * top)  # unconverged spikes are clipped, data never
     fig.legend(*ax.get_legend_handles_labels(), loc="outside lower center", fontsize=7, ncol=3)
     return fig
 
@@ -192,6 +192,12 @@ def _overload_series(ax, inset, fit: FitRead, doc: FitsRead, ens: EnsembleRead, 
         g_me, g_ok = curve(fit.model, params, column, grid, q)
         g_0, _ = curve(fit.model, params, column, grid, 0.0)
         inset.plot(grid, np.where(g_ok, (g_me - g_0) / q, np.nan), "-", color="0.3", lw=0.8)
+
+
+def _set_y_top(ax, top_g: float) -> None:
+    """The M_e axis from 0 g to ``top_g``, or to 1 g when every point sits at 0 g (an empty range is
+    no axis: matplotlib warns and widens it on its own)."""
+    ax.set_ylim(0.0, top_g if top_g > 0.0 else 1.0)
 
 
 def _empty(ax, text: str) -> None:

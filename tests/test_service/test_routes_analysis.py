@@ -153,3 +153,15 @@ def test_plots_render_on_an_empty_store(client):
 def test_health(client):
     doc = client.get("/health").json()
     assert doc["status"] == "ok" and doc["writes_enabled"] is True and "janssen" in doc["models"]
+
+
+@pytest.mark.parametrize("figure", ["ensemble", "overload"])
+def test_plots_of_points_that_all_read_zero_draw_an_axis(client, store, figure):
+    # a plate that carried nothing (M_e = 0 g at every step, no spread): the M_e axis still has a range
+    for overload_g in (0.0, 30.0):
+        for _ in range(2):
+            add_run(store, mass_total_g=20.0, densities=(1.50, 1.53, 1.56), masses=[0.0] * 3, overload_g=overload_g)
+    store.commit()
+    svg = client.get(f"/plots/{figure}.svg", params={"density_g_cm3": 1.53})
+    assert svg.status_code == 200, svg.text[:300]
+    assert ET.fromstring(svg.content).tag.endswith("svg")
