@@ -1,13 +1,13 @@
 """``fill_plan``: one fill of the column as a Bluesky plan, the procedure of ``daq run``.
 
-The same steps as ``daq.procedure.fill.run_fill``, in the same order and with the same checks,
-built on the procedure's own pieces (``FillPlan`` with its validation and safety limits, the
-relaxation criterion ``RelaxTracker``, the density plateau ``density_has_plateaued``, the pour
-window and the plate tolerance): bring the stage home if a previous fill left it away; have the
+The same steps as ``daq.procedure.fill.run_fill``, in the same order and with the same checks, built
+on the procedure's own pieces (``FillPlan`` with its validation and safety limits, the relaxation
+criterion ``RelaxTracker``, the ends ``travel_budget_reached`` and ``density_plateau_reached``, the
+pour window and the plate tolerance): bring the stage home if a previous fill left it away; have the
 operator empty the tube; zero the plate, only if it reads bare; have the operator pour (on a
-simulated rig the simulator pours) and wait for the fill to show on the balance; a baseline;
-then up to K steps of tap -> height -> density -> lower -> relax -> plausibility; finally the
-plate goes back to where the fill started.
+simulated rig the simulator pours) and wait for the fill to show on the balance; a baseline; then up
+to K steps of tap -> height -> density -> lower -> relax -> plausibility; finally the plate goes
+back to where the fill started.
 
 Documents, besides the start and stop:
 
@@ -57,9 +57,16 @@ from daq.errors import (
     RecordingError,
     SafetyLimitError,
 )
-from daq.procedure.fill import BASELINE_READINGS, PLATE_AT_START_UM, POUR_MIN_FRACTION, plate_left
+from daq.procedure.fill import (
+    BASELINE_READINGS,
+    PLATE_AT_START_UM,
+    POUR_MIN_FRACTION,
+    density_plateau_reached,
+    plate_left,
+    travel_budget_reached,
+)
 from daq.procedure.plan import FillMetadata, FillPlan, RelaxCriterion
-from daq.procedure.relax import RelaxTracker, density_has_plateaued
+from daq.procedure.relax import RelaxTracker
 from daq.store.plate import PlateLeft
 from daq.store.record import StepRecord, quantities
 from daq.store.schema import RunStatus
@@ -286,14 +293,11 @@ class _Fill:
             yield from self._read("baseline", None, stable=False)
             yield from self._sleep(self.plan.relax.sample_period_s)
         for k in range(self.plan.steps):
-            if -self.position_um + self.plan.lower_um > self.plan.limits.max_travel_um:
-                return (f"travel budget reached: {k} step(s), {-self.position_um:g} of "
-                        f"{self.plan.limits.max_travel_um:g} um used")
+            if (ended := travel_budget_reached(self.plan, k, self.position_um)) is not None:
+                return ended
             yield from self._step(k)
-            if density_has_plateaued(self.densities, rises=self.plan.plateau_steps,
-                                     threshold_g_cm3=self.plan.density_plateau_g_cm3):
-                return (f"density plateau: fitted rise surely below {self.plan.density_plateau_g_cm3:g} g/cm3 "
-                        f"over the last {self.plan.plateau_steps} step(s) ({len(self.densities)} step(s) done)")
+            if (ended := density_plateau_reached(self.plan, self.densities)) is not None:
+                return ended
         return f"{len(self.densities)} step(s) done as planned"
 
     @property

@@ -187,6 +187,23 @@ class FillResult:
     plate_left: PlateLeft | None = None  # where the fill left the plate, if not at its start
 
 
+def travel_budget_reached(plan: FillPlan, k: int, position_um: float) -> str | None:
+    """Why the fill ends before step ``k``: one more lowering from ``position_um`` (um, below 0) would
+    pass the travel budget; None while it would not.  Used by ``run_fill`` and the Bluesky plan."""
+    if -position_um + plan.lower_um > plan.limits.max_travel_um:
+        return f"travel budget reached: {k} step(s), {-position_um:g} of {plan.limits.max_travel_um:g} um used"
+    return None
+
+
+def density_plateau_reached(plan: FillPlan, densities_g_cm3: list[float]) -> str | None:
+    """Why the fill ends after the steps so far: their density has plateaued; None while it has not."""
+    if not density_has_plateaued(densities_g_cm3, rises=plan.plateau_steps,
+                                 threshold_g_cm3=plan.density_plateau_g_cm3):
+        return None
+    return (f"density plateau: fitted rise surely below {plan.density_plateau_g_cm3:g} g/cm3 "
+            f"over the last {plan.plateau_steps} step(s) ({len(densities_g_cm3)} step(s) done)")
+
+
 def run_fill(plan: FillPlan, devices: Devices, writer: RunWriter, *, clock: Clock, operator: Operator,
              stop: StopToken | None = None, progress: Callable[[Progress], None] | None = None,
              campaign: str | None = None, config: dict[str, Any] | None = None,
@@ -308,13 +325,11 @@ class _Fill:
             self._read("baseline", None)
             self.clock.sleep(self.plan.relax.sample_period_s)
         for k in range(self.plan.steps):
-            if -self.position_um + self.plan.lower_um > self.plan.limits.max_travel_um:
-                return f"travel budget reached: {k} step(s), {-self.position_um:g} of " \
-                       f"{self.plan.limits.max_travel_um:g} um used"
+            if (ended := travel_budget_reached(self.plan, k, self.position_um)) is not None:
+                return ended
             self.steps.append(self._step(k))
-            if self._density_plateau():
-                return (f"density plateau: fitted rise surely below {self.plan.density_plateau_g_cm3:g} g/cm3 "
-                        f"over the last {self.plan.plateau_steps} step(s) ({len(self.steps)} step(s) done)")
+            if (ended := density_plateau_reached(self.plan, [s.density_g_cm3 for s in self.steps])) is not None:
+                return ended
         return f"{len(self.steps)} step(s) done as planned"
 
     @property
@@ -569,10 +584,6 @@ class _Fill:
             raise ProtocolError("tapper", f"gauge reports a column height of {height_mm!r} mm")
         radius_cm = self.plan.diameter_cm / 2.0
         return self.plan.mass_total_g / (math.pi * radius_cm**2 * height_mm / 10.0)
-
-    def _density_plateau(self) -> bool:
-        return density_has_plateaued([s.density_g_cm3 for s in self.steps], rises=self.plan.plateau_steps,
-                                     threshold_g_cm3=self.plan.density_plateau_g_cm3)
 
     def _check_move(self) -> None:
         # The plan was checked when built; check again against where the stage really is.
