@@ -159,6 +159,18 @@ def open_port(path: str, *, timeout_s: float = 20.0, attempts: int = 3) -> seria
     raise RuntimeError(f"GRBL firmware printed no banner within {attempts} x {timeout_s} s (got {got!r})")
 
 
+def restart(path: str) -> None:
+    """Restart the firmware behind ``path`` and wait until the fresh one has printed its banner.
+
+    A driver that closes the port and opens it again at once may do so between two of the
+    bridge's polls, unseen: no restart, and a firmware that stopped stepping (see
+    :func:`wait_for_rest`) stays stopped and answers nothing.  The banner proves a fresh process.
+    """
+    with open_port(path):
+        pass
+    time.sleep(0.5)  # the bridge sees this close before the caller's open
+
+
 def _fair_share() -> None:
     """In the bridge's process (before exec): undo the niceness a test run was started with.
 

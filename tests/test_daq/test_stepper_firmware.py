@@ -21,7 +21,7 @@ from daq.procedure.fill import run_fill
 from daq.procedure.plan import FillPlan, RelaxCriterion
 from daq.procedure.rig import SimOperator, open_bench
 from daq.store import RunStatus
-from tests.helpers.grbl_firmware import explain, start_firmware
+from tests.helpers.grbl_firmware import explain, restart, start_firmware
 
 
 @pytest.fixture
@@ -32,7 +32,8 @@ def firmware():
 
 # A fill voided by the firmware build itself (grbl-sim stops stepping mid-jog: a race of its simulated
 # interrupts, reported by the driver as "stopped stepping", see explain()) is run again on a freshly
-# restarted firmware; any other failure, and every wrong answer, fails at once.
+# restarted firmware (restarted here: the driver's own reopen can go unseen by the bridge); any other
+# failure, and every wrong answer, fails at once.
 FILL_ATTEMPTS = 4
 
 
@@ -65,6 +66,8 @@ def _fill_15_steps(firmware: str, db_path):
 def test_a_15_step_fill_under_the_real_firmware_returns_to_its_start(firmware, tmp_path):
     stalls = []
     for attempt in range(FILL_ATTEMPTS):
+        if attempt:
+            restart(firmware)
         result, status = _fill_15_steps(firmware, tmp_path / f"fw{attempt}.db")
         if result.status is RunStatus.FAILED and "stopped stepping" in (result.reason or ""):
             stalls.append(explain(result.reason))
