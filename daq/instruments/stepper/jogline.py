@@ -24,6 +24,7 @@ within the bar.
 
 from __future__ import annotations
 
+import functools
 import re
 
 from daq.instruments.stepper import protocol as grbl
@@ -75,6 +76,7 @@ def spellings(start_um: float, target_um: float, feed_mm_min: float, *, relative
     return lines if relative else lines[::-1]
 
 
+@functools.lru_cache(maxsize=4096)  # pure, and a fill asks the same legs at every step of every run
 def safe_leg(start_um: float, end_um: float, feed_mm_min: float, *, relative: bool, machine: bool,
              travel_mm: float | None) -> tuple[str, float] | None:
     """A fast leg from ``start_um`` towards ``end_um`` that no single lost byte reverses: (line, its end in um).
