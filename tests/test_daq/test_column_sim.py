@@ -131,6 +131,25 @@ def test_a_drifting_balance_completes_with_a_warning_naming_the_drift_and_the_st
     assert len(rates) >= 10 and statistics.median(rates) == pytest.approx(abs(rate_g_per_h) / 60.0, rel=0.15)
 
 
+@pytest.mark.slow  # about 6 s: three paper relaxations, simulated
+def test_a_balance_drifting_up_under_a_relaxing_column_is_measured_on_the_bare_plate(sim_rig, store, tmp_path):
+    # 'paper' relaxes M_e downwards after each lowering (tau 5 s); a balance drifting up at 25 g/h
+    # cancels part of that in the slope, and with a relaxation tolerance of 0.05 g per 2 s window the
+    # later steps relax (the first, just after the pour, may time out): the relaxations show no drift, which
+    # takes two timed-out steps of one sign.  The bare plate, read after its zero, does.
+    _, bench = sim_rig(scene(tmp_path, "paper", "[effects.drift]\nrate_g_per_h = 25.0\nwalk_g_per_sqrt_h = 0.0\n"))
+    engine, writer, _ = store
+    plan = FillPlan(mass_total_g=60.0, taps_per_step=2, lower_um=30, steps=3, density_plateau_g_cm3=0.0,
+                    metadata=GLASS, relax=RelaxCriterion(tolerance_g=0.05, timeout_s=20.0))
+    result = fill(bench, writer, plan)
+    assert result.status is RunStatus.COMPLETED, result.reason
+    assert sum(not s.relaxed for s in result.steps) <= 1  # the relaxations hid it
+    [warning] = [w for w in result.warnings if "balance drift" in w]
+    assert "on the bare plate" in warning and "step(s) 0, 1, 2" in warning
+    # the scene's 25 g/h, from 8 readings of the bare plate over 4 s
+    assert float(re.search(r"drift ([-+][\d.]+) g/h", warning).group(1)) == pytest.approx(25.0, rel=0.3)
+
+
 @pytest.mark.parametrize("seed", [0, 5, 11, 23])
 def test_a_normal_paper_fill_raises_no_false_warning(sim_rig, store, seed):
     _, bench = sim_rig("paper", seed=seed)

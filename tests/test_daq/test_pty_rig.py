@@ -145,26 +145,3 @@ def test_a_drifting_balance_on_the_pty_rig_completes_with_the_drift_named(tmp_pa
     assert "step(s) 0, 1, 2" in warning
     # the scene's 25 g/h, measured over 2 s of wall-clock readings per step, to 1 mg
     assert float(warning.split("drift ")[1].split(" g/h")[0]) == pytest.approx(25.0, rel=0.15)
-
-
-def test_a_balance_drifting_up_under_a_relaxing_column_is_measured_on_the_bare_plate(tmp_path):
-    # 'paper' relaxes M_e downwards after each lowering (tau 5 s); a balance drifting up at 25 g/h
-    # cancels part of that in the slope, and with a relaxation tolerance of 0.05 g per 2 s window the
-    # steps relax: the relaxations show no drift.  The bare plate, read after its zero, does.
-    scene = tmp_path / "drifting_paper.toml"
-    scene.write_text('extends = "paper"\n[effects.drift]\nrate_g_per_h = 25.0\nwalk_g_per_sqrt_h = 0.0\n',
-                     encoding="utf-8")
-    proc, paths = _start_simulator(tmp_path, str(scene))
-    try:
-        code, result, said = _run_pouring(proc, paths, tmp_path, "--steps", "3", "--relax-tolerance", "0.05g",
-                                          "--relax-timeout", "20s")
-    finally:
-        proc.terminate()
-        proc.communicate(timeout=30)
-    assert code == 0 and result["status"] == "completed", said
-    assert all(s["relaxed"] for s in result["steps"])  # the relaxations hid it
-    [warning] = [w for w in result["warnings"] if "balance drift" in w]
-    assert "on the bare plate" in warning and "step(s) 0, 1, 2" in warning
-    # the scene's 25 g/h, from 8 readings of the bare plate over 4 s of wall clock
-    assert float(warning.split("drift ")[1].split(" g/h")[0]) == pytest.approx(25.0, rel=0.3)
-
