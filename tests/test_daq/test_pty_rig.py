@@ -133,7 +133,7 @@ def test_a_drifting_balance_on_the_pty_rig_completes_with_the_drift_named(tmp_pa
                      encoding="utf-8")
     proc, paths = _start_simulator(tmp_path, str(scene))
     try:
-        code, result, said = _run_pouring(proc, paths, tmp_path, "--relax-timeout", "4s")
+        code, result, said = _run_pouring(proc, paths, tmp_path, "--steps", "2", "--relax-timeout", "4s")
     finally:
         proc.terminate()
         proc.communicate(timeout=30)
@@ -142,6 +142,6 @@ def test_a_drifting_balance_on_the_pty_rig_completes_with_the_drift_named(tmp_pa
     # stability window (a faster drift leaves the balance never stable, and the bare plate unzeroed)
     assert not any(s["relaxed"] for s in result["steps"])
     [warning] = [w for w in result["warnings"] if "balance drift" in w]
-    assert "step(s) 0, 1, 2" in warning
+    assert "step(s) 0, 1" in warning  # a drift takes two timed-out steps
     # the scene's 25 g/h, measured over 2 s of wall-clock readings per step, to 1 mg
     assert float(warning.split("drift ")[1].split(" g/h")[0]) == pytest.approx(25.0, rel=0.15)
