@@ -11,7 +11,9 @@ the first one busy, so the workers load the kernels from the cache instead::
 
 It calls the models' public functions on small problems, forcing the compiled OSL march (the
 solver would otherwise use its numpy march for a small job), so that every signature the
-library uses is compiled. Running it twice costs only the loading.
+library uses is compiled. It also opens the simulator's most used scenes, whose truth tables are
+kept on disk (``simulator.world.truth_cache``), so that no worker marches them first. Running it
+twice costs only the loading.
 """
 
 from __future__ import annotations
@@ -45,10 +47,19 @@ def _ife_characteristics() -> None:
                           overload_g=20.0)
 
 
+def _truth_tables() -> None:
+    import simulator
+
+    for scene in ("ideal", "paper"):  # the scenes most tests and every recorded demo open
+        simulator.open_rig("warm", scene=scene, seed=0)
+        simulator.close_rig("warm")
+
+
 KERNELS: dict[str, Callable[[], None]] = {
     "OSL lattice march": _osl_lattice,
     "OSL regularised grid": _osl_regularised,
     "IFE march by characteristics": _ife_characteristics,
+    "simulator truth tables (ideal, paper)": _truth_tables,
 }
 
 

@@ -10,7 +10,7 @@ rows fall on nodes) on a grid of poured masses (every ``MASS_STEP_G``), and the 
 interpolated bilinearly (error below 1e-3 g). M_e is linear in Q (``M_inf f0 + Q fQ``), so two
 calls per node (Q = 0 and Q = ``overload_max_g``) cover every overload. The tables are cached
 for the whole process: a campaign of hundreds of fills costs the few dozen calls of its first
-rig.
+rig; and on disk (``truth_cache``), so that the next process does not compute them again.
 
 Elastic (``[truth] model = "elastic"``, nu fixed by the scene). ``M_e = M_inf f0(x) + Q fQ(x)`` with
 ``x = M_t / M_inf`` and ``M_inf = rho pi D^3 (1 - nu) / (16 mu_w nu)``: at fixed nu, f0 and fQ do not
@@ -41,6 +41,7 @@ import models
 
 from ..scenes import Scene
 from ..scenes.spec import SceneError
+from . import truth_cache
 
 TRUTH_TOLERANCE = 1e-3  # predict's tolerance on f0 and fQ (fraction of M_inf)
 DENSITY_STEP_G_CM3 = 0.005
@@ -273,7 +274,22 @@ class TruthModel:
                self._mass_max_g, self._overload_max_g, self._overload_mass_max_g, node)
         table = _TABLES.get(key)
         if table is None:
-            table = _TABLES[key] = self._compute_node(rho)
+            table = _TABLES[key] = self._kept_node(repr((key, TRUTH_TOLERANCE, MASS_STEP_G)), rho)
+        return table
+
+    def _kept_node(self, key: str, rho: float) -> _Node:
+        """The node's tables from the disk cache (``truth_cache``), else computed and kept there."""
+        kept = truth_cache.load(key)
+        if kept is not None:
+            try:
+                return _Node(tuple(kept["gravity_g"]), tuple(kept["per_overload"]), float(kept["gravity_ok_to_g"]),
+                             float(kept["loaded_ok_to_g"]), kept["incompatible"])
+            except (KeyError, TypeError, ValueError):
+                pass  # a file of another layout: computed again
+        table = self._compute_node(rho)
+        truth_cache.store(key, {"gravity_g": list(table.gravity_g), "per_overload": list(table.per_overload),
+                                "gravity_ok_to_g": table.gravity_ok_to_g, "loaded_ok_to_g": table.loaded_ok_to_g,
+                                "incompatible": table.incompatible})
         return table
 
     def _compute_node(self, rho: float) -> _Node:
