@@ -7,9 +7,9 @@ documentation quote one source.  Rig: tube diameter 3.8 cm, glass beads of grain
 
 from __future__ import annotations
 
+import bisect
+import math
 from dataclasses import dataclass
-
-from scipy.interpolate import PchipInterpolator
 
 DIAMETER_CM = 3.8
 GRAIN_DENSITY_G_CM3 = 2.6
@@ -43,8 +43,56 @@ TABLE1: tuple[Table1Row, ...] = (
 M_inf (g) and K, and OSL's eta1, eta2."""
 
 
-def _smooth(values: list[float]) -> PchipInterpolator:
-    return PchipInterpolator([r.density_g_cm3 for r in TABLE1], values, extrapolate=False)
+class _Pchip:
+    """Fritsch-Carlson monotone cubic (PCHIP) through the points, in plain Python.
+
+    The same derivatives, coefficients and evaluation order as ``scipy.interpolate.PchipInterpolator``
+    (so the values agree with it to the last bit; a test checks), without importing scipy.interpolate
+    (0.5 s of CPU) into every process that only needs Table 1's parameters, such as a simulated rig.
+    Defined on [xs[0], xs[-1]]; callers clamp.
+    """
+
+    def __init__(self, xs: list[float], ys: list[float]) -> None:
+        h = [b - a for a, b in zip(xs, xs[1:], strict=False)]
+        m = [(b - a) / dx for a, b, dx in zip(ys, ys[1:], h, strict=False)]
+        d = [0.0] * len(xs)
+        for k in range(1, len(xs) - 1):
+            w1, w2 = 2.0 * h[k] + h[k - 1], h[k] + 2.0 * h[k - 1]
+            same_sign = math.copysign(1.0, m[k]) == math.copysign(1.0, m[k - 1]) and m[k] != 0.0 and m[k - 1] != 0.0
+            d[k] = 1.0 / ((w1 / m[k - 1] + w2 / m[k]) / (w1 + w2)) if same_sign else 0.0
+        d[0] = self._edge(h[0], h[1], m[0], m[1])
+        d[-1] = self._edge(h[-1], h[-2], m[-1], m[-2])
+        self._xs = xs
+        self._coefficients = []  # per interval, highest power first, in powers of (x - xs[k])
+        for k, dx in enumerate(h):
+            t = (d[k] + d[k + 1] - 2.0 * m[k]) / dx
+            self._coefficients.append((t / dx, (m[k] - d[k]) / dx - t, d[k], ys[k]))
+
+    @staticmethod
+    def _edge(h0: float, h1: float, m0: float, m1: float) -> float:
+        """The end derivative: a one-sided three-point estimate, kept shape-preserving."""
+        d = ((2.0 * h0 + h1) * m0 - h0 * m1) / (h0 + h1)
+        if _sign(d) != _sign(m0):
+            return 0.0
+        if _sign(m0) != _sign(m1) and abs(d) > 3.0 * abs(m0):
+            return 3.0 * m0
+        return d
+
+    def __call__(self, x: float) -> float:
+        k = min(max(bisect.bisect_right(self._xs, x) - 1, 0), len(self._coefficients) - 1)
+        s, z, value = x - self._xs[k], 1.0, 0.0
+        for c in reversed(self._coefficients[k]):  # as scipy's PPoly: the sum of c_j s^j, lowest power first
+            value += c * z
+            z *= s
+        return value
+
+
+def _sign(v: float) -> float:
+    return 0.0 if v == 0.0 else math.copysign(1.0, v)
+
+
+def _smooth(values: list[float]) -> _Pchip:
+    return _Pchip([r.density_g_cm3 for r in TABLE1], values)
 
 
 # Monotone cubic (PCHIP) through the four rows: it passes through every published value, like a
