@@ -32,7 +32,7 @@ from daq.cli.demo import LOWER_UM, OVERLOADS_G, RELAX, TAP_SCHEDULE, _smallest_g
 from daq.procedure.campaign import FillSpec, run_campaign
 from daq.procedure.fill import StopToken
 from daq.procedure.plan import FillPlan, RelaxCriterion
-from daq.procedure.rig import open_sim_bench, sim_fill_metadata
+from daq.rig.bench import open_sim_bench, sim_fill_metadata
 from daq.store import make_engine
 from daq.store.writer import RunWriter
 from models.spacing import sqrt_spaced_masses_g

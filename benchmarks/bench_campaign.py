@@ -22,7 +22,7 @@ from pathlib import Path
 import simulator
 from daq.procedure.fill import run_fill
 from daq.procedure.plan import FillPlan
-from daq.procedure.rig import open_sim_bench
+from daq.rig.bench import open_sim_bench
 from daq.store import make_engine
 from daq.store.writer import RunWriter
 

@@ -27,7 +27,7 @@ import simulator
 from daq.errors import DaqError
 from daq.procedure.fill import run_fill
 from daq.procedure.plan import FillPlan, RelaxCriterion
-from daq.procedure.rig import open_sim_bench
+from daq.rig.bench import open_sim_bench
 from daq.store import RunStatus, make_engine
 from daq.store.writer import RunWriter
 

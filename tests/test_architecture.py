@@ -115,7 +115,7 @@ def test_the_check_sees_a_bluesky_import_outside_the_extra(tmp_path: Path) -> No
 def test_acquiring_and_storing_load_no_bluesky_module() -> None:
     # At run time too: the CLI, the procedure, the drivers and the store leave Bluesky unloaded,
     # installed or not (daq --help start-up is unchanged by the extra).
-    code = ("import sys, daq.cli, daq.cli.run, daq.procedure.fill, daq.procedure.rig, daq.store.writer\n"
+    code = ("import sys, daq.cli, daq.cli.run, daq.procedure.fill, daq.rig.bench, daq.store.writer\n"
             f"print(sorted(m for m in sys.modules if m.split('.')[0] in {sorted(BLUESKY)!r} "
             "or m.startswith('daq.bluesky')))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, check=True)

@@ -8,12 +8,12 @@ from typing import Any
 from daq.bluesky.worker import RigWorker
 from daq.interfaces import Clock, Operator
 from daq.procedure.plan import FillMetadata, RigLimits
-from daq.procedure.rig import Devices
+from daq.rig.bench import Devices
 
 
 @dataclass
 class RigContext:
-    """One open rig: its connected drivers (``daq.procedure.rig.Devices``) and what a fill needs besides.
+    """One open rig: its connected drivers (``daq.rig.bench.Devices``) and what a fill needs besides.
 
     ``config`` is stored with every fill run on it (the simulated scene and seed, or the URLs and
     the rig profile), as ``daq run`` stores it.

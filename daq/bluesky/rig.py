@@ -1,6 +1,6 @@
 """``open_rig``: a rig's balance, stage and tapper as connected ophyd-async devices.
 
-The drivers are opened exactly as ``daq run`` opens them (``daq.procedure.rig.open_bench`` and
+The drivers are opened exactly as ``daq run`` opens them (``daq.rig.bench.open_bench`` and
 ``open_sim_bench``): identities recorded, the tare cleared, the stage homed or unlocked only
 when asked (a simulated stage, which boots in Alarm, is homed), the per-move limit given to the
 stage driver.  A simulated rig (``sim=SCENE``) is served by the simulator through ``sim://``
@@ -25,7 +25,7 @@ from daq.bluesky.devices import Balance, PlateStage, Tapper
 from daq.bluesky.worker import RigWorker
 from daq.interfaces import Operator
 from daq.procedure.plan import FillMetadata, RigLimits
-from daq.procedure.rig import Bench, BenchOperator, open_bench, open_sim_bench, sim_fill_metadata
+from daq.rig.bench import Bench, BenchOperator, open_bench, open_sim_bench, sim_fill_metadata
 
 DEFAULT_DIAMETER_CM = 3.8  # as daq run on a real rig without --diameter
 _names = itertools.count(1)
@@ -165,7 +165,7 @@ def _open_sim(scene: str, seed: int, realtime: bool, limits: RigLimits, diameter
 
 
 def _profile(name: str) -> tuple[Any, dict[str, Any]]:
-    from daq.procedure import profile
+    from daq.rig import profile
 
     path = profile.rig_file_path()
     try:

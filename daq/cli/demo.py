@@ -124,7 +124,7 @@ def _acquire(rig: Any, fills: list[FillSpec], engine: Any, args: argparse.Namesp
     from daq.procedure.campaign import run_campaign
     from daq.procedure.fill import StopToken
     from daq.procedure.plan import FillPlan, RelaxCriterion
-    from daq.procedure.rig import open_sim_bench, sim_fill_metadata
+    from daq.rig.bench import open_sim_bench, sim_fill_metadata
     from daq.store import resolve_db_url
     from daq.store.engine import redact_url
     from daq.store.writer import RunWriter

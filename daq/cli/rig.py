@@ -1,7 +1,7 @@
 """``daq rig add|list|show|remove|default``: the rig profiles that ``daq run`` uses by name or by default.
 
 Profiles live in one TOML file (``$SILOLAB_RIG_FILE``, else ``$XDG_CONFIG_HOME/silolab/rigs.toml``);
-see :mod:`daq.procedure.profile` for its format.
+see :mod:`daq.rig.profile` for its format.
 """
 
 from __future__ import annotations
@@ -54,7 +54,7 @@ def add_parsers(sub) -> None:
 
 
 def _file():
-    from daq.procedure import profile
+    from daq.rig import profile
 
     path = profile.rig_file_path()
     try:
@@ -156,7 +156,7 @@ def apply_profile(args: argparse.Namespace) -> dict[str, object] | None:
     """
     if args.sim:
         return None
-    from daq.procedure import profile
+    from daq.rig import profile
 
     explicit = {"balance": args.balance, "stepper": args.stepper, "tapper": args.tapper}
     if all(explicit.values()) and args.rig is None:

@@ -38,7 +38,7 @@ from daq.errors import DaqError
 if TYPE_CHECKING:
     from daq.procedure.fill import FillResult
     from daq.procedure.plan import FillPlan
-    from daq.procedure.rig import Bench
+    from daq.rig.bench import Bench
     from daq.store.rawlog import RawLog
 
 SIM_DEFAULT_MASS_G = 120.0
@@ -299,7 +299,7 @@ def _plan(args: argparse.Namespace, diameter_cm: float, rig: Any = None) -> Fill
     """Build the plan from the flags; a simulated ``rig`` fills in the metadata its scene knows."""
     from daq.errors import PlanError
     from daq.procedure.plan import FillMetadata, FillPlan, RelaxCriterion, RigLimits
-    from daq.procedure.rig import sim_fill_metadata
+    from daq.rig.bench import sim_fill_metadata
 
     given = dict(bead_type=args.bead_type, bead_density_g_cm3=args.bead_density,
                  bead_diameter_mm=None if args.bead_diameter is None else args.bead_diameter / 1000,
@@ -361,7 +361,7 @@ def _open(args: argparse.Namespace, raw_log: RawLog | None) -> _OpenRig:
     """Open the rig named by the flags."""
     if args.sim:
         return _open_sim(args, raw_log)
-    from daq.procedure.rig import BenchOperator, open_bench
+    from daq.rig.bench import BenchOperator, open_bench
 
     urls = {"balance": args.balance, "stepper": args.stepper, "tapper": args.tapper}
     bench = open_bench(urls, rig_name=args.rig or "bench1", operator=BenchOperator(assume_yes=args.yes),
@@ -372,7 +372,7 @@ def _open(args: argparse.Namespace, raw_log: RawLog | None) -> _OpenRig:
 
 def _open_sim(args: argparse.Namespace, raw_log: RawLog | None) -> _OpenRig:
     import simulator  # lazily: only simulated rigs load the simulator (and the models behind it)
-    from daq.procedure.rig import open_sim_bench
+    from daq.rig.bench import open_sim_bench
 
     if not hasattr(simulator, "open_rig"):
         raise UsageError("--sim: this installation's simulator has no simulated rig yet (simulator.open_rig)")

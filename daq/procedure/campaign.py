@@ -15,7 +15,7 @@ from typing import Any
 
 from daq.procedure.fill import FillResult, StopToken, run_fill
 from daq.procedure.plan import FillPlan
-from daq.procedure.rig import Bench
+from daq.rig.bench import Bench
 from daq.store import RunStatus
 from daq.store.writer import RunWriter
 

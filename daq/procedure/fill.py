@@ -67,7 +67,7 @@ from daq.procedure.column_checks import (
 )
 from daq.procedure.plan import FillPlan, RelaxCriterion
 from daq.procedure.relax import RelaxState, RelaxTracker, density_has_plateaued
-from daq.procedure.rig import Devices
+from daq.rig.bench import Devices
 from daq.store.plate import PLATE_CHECKED, PLATE_NOT_RETURNED, PlateLeft, UncheckedPlate
 from daq.store.plausibility import apparent_mass_problem, density_problem
 from daq.store.schema import RunStatus
@@ -215,7 +215,7 @@ def run_fill(plan: FillPlan, devices: Devices, writer: RunWriter, *, clock: Cloc
     plan : FillPlan
         The validated plan.
     devices : Devices
-        The rig's connected drivers (``daq.procedure.rig.open_bench`` / ``open_sim_bench``).
+        The rig's connected drivers (``daq.rig.bench.open_bench`` / ``open_sim_bench``).
     writer : RunWriter
         Where the run goes, as it is acquired.
     clock : Clock

@@ -11,7 +11,7 @@ from tests.test_bluesky.conftest import requires_extra
 requires_extra()  # the whole module is skipped, saying why, without the bluesky extra
 
 from daq.bluesky import open_rig  # noqa: E402
-from daq.procedure import profile  # noqa: E402
+from daq.rig import profile  # noqa: E402
 
 
 def test_open_rig_without_a_runengine_says_to_create_one_first():

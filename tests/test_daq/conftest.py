@@ -6,7 +6,7 @@ import itertools
 
 import pytest
 
-from daq.procedure.rig import open_sim_bench
+from daq.rig.bench import open_sim_bench
 from daq.store import make_engine
 from daq.store.writer import RunWriter
 

@@ -110,7 +110,7 @@ class _CtrlCAfterTheCancelByte:
 
 def test_a_stop_cut_short_by_a_second_ctrl_c_records_the_plate_as_not_seen_stopped(tmp_path, store):
     simulator = pytest.importorskip("simulator")
-    from daq.procedure.rig import open_sim_bench
+    from daq.rig.bench import open_sim_bench
 
     engine = store[0]
     rig = simulator.open_rig("plate-cut-short", scene="ideal", seed=0)

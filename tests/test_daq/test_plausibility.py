@@ -11,7 +11,7 @@ import pytest
 
 from daq.procedure.fill import run_fill
 from daq.procedure.plan import FillPlan
-from daq.procedure.rig import open_sim_bench
+from daq.rig.bench import open_sim_bench
 from daq.store import RunStatus
 
 

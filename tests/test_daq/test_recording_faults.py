@@ -17,7 +17,7 @@ from sqlalchemy.orm import Session
 
 from daq.procedure.fill import StopToken, run_fill
 from daq.procedure.plan import FillPlan
-from daq.procedure.rig import open_sim_bench
+from daq.rig.bench import open_sim_bench
 from daq.store import Run, RunStatus
 from daq.store.rawlog import RawLog
 from daq.store.writer import RunWriter

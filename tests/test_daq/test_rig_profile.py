@@ -13,8 +13,8 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from daq.cli import main
-from daq.procedure import profile
-from daq.procedure.profile import RigFile, RigProfile
+from daq.rig import profile
+from daq.rig.profile import RigFile, RigProfile
 
 SIM = {"balance": "sim://prof/balance?scene=ideal&seed=4", "stepper": "sim://prof/stepper?scene=ideal&seed=4",
        "tapper": "sim://prof/tapper?scene=ideal&seed=4"}

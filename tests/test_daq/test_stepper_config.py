@@ -80,7 +80,7 @@ def test_a_move_beyond_the_soft_limits_is_refused_before_it_is_sent():
 
 def test_the_simulated_controller_in_inches_is_refused_at_connect(tmp_path):
     simulator = pytest.importorskip("simulator")
-    from daq.procedure.rig import open_sim_bench
+    from daq.rig.bench import open_sim_bench
 
     scene = tmp_path / "inches.toml"
     scene.write_text('name = "inches"\nextends = "ideal"\n[stepper]\nreport_inches = true\n')

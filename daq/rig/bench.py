@@ -7,7 +7,7 @@ URL.  ``open_bench(urls, ...)`` opens and connects all three and records their i
 the rig's simulated clock and an operator that pours through ``rig.pour``::
 
     import simulator
-    from daq.procedure.rig import open_sim_bench
+    from daq.rig.bench import open_sim_bench
     from daq.procedure.fill import run_fill
 
     rig = simulator.open_rig("demo", scene="paper", seed=1)
