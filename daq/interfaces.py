@@ -1,6 +1,6 @@
 """What the acquisition procedure needs from the world, as small ``typing.Protocol`` classes.
 
-The procedure (``daq/procedure/fill.py``) and the rig it runs on (``daq.rig.bench.Devices``)
+The procedure (``daq/procedure/fill.py``) and the rig it runs on (``daq.procedure.devices.Devices``)
 are typed with these, not with the drivers, so that another balance, stage or tapper only needs
 a driver with the same few methods (bluesky's ``protocols.py`` idea).  The MT-SICS, GRBL and
 TAPR/1 drivers implement them; tests/test_daq/test_interfaces.py checks that they do, member by

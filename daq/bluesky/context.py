@@ -7,13 +7,13 @@ from typing import Any
 
 from daq.bluesky.worker import RigWorker
 from daq.interfaces import Clock, Operator
+from daq.procedure.devices import Devices
 from daq.procedure.plan import FillMetadata, RigLimits
-from daq.rig.bench import Devices
 
 
 @dataclass
 class RigContext:
-    """One open rig: its connected drivers (``daq.rig.bench.Devices``) and what a fill needs besides.
+    """One open rig: its connected drivers (``daq.procedure.devices.Devices``) and what a fill needs besides.
 
     ``config`` is stored with every fill run on it (the simulated scene and seed, or the URLs and
     the rig profile), as ``daq run`` stores it.

@@ -24,8 +24,10 @@ from daq.bluesky.context import RigContext
 from daq.bluesky.devices import Balance, PlateStage, Tapper
 from daq.bluesky.worker import RigWorker
 from daq.interfaces import Operator
+from daq.procedure.devices import Bench
 from daq.procedure.plan import FillMetadata, RigLimits
-from daq.rig.bench import Bench, BenchOperator, open_bench, open_sim_bench, sim_fill_metadata
+from daq.rig.bench import open_bench, open_sim_bench, sim_fill_metadata
+from daq.rig.operators import BenchOperator
 
 DEFAULT_DIAMETER_CM = 3.8  # as daq run on a real rig without --diameter
 _names = itertools.count(1)

@@ -36,9 +36,9 @@ from daq.errors import DaqError
 # The procedure, the store and the drivers are imported by the handler, not here: building this
 # parser (``daq run --help``) then costs what ``daq --help`` costs (benchmarks/bench_cli_startup.py).
 if TYPE_CHECKING:
+    from daq.procedure.devices import Bench
     from daq.procedure.fill import FillResult
     from daq.procedure.plan import FillPlan
-    from daq.rig.bench import Bench
     from daq.store.rawlog import RawLog
 
 SIM_DEFAULT_MASS_G = 120.0
@@ -361,7 +361,8 @@ def _open(args: argparse.Namespace, raw_log: RawLog | None) -> _OpenRig:
     """Open the rig named by the flags."""
     if args.sim:
         return _open_sim(args, raw_log)
-    from daq.rig.bench import BenchOperator, open_bench
+    from daq.rig.bench import open_bench
+    from daq.rig.operators import BenchOperator
 
     urls = {"balance": args.balance, "stepper": args.stepper, "tapper": args.tapper}
     bench = open_bench(urls, rig_name=args.rig or "bench1", operator=BenchOperator(assume_yes=args.yes),

@@ -13,9 +13,9 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
 
+from daq.procedure.devices import Bench
 from daq.procedure.fill import FillResult, StopToken, run_fill
 from daq.procedure.plan import FillPlan
-from daq.rig.bench import Bench
 from daq.store import RunStatus
 from daq.store.writer import RunWriter
 

@@ -65,9 +65,9 @@ from daq.procedure.column_checks import (
     late_slope_g_per_s,
     mass_rise_problem,
 )
+from daq.procedure.devices import Devices
 from daq.procedure.plan import FillPlan, RelaxCriterion
 from daq.procedure.relax import RelaxState, RelaxTracker, density_has_plateaued
-from daq.rig.bench import Devices
 from daq.store.plate import PLATE_CHECKED, PLATE_NOT_RETURNED, PlateLeft, UncheckedPlate
 from daq.store.plausibility import apparent_mass_problem, density_problem
 from daq.store.schema import RunStatus

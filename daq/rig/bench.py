@@ -19,9 +19,7 @@ the rig's simulated clock and an operator that pours through ``rig.pour``::
 from __future__ import annotations
 
 import logging
-import sys
-from dataclasses import dataclass, field
-from typing import Any, TextIO
+from typing import Any
 from urllib.parse import urlsplit
 
 from daq.errors import DaqError
@@ -29,103 +27,15 @@ from daq.instruments.balance.driver import MtSicsBalance
 from daq.instruments.stepper.driver import GrblStepper
 from daq.instruments.tapper.driver import TaprTapper
 from daq.instruments.transport import TrafficHook
-from daq.interfaces import Clock, MassSensor, Operator, Stage, TapperGauge
+from daq.interfaces import Clock, Operator
 from daq.procedure.clock import WallClock
+from daq.procedure.devices import Bench, Devices
 from daq.procedure.plan import FillMetadata
+from daq.rig.operators import BenchOperator, SimOperator
 
 log = logging.getLogger(__name__)
 
 DEVICE_NAMES = ("balance", "stepper", "tapper")
-
-
-@dataclass
-class Devices:
-    """The three connected drivers of one rig, their identities and the stage's home position.
-
-    Typed with the procedure's protocols (``daq.interfaces``): ``open_bench`` puts the MT-SICS,
-    GRBL and TAPR/1 drivers here, and any driver with the same members can stand in.
-    """
-
-    balance: MassSensor
-    stage: Stage
-    tapper: TapperGauge
-    rig_name: str
-    is_simulated: bool = False
-    identities: dict[str, Any] = field(default_factory=dict)
-    home_um: float = 0.0  # stage position at connect: every completed fill returns here
-    may_home: bool = False  # re-home a stage found in Alarm before a fill (opened with home=True)
-    may_unlock: bool = False  # or unlock it ($X) after a reset (opened with unlock=True)
-
-    def link_retries(self) -> dict[str, int]:
-        """Return the link faults each driver recovered from by a resend or a check."""
-        return {"balance": self.balance.link_stats.recovered, "stepper": self.stage.link_stats.recovered,
-                "tapper": self.tapper.link_stats.recovered}
-
-    def traffic_error(self) -> str | None:
-        """Return why the raw traffic log stopped being written on some device's link, if it did."""
-        for driver in (self.balance, self.stage, self.tapper):
-            if driver.channel.traffic_error:
-                return driver.channel.traffic_error
-        return None
-
-    def close(self) -> None:
-        """Close the three ports."""
-        for driver in (self.balance, self.stage, self.tapper):
-            driver.close()
-
-
-@dataclass
-class Bench:
-    """What ``run_fill`` needs besides the plan and the writer."""
-
-    devices: Devices
-    clock: Clock
-    operator: Operator
-
-
-class SimOperator:
-    """The operator of a simulated rig: pours with ``rig.pour(mass_total_g, overload_g)``."""
-
-    def __init__(self, rig: Any) -> None:
-        self.rig = rig
-
-    def empty_tube(self) -> None:
-        """Empty the simulated tube."""
-        self.rig.pour(0.0, 0.0)
-
-    def prepare_fill(self, mass_total_g: float, overload_g: float) -> None:
-        """Pour a fresh fill into the simulated tube."""
-        self.rig.pour(mass_total_g, overload_g)
-
-
-class BenchOperator:
-    """The person at a real rig: asked to pour, and to press Enter when done.
-
-    With ``assume_yes`` nobody is asked (the fill is assumed ready, e.g. poured by a robot
-    or before the command was started).
-    """
-
-    def __init__(self, *, assume_yes: bool = False, stream: TextIO | None = None, read=input) -> None:
-        self.assume_yes, self.stream, self.read = assume_yes, stream or sys.stderr, read
-
-    def empty_tube(self) -> None:
-        """Ask for the tube to be emptied (the balance is zeroed next), unless ``assume_yes``."""
-        self._ask("Empty the tube and take any piston off (the balance is zeroed next), then press Enter: ",
-                  "daq: assuming the tube is empty (the plate must read bare to be zeroed)")
-
-    def prepare_fill(self, mass_total_g: float, overload_g: float) -> None:
-        """Ask for the fill; with ``assume_yes``, say "pour now" (the procedure waits for the load)."""
-        overload = f", put the {overload_g:g} g overload piston on top" if overload_g else ""
-        self._ask(f"Pour {mass_total_g:g} g of beads loosely{overload}, then press Enter: ",
-                  f"daq: plate zeroed bare; pour {mass_total_g:g} g now{overload} "
-                  "(waiting for the fill to show on the balance)")
-
-    def _ask(self, question: str, assumed: str) -> None:
-        if self.assume_yes:
-            print(assumed, file=self.stream, flush=True)
-            return
-        print(question, end="", file=self.stream, flush=True)
-        self.read()
 
 
 def sim_fill_metadata(rig: Any, **overrides: Any) -> FillMetadata:

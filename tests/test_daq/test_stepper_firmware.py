@@ -19,7 +19,8 @@ from daq.instruments.stepper import protocol as grbl
 from daq.procedure.clock import WallClock
 from daq.procedure.fill import run_fill
 from daq.procedure.plan import FillPlan, RelaxCriterion
-from daq.rig.bench import SimOperator, open_bench
+from daq.rig.bench import open_bench
+from daq.rig.operators import SimOperator
 from daq.store import RunStatus
 from tests.helpers.grbl_firmware import explain, restart, start_firmware
 
