@@ -21,7 +21,7 @@ from pathlib import Path
 from sqlalchemy import event
 
 from daq.store import make_engine
-from daq.store.schema import RunStatus
+from daq.store.record import RunStatus
 from daq.store.writer import RigInfo, RunHeader, RunWriter, StepRecord
 
 READINGS_PER_STEP = 40  # a step of the paper scene: ~20 s of relaxation read at 2 Hz

@@ -6,11 +6,19 @@ a driver with the same few methods (bluesky's ``protocols.py`` idea).  The MT-SI
 TAPR/1 drivers implement them; tests/test_daq/test_interfaces.py checks that they do, member by
 member and parameter by parameter.  Members are read-only properties where a driver may keep
 the value in a plain attribute or a frozen dataclass field.
+
+The store is reached the same way: the procedure writes a run through ``RunRecorder``, which
+``daq.store.writer.RunWriter`` implements, and names what it writes with the run record's
+types (``daq.store.record``, plain dataclasses); it never imports the database.
 """
 
 from __future__ import annotations
 
-from typing import Protocol
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Protocol
+
+if TYPE_CHECKING:  # the record's types only: plain dataclasses and an enum
+    from daq.store.record import RunHeader, RunStatus, StepRecord
 
 
 class Clock(Protocol):
@@ -151,4 +159,37 @@ class Operator(Protocol):
 
     def prepare_fill(self, mass_total_g: float, overload_g: float) -> None:
         """Pour ``mass_total_g`` loosely into the empty tube, put the overload ``overload_g`` on top."""
+        ...
+
+
+class RunRecorder(Protocol):
+    """Where the procedure writes a run as it is acquired (``daq.store.writer.RunWriter``).
+
+    ``events`` are (kind, detail) pairs appended to the run's audit trail with the run row or
+    with its final status, in the same transaction.
+    """
+
+    @property
+    def store_errors(self) -> tuple[type[Exception], ...]:
+        """The exceptions that mean the store cannot be written (disk full, database gone): the run fails on them."""
+        ...
+
+    def start_run(self, header: RunHeader, events: Sequence[tuple[str, str]] = ()) -> int:
+        """Commit the run row (status ``running``) and ``events``; return the run's id."""
+        ...
+
+    def add_reading(self, *, t_s: float, mass_g: float, stable: bool, phase: str, step_index: int | None) -> None:
+        """Buffer one raw balance reading (committed with the next step, or sooner)."""
+        ...
+
+    def add_step(self, step: StepRecord) -> None:
+        """Commit a completed step together with the readings buffered so far."""
+        ...
+
+    def flush(self) -> None:
+        """Commit the buffered readings now."""
+        ...
+
+    def finish(self, status: RunStatus, reason: str, events: Sequence[tuple[str, str]] = ()) -> None:
+        """Commit what is buffered, the final ``status``, ``reason`` and ``events``; close the run."""
         ...

@@ -68,8 +68,7 @@ from daq.procedure.fill import (
 from daq.procedure.plan import FillMetadata, FillPlan, RelaxCriterion
 from daq.procedure.relax import RelaxTracker
 from daq.store.plate import PlateLeft
-from daq.store.record import StepRecord, quantities
-from daq.store.schema import RunStatus
+from daq.store.record import RunStatus, StepRecord, quantities
 
 Plan = Generator[Msg, Any, Any]
 HEADER_VERSION = 1

@@ -31,9 +31,10 @@ from sqlalchemy.exc import SQLAlchemyError
 from daq.errors import DaqError
 from daq.procedure.plan import FillMetadata
 from daq.store import make_engine, resolve_db_url
-from daq.store.plate import PLATE_CHECKED, PLATE_NOT_RETURNED, PlateLeft, unchecked_plate
-from daq.store.record import RigInfo, RunHeader, StepRecord
-from daq.store.schema import Run, RunStatus
+from daq.store.plate import PLATE_CHECKED, PLATE_NOT_RETURNED, PlateLeft
+from daq.store.plate_query import unchecked_plate
+from daq.store.record import RigInfo, RunHeader, RunStatus, StepRecord
+from daq.store.schema import Run
 from daq.store.writer import RunWriter
 
 log = logging.getLogger(__name__)

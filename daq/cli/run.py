@@ -234,7 +234,7 @@ def _check_store_and_plate(args: argparse.Namespace) -> tuple[Any, bool]:
     from daq.store import resolve_db_url
     from daq.store.engine import sqlite_path
     from daq.store.errors import NotAStore
-    from daq.store.plate import unchecked_plate
+    from daq.store.plate_query import unchecked_plate
 
     path = sqlite_path(resolve_db_url(args.db))
     if path is not None and (not path.exists() or path.stat().st_size == 0):

@@ -13,11 +13,11 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
 
+from daq.interfaces import RunRecorder
 from daq.procedure.devices import Bench
 from daq.procedure.fill import FillResult, StopToken, run_fill
 from daq.procedure.plan import FillPlan
-from daq.store import RunStatus
-from daq.store.writer import RunWriter
+from daq.store.record import RunStatus
 
 
 @dataclass(frozen=True)
@@ -51,7 +51,7 @@ def series(masses_g: Sequence[float], fills: int, overload_g: float = 0.0) -> li
 
 
 def run_campaign(
-    fills: Sequence[FillSpec], template: FillPlan, bench: Bench, writer: RunWriter, *, campaign: str,
+    fills: Sequence[FillSpec], template: FillPlan, bench: Bench, writer: RunRecorder, *, campaign: str,
     stop: StopToken, on_fill: Callable[[int, FillSpec, FillResult], None] | None = None,
     config: dict[str, Any] | None = None, software_version: str = "",
 ) -> CampaignResult:

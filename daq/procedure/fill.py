@@ -44,8 +44,6 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any
 
-from sqlalchemy.exc import SQLAlchemyError
-
 from daq.errors import (
     DaqError,
     DeviceAlarm,
@@ -55,7 +53,7 @@ from daq.errors import (
     RecordingError,
     SafetyLimitError,
 )
-from daq.interfaces import Clock, Operator
+from daq.interfaces import Clock, Operator, RunRecorder
 from daq.procedure.column_checks import (
     DriftReport,
     StepTail,
@@ -70,8 +68,7 @@ from daq.procedure.plan import FillPlan, RelaxCriterion
 from daq.procedure.relax import RelaxState, RelaxTracker, density_has_plateaued
 from daq.store.plate import PLATE_CHECKED, PLATE_NOT_RETURNED, PlateLeft, UncheckedPlate
 from daq.store.plausibility import apparent_mass_problem, density_problem
-from daq.store.schema import RunStatus
-from daq.store.writer import RigInfo, RunHeader, RunWriter, StepRecord
+from daq.store.record import RigInfo, RunHeader, RunStatus, StepRecord
 
 log = logging.getLogger(__name__)
 
@@ -204,7 +201,7 @@ def density_plateau_reached(plan: FillPlan, densities_g_cm3: list[float]) -> str
             f"over the last {plan.plateau_steps} step(s) ({len(densities_g_cm3)} step(s) done)")
 
 
-def run_fill(plan: FillPlan, devices: Devices, writer: RunWriter, *, clock: Clock, operator: Operator,
+def run_fill(plan: FillPlan, devices: Devices, writer: RunRecorder, *, clock: Clock, operator: Operator,
              stop: StopToken | None = None, progress: Callable[[Progress], None] | None = None,
              campaign: str | None = None, config: dict[str, Any] | None = None,
              software_version: str = "", acknowledged: UncheckedPlate | None = None) -> FillResult:
@@ -216,8 +213,8 @@ def run_fill(plan: FillPlan, devices: Devices, writer: RunWriter, *, clock: Cloc
         The validated plan.
     devices : Devices
         The rig's connected drivers (``daq.rig.bench.open_bench`` / ``open_sim_bench``).
-    writer : RunWriter
-        Where the run goes, as it is acquired.
+    writer : RunRecorder
+        Where the run goes, as it is acquired (``daq.store.writer.RunWriter``).
     clock : Clock
         All waits and run times (``t_s``); the simulated clock on a simulated rig.
     operator : Operator
@@ -259,7 +256,7 @@ def run_fill(plan: FillPlan, devices: Devices, writer: RunWriter, *, clock: Cloc
         result.status, result.reason = RunStatus.FAILED, str(exc)
     except (DaqError, ValueError) as exc:
         result.status, result.reason = RunStatus.FAILED, f"{type(exc).__name__}: {exc}"
-    except (OSError, SQLAlchemyError) as exc:  # the run store cannot be written (disk full, database gone)
+    except writer.store_errors as exc:  # the run store cannot be written (disk full, database gone)
         result.status, result.reason = RunStatus.FAILED, f"RecordingError: the run store failed: {exc}"
     except Exception as exc:
         unexpected = exc
@@ -290,7 +287,7 @@ def run_fill(plan: FillPlan, devices: Devices, writer: RunWriter, *, clock: Cloc
 class _Fill:
     """The state of one fill while it is acquired (steps done, travel used, taps given)."""
 
-    def __init__(self, plan: FillPlan, devices: Devices, writer: RunWriter, clock: Clock, stop: StopToken,
+    def __init__(self, plan: FillPlan, devices: Devices, writer: RunRecorder, clock: Clock, stop: StopToken,
                  report: Callable[[Progress], None]) -> None:
         self.plan, self.dev, self.writer, self.clock = plan, devices, writer, clock
         self.stop, self.report = stop, report
@@ -621,7 +618,7 @@ def _waiting_note(state: RelaxState, criterion: RelaxCriterion, waited_s: float)
     return f"M_e still moving {rate:.3g} g/min (relaxed at <= {limit:.3g} g/min)"
 
 
-def _finish(writer: RunWriter, result: FillResult, events: list[tuple[str, str]]) -> None:
+def _finish(writer: RunRecorder, result: FillResult, events: list[tuple[str, str]]) -> None:
     """Commit the final status and reason, with ``events`` (where the plate was left), in one transaction.
 
     Under ``daq.cli.signals.stop_on_signals`` no Ctrl-C is raised here (``run_fill`` calls this
@@ -635,7 +632,7 @@ def _finish(writer: RunWriter, result: FillResult, events: list[tuple[str, str]]
             writer.finish(result.status, reason, events)
         except KeyboardInterrupt:
             writer.finish(result.status, reason, events)
-    except (OSError, SQLAlchemyError) as exc:  # the store is gone: say so; the next start marks it interrupted
+    except writer.store_errors as exc:  # the store is gone: say so; the next start marks it interrupted
         result.warnings.append(f"could not record the final status in the run store: {exc}")
 
 

@@ -33,7 +33,8 @@ from sqlalchemy import Engine, insert, select
 from sqlalchemy.orm import Session
 
 from .engine import for_writing
-from .schema import Reading, Run, RunEvent, RunStatus, Step
+from .record import RunStatus
+from .schema import Reading, Run, RunEvent, Step
 from .writer import RigInfo, _ensure_campaign, _ensure_rig
 
 _READING_KEYS = ("step_index", "t_s", "mass_g", "stable", "phase")

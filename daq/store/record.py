@@ -18,12 +18,23 @@ they bound what is *asked for* (a plan, an upload).
 
 from __future__ import annotations
 
+import enum
 import math
 import uuid
 from dataclasses import dataclass, field, fields, replace
 from typing import Annotated, Any, get_type_hints
 
 from daq.errors import PlanError
+
+
+class RunStatus(str, enum.Enum):
+    """Life cycle of a run (one fill of the column)."""
+
+    RUNNING = "running"  # a writer is (or was, if it died) acquiring it
+    COMPLETED = "completed"  # all planned steps done, or a normal stop criterion was met
+    ABORTED = "aborted"  # stopped on purpose (Ctrl-C); everything acquired is kept
+    FAILED = "failed"  # stopped by a hardware / protocol fault; reason says which
+    INTERRUPTED = "interrupted"  # found 'running' with no live writer (crash, kill -9, power)
 
 
 @dataclass(frozen=True)

@@ -27,7 +27,8 @@ from sqlalchemy import Engine, func, select, update
 from sqlalchemy.orm import Session
 
 from .engine import for_writing, utc_now
-from .schema import Run, RunEvent, RunStatus, Step
+from .record import RunStatus
+from .schema import Run, RunEvent, Step
 
 STALE_AFTER_S = 600.0  # heartbeats come every few seconds; ten minutes of silence is a dead writer
 PID_START_SLACK_S = 2.0  # /proc gives whole-second boot time and 10 ms ticks; the row is written after start

@@ -15,7 +15,6 @@ Nothing is ever deleted by the software: a run is excluded from analysis by sett
 
 from __future__ import annotations
 
-import enum
 from datetime import datetime
 
 from sqlalchemy import (
@@ -31,17 +30,9 @@ from sqlalchemy import (
 )
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
 
+from .record import RunStatus  # a run's life cycle is part of the record (no database needed to name it)
+
 SCHEMA_VERSION = 1
-
-
-class RunStatus(str, enum.Enum):
-    """Life cycle of a run (one fill of the column)."""
-
-    RUNNING = "running"  # a writer is (or was, if it died) acquiring it
-    COMPLETED = "completed"  # all planned steps done, or a normal stop criterion was met
-    ABORTED = "aborted"  # stopped on purpose (Ctrl-C); everything acquired is kept
-    FAILED = "failed"  # stopped by a hardware / protocol fault; reason says which
-    INTERRUPTED = "interrupted"  # found 'running' with no live writer (crash, kill -9, power)
 
 
 class Base(DeclarativeBase):

@@ -35,14 +35,14 @@ from datetime import datetime
 from typing import Any, Protocol
 
 from sqlalchemy import Connection, Engine, insert, select, update
-from sqlalchemy.exc import IntegrityError
+from sqlalchemy.exc import IntegrityError, SQLAlchemyError
 from sqlalchemy.orm import Session
 
 from daq.errors import RecordingError
 
 from .engine import for_writing, utc_now
-from .record import RUN_FIELDS, RigInfo, RunHeader, StepRecord
-from .schema import Campaign, Reading, Rig, Run, RunEvent, RunStatus, Step
+from .record import RUN_FIELDS, RigInfo, RunHeader, RunStatus, StepRecord
+from .schema import Campaign, Reading, Rig, Run, RunEvent, Step
 
 log = logging.getLogger(__name__)
 
@@ -57,7 +57,7 @@ class Journal(Protocol):
 
 
 class RunWriter:
-    """Write runs to the store as they are acquired (one run open at a time).
+    """Write runs to the store as they are acquired (one run open at a time); a ``daq.interfaces.RunRecorder``.
 
     Parameters
     ----------
@@ -74,6 +74,10 @@ class RunWriter:
     journal : Journal, optional
         The raw log: header, readings, steps and status are noted there before each commit.
     """
+
+    # What a failed write raises (a full disk, a database gone): the procedure ends the run failed
+    # on these, without knowing the database (daq.interfaces.RunRecorder).
+    store_errors: tuple[type[Exception], ...] = (OSError, SQLAlchemyError)
 
     def __init__(self, engine: Engine, *, flush_interval_s: float = 1.0, max_batch: int = 500,
                  heartbeat_interval_s: float = 5.0, wall_clock: Callable[[], float] = time.monotonic,

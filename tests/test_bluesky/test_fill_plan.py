@@ -27,7 +27,8 @@ from daq.procedure.fill import PLATE_AT_START_UM, StopToken, run_fill  # noqa: E
 from daq.procedure.plan import FillPlan  # noqa: E402
 from daq.rig.bench import open_sim_bench, sim_fill_metadata  # noqa: E402
 from daq.store import make_engine  # noqa: E402
-from daq.store.plate import PLATE_NOT_RETURNED, unchecked_plate  # noqa: E402
+from daq.store.plate import PLATE_NOT_RETURNED  # noqa: E402
+from daq.store.plate_query import unchecked_plate  # noqa: E402
 from daq.store.schema import Reading, Run, RunEvent, Step  # noqa: E402
 from daq.store.writer import RunWriter  # noqa: E402
 

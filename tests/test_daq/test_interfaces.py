@@ -55,3 +55,17 @@ def test_the_check_sees_a_missing_parameter():
 
     assert _accepts(Wrong().move_by_um, interfaces.Stage.move_by_um) == [
         "no parameter dz_um", "extra parameter distance_um has no default"]
+
+
+def test_the_store_writer_has_every_member_of_the_procedure_s_recorder(store):
+    # The procedure writes a run only through RunRecorder; the store's writer is what it is given.
+    writer = store[1]
+    problems = []
+    for name, member in _members(interfaces.RunRecorder).items():
+        if not hasattr(writer, name):
+            problems.append(f"RunWriter has no {name}")
+        elif inspect.isfunction(member):
+            problems += [f"RunWriter.{name}: {p}" for p in _accepts(getattr(writer, name), member)]
+    assert problems == []
+    # what the procedure catches must be exceptions, among them a full disk (OSError)
+    assert all(issubclass(e, Exception) for e in writer.store_errors) and OSError in writer.store_errors

@@ -24,7 +24,8 @@ from daq.cli import main
 from daq.procedure.fill import StopToken, run_fill
 from daq.procedure.plan import FillPlan
 from daq.store import Run, RunEvent, RunStatus, make_engine
-from daq.store.plate import PLATE_CHECKED, PLATE_NOT_RETURNED, unchecked_plate
+from daq.store.plate import PLATE_CHECKED, PLATE_NOT_RETURNED
+from daq.store.plate_query import unchecked_plate
 from daq.store.rawlog import RawLog
 from daq.store.rebuild import read_journal, rebuild
 from daq.store.writer import RunWriter
