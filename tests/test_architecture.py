@@ -9,6 +9,11 @@ other module of the packages, the benchmarks or the scripts.
 
 Two rules on the whole import graph of the four packages (module-level and lazy imports alike):
 it has no cycle, and no module outside ``service`` imports the service except the CLI's.
+
+Inside ``daq``, the rig and the run are kept apart: ``daq/procedure/`` sequences a fill through
+``daq.interfaces`` and knows no database and no port (no SQLAlchemy, of the store only the run
+record's plain modules, no driver, no ``daq.rig``); ``daq/rig/`` is the one place outside the
+drivers themselves that imports them, i.e. that opens ports.
 """
 
 from __future__ import annotations
@@ -38,6 +43,9 @@ BLUESKY = {"bluesky", "ophyd_async", "event_model"}
 BLUESKY_LAZY = {"simulator"}
 for _forbidden in FORBIDDEN.values():
     _forbidden |= BLUESKY | {"daq.bluesky"}
+# The procedure's one view of the store: the run record, plain dataclasses and rules, no database.
+STORE_RECORD = ("daq.store.record", "daq.store.plausibility", "daq.store.plate")
+PROCEDURE_FORBIDDEN = {"sqlalchemy", "sqlite3", "psycopg", "serial", "daq.instruments", "daq.rig"}
 
 
 def _is_cli_module(package: str, path: Path) -> bool:
@@ -120,6 +128,42 @@ def test_acquiring_and_storing_load_no_bluesky_module() -> None:
             "or m.startswith('daq.bluesky')))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, check=True)
     assert out.stdout.strip() == "[]"
+
+
+def _procedure_violations(root: Path = ROOT) -> list[str]:
+    bad = []
+    for path in sorted((root / "daq" / "procedure").rglob("*.py")):
+        for name in sorted(_imports(path)):
+            if name.startswith("daq.store") and name not in STORE_RECORD:
+                bad.append(f"{path.relative_to(root)} imports {name} (of the store, only {', '.join(STORE_RECORD)})")
+            bad += [f"{path.relative_to(root)} imports {name}" for f in PROCEDURE_FORBIDDEN
+                    if name == f or name.startswith(f + ".")]
+    return bad
+
+
+def test_the_procedure_knows_no_database_and_no_port() -> None:
+    assert _procedure_violations() == []
+
+
+def test_the_store_record_the_procedure_reads_imports_no_database() -> None:
+    # The allowance above is only honest if those modules are the plain record.
+    bad = [f"{module} imports {name}" for module in STORE_RECORD
+           for name in _imports(ROOT / Path(*module.split(".")).with_suffix(".py"))
+           if name.split(".")[0] in {"sqlalchemy", "sqlite3", "psycopg"} or
+           (name.startswith("daq.store") and name not in STORE_RECORD)]
+    assert bad == []
+
+
+def test_the_procedure_check_sees_the_store_s_engine_and_a_driver(tmp_path: Path) -> None:
+    probe = tmp_path / "daq" / "procedure" / "probe.py"
+    probe.parent.mkdir(parents=True)
+    probe.write_text("from sqlalchemy.exc import SQLAlchemyError\nfrom daq.store.writer import RunWriter\n"
+                     "from daq.store.record import RunStatus\n"
+                     "def f():\n    from daq.instruments.stepper.driver import GrblStepper\n")
+    assert sorted(_procedure_violations(tmp_path)) == [
+        "daq/procedure/probe.py imports daq.instruments.stepper.driver",
+        "daq/procedure/probe.py imports daq.store.writer (of the store, only " + ", ".join(STORE_RECORD) + ")",
+        "daq/procedure/probe.py imports sqlalchemy.exc"]
 
 
 PACKAGES = ("daq", "models", "service", "simulator")
@@ -217,3 +261,12 @@ def test_only_the_cli_imports_the_service() -> None:
     importers = sorted(name for name, targets in graph.items() if not name.startswith("service")
                        and any(t == "service" or t.startswith("service.") for t in targets))
     assert importers and all(name.startswith("daq.cli.") for name in importers), importers
+
+
+def test_only_the_rig_opens_ports() -> None:
+    # The drivers (and the transport under them) are imported only by each other and by daq/rig/,
+    # which opens a bench from its URLs; the CLI and the Bluesky plan go through daq.rig.
+    graph = _import_graph()
+    importers = sorted(name for name, targets in graph.items() if not name.startswith("daq.instruments")
+                       and any(t.startswith("daq.instruments") for t in targets))
+    assert importers and all(name.startswith("daq.rig.") for name in importers), importers
