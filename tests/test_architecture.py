@@ -166,6 +166,17 @@ def test_the_procedure_check_sees_the_store_s_engine_and_a_driver(tmp_path: Path
         "daq/procedure/probe.py imports sqlalchemy.exc"]
 
 
+@pytest.mark.slow  # a fresh interpreter
+def test_importing_the_procedure_loads_no_database_and_no_port() -> None:
+    # At run time too: the store's package loads its engine lazily (daq/store/__init__.py), so the
+    # record the procedure reads brings neither SQLAlchemy nor a driver with it.
+    code = ("import sys, daq.procedure.fill, daq.procedure.campaign, daq.procedure.devices\n"
+            "print(sorted(m for m in sys.modules if m.split('.')[0] in ('sqlalchemy', 'serial') "
+            "or m.startswith(('daq.instruments', 'daq.rig', 'daq.store.engine', 'daq.store.writer'))))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, check=True)
+    assert out.stdout.strip() == "[]"
+
+
 PACKAGES = ("daq", "models", "service", "simulator")
 
 
