@@ -160,10 +160,11 @@ def test_the_procedure_check_sees_the_store_s_engine_and_a_driver(tmp_path: Path
     probe.write_text("from sqlalchemy.exc import SQLAlchemyError\nfrom daq.store.writer import RunWriter\n"
                      "from daq.store.record import RunStatus\n"
                      "def f():\n    from daq.instruments.stepper.driver import GrblStepper\n")
+    where = probe.relative_to(tmp_path)
     assert sorted(_procedure_violations(tmp_path)) == [
-        "daq/procedure/probe.py imports daq.instruments.stepper.driver",
-        "daq/procedure/probe.py imports daq.store.writer (of the store, only " + ", ".join(STORE_RECORD) + ")",
-        "daq/procedure/probe.py imports sqlalchemy.exc"]
+        f"{where} imports daq.instruments.stepper.driver",
+        f"{where} imports daq.store.writer (of the store, only " + ", ".join(STORE_RECORD) + ")",
+        f"{where} imports sqlalchemy.exc"]
 
 
 @pytest.mark.slow  # a fresh interpreter
