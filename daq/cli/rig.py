@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import argparse
 import json
+from collections.abc import Iterator
+from contextlib import contextmanager
 
 from daq.cli.common import EXIT_OK, UsageError, quantity
 
@@ -53,21 +55,28 @@ def add_parsers(sub) -> None:
     default.set_defaults(handler=_default)
 
 
+@contextmanager
+def _profile_errors_are_usage() -> Iterator[None]:
+    """A rig file that cannot be read or written, or a profile it does not hold: one line, exit 2."""
+    from daq.rig.profile import ProfileError
+
+    try:
+        yield
+    except ProfileError as exc:
+        raise UsageError(str(exc)) from None
+
+
 def _file():
     from daq.rig import profile
 
     path = profile.rig_file_path()
-    try:
+    with _profile_errors_are_usage():
         return profile, path, profile.load(path)
-    except profile.ProfileError as exc:
-        raise UsageError(str(exc)) from None
 
 
 def _save(profile, rig_file, path) -> None:
-    try:
+    with _profile_errors_are_usage():
         profile.save(rig_file, path)
-    except profile.ProfileError as exc:
-        raise UsageError(str(exc)) from None
 
 
 def _add(args: argparse.Namespace) -> int:
@@ -103,10 +112,8 @@ def _list(args: argparse.Namespace) -> int:
 
 def _show(args: argparse.Namespace) -> int:
     profile, path, rig_file = _file()
-    try:
+    with _profile_errors_are_usage():
         p = rig_file.get(args.name)
-    except profile.ProfileError as exc:
-        raise UsageError(str(exc)) from None
     if args.json:
         print(json.dumps({"name": p.name, "default": p.name == rig_file.default, "file": str(path), **p.settings()}))
         return EXIT_OK
@@ -118,10 +125,8 @@ def _show(args: argparse.Namespace) -> int:
 
 def _remove(args: argparse.Namespace) -> int:
     profile, path, rig_file = _file()
-    try:
+    with _profile_errors_are_usage():
         smaller = rig_file.without(args.name)
-    except profile.ProfileError as exc:
-        raise UsageError(str(exc)) from None
     _save(profile, smaller, path)
     note = "; there is no default rig now (daq rig default NAME)" if rig_file.default == args.name else ""
     print(f"rig {args.name} removed from {path}{note}")
@@ -130,10 +135,8 @@ def _remove(args: argparse.Namespace) -> int:
 
 def _default(args: argparse.Namespace) -> int:
     profile, path, rig_file = _file()
-    try:
+    with _profile_errors_are_usage():
         chosen = rig_file.get(args.name)
-    except profile.ProfileError as exc:
-        raise UsageError(str(exc)) from None
     _save(profile, rig_file.with_rig(chosen, make_default=True), path)
     print(f"rig {chosen.name} is the default rig")
     return EXIT_OK
@@ -162,15 +165,13 @@ def apply_profile(args: argparse.Namespace) -> dict[str, object] | None:
     if all(explicit.values()) and args.rig is None:
         return None  # the flags say it all; the rig file is not even read
     path = profile.rig_file_path()
-    try:
+    with _profile_errors_are_usage():
         rig_file = profile.load(path)
         if all(explicit.values()) and args.rig not in rig_file.rigs:
             return None  # --rig is only the name stored with the run, as before profiles
         if args.rig is None and rig_file.default is None:
             return None  # nothing to fill in: `daq run` says which flags are missing
         chosen = rig_file.get(args.rig)
-    except profile.ProfileError as exc:
-        raise UsageError(str(exc)) from None
     overridden = [f"--{d}" for d, url in explicit.items() if url]
     given = (("--diameter", args.diameter), ("--phi-w", args.phi_w))
     overridden += [flag for flag, value in given if value is not None]
