@@ -194,3 +194,17 @@ def add_tube_filters(p: argparse.ArgumentParser) -> None:
                    help="only runs from the tube of this diameter, e.g. 3.8cm")
     p.add_argument("--rig", metavar="NAME", help="only runs acquired on this rig profile (daq rig add NAME)")
 
+
+def target_density_g_cm3(runs: list[Any], given_g_cm3: float | None) -> float | None:
+    """``--density`` if given, else the density bracketed by the most runs; None when no run brackets one.
+
+    A store of several tubes and no ``--diameter``/``--rig`` raises the service's
+    ``AnalysisInputError``, naming them, rather than choosing for one tube (``daq plan``,
+    ``daq export --ensemble``; ``service`` is imported here, not at start-up).
+    """
+    from service import analysis
+
+    density = given_g_cm3 or analysis.campaign(runs).suggested_density_g_cm3
+    if density is None:
+        analysis.one_tube([r for r in runs if not r.excluded])  # several tubes: name them and the filter
+    return density

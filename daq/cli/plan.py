@@ -11,7 +11,15 @@ import argparse
 import json
 import sys
 
-from daq.cli.common import EXIT_FAILURE, EXIT_OK, add_tube_filters, integer, quantity, reading_store
+from daq.cli.common import (
+    EXIT_FAILURE,
+    EXIT_OK,
+    add_tube_filters,
+    integer,
+    quantity,
+    reading_store,
+    target_density_g_cm3,
+)
 
 
 def add_parser(sub) -> None:
@@ -56,9 +64,8 @@ def run(args: argparse.Namespace) -> int:
     with reading_store(args.db, read_only=args.read_only) as (engine, _writable), Session(engine) as session:
         runs = analysis.in_tube(load_runs(session), args.diameter, args.rig)
     try:
-        density = args.density or analysis.campaign(runs).suggested_density_g_cm3
+        density = target_density_g_cm3(runs, args.density)
         if density is None:
-            analysis.one_tube([r for r in runs if not r.excluded])  # several tubes: name them and the filter
             raise AnalysisInputError("the store has no run with two or more steps; give --density or acquire runs")
         doc = planning.plan(runs, density_g_cm3=density, fills=args.fills, count=args.count,
                             overloads_g=args.overload, overload_mass_total_max_g=args.overload_mass_max)

@@ -17,7 +17,16 @@ from pathlib import Path
 
 from sqlalchemy.orm import Session
 
-from daq.cli.common import EXIT_OK, UsageError, add_tube_filters, integer, open_store, quantity, reading_store
+from daq.cli.common import (
+    EXIT_OK,
+    UsageError,
+    add_tube_filters,
+    integer,
+    open_store,
+    quantity,
+    reading_store,
+    target_density_g_cm3,
+)
 from daq.store import RunStatus
 from daq.store.engine import for_writing
 from daq.store.queries import RunNotFound, list_runs, run_record, set_excluded, utc_text
@@ -177,9 +186,8 @@ def _export_ensemble(args: argparse.Namespace, files) -> int:
     with _session(args) as session:
         runs = analysis.in_tube(load_runs(session), args.diameter, args.rig)
     try:
-        density = args.density or analysis.campaign(runs).suggested_density_g_cm3
+        density = target_density_g_cm3(runs, args.density)
         if density is None:
-            analysis.one_tube([r for r in runs if not r.excluded])  # several tubes: name them and the filter
             raise UsageError("the store has no run with two or more steps; give --density or acquire runs first")
         # Rounded as GET /ensemble rounds its query (service/http/routes/results.py): the same selection, points.
         sel = analysis.Selection(round(density, 9), round(args.overload, 9), round(args.mass_tolerance, 9), None,
