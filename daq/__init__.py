@@ -1,1 +1,1 @@
-"""Acquisition: serial drivers, the acquisition procedure, the run store and the ``daq`` CLI."""
+"""Acquisition: serial drivers, the rig (profiles, its ports), the procedure, the run store and the ``daq`` CLI."""
