@@ -282,3 +282,8 @@ def test_only_the_rig_opens_ports() -> None:
     importers = sorted(name for name, targets in graph.items() if not name.startswith("daq.instruments")
                        and any(t.startswith("daq.instruments") for t in targets))
     assert importers and all(name.startswith("daq.rig.") for name in importers), importers
+    # and nothing else in daq reaches pyserial itself
+    serial_users = [str(path.relative_to(ROOT)) for path in sorted((ROOT / "daq").rglob("*.py"))
+                    if (ROOT / "daq" / "instruments") not in path.parents
+                    and any(n == "serial" or n.startswith("serial.") for n in _imports(path))]
+    assert serial_users == []
