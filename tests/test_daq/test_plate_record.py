@@ -24,7 +24,8 @@ from daq.cli import main
 from daq.procedure.fill import StopToken, run_fill
 from daq.procedure.plan import FillPlan
 from daq.store import Run, RunEvent, RunStatus, make_engine
-from daq.store.plate import PLATE_CHECKED, PLATE_NOT_RETURNED, unchecked_plate
+from daq.store.plate import PLATE_CHECKED, PLATE_NOT_RETURNED
+from daq.store.plate_query import unchecked_plate
 from daq.store.rawlog import RawLog
 from daq.store.rebuild import read_journal, rebuild
 from daq.store.writer import RunWriter
@@ -110,7 +111,7 @@ class _CtrlCAfterTheCancelByte:
 
 def test_a_stop_cut_short_by_a_second_ctrl_c_records_the_plate_as_not_seen_stopped(tmp_path, store):
     simulator = pytest.importorskip("simulator")
-    from daq.procedure.rig import open_sim_bench
+    from daq.rig.bench import open_sim_bench
 
     engine = store[0]
     rig = simulator.open_rig("plate-cut-short", scene="ideal", seed=0)
