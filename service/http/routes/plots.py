@@ -7,7 +7,7 @@ from typing import Annotated, Literal
 
 from fastapi import APIRouter, Query, Request, Response
 
-from ... import analysis, plots
+from ... import analysis
 from ...cache import AnalysisCache, CachedReply
 from ...errors import AnalysisInputError
 from ...results import ensemble_of, fits_of
@@ -44,6 +44,8 @@ async def ensemble_plot(fmt: Fmt, request: Request, t: TargetDep) -> Response:
     names = analysis.default_models()
 
     def draw(c: AnalysisCache) -> bytes:
+        from ... import plots  # matplotlib (0.6 s of CPU) is loaded by the first figure, not by every daq serve
+
         return plots.render(plots.ensemble_figure(fits_of(c, sel, names)), fmt)
 
     return await _cached_plot(request, ("plot", "ensemble", fmt, sel), draw, fmt)
@@ -63,6 +65,8 @@ async def overload_plot(fmt: Fmt, request: Request, t: TargetDep,
     q0 = dataclasses.replace(sel, overload_g=0.0)
 
     def draw(c: AnalysisCache) -> bytes:
+        from ... import plots
+
         by_q = [(q, ensemble_of(c, dataclasses.replace(sel, overload_g=q)))
                 for q in campaign(c, Tube(sel.diameter_cm, sel.rig)).overloads_g]
         return plots.render(plots.overload_figure(fits_of(c, q0, names), by_q, chosen), fmt)
