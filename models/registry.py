@@ -204,6 +204,8 @@ def _osl_evaluate(params, column, m_t, q, options) -> Evaluation:
     loads = sorted({float(v) for v in q if v > 0.0})
     deepest = {v: float(m_t[q == v].max()) for v in loads}
     ell_r = require_non_negative("axis_length_cm", options.axis_length_cm, "cm") / (column.diameter_cm / 2.0)
+    if not options.estimates and ell_r == 0.0:  # an optimiser's residuals: the values alone, nothing vouched for
+        return _osl_values_only(osl, eta1, eta2, column, m_t, q, m_inf, options.resolution)
     curve = osl.osl_curve(m_t / m_inf, eta1=eta1, eta2=eta2, mu_w=mu_w, dimension=column.dimension,
                           resolution=options.resolution, tolerance=options.tolerance,
                           overloads_over_m_inf=[(v / m_inf, deepest[v] / m_inf) for v in loads],
@@ -229,6 +231,20 @@ def _osl_evaluate(params, column, m_t, q, options) -> Evaluation:
     in_range = (x <= curve.singular.undefined_from_x) & (~loaded | (x < curve.singular.field_unbounded_from_x))
     in_range &= x <= osl.X_CAP
     return Evaluation(m_e, converged, m_inf, limit_x * m_inf, derived, tuple(warnings), error, in_range)
+
+
+def _osl_values_only(osl, eta1, eta2, column, m_t, q, m_inf, resolution) -> Evaluation:
+    """The evaluation of ``Options(estimates=False)`` (the values of a full evaluation bit for bit): no
+    error estimates (NaN), nothing flagged converged, no converged range, no diagnostics or warnings
+    beyond saying so."""
+    import numpy as np  # loaded already: the solver uses it
+
+    f0, fq = osl.osl_values(m_t / m_inf, eta1=eta1, eta2=eta2, mu_w=column.mu_w, dimension=column.dimension,
+                            resolution=resolution)
+    none = np.zeros(m_t.size, dtype=bool)
+    return Evaluation(m_inf * f0 + q * fq, none, m_inf, 0.0, {"m_inf_g": m_inf, "resolution": float(resolution)},
+                      ("values only (estimates=False): no error estimates, nothing flagged converged",),
+                      np.full(m_t.size, np.nan), none.copy())
 
 
 # --- IFE ----------------------------------------------------------------------------------

@@ -274,21 +274,74 @@ def osl_curve(
     return _lattice_curve(xs, e1, e2, mu_w, dimension, n, tol, tuple(overloads_over_m_inf), diagnostics, estimates)
 
 
-def _lattice_curve(
-    xs: NDArray[np.float64], e1: float, e2: float, mu_w: float, dimension: int, n: int, tol: float,
-    overloads: tuple, diagnostics: bool = True, estimates: bool = True,
-) -> OslCurve:
+def osl_values(
+    x: ArrayLike, *, eta1: float, eta2: float, mu_w: float, dimension: int = 3,
+    resolution: int = DEFAULT_RESOLUTION,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """(f0, fQ) at x and nothing else: the values of ``osl_curve(..., diagnostics=False, estimates=False)``
+    bit for bit, without building a curve (no errors, flags, diagnostics or tension check).
+
+    For an optimiser's inner loop only, which re-evaluates the model some tens of times a fit and reads
+    the values alone: a value from here is vouched for by nothing, so it must never be reported; the fit
+    evaluates ``osl_curve`` with its estimates at the optimum.  Past the depth where M_e is undefined (or
+    the march's budget) the deep asymptote is returned, as ``osl_curve`` does.  Without the curve's
+    bookkeeping a call at the fits' resolution costs about a third less, at the coarse resolutions of a
+    fit's first phase (``models.fitting.solve``) several times less.
+    """
+    xs = as_finite_array("x", x, non_negative=True)
+    mu_w = require_in_range("mu_w", mu_w, 0.0, 10.0, open_low=True)
+    if dimension not in (2, 3):
+        raise ValueError(f"dimension={dimension!r} must be 2 or 3")
+    e1, e2 = require_admissible(eta1, eta2, mu_w, dimension)
+    n = int(require_in_range("resolution", resolution, 16, 4096))
+    plan = _plan(xs, e1, e2, mu_w, dimension, n)
+    if plan is None:  # the Janssen limit, in closed form
+        return -np.expm1(-xs), np.exp(-xs)
+    m_inf, _, ch, h_coarse, _, x_limit, z_march, z_run = plan
+    z_trip = ch.round_trip_depth
+    kernels = _kernels(_lattice_nodes(ch.c_plus, z_trip, n, z_run) + _lattice_nodes(ch.c_plus, z_trip, 2 * n, z_run))
+    none = np.zeros(0)
+    c_d = 2.0 if dimension == 3 else 1.0
+    coarse = _march(e1, e2, mu_w, dimension, n, z_run, none, none, none, kernels)
+    fine = _march(e1, e2, mu_w, dimension, 2 * n, z_run, none, none, none, kernels)
+    richardson = _Marches(coarse, coarse, fine, n, c_d, m_inf).richardson()
+    f0, fq = _interpolate(np.minimum(xs * m_inf, z_march), richardson, n, c_d)
+    f0 = f0 / m_inf
+    beyond = xs > x_limit
+    if beyond.any():
+        f0, fq = np.where(beyond, 1.0, f0), np.where(beyond, 0.0, fq)
+    return f0, fq
+
+
+def _plan(xs: NDArray[np.float64], e1: float, e2: float, mu_w: float, dimension: int, n: int):
+    """The march's extent for the points xs: (M_inf unit, singular depths, characteristics, coarse step,
+    depth budget, x limit, deepest marched depth, depth of the run); None in the Janssen limit."""
     m_inf = m_inf_unit(e1, e2, mu_w, dimension)
     sing = singular_depths(e1, e2, mu_w, dimension)
     ch = characteristics(e1, e2)
     if math.isinf(sing.undefined_from_x) and ch.round_trip_depth / m_inf < _JANSSEN_LIMIT_RATIO:
-        return _janssen_limit(xs, e1, e2, mu_w, dimension, n, tol, ch.round_trip_depth / m_inf, sing)
+        return None
     h_coarse = ch.round_trip_depth / n
     z_budget = _NODE_BUDGET / (2 * n + 1) * (h_coarse / 2.0) - 1.0 / ch.c_plus - 8.0 * h_coarse
     x_limit = min(sing.undefined_from_x, X_CAP, max(z_budget, 0.0) / m_inf)
     z_req = float(xs.max(initial=0.0)) * m_inf
     z_march = min(z_req, x_limit * m_inf)
     z_run = z_march + 6.0 * h_coarse  # the error window reaches 2 h past the deepest point, its stencil 2 more
+    return m_inf, sing, ch, h_coarse, z_budget, x_limit, z_march, z_run
+
+
+def _lattice_curve(
+    xs: NDArray[np.float64], e1: float, e2: float, mu_w: float, dimension: int, n: int, tol: float,
+    overloads: tuple, diagnostics: bool = True, estimates: bool = True,
+) -> OslCurve:
+    plan = _plan(xs, e1, e2, mu_w, dimension, n)
+    if plan is None:
+        sing = singular_depths(e1, e2, mu_w, dimension)
+        ch = characteristics(e1, e2)
+        ratio = ch.round_trip_depth / m_inf_unit(e1, e2, mu_w, dimension)
+        return _janssen_limit(xs, e1, e2, mu_w, dimension, n, tol, ratio, sing)
+    m_inf, sing, ch, h_coarse, z_budget, x_limit, z_march, z_run = plan
+    z_req = float(xs.max(initial=0.0)) * m_inf
     z_field = min(z_march, sing.field_unbounded_from_x * m_inf)  # where the fields are bounded
     probe_z = np.linspace(0.0, z_field, _N_PROBES + 1)[1:] if z_field > 0 and diagnostics else np.zeros(0)
     # overload fields are unbounded near the axis from the first axis focus on (docs/theory/osl.md,
