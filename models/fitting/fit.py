@@ -60,9 +60,10 @@ def fit_model(
     refusal = problem.spec.fit_refusal(column) if problem.spec.fit_refusal else None
     if refusal:
         return failed(problem, np.array(starts[0]), refusal, len(starts), floor, warnings, None)
-    n_starts = len(starts)
+    n_starts = 0
     for attempt in range(MAX_RESTARTS + 1):
-        best = optimise(problem, starts, lo, hi, opts.tolerance, warnings)
+        best, n_run = optimise(problem, starts, lo, hi, opts.tolerance, warnings, two_phase=attempt == 0)
+        n_starts += n_run
         if best is None:
             return result_at(problem, np.array(starts[0]), None, False, "every start failed", n_starts, floor,
                              warnings, None)
@@ -74,5 +75,4 @@ def fit_model(
                                     restart=attempt < MAX_RESTARTS)
         except LowerMinimum as lower:  # the optimiser stopped short of the minimum: go on from the lower point
             starts = [lower.theta]
-            n_starts += 1
     raise AssertionError("unreachable: the last attempt does not restart")  # pragma: no cover

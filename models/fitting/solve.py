@@ -59,6 +59,19 @@ FIT_ERROR_FRACTION = 0.1  # a model value is good enough for a fit if its error 
 JACOBIAN_STEP = 1e-3
 JACOBIAN_ERROR_SHARE = 0.02
 JACOBIAN_MAX_RESOLUTION = 512
+# A fit of a model solved at a resolution starts at this one (see ``optimise``); OSL at 16 is 6-10 times
+# cheaper than at the default 64 and lands within about 1e-3 of the minimum there.
+COARSE_MODELS = frozenset({"osl"})
+COARSE_RESOLUTION = 16
+COARSE_TOLERANCE = 1e-5  # the coarse phase only chooses the polish's start
+# The first start's minimum is sharp (the other starts are skipped) if every other start is farther than
+# this many linearised standard errors: measured on 12-point ensembles of the Table 1 sets, 30-fill means
+# put the other starts 13-52 standard errors away, single fills 0.7-12 (two valleys in 3 of 9 campaigns).
+SHARP_DISTANCE = 10.0
+# After the best coarse minimum is polished, another is polished too where the fit resolution's chi^2 at it
+# is within this (or ten times what the polish gained on the best) of the polished best: from 16 to 64, the
+# chi^2 of a minimum moved by 0.025 at most over 12 minima of 12-point single-fill campaigns.
+POLISH_CHI2_MARGIN = 0.25
 
 
 @dataclass(frozen=True)
@@ -154,19 +167,94 @@ def prepare(spec: ModelSpec, column: Column, mass_total_g: ArrayLike, mass_appar
 
 
 def optimise(problem: Problem, starts: Sequence[NDArray[np.float64]], lo: NDArray[np.float64],
-              hi: NDArray[np.float64], tolerance: float, warnings: list[str]) -> OptimizeResult | None:
-    """The best least_squares solution over ``starts`` (None if every start failed; failures noted)."""
-    best = None
+              hi: NDArray[np.float64], tolerance: float, warnings: list[str],
+              two_phase: bool = True) -> tuple[OptimizeResult | None, int]:
+    """The best least_squares solution over ``starts`` (None if every start failed; failures noted) and the
+    number of starts run.
+
+    A model solved at a resolution (OSL) is fitted in two phases.  First each start runs at
+    COARSE_RESOLUTION, where an evaluation costs a few times less (a march's cost goes as the square of its
+    resolution); then the fit's own resolution polishes the coarse minima that can still be the lowest
+    (within POLISH_CHI2_MARGIN of the best), from where a few iterations suffice.  The minimum is the fit
+    resolution's own: the coarse phase only chooses where its optimiser starts.
+
+    The further starts run only where the first start's minimum is shallow (``_shallow``): where every
+    other start lies more than SHARP_DISTANCE linearised standard errors away, chi^2 would have to fall by
+    more than SHARP_DISTANCE^2 times its scale off the quadratic for another valley to be lower, and the
+    likelihood-ratio checks after the fit (intervals.py) still restart it from any lower point they meet.
+    ``two_phase=False`` (a restart from such a point, already next to its minimum) skips the coarse phase.
+    """
+    coarse = _coarse(problem) if two_phase else None
+    if coarse is None:  # a closed form, or already at the coarse resolution: one phase
+        found = _each_start(problem, starts, lo, hi, tolerance, warnings)
+        return (min(found, key=lambda sol: sol.cost) if found else None), len(starts)
+    found = _each_start(coarse, starts[:1], lo, hi, COARSE_TOLERANCE, warnings)
+    n_run = 1
+    if len(starts) > 1 and (not found or _shallow(coarse, found[0], starts[1:])):
+        found += _each_start(coarse, starts[1:], lo, hi, COARSE_TOLERANCE, warnings)
+        n_run = len(starts)
+    if not found:  # the coarse resolution failed everywhere: the fit's own, from every start
+        found = _each_start(problem, starts, lo, hi, tolerance, warnings)
+        return (min(found, key=lambda sol: sol.cost) if found else None), len(starts)
+    found.sort(key=lambda sol: sol.cost)
+    distinct: list[OptimizeResult] = []
+    for sol in found:
+        if not any(np.allclose(sol.x, d.x, rtol=1e-4, atol=1e-6) for d in distinct):
+            distinct.append(sol)
+    polished = _each_start(problem, [distinct[0].x], lo, hi, tolerance, warnings)
+    if not polished:
+        return None, n_run
+    best = polished[0]
+    # another coarse minimum is polished too where the fit resolution's chi^2 at it comes within the margin
+    # of the best (the polish only lowers a valley's chi^2, by about what it gained on the best one)
+    gain = 2.0 * (0.5 * float(np.sum(problem.residuals(distinct[0].x) ** 2)) - best.cost) * problem.m_t.size
+    margin = max(POLISH_CHI2_MARGIN, 10.0 * gain)
+    for sol in distinct[1:]:
+        if problem.chi2(sol.x) - 2.0 * best.cost * problem.m_t.size < margin:
+            best = min([best, *_each_start(problem, [sol.x], lo, hi, tolerance, warnings)], key=lambda s: s.cost)
+    return best, n_run
+
+
+def _each_start(problem: Problem, starts: Sequence[NDArray[np.float64]], lo: NDArray[np.float64],
+                hi: NDArray[np.float64], tolerance: float, warnings: list[str]) -> list[OptimizeResult]:
+    """least_squares from each start (a start that raises is noted in ``warnings`` and skipped)."""
+    out = []
     for x0 in starts:
         try:
-            sol = least_squares(problem.residuals, x0, bounds=(lo, hi), x_scale="jac", method="trf",
-                                xtol=tolerance, ftol=tolerance, gtol=tolerance, max_nfev=200 * (len(x0) + 1))
+            out.append(least_squares(problem.residuals, x0, bounds=(lo, hi), x_scale="jac", method="trf",
+                                     xtol=tolerance, ftol=tolerance, gtol=tolerance, max_nfev=200 * (len(x0) + 1)))
         except (ValueError, FloatingPointError) as exc:  # pragma: no cover - defensive
             warnings.append(f"start {dict(zip(problem.free, x0))} failed: {exc}")
-            continue
-        if best is None or sol.cost < best.cost:
-            best = sol
-    return best
+    return out
+
+
+def _coarse(problem: Problem) -> Problem | None:
+    """The problem at COARSE_RESOLUTION for a model solved at a resolution (None: no coarse phase)."""
+    if problem.spec.name not in COARSE_MODELS or problem.options.axis_length_cm > 0.0:
+        return None
+    if problem.options.resolution <= COARSE_RESOLUTION:
+        return None
+    return dataclasses.replace(problem, options=dataclasses.replace(problem.options, resolution=COARSE_RESOLUTION))
+
+
+def _shallow(problem: Problem, sol: OptimizeResult, others: Sequence[NDArray[np.float64]]) -> bool:
+    """True unless every start in ``others`` lies more than SHARP_DISTANCE linearised standard errors
+    (Mahalanobis distance under the covariance at ``sol``) from its minimum, and that covariance is
+    well defined.  The covariance is the fit's own (intervals.py): (J^T W J)^-1, scaled by the reduced
+    chi-square where the errors are relative ones."""
+    n, p = problem.m_t.size, sol.x.size
+    jac = np.asarray(sol.jac) * math.sqrt(n)  # the residuals carry 1/sqrt(N)
+    info = jac.T @ jac  # half the Hessian of chi^2 (Gauss-Newton)
+    if problem.sigma is None:
+        if n <= p:
+            return True
+        info = info / max(2.0 * sol.cost * n / (n - p), 1e-300)
+    try:
+        np.linalg.cholesky(info)
+    except np.linalg.LinAlgError:  # singular or indefinite: a flat direction, shallow by definition
+        return True
+    d2 = [float((x - sol.x) @ info @ (x - sol.x)) for x in others]
+    return not (np.all(np.isfinite(d2)) and min(d2) > SHARP_DISTANCE**2)
 
 
 def at_optimum(problem: Problem, best: OptimizeResult, lo: NDArray[np.float64], hi: NDArray[np.float64],
@@ -330,7 +418,8 @@ def _solver_jacobian(problem: Problem, theta: NDArray[np.float64], ls_jac: NDArr
         def at(v: float, j: int = j) -> NDArray[np.float64]:
             t = theta.copy()
             t[j] = v
-            return problem.model(t).mass_apparent_g
+            # the values alone (the same bits as with estimates): the differences read nothing else
+            return np.asarray(problem.model(t, estimates=False).mass_apparent_g)
 
         x = float(theta[j])
         try:
