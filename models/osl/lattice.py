@@ -274,3 +274,39 @@ def interpolate(z, h, m, fq, seg):  # pragma: no cover - compiled
             acc += basis * fq[start + a]
         out_q[i] = acc
     return out_m, out_q
+
+
+
+@numba.njit(cache=True)
+def values(eta1, cp, am, mu_w, three_d, n, z_max, z):  # pragma: no cover - compiled
+    """(M_e / mass unit, fQ) at depths z from the Richardson extrapolation of the marches at n and 2n:
+    ``solver.osl_values`` in one compiled call, operation for operation as the solver composes ``march``
+    and ``interpolate`` (the wall balance, the extrapolation, the interpolation), so the same bits."""
+    none = np.zeros(0)
+    c_d = 2.0 if three_d else 1.0
+    coarse = march(eta1, cp, am, mu_w, three_d, n, z_max, none, none, none)
+    fine = march(eta1, cp, am, mu_w, three_d, 2 * n, z_max, none, none, none)
+    h, s1, s2 = coarse[0], coarse[1], fine[1]
+    m1 = _wall_mass(h, s1, c_d)
+    m2 = _wall_mass(fine[0], s2, c_d)
+    k = min(s1.size, (s2.size + 1) // 2)
+    m_r = np.empty(k)
+    fq = np.empty(k)
+    for i in range(k):
+        m_r[i] = (4.0 * m2[2 * i] - m1[i]) / 3.0
+        fq[i] = 1.0 - c_d * ((4.0 * s2[2 * i] - s1[i]) / 3.0)
+    return interpolate(z, h, m_r, fq, n)
+
+
+@numba.njit(cache=True)
+def _wall_mass(h, s, c_d):  # pragma: no cover - compiled
+    """M_e / mass unit at the wall nodes by the global balance, as ``solver._march`` sums it (np.cumsum)."""
+    m = np.empty(s.size)
+    m[0] = 0.0
+    acc = 0.0
+    half = 0.5 * c_d
+    for k in range(s.size - 1):
+        term = h * (1.0 - half * (s[k + 1] + s[k]))
+        acc = term if k == 0 else acc + term
+        m[k + 1] = acc
+    return m

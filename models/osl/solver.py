@@ -300,12 +300,15 @@ def osl_values(
     m_inf, _, ch, h_coarse, _, x_limit, z_march, z_run = plan
     z_trip = ch.round_trip_depth
     kernels = _kernels(_lattice_nodes(ch.c_plus, z_trip, n, z_run) + _lattice_nodes(ch.c_plus, z_trip, 2 * n, z_run))
-    none = np.zeros(0)
-    c_d = 2.0 if dimension == 3 else 1.0
-    coarse = _march(e1, e2, mu_w, dimension, n, z_run, none, none, none, kernels)
-    fine = _march(e1, e2, mu_w, dimension, 2 * n, z_run, none, none, none, kernels)
-    richardson = _Marches(coarse, coarse, fine, n, c_d, m_inf).richardson()
-    f0, fq = _interpolate(np.minimum(xs * m_inf, z_march), richardson, n, c_d)
+    z = np.minimum(xs * m_inf, z_march)
+    if hasattr(kernels, "values"):  # compiled: both marches, the extrapolation and the interpolation in one call
+        f0, fq = kernels.values(e1, ch.c_plus, ch.c_minus_abs, mu_w, dimension == 3, n, z_run, z)
+    else:
+        none = np.zeros(0)
+        c_d = 2.0 if dimension == 3 else 1.0
+        coarse = _march(e1, e2, mu_w, dimension, n, z_run, none, none, none, kernels)
+        fine = _march(e1, e2, mu_w, dimension, 2 * n, z_run, none, none, none, kernels)
+        f0, fq = _interpolate(z, _Marches(coarse, coarse, fine, n, c_d, m_inf).richardson(), n, c_d)
     f0 = f0 / m_inf
     beyond = xs > x_limit
     if beyond.any():

@@ -11,6 +11,7 @@ import math
 import numpy as np
 import pytest
 
+from models.osl import solver
 from models.osl.solver import osl_curve, osl_values
 
 MU_W = math.tan(math.radians(22.0))
@@ -31,12 +32,17 @@ def test_values_only_gives_the_full_calls_values_and_vouches_for_none(eta1, eta2
 
 @pytest.mark.parametrize(("eta1", "eta2"), [(0.55, 1.03), (0.87, 0.49), (0.7, -0.4)])
 @pytest.mark.parametrize("resolution", [16, 64])
-def test_osl_values_are_the_full_calls_values_bit_for_bit(eta1, eta2, resolution):
-    # the fits' residuals take osl_values (no curve built): the same bits as a full call, at every
-    # resolution a fit uses, past the undefined depth too (the deep asymptote)
+@pytest.mark.parametrize("dimension", [3, 2])
+@pytest.mark.parametrize("kernels", ["compiled", "numpy"])
+def test_osl_values_are_the_full_calls_values_bit_for_bit(eta1, eta2, resolution, dimension, kernels, monkeypatch):
+    # the fits' residuals take osl_values (no curve built; compiled: lattice.values, one call for both
+    # marches, the extrapolation and the interpolation): the same bits as a full call, at every resolution
+    # a fit uses, past the undefined depth too (the deep asymptote), with either march
+    monkeypatch.setattr(solver, "KERNELS", kernels)
     x = np.array([0.05, 0.4, 1.0, 1.9, 2.6, 3.5, 9.0])
-    full = osl_curve(x, eta1=eta1, eta2=eta2, mu_w=MU_W, diagnostics=False, resolution=resolution)
-    f0, fq = osl_values(x, eta1=eta1, eta2=eta2, mu_w=MU_W, resolution=resolution)
+    full = osl_curve(x, eta1=eta1, eta2=eta2, mu_w=MU_W, diagnostics=False, resolution=resolution,
+                     dimension=dimension)
+    f0, fq = osl_values(x, eta1=eta1, eta2=eta2, mu_w=MU_W, resolution=resolution, dimension=dimension)
     assert np.array_equal(f0, full.f0) and np.array_equal(fq, full.fq)
 
 
