@@ -200,12 +200,12 @@ def _osl_evaluate(params, column, m_t, q, options) -> Evaluation:
     mu_w = column.mu_w
     unit = osl_params.mass_unit_g(column.density_g_cm3, column.diameter_cm, column.dimension)
     m_inf = unit * osl_params.m_inf_unit(eta1, eta2, mu_w, column.dimension)
-    # tension check for each overload down to its deepest point
-    loads = sorted({float(v) for v in q if v > 0.0})
-    deepest = {v: float(m_t[q == v].max()) for v in loads}
     ell_r = require_non_negative("axis_length_cm", options.axis_length_cm, "cm") / (column.diameter_cm / 2.0)
     if not options.estimates and ell_r == 0.0:  # an optimiser's residuals: the values alone, nothing vouched for
         return _osl_values_only(osl, eta1, eta2, column, m_t, q, m_inf, options.resolution)
+    # tension check for each overload down to its deepest point
+    loads = sorted({float(v) for v in q if v > 0.0})
+    deepest = {v: float(m_t[q == v].max()) for v in loads}
     curve = osl.osl_curve(m_t / m_inf, eta1=eta1, eta2=eta2, mu_w=mu_w, dimension=column.dimension,
                           resolution=options.resolution, tolerance=options.tolerance,
                           overloads_over_m_inf=[(v / m_inf, deepest[v] / m_inf) for v in loads],

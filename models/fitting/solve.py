@@ -32,6 +32,7 @@ BIC.  ``fit_model`` (fit.py) runs it with one ``FitOptions`` (options.py), then 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -89,6 +90,11 @@ class Problem:
     options: Options
     sigma: NDArray[np.float64] | None = None  # standard error of each point (floored), for the errors
 
+    @functools.cached_property
+    def values_options(self) -> Options:
+        """The options with estimates=False (made once: an optimiser asks some hundred times a fit)."""
+        return dataclasses.replace(self.options, estimates=False)
+
     def params(self, theta: NDArray[np.float64]) -> dict[str, float]:
         """Every parameter by name: the held ones and ``theta`` for the free ones."""
         return {**self.fixed, **dict(zip(self.free, (float(v) for v in theta)))}
@@ -97,7 +103,7 @@ class Problem:
         """The model at ``theta`` at every point (or the points ``idx``); ``estimates=False``: values only."""
         sel = slice(None) if idx is None else idx
         canonical = self.spec.normalise(self.params(theta), self.column)
-        options = self.options if estimates else dataclasses.replace(self.options, estimates=False)
+        options = self.options if estimates else self.values_options
         return self.spec.evaluate(canonical, self.column, self.m_t[sel], self.q[sel], options)
 
     def residuals(self, theta: NDArray[np.float64], idx: NDArray[np.int64] | None = None) -> NDArray[np.float64]:
