@@ -19,7 +19,7 @@ estimates), the cheapest solve the model's scheme offers.
   Accuracy: the largest error of each against the model's march at N = 512 on the points both flag
   converged.
 * OSL fit of 12 points with single-fill errors against one reference solve of the same 12 points;
-  the same fit with 68 % profile intervals.
+  the same fit with 68 % profile intervals; a fit of 12 means of 30 fills (a sharp minimum: one start).
 * ``daq predict --model osl`` and ``daq --help`` as whole processes (interleaved, medians).
 * The first ``GET /fits`` after ``daq serve`` says it is ready, on a store the size of the demo's
   (46 masses x 12 fills = 552 runs), against the ETag revalidation of the same URL.
@@ -132,13 +132,15 @@ def evaluation_rows(repeat: int, fresh_rounds: int) -> list[str]:
     return rows
 
 
-def _ensemble(e1: float, e2: float, n: int = 12, seed: int = 3) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _ensemble(e1: float, e2: float, n: int = 12, seed: int = 3,
+              fills: int = 1) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     from models.predict import predict
 
     m_t = np.linspace(5.0, 190.0, n)
     truth = np.asarray(predict("osl", {"eta1": e1, "eta2": e2}, mass_total_g=m_t, **RIG).mass_apparent_g)
     delta = 0.05 + 0.04 * truth  # single-fill scatter, the shape of the paper's Fig. 1a
-    return m_t, truth + np.random.default_rng(seed).normal(0.0, 1.0, n) * delta, delta
+    noise = np.random.default_rng(seed).normal(0.0, 1.0, n) * delta / math.sqrt(fills)
+    return m_t, truth + noise, delta
 
 
 def fit_rows(repeat: int) -> list[str]:
@@ -160,6 +162,15 @@ def fit_rows(repeat: int) -> list[str]:
         t_prof = median_time_s(prof, max(1, repeat // 3))
         rows.append(f"| fit + 68 % profile intervals, {label} | {t_prof * 1e3:.0f} ms | {t_ref * 1e3:.2f} ms "
                     f"(one solve) | {t_ref / t_prof:.3f}x |")
+    # means of 30 fills with their standard errors: a sharp minimum, where the fit runs one start
+    e1, e2 = SETS["Table 1 row 1 (0.55, 1.03)"]
+    m_t, m_e, delta = _ensemble(e1, e2, fills=30)
+    x = m_t / (mass_unit_g(RIG["density_g_cm3"], RIG["diameter_cm"]) * m_inf_unit(e1, e2, MU_W))
+    t_ref = median_time_s(partial(reference_curve, x, e1, e2, MU_W), repeat)
+    fit = partial(fit_model, "osl", m_t, m_e, delta, sigma_g=delta / math.sqrt(30), **RIG)
+    t_fit = median_time_s(fit, repeat)
+    rows.append(f"| fit, 12 means of 30 fills (sigma_g given), Table 1 row 1 (0.55, 1.03) | {t_fit * 1e3:.1f} ms "
+                f"({fit().n_starts} start(s)) | {t_ref * 1e3:.2f} ms (one solve) | {t_ref / t_fit:.2f}x |")
     return rows
 
 
