@@ -75,12 +75,18 @@ _NUMPY_NODES_PER_CURVE = 4.0e5  # the numpy march holds the whole lattice (5 arr
 _numpy_nodes_marched = 0.0
 
 
-def _kernels(nodes: float) -> ModuleType:
+def _kernels(nodes: float, inner_loop: bool = False) -> ModuleType:
     """The march and interpolation for a job of ``nodes`` lattice nodes: numpy (``lattice_numpy``) while this
-    process has marched few nodes and the compiled ones are not loaded, else numba's (``lattice``)."""
+    process has marched few nodes and the compiled ones are not loaded, else numba's (``lattice``).
+
+    ``inner_loop``: an optimiser's evaluation (``osl_values``), one of the hundred or so of a fit, which
+    loads the compiled march at once: a fit's coarse marches (resolution 16) cost the numpy march some
+    ten times more per node than a curve's (its per-layer work dominates), so a fit that began in numpy
+    spent seconds there before its node count reached the switch."""
     global _numpy_nodes_marched
     if KERNELS == "numpy" or (
-        KERNELS == "auto" and "models.osl.lattice" not in sys.modules and nodes <= _NUMPY_NODES_PER_CURVE
+        KERNELS == "auto" and not inner_loop and "models.osl.lattice" not in sys.modules
+        and nodes <= _NUMPY_NODES_PER_CURVE
         and _numpy_nodes_marched + nodes <= _NUMPY_NODES_PER_PROCESS
     ):
         from models.osl import lattice_numpy
@@ -299,7 +305,8 @@ def osl_values(
         return -np.expm1(-xs), np.exp(-xs)
     m_inf, _, ch, h_coarse, _, x_limit, z_march, z_run = plan
     z_trip = ch.round_trip_depth
-    kernels = _kernels(_lattice_nodes(ch.c_plus, z_trip, n, z_run) + _lattice_nodes(ch.c_plus, z_trip, 2 * n, z_run))
+    kernels = _kernels(_lattice_nodes(ch.c_plus, z_trip, n, z_run) + _lattice_nodes(ch.c_plus, z_trip, 2 * n, z_run),
+                       inner_loop=True)
     z = np.minimum(xs * m_inf, z_march)
     if hasattr(kernels, "values"):  # compiled: both marches, the extrapolation and the interpolation in one call
         f0, fq = kernels.values(e1, ch.c_plus, ch.c_minus_abs, mu_w, dimension == 3, n, z_run, z)
