@@ -36,8 +36,9 @@ numpy ``lattice_numpy`` (vectorised along the lattice's anti-diagonals, slower p
 numba and loading the compiled march from its cache costs a fresh process about a second, more than
 ``lattice_numpy`` takes for a curve at the default resolution.  So a process marches with
 ``lattice_numpy`` until it has marched about as many nodes as that load would cost in time (and never
-a large lattice), then with the compiled march: a single ``daq predict`` never loads numba, a fit or
-the service pays the load once (at most a few times what it would have cost knowing the future).
+a large lattice), then with the compiled march: a single ``daq predict`` never loads numba, the service
+pays the load once (at most a few times what it would have cost knowing the future), and a fit's
+values-only evaluations (``osl_values``, a hundred or so a fit) load it at once.
 """
 
 from __future__ import annotations
