@@ -99,12 +99,25 @@ class Problem:
         """Every parameter by name: the held ones and ``theta`` for the free ones."""
         return {**self.fixed, **dict(zip(self.free, (float(v) for v in theta)))}
 
+    @functools.cached_property
+    def _last_full(self) -> dict[bytes, Evaluation]:
+        """The last full evaluation (every point, with estimates), by theta: the covariance and the result
+        at an optimum both start from it."""
+        return {}
+
     def model(self, theta: NDArray[np.float64], idx: NDArray[np.int64] | None = None, estimates: bool = True):
         """The model at ``theta`` at every point (or the points ``idx``); ``estimates=False``: values only."""
+        key = np.asarray(theta, dtype=np.float64).tobytes() if idx is None and estimates else None
+        if key is not None and key in self._last_full:
+            return self._last_full[key]
         sel = slice(None) if idx is None else idx
         canonical = self.spec.normalise(self.params(theta), self.column)
         options = self.options if estimates else self.values_options
-        return self.spec.evaluate(canonical, self.column, self.m_t[sel], self.q[sel], options)
+        ev = self.spec.evaluate(canonical, self.column, self.m_t[sel], self.q[sel], options)
+        if key is not None:
+            self._last_full.clear()
+            self._last_full[key] = ev
+        return ev
 
     def residuals(self, theta: NDArray[np.float64], idx: NDArray[np.int64] | None = None) -> NDArray[np.float64]:
         """(M_e_i - model_i) / sigma_i / sqrt(N); 1e6 everywhere where the model cannot be evaluated."""
