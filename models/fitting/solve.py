@@ -193,10 +193,11 @@ def optimise(problem: Problem, starts: Sequence[NDArray[np.float64]], lo: NDArra
 
     A model solved at a resolution (OSL) is fitted in two phases.  First each start runs at
     COARSE_RESOLUTION, where an evaluation costs a few times less (a march's cost goes as the square of its
-    resolution); then the fit's own resolution polishes the best coarse minimum (``_polish``: the fit
-    resolution's residuals, a Jacobian mostly from the coarse one), and any other whose chi^2 at the fit
-    resolution comes within POLISH_CHI2_MARGIN of it.  The minimum is the fit resolution's own: the coarse
-    phase chooses where its optimiser starts and lends it derivatives.
+    resolution); then the fit's own resolution polishes the best coarse minimum, and any other whose chi^2
+    at the fit resolution comes within POLISH_CHI2_MARGIN of it.  The minimum is the fit resolution's own:
+    the coarse phase only chooses where its optimiser starts.  (A polish that differenced the coarse
+    residuals plus the two resolutions' Jacobian difference at its start took a third fewer evaluations
+    but stopped short, 0.15-0.2 standard errors from the minimum, on 2 of 36 campaigns: not kept.)
 
     The further starts run only where the first start's minimum is shallow (``_shallow``): where every
     other start lies more than SHARP_DISTANCE linearised standard errors away, chi^2 would have to fall by
@@ -221,62 +222,18 @@ def optimise(problem: Problem, starts: Sequence[NDArray[np.float64]], lo: NDArra
     for sol in found:
         if not any(np.allclose(sol.x, d.x, rtol=1e-4, atol=1e-6) for d in distinct):
             distinct.append(sol)
-    polished = _polish(problem, coarse, distinct[0].x, lo, hi, tolerance, warnings)
-    if polished is None:
+    polished = _each_start(problem, [distinct[0].x], lo, hi, tolerance, warnings)
+    if not polished:
         return None, n_run
-    best = polished
+    best = polished[0]
     # another coarse minimum is polished too where the fit resolution's chi^2 at it comes within the margin
     # of the best (the polish only lowers a valley's chi^2, by about what it gained on the best one)
     gain = 2.0 * (0.5 * float(np.sum(problem.residuals(distinct[0].x) ** 2)) - best.cost) * problem.m_t.size
     margin = max(POLISH_CHI2_MARGIN, 10.0 * gain)
     for sol in distinct[1:]:
         if problem.chi2(sol.x) - 2.0 * best.cost * problem.m_t.size < margin:
-            other = _polish(problem, coarse, sol.x, lo, hi, tolerance, warnings)
-            best = best if other is None or other.cost >= best.cost else other
+            best = min([best, *_each_start(problem, [sol.x], lo, hi, tolerance, warnings)], key=lambda s: s.cost)
     return best, n_run
-
-
-def _forward_jacobian(fun, x: NDArray[np.float64], lo: NDArray[np.float64], hi: NDArray[np.float64],
-                      f0: NDArray[np.float64] | None = None) -> NDArray[np.float64]:
-    """Forward differences of ``fun`` at x with least_squares' own '2-point' steps (sqrt(eps) max(1, |x_j|),
-    backward where the step would leave the upper bound)."""
-    f0 = fun(x) if f0 is None else f0
-    cols = []
-    for j in range(x.size):
-        h = _FD_STEP * max(1.0, abs(float(x[j])))
-        if x[j] + h > hi[j]:
-            h = -h
-        t = x.copy()
-        t[j] += h
-        cols.append((fun(t) - f0) / h)
-    return np.column_stack(cols)
-
-
-_FD_STEP = math.sqrt(float(np.finfo(float).eps))
-
-
-def _polish(problem: Problem, coarse: Problem, x0: NDArray[np.float64], lo: NDArray[np.float64],
-            hi: NDArray[np.float64], tolerance: float, warnings: list[str]) -> OptimizeResult | None:
-    """least_squares on the fit resolution's residuals from the coarse minimum x0, with a cheaper Jacobian:
-    the coarse one plus the difference D between the two resolutions' Jacobians at x0, held fixed.
-
-    Each iteration then differences the coarse residuals (a few times cheaper) and evaluates the fit's
-    once, instead of evaluating the fit's p + 1 times.  The optimiser's fixed point has (J_c + D)^T r = 0,
-    where the exact one has J^T r = 0: the two differ by the change of J - J_c between x0 and the
-    minimum, a per cent of a per cent of J over the coarse minimum's shift; measured on 12 single-fill and
-    30-fill campaigns, the minimum moved by at most 0.005 standard errors (the exact Jacobian's own
-    minima at one resolution lie 0.02-0.05 standard errors apart: chi^2 is rough on that scale), with a
-    third fewer evaluations at the fit resolution.
-    """
-    try:
-        f0 = problem.residuals(x0)
-        d = _forward_jacobian(problem.residuals, x0, lo, hi, f0) - _forward_jacobian(coarse.residuals, x0, lo, hi)
-        return least_squares(problem.residuals, x0, jac=lambda x: _forward_jacobian(coarse.residuals, x, lo, hi) + d,
-                             bounds=(lo, hi), x_scale="jac", method="trf", xtol=tolerance, ftol=tolerance,
-                             gtol=tolerance, max_nfev=200 * (len(x0) + 1))
-    except (ValueError, FloatingPointError) as exc:  # pragma: no cover - defensive
-        warnings.append(f"start {dict(zip(problem.free, x0))} failed: {exc}")
-        return None
 
 
 def _each_start(problem: Problem, starts: Sequence[NDArray[np.float64]], lo: NDArray[np.float64],

@@ -2,7 +2,7 @@
 
 A fit runs its further starts only where the first start's minimum is shallow (solve.optimise).  The
 references are independent of that decision: a grid of chi^2 over (eta1, eta2), each point evaluated by
-the public ``predict`` (values with their estimates, at the fit's resolution) and the minimum refined by
+the public ``predict`` (values with their estimates; the refinement at the fit's resolution) and the minimum refined by
 scipy's least_squares from the grid's lowest point, and for the sharp case least_squares from every start
 at the fit's resolution, as fits ran before the decision existed.
 """
@@ -16,17 +16,27 @@ import pytest
 from scipy.optimize import least_squares
 
 from models import fit_model, predict
+from models.osl import DEFAULT_RESOLUTION
 
 RIG = dict(density_g_cm3=1.51, diameter_cm=3.8, phi_w_deg=22.0)
 MASSES = np.linspace(5.0, 190.0, 12)
 
 
-def _campaign(fills: int, seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Means of ``fills`` fills (Table 1 row 1 truth, Delta = 0.05 g + 4 % of M_e), Delta and the sem."""
-    truth = np.asarray(predict("osl", {"eta1": 0.55, "eta2": 1.03}, mass_total_g=MASSES, **RIG).mass_apparent_g)
+def _campaign(fills: int, seed: int, eta: tuple[float, float] = (0.55, 1.03)) -> tuple[np.ndarray, np.ndarray,
+                                                                                   np.ndarray]:
+    """Means of ``fills`` fills (OSL truth, Table 1 row 1 by default; Delta = 0.05 g + 4 % of M_e), Delta and
+    the sem."""
+    truth = np.asarray(predict("osl", {"eta1": eta[0], "eta2": eta[1]}, mass_total_g=MASSES,
+                               **RIG).mass_apparent_g)
     delta = 0.05 + 0.04 * truth
     sem = delta / math.sqrt(fills)
     return truth + np.random.default_rng(seed).standard_normal(MASSES.size) * sem, delta, sem
+
+
+def _values(theta: np.ndarray) -> np.ndarray:
+    """M_e by the public predict at the fit's resolution (predict's own default is twice as fine)."""
+    return np.asarray(predict("osl", {"eta1": theta[0], "eta2": theta[1]}, mass_total_g=MASSES,
+                              resolution=DEFAULT_RESOLUTION, **RIG).mass_apparent_g)
 
 
 def _chi2(m_e: np.ndarray, err: np.ndarray, eta1: float, eta2: float, resolution: int = 16) -> float:
@@ -46,8 +56,7 @@ def _grid_minimum(m_e: np.ndarray, err: np.ndarray) -> tuple[np.ndarray, float]:
     for e2 in np.linspace(-2.95, 2.35, 16):
         for e1 in np.geomspace(0.2, 3.0, 60):
             best = min(best, (_chi2(m_e, err, e1, e2), e1, e2))
-    fun = lambda t: (m_e - np.asarray(predict("osl", {"eta1": t[0], "eta2": t[1]}, mass_total_g=MASSES,  # noqa: E731
-                                                        **RIG).mass_apparent_g)) / err
+    fun = lambda t: (m_e - _values(t)) / err  # noqa: E731
     sol = least_squares(fun, best[1:], bounds=([1e-3, -3.0], [20.0, 1.0 / math.tan(math.radians(22.0)) - 1e-9]),
                         x_scale="jac", xtol=1e-10, ftol=1e-10, gtol=1e-10)
     return sol.x, float(np.sum(sol.fun**2))
@@ -71,13 +80,15 @@ def test_a_shallow_minimum_runs_every_start_and_finds_the_lower_valley() -> None
 
 
 @pytest.mark.slow
-def test_a_sharp_minimum_runs_one_start_and_finds_the_minimum_every_start_finds() -> None:
-    # means of 30 fills: the other starts lie 13-40 linearised errors away; every start ends in one valley
-    m_e, delta, sem = _campaign(30, 3)
+@pytest.mark.parametrize(("eta", "seed"), [((0.55, 1.03), 3), ((0.71, 0.85), 11), ((0.87, 0.49), 11)])
+def test_a_sharp_minimum_runs_one_start_and_finds_the_minimum_every_start_finds(eta, seed) -> None:
+    # means of 30 fills: the other starts lie 13-50 linearised errors away; every start ends in one valley
+    # (rows 3 and 4, seed 11: a polish that took most of its derivatives from the coarse resolution stopped
+    # 0.15-0.2 standard errors short of this minimum, 0.015 above it in chi^2)
+    m_e, delta, sem = _campaign(30, seed, eta)
     fit = fit_model("osl", MASSES, m_e, delta, sigma_g=sem, **RIG)
     assert fit.n_starts == 1
-    fun = lambda t: (m_e - np.asarray(predict("osl", {"eta1": t[0], "eta2": t[1]}, mass_total_g=MASSES,  # noqa: E731
-                                                        **RIG).mass_apparent_g)) / sem
+    fun = lambda t: (m_e - _values(t)) / sem  # noqa: E731
     ends = [least_squares(fun, x0, bounds=([1e-3, -3.0], [20.0, 2.4]), x_scale="jac", xtol=1e-10, ftol=1e-10,
                           gtol=1e-10) for x0 in ([0.65, 0.5], [0.65, 0.0], [0.46, 1.08])]
     chi2_each = [float(np.sum(e.fun**2)) for e in ends]
