@@ -67,7 +67,8 @@ COARSE_RESOLUTION = 16
 COARSE_TOLERANCE = 1e-5  # the coarse phase only chooses the polish's start
 # The first start's minimum is sharp (the other starts are skipped) if every other start is farther than
 # this many linearised standard errors: measured on 12-point ensembles of the Table 1 sets, 30-fill means
-# put the other starts 13-52 standard errors away, single fills 0.7-12 (two valleys in 3 of 9 campaigns).
+# put the nearest other start 13-23 standard errors away, single fills 0.7-6.4 (where the first start ended
+# above another start's valley in 3 of 9 campaigns).
 SHARP_DISTANCE = 10.0
 # After the best coarse minimum is polished, another is polished too where the fit resolution's chi^2 at it
 # is within this (or ten times what the polish gained on the best) of the polished best: from 16 to 64, the
