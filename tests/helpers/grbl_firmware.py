@@ -103,8 +103,11 @@ class FirmwareStalled(AssertionError):
 
 
 def wait_for_rest(port: serial.Serial, resting: tuple[str, ...], *, timeout_s: float = 120.0,
-                  poll_s: float = 0.05, stalled_s: float = STALLED_S) -> bytes:
+                  poll_s: float = 0.05, stalled_s: float = STALLED_S, heard: list[bytes] | None = None) -> bytes:
     """Poll ``?`` every ``poll_s`` until a report's state is one of ``resting``; return that report.
+
+    ``heard``, if given, gets every complete line read meanwhile that is not a status report
+    (an ``ok`` to a line sent before, which the firmware may send only when the motion ends).
 
     Fails (``FirmwareStalled``, an AssertionError naming the report) instead of waiting on when the
     firmware reports motion with a position that has not changed for ``stalled_s`` seconds, or is
@@ -118,9 +121,13 @@ def wait_for_rest(port: serial.Serial, resting: tuple[str, ...], *, timeout_s: f
     """
     start = time.monotonic()
     last, since = b"", start  # the last report in motion, and since when its state and position are unchanged
+    pending = b""  # the start of a line whose end has not arrived yet
     while True:
         port.write(b"?")
-        reports = [line for line in read_until(port, b">\r\n", 2.0).split(b"\r\n") if line.startswith(b"<")]
+        *lines, pending = (pending + read_until(port, b">\r\n", 2.0)).split(b"\r\n")
+        reports = [line for line in lines if line.startswith(b"<")]
+        if heard is not None:
+            heard += [line for line in lines if not line.startswith(b"<")]
         if reports:
             report = reports[-1]
             state = report[1:].split(b"|")[0].decode("latin-1")
@@ -222,13 +229,18 @@ class FirmwareBridge:
         self.proc.stdout.close()
 
 
-def start_firmware() -> Iterator[str]:
-    """Start a configured bridge; yield its pty path; stop it (a generator for fixtures)."""
+def start_firmware(workdir: Path | None = None) -> Iterator[str]:
+    """Start a configured bridge; yield its pty path; stop it (a generator for fixtures).
+
+    ``workdir`` (a test's temporary folder) keeps the bridge's EEPROM file and its transcript
+    ``traffic.jsonl`` after the test, for reading what the firmware was sent and answered when
+    a test failed; without it, a temporary folder is used and removed.
+    """
     folder = firmware_dir()
     if folder is None:
         pytest.skip(skip_reason())
-    with tempfile.TemporaryDirectory(prefix="grbl-fw-") as work:
-        bridge = FirmwareBridge(folder, Path(work))
+    with tempfile.TemporaryDirectory(prefix="grbl-fw-") as scratch:
+        bridge = FirmwareBridge(folder, workdir or Path(scratch))
         try:
             bridge.configure()
             yield bridge.path
@@ -237,6 +249,6 @@ def start_firmware() -> Iterator[str]:
 
 
 @pytest.fixture(scope="module")
-def grbl_firmware() -> Iterator[str]:
+def grbl_firmware(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
     """Pty path of the real GRBL firmware with the simulator's stage settings (module-scoped)."""
-    yield from start_firmware()
+    yield from start_firmware(tmp_path_factory.mktemp("grbl-fw"))

@@ -25,9 +25,9 @@ from tests.helpers.grbl_firmware import explain, restart, start_firmware
 
 
 @pytest.fixture
-def firmware():
+def firmware(tmp_path_factory):
     """The real firmware's pty, configured as the simulated stage (a fresh bridge per test)."""
-    yield from start_firmware()
+    yield from start_firmware(tmp_path_factory.mktemp("grbl-fw"))
 
 
 # A fill voided by the firmware build itself (grbl-sim stops stepping mid-jog: a race of its simulated

@@ -44,8 +44,10 @@ def S(data: bytes, wait: float = SETTLE, *, moving: bool = False) -> tuple[bytes
     return data, wait, moving
 
 
-# wait until the motion is over: poll ? until the state is at rest; these polls are not compared,
-# and in a script with SYNC the intermittent WCO/Ov fields (which count polls) are dropped
+# wait until the motion is over: poll ? until the state is at rest; these polls are not compared
+# (the answers read meanwhile are: a G4 is answered when the motion ends, which on a loaded machine
+# can be after the step's wait), and in a script with SYNC the intermittent WCO/Ov fields (which
+# count polls) are dropped
 SYNC = (b"", -1.0, False)
 RESTING = ("Idle", "Alarm", "Hold:0", "Check", "Sleep")
 
@@ -164,8 +166,10 @@ def run_on_firmware(path: str, script) -> list[str]:
     out = _Lines(script)
     with open_port(path) as port:
         for data, wait, moving in script:
-            if wait < 0:
-                wait_for_rest(port, RESTING)  # fails, naming the report, if the firmware stops stepping
+            if wait < 0:  # (fails, naming the report, if the firmware stops stepping)
+                heard: list[bytes] = []
+                wait_for_rest(port, RESTING, heard=heard)
+                out.add(b"".join(line + b"\r\n" for line in heard), False)  # an ok that came with the rest
                 continue
             port.write(data)
             chunk, start, lines = b"", time.monotonic(), data.count(b"\n")
@@ -198,10 +202,13 @@ def run_on_simulator(script) -> list[str]:
         if wait < 0:
             for _ in range(600):
                 rig.clock.sleep(0.1)
-                link.take(len(link.rx))
+                heard = link.take(len(link.rx))
                 link.host_write(b"?")
                 rig.clock.sleep(0.01)
-                if _Lines.resting(link.take(len(link.rx))):
+                heard += link.take(len(link.rx))
+                out.add(b"".join(line + b"\r\n" for line in heard.split(b"\r\n")[:-1]
+                                 if not line.startswith(b"<")), False)  # as on the firmware: answers only
+                if _Lines.resting(heard):
                     break
             continue
         link.host_write(data)
