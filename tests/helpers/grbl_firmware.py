@@ -191,6 +191,27 @@ def _fair_share() -> None:
             os.setpriority(os.PRIO_PROCESS, 0, 0)
     except OSError:
         pass
+    _one_cpu()
+
+
+def _one_cpu() -> None:
+    """In the bridge's process (before exec): run it, and the firmware it starts, on one CPU only.
+
+    grbl-sim's two threads (GRBL's main loop; the simulated interrupts) save, clear and restore
+    the simulated status register with no lock, and write and read the serial output buffer with
+    none: on two CPUs at once, two such sections overlap whenever they happen together, which
+    clears the interrupt bit for good (the firmware stops stepping) or changes a byte of a report.
+    On one CPU they overlap only if a thread is preempted inside a section of a few instructions.
+    It costs the firmware little: GRBL's thread sleeps in its serial poll nearly all the time.
+    The CPU is chosen by process id, so that the bridges of parallel test workers spread.
+    """
+    if not hasattr(os, "sched_setaffinity"):
+        return
+    cpus = sorted(os.sched_getaffinity(0))
+    try:
+        os.sched_setaffinity(0, {cpus[os.getpid() % len(cpus)]})
+    except OSError:
+        pass
 
 
 class FirmwareBridge:

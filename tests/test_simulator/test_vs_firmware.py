@@ -33,7 +33,8 @@ from .harness import connect, new_rig
 FIRMWARE_ATTEMPTS = 3  # runs voided by the firmware build (FirmwareCorrupted, FirmwareStalled) before the case fails
 SETTLE = 0.15  # wall/simulated seconds after a plain command (late replies still count: see DRAIN)
 DRAIN = 1.0  # after the last step, what is still on its way is read too
-# GRBL answers every line it reads with one ok or error:N.  A step ends once its lines are answered
+# GRBL answers every line it reads with one ok or error:N, and every '?' with a report (at its next
+# pass through its main loop: late, on a loaded machine).  A step ends once its lines are answered
 # (on the firmware at its own pace: a loaded machine answers late, and a line sent before the one ahead
 # is read can overflow its 128-byte buffer) and its wait is over, on both sides alike; a line that gets
 # no answer (in a hold, after a reset) is waited for this long at most (simulated seconds on ours).
@@ -172,11 +173,11 @@ def run_on_firmware(path: str, script) -> list[str]:
                 out.add(b"".join(line + b"\r\n" for line in heard), False)  # an ok that came with the rest
                 continue
             port.write(data)
-            chunk, start, lines = b"", time.monotonic(), data.count(b"\n")
+            chunk, start = b"", time.monotonic()
             while True:
                 chunk += port.read(4096)
                 waited = time.monotonic() - start
-                if waited >= wait and (_answers(chunk) >= lines or waited >= ANSWER_WAIT_S):
+                if waited >= wait and (_answered(chunk, data) or waited >= ANSWER_WAIT_S):
                     break
             out.add(chunk, moving)
         out.add(read_until(port, b"\x00", DRAIN), script[-1][2])
@@ -187,9 +188,12 @@ def run_on_firmware(path: str, script) -> list[str]:
     return out.lines
 
 
-def _answers(chunk: bytes) -> int:
-    """How many of the lines in ``chunk`` are answers to a line (``ok`` or ``error:N``)."""
-    return sum(1 for line in chunk.split(b"\r\n") if line == b"ok" or line.startswith(b"error:"))
+def _answered(chunk: bytes, data: bytes) -> bool:
+    """Whether ``chunk`` holds an answer to each line of ``data`` (``ok``/``error:N``) and a report to each ``?``."""
+    lines = chunk.split(b"\r\n")[:-1]  # complete ones
+    answers = sum(1 for line in lines if line == b"ok" or line.startswith(b"error:"))
+    reports = sum(1 for line in lines if line.startswith(b"<"))
+    return answers >= data.count(b"\n") and reports >= data.count(b"?")
 
 
 def run_on_simulator(script) -> list[str]:
@@ -214,7 +218,7 @@ def run_on_simulator(script) -> list[str]:
         link.host_write(data)
         rig.clock.sleep(wait)
         chunk, waited = link.take(len(link.rx)), wait
-        while _answers(chunk) < data.count(b"\n") and waited < ANSWER_WAIT_S:  # as on the firmware
+        while not _answered(chunk, data) and waited < ANSWER_WAIT_S:  # as on the firmware
             rig.clock.sleep(0.01)
             waited += 0.01
             chunk += link.take(len(link.rx))
