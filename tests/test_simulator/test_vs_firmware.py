@@ -36,9 +36,26 @@ DRAIN = 1.0  # after the last step, what is still on its way is read too
 # GRBL answers every line it reads with one ok or error:N, and every '?' with a report (at its next
 # pass through its main loop: late, on a loaded machine).  A step ends once its lines are answered
 # (on the firmware at its own pace: a loaded machine answers late, and a line sent before the one ahead
-# is read can overflow its 128-byte buffer) and its wait is over, on both sides alike; a line that gets
-# no answer (in a hold, after a reset) is waited for this long at most (simulated seconds on ours).
-ANSWER_WAIT_S = 5.0
+# is read can overflow its 128-byte buffer) and its wait is over, on both sides alike.  A line that gets
+# no answer (in a hold, asleep, locked by an alarm) is waited for ANSWER_MARGIN times the slowest answer
+# of this run so far (the firmware's own pace: about 5 ms on a quiet machine, under 0.1 s at load 10),
+# and never less than ANSWER_MIN_S (simulated seconds on ours).
+ANSWER_MARGIN = 10.0
+ANSWER_MIN_S = 1.0
+
+
+class _Pace:
+    """How long the slowest step of a run took to be answered: the bound for a step that is not."""
+
+    def __init__(self) -> None:
+        self.slowest_s = 0.0
+
+    def answered(self, after_s: float) -> None:
+        self.slowest_s = max(self.slowest_s, after_s)
+
+    @property
+    def unanswered_s(self) -> float:
+        return max(ANSWER_MIN_S, ANSWER_MARGIN * self.slowest_s)
 
 
 def S(data: bytes, wait: float = SETTLE, *, moving: bool = False) -> tuple[bytes, float, bool]:
@@ -164,7 +181,7 @@ class _Lines:
 
 
 def run_on_firmware(path: str, script) -> list[str]:
-    out = _Lines(script)
+    out, pace = _Lines(script), _Pace()
     with open_port(path) as port:
         for data, wait, moving in script:
             if wait < 0:  # (fails, naming the report, if the firmware stops stepping)
@@ -173,11 +190,14 @@ def run_on_firmware(path: str, script) -> list[str]:
                 out.add(b"".join(line + b"\r\n" for line in heard), False)  # an ok that came with the rest
                 continue
             port.write(data)
-            chunk, start = b"", time.monotonic()
+            chunk, start, answered_s = b"", time.monotonic(), None
             while True:
                 chunk += port.read(4096)
                 waited = time.monotonic() - start
-                if waited >= wait and (_answered(chunk, data) or waited >= ANSWER_WAIT_S):
+                if answered_s is None and _answered(chunk, data):
+                    answered_s = waited
+                    pace.answered(answered_s)
+                if waited >= wait and (answered_s is not None or waited >= pace.unanswered_s):
                     break
             out.add(chunk, moving)
         out.add(read_until(port, b"\x00", DRAIN), script[-1][2])
@@ -218,7 +238,8 @@ def run_on_simulator(script) -> list[str]:
         link.host_write(data)
         rig.clock.sleep(wait)
         chunk, waited = link.take(len(link.rx)), wait
-        while not _answered(chunk, data) and waited < ANSWER_WAIT_S:  # as on the firmware
+        # as on the firmware, whose slowest answer is ours (one simulated step of 10 ms): ANSWER_MIN_S
+        while not _answered(chunk, data) and waited < ANSWER_MIN_S:
             rig.clock.sleep(0.01)
             waited += 0.01
             chunk += link.take(len(link.rx))
