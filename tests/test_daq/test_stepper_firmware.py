@@ -71,6 +71,7 @@ def test_a_15_step_fill_under_the_real_firmware_returns_to_its_start(firmware, t
         result, status = _fill_15_steps(firmware, tmp_path / f"fw{attempt}.db")
         if result.status is RunStatus.FAILED and "stopped stepping" in (result.reason or ""):
             stalls.append(explain(result.reason))
+            print(f"fill {attempt + 1} voided by the firmware build, run again: {stalls[-1]}")  # (pytest -rP)
             continue
         break
     else:

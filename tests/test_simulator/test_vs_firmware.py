@@ -259,8 +259,9 @@ def test_simulator_answers_as_the_firmware(grbl_firmware, name) -> None:  # noqa
         try:
             real = run_on_firmware(grbl_firmware, script)
             break
-        except (FirmwareCorrupted, FirmwareStalled):
+        except (FirmwareCorrupted, FirmwareStalled) as exc:
             if attempt == FIRMWARE_ATTEMPTS - 1:
                 raise
+            print(f"run {attempt + 1} voided by the firmware build, run again: {exc}")  # (pytest -rP shows it)
     simulated = run_on_simulator(script)
     assert simulated == real
