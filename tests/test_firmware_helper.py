@@ -9,11 +9,13 @@ from __future__ import annotations
 
 import os
 import select
+import subprocess
 import sys
 import threading
 import tty
 from collections.abc import Iterator
 from contextlib import contextmanager
+from pathlib import Path
 
 import pytest
 import serial
@@ -61,6 +63,24 @@ def test_a_firmware_that_moves_then_rests_is_waited_for():
     moving = [f"<Jog|MPos:0.000,0.000,{-0.001 * k:.3f}|FS:6,0>".encode() for k in range(30)]
     with answering([*moving, b"<Idle|MPos:0.000,0.000,-0.030|FS:0,0>"]) as port:
         assert wait_for_rest(port, ("Idle",), stalled_s=0.5, poll_s=0.01).startswith(b"<Idle|")
+
+
+def test_the_answers_read_while_waiting_for_rest_are_kept():
+    # a G4 is answered when the motion ends: its ok comes with the polls that wait for that end
+    moving = b"<Jog|MPos:0.000,0.000,-0.010|FS:6,0>"
+    with answering([moving, b"ok\r\n" + moving, b"<Idle|MPos:0.000,0.000,-0.030|FS:0,0>\r\nok"]) as port:
+        heard: list[bytes] = []
+        assert wait_for_rest(port, ("Idle",), stalled_s=0.5, poll_s=0.01, heard=heard).startswith(b"<Idle|")
+    assert heard[0] == b"ok"  # the second's ok, whole; the last one's ok may come after the report
+
+
+def test_the_bridge_and_its_firmware_are_held_to_one_cpu():
+    # run in a child, as the bridge's pre-exec step is: the affinity is inherited by the firmware
+    code = ("import os; from tests.helpers.grbl_firmware import _one_cpu; _one_cpu(); "
+            "print(len(os.sched_getaffinity(0)))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                         cwd=Path(__file__).resolve().parents[1])
+    assert out.stdout.strip() == "1"
 
 
 def test_the_firmwares_corrupted_reports_are_told_from_well_formed_ones():
