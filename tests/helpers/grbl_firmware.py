@@ -147,16 +147,54 @@ def wait_for_rest(port: serial.Serial, resting: tuple[str, ...], *, timeout_s: f
         time.sleep(poll_s)
 
 
+# the transcript of each running bridge, by its pty path (see await_close)
+_TRANSCRIPTS: dict[str, Path] = {}
+
+
+def _last_open_or_close(transcript: Path) -> str | None:
+    """The bridge's latest ``open`` or ``close`` record in its transcript (None: no open yet)."""
+    if not transcript.exists():  # (the bridge creates it just after printing its pty path)
+        return None
+    with open(transcript, "rb") as log:
+        size = log.seek(0, os.SEEK_END)
+        offset = size
+        while offset > 0:  # read back in blocks until one holds such a record
+            offset = max(0, offset - 65536)
+            log.seek(offset)
+            found = re.findall(rb'"d": "(open|close)"', log.read(size - offset))
+            if found:
+                return found[-1].decode()
+    return None
+
+
+def await_close(path: str, timeout_s: float = 10.0) -> None:
+    """Wait until the bridge behind ``path`` has seen the pty closed (its transcript says ``close``).
+
+    The bridge notices an open by polling for the end of the pty's hang-up, every 20 ms: a close
+    and re-open quicker than its poll goes unseen (no restart, no banner).  Waiting for its own
+    record of the close, rather than for a fixed pause, makes the next open a restart at once.
+    A pty not served by a bridge of this module gets a pause of 0.5 s.
+    """
+    transcript = _TRANSCRIPTS.get(path)
+    if transcript is None:
+        time.sleep(0.5)
+        return
+    deadline = time.monotonic() + timeout_s
+    while _last_open_or_close(transcript) == "open":
+        if time.monotonic() > deadline:
+            raise RuntimeError(f"the firmware's bridge has not seen {path} closed within {timeout_s:.0f} s")
+        time.sleep(0.01)
+
+
 def open_port(path: str, *, timeout_s: float = 20.0, attempts: int = 3) -> serial.Serial:
     """Open the firmware's pty and wait for its banner (the bridge restarts it on every open).
 
-    The bridge notices an open by polling for the end of the pty's hang-up; a close and
-    re-open quicker than its poll goes unseen (no restart, no banner), so a missing banner
-    is retried after a pause.
+    The previous close is waited for (``await_close``); a banner that does not come is
+    retried, in case the bridge still missed the reopen.
     """
     got = b""
     for _ in range(attempts):
-        time.sleep(0.5)  # let the bridge see the previous close
+        await_close(path)
         port = serial.Serial(path, 115200, timeout=0.05)
         got = read_until(port, BANNER, timeout_s)
         if BANNER in got:
@@ -175,7 +213,7 @@ def restart(path: str) -> None:
     """
     with open_port(path):
         pass
-    time.sleep(0.5)  # the bridge sees this close before the caller's open
+    await_close(path)  # the bridge sees this close before the caller's open
 
 
 def _fair_share() -> None:
@@ -228,6 +266,7 @@ class FirmwareBridge:
         if not self.path:
             self.stop()
             raise RuntimeError("grbl_pty_bridge.py printed no pty path")
+        _TRANSCRIPTS[self.path] = workdir / "traffic.jsonl"
 
     def configure(self) -> None:
         """Write the stage settings once (they persist in the bridge's EEPROM file)."""
@@ -237,9 +276,10 @@ class FirmwareBridge:
                 reply = read_until(port, b"\r\n", 3.0)
                 if b"ok" not in reply:
                     raise RuntimeError(f"firmware refused {line!r}: {reply!r}")
-        time.sleep(0.2)  # the bridge notices the close before the next open
+        await_close(self.path)  # the bridge notices the close before the next open
 
     def stop(self) -> None:
+        _TRANSCRIPTS.pop(self.path, None)
         if self.proc.poll() is None:
             os.killpg(self.proc.pid, signal.SIGTERM)
             try:

@@ -108,11 +108,12 @@ BOOT_S = 30.0
 
 
 def _write_setting(path: str, line: bytes) -> None:
-    from tests.helpers.grbl_firmware import open_port, read_until
+    from tests.helpers.grbl_firmware import await_close, open_port, read_until
 
     with open_port(path) as port:
         port.write(line + b"\n")
         assert b"ok" in read_until(port, b"ok\r\n", 5.0)
+    await_close(path)  # the driver's open, next, is then a restart (a reopen at once can go unseen)
 
 
 def test_a_firmware_reporting_inches_is_refused_in_one_line_before_anything_moves(firmware):
