@@ -58,15 +58,28 @@ class _Pace:
         return max(ANSWER_MIN_S, ANSWER_MARGIN * self.slowest_s)
 
 
-def S(data: bytes, wait: float = SETTLE, *, moving: bool = False) -> tuple[bytes, float, bool]:
-    return data, wait, moving
+Step = tuple[bytes, float, bool, bytes | None]
+
+
+def S(data: bytes, wait: float = SETTLE, *, moving: bool = False, until: bytes | None = None) -> Step:
+    """One step: send ``data``, wait ``wait`` s and for the answers, and for the line ``until`` if given."""
+    return data, wait, moving, until
+
+
+# A line GRBL prints at a moment of its own clock, which on a loaded machine runs slower than the
+# host's: a step that must not go on before it (GRBL drops a reset that comes before it has printed
+# "Reset to continue"; it loses what comes before the end of a reset's start-up) waits for it, up to
+# UNTIL_MAX_S (the comparison then fails on the missing line, as it should).
+RESET_TO_CONTINUE = b"[MSG:Reset to continue]"
+LOCKED = b"[MSG:'$H'|'$X' to unlock]"  # the last line of a start-up into the alarm lock
+UNTIL_MAX_S = 30.0
 
 
 # wait until the motion is over: poll ? until the state is at rest; these polls are not compared
 # (the answers read meanwhile are: a G4 is answered when the motion ends, which on a loaded machine
 # can be after the step's wait), and in a script with SYNC the intermittent WCO/Ov fields (which
 # count polls) are dropped
-SYNC = (b"", -1.0, False)
+SYNC: Step = (b"", -1.0, False, None)
 RESTING = ("Idle", "Alarm", "Hold:0", "Check", "Sleep")
 
 
@@ -93,12 +106,14 @@ SCRIPTS = {
         S(b"$J=G91 Z-0.1 F60\n"), SYNC, S(b"?"), S(b"$J=G91 F60\n"), SYNC, S(b"?"),
     ],
     "soft_limit_g1_alarm": [
-        UNLOCK, S(b"G91 G1 Z5 F60\n", 1.2), S(b"?", 0.5), S(b"$X\n?", 0.5), S(b"\x18", 1.5), S(b"?"),
+        UNLOCK, S(b"G91 G1 Z5 F60\n", 1.2, until=RESET_TO_CONTINUE), S(b"?", 0.5), S(b"$X\n?", 0.5),
+        S(b"\x18", 1.5, until=LOCKED), S(b"?"),
         UNLOCK, S(b"?"),
     ],
     "reset_while_jogging": [
         # after ALARM:3 the firmware pauses 0.5 s (longer on a loaded machine) and loses what comes meanwhile
-        UNLOCK, S(b"$J=G91 Z-1 F60\n", 0.3), S(b"\x18", 3.0), S(b"?", moving=True), UNLOCK, S(b"\x18", 1.0),
+        UNLOCK, S(b"$J=G91 Z-1 F60\n", 0.3), S(b"\x18", 3.0, until=LOCKED), S(b"?", moving=True), UNLOCK,
+        S(b"\x18", 1.0),
         S(b"?", moving=True),
     ],
     "feed_hold_and_resume": [
@@ -111,11 +126,13 @@ SCRIPTS = {
     ],
     "check_mode": [
         UNLOCK, S(b"$C\n"), S(b"G1 Z-1 F60\n"), S(b"?"), S(b"$J=G91 Z-1 F60\n"), S(b"G4 P1\n"),
-        S(b"G1 Z5 F60\n", 1.2), S(b"\x18", 1.5), S(b"?"), UNLOCK, S(b"$C\n"), S(b"?"), S(b"$C\n", 1.5), S(b"?"),
+        S(b"G1 Z5 F60\n", 1.2, until=RESET_TO_CONTINUE), S(b"\x18", 1.5, until=LOCKED), S(b"?"), UNLOCK,
+        S(b"$C\n"), S(b"?"), S(b"$C\n", 1.5, until=b"Grbl 1.1h ['$' for help]"), S(b"?"),
     ],
-    "sleep": [UNLOCK, S(b"$SLP\n", 0.5), S(b"?"), S(b"$X\n"), S(b"\x18", 1.5), S(b"?")],
+    "sleep": [UNLOCK, S(b"$SLP\n", 0.5, until=b"[MSG:Sleeping]"), S(b"?"), S(b"$X\n"), S(b"\x18", 1.5, until=LOCKED),
+              S(b"?")],
     "startup_lines": [
-        UNLOCK, S(b"$N0=G91\n"), S(b"$N1=G4P0.1\n"), S(b"$N\n"), S(b"\x18", 1.5), S(b"$G\n"),
+        UNLOCK, S(b"$N0=G91\n"), S(b"$N1=G4P0.1\n"), S(b"$N\n"), S(b"\x18", 1.5, until=b">G4P0.1:ok"), S(b"$G\n"),
         S(b"$N0=\n"), S(b"$N1=\n"), S(b"$N\n"), S(b"$N2=G20\n"), S(b"$N0=G5\n"), S(b"$N\n"),
     ],
     # $13=1: positions in inches with 4 decimals, feeds in in/min with 1 (settings stay in mm); restored,
@@ -183,7 +200,7 @@ class _Lines:
 def run_on_firmware(path: str, script) -> list[str]:
     out, pace = _Lines(script), _Pace()
     with open_port(path) as port:
-        for data, wait, moving in script:
+        for data, wait, moving, until in script:
             if wait < 0:  # (fails, naming the report, if the firmware stops stepping)
                 heard: list[bytes] = []
                 wait_for_rest(port, RESTING, heard=heard)
@@ -197,7 +214,8 @@ def run_on_firmware(path: str, script) -> list[str]:
                 if answered_s is None and _answered(chunk, data):
                     answered_s = waited
                     pace.answered(answered_s)
-                if waited >= wait and (answered_s is not None or waited >= pace.unanswered_s):
+                if (waited >= wait and (answered_s is not None or waited >= pace.unanswered_s)
+                        and (_heard(chunk, until) or waited >= UNTIL_MAX_S)):
                     break
             out.add(chunk, moving)
         out.add(read_until(port, b"\x00", DRAIN), script[-1][2])
@@ -216,13 +234,18 @@ def _answered(chunk: bytes, data: bytes) -> bool:
     return answers >= data.count(b"\n") and reports >= data.count(b"?")
 
 
+def _heard(chunk: bytes, until: bytes | None) -> bool:
+    """Whether the complete lines of ``chunk`` include ``until`` (True if there is none to wait for)."""
+    return until is None or until in chunk.split(b"\r\n")[:-1]
+
+
 def run_on_simulator(script) -> list[str]:
     rig = new_rig("ideal")
     link = connect(rig, "stepper")
     rig.clock.sleep(0.2)
     link.rx.clear()  # the banner (the firmware side reads it in open_port)
     out = _Lines(script)
-    for data, wait, moving in script:
+    for data, wait, moving, until in script:
         if wait < 0:
             for _ in range(600):
                 rig.clock.sleep(0.1)
@@ -239,7 +262,8 @@ def run_on_simulator(script) -> list[str]:
         rig.clock.sleep(wait)
         chunk, waited = link.take(len(link.rx)), wait
         # as on the firmware, whose slowest answer is ours (one simulated step of 10 ms): ANSWER_MIN_S
-        while not _answered(chunk, data) and waited < ANSWER_MIN_S:
+        while ((not _answered(chunk, data) and waited < ANSWER_MIN_S)
+               or (not _heard(chunk, until) and waited < UNTIL_MAX_S)):
             rig.clock.sleep(0.01)
             waited += 0.01
             chunk += link.take(len(link.rx))
