@@ -103,8 +103,11 @@ class FirmwareStalled(AssertionError):
 
 
 def wait_for_rest(port: serial.Serial, resting: tuple[str, ...], *, timeout_s: float = 120.0,
-                  poll_s: float = 0.05, stalled_s: float = STALLED_S) -> bytes:
+                  poll_s: float = 0.05, stalled_s: float = STALLED_S, heard: list[bytes] | None = None) -> bytes:
     """Poll ``?`` every ``poll_s`` until a report's state is one of ``resting``; return that report.
+
+    ``heard``, if given, gets every complete line read meanwhile that is not a status report
+    (an ``ok`` to a line sent before, which the firmware may send only when the motion ends).
 
     Fails (``FirmwareStalled``, an AssertionError naming the report) instead of waiting on when the
     firmware reports motion with a position that has not changed for ``stalled_s`` seconds, or is
@@ -118,9 +121,13 @@ def wait_for_rest(port: serial.Serial, resting: tuple[str, ...], *, timeout_s: f
     """
     start = time.monotonic()
     last, since = b"", start  # the last report in motion, and since when its state and position are unchanged
+    pending = b""  # the start of a line whose end has not arrived yet
     while True:
         port.write(b"?")
-        reports = [line for line in read_until(port, b">\r\n", 2.0).split(b"\r\n") if line.startswith(b"<")]
+        *lines, pending = (pending + read_until(port, b">\r\n", 2.0)).split(b"\r\n")
+        reports = [line for line in lines if line.startswith(b"<")]
+        if heard is not None:
+            heard += [line for line in lines if not line.startswith(b"<")]
         if reports:
             report = reports[-1]
             state = report[1:].split(b"|")[0].decode("latin-1")
@@ -140,16 +147,54 @@ def wait_for_rest(port: serial.Serial, resting: tuple[str, ...], *, timeout_s: f
         time.sleep(poll_s)
 
 
+# the transcript of each running bridge, by its pty path (see await_close)
+_TRANSCRIPTS: dict[str, Path] = {}
+
+
+def _last_open_or_close(transcript: Path) -> str | None:
+    """The bridge's latest ``open`` or ``close`` record in its transcript (None: no open yet)."""
+    if not transcript.exists():  # (the bridge creates it just after printing its pty path)
+        return None
+    with open(transcript, "rb") as log:
+        size = log.seek(0, os.SEEK_END)
+        offset = size
+        while offset > 0:  # read back in blocks until one holds such a record
+            offset = max(0, offset - 65536)
+            log.seek(offset)
+            found = re.findall(rb'"d": "(open|close)"', log.read(size - offset))
+            if found:
+                return found[-1].decode()
+    return None
+
+
+def await_close(path: str, timeout_s: float = 10.0) -> None:
+    """Wait until the bridge behind ``path`` has seen the pty closed (its transcript says ``close``).
+
+    The bridge notices an open by polling for the end of the pty's hang-up, every 20 ms: a close
+    and re-open quicker than its poll goes unseen (no restart, no banner).  Waiting for its own
+    record of the close, rather than for a fixed pause, makes the next open a restart at once.
+    A pty not served by a bridge of this module gets a pause of 0.5 s.
+    """
+    transcript = _TRANSCRIPTS.get(path)
+    if transcript is None:
+        time.sleep(0.5)
+        return
+    deadline = time.monotonic() + timeout_s
+    while _last_open_or_close(transcript) == "open":
+        if time.monotonic() > deadline:
+            raise RuntimeError(f"the firmware's bridge has not seen {path} closed within {timeout_s:.0f} s")
+        time.sleep(0.01)
+
+
 def open_port(path: str, *, timeout_s: float = 20.0, attempts: int = 3) -> serial.Serial:
     """Open the firmware's pty and wait for its banner (the bridge restarts it on every open).
 
-    The bridge notices an open by polling for the end of the pty's hang-up; a close and
-    re-open quicker than its poll goes unseen (no restart, no banner), so a missing banner
-    is retried after a pause.
+    The previous close is waited for (``await_close``); a banner that does not come is
+    retried, in case the bridge still missed the reopen.
     """
     got = b""
     for _ in range(attempts):
-        time.sleep(0.5)  # let the bridge see the previous close
+        await_close(path)
         port = serial.Serial(path, 115200, timeout=0.05)
         got = read_until(port, BANNER, timeout_s)
         if BANNER in got:
@@ -168,7 +213,7 @@ def restart(path: str) -> None:
     """
     with open_port(path):
         pass
-    time.sleep(0.5)  # the bridge sees this close before the caller's open
+    await_close(path)  # the bridge sees this close before the caller's open
 
 
 def _fair_share() -> None:
@@ -182,6 +227,27 @@ def _fair_share() -> None:
     try:
         if os.getpriority(os.PRIO_PROCESS, 0) > 0:
             os.setpriority(os.PRIO_PROCESS, 0, 0)
+    except OSError:
+        pass
+    _one_cpu()
+
+
+def _one_cpu() -> None:
+    """In the bridge's process (before exec): run it, and the firmware it starts, on one CPU only.
+
+    grbl-sim's two threads (GRBL's main loop; the simulated interrupts) save, clear and restore
+    the simulated status register with no lock, and write and read the serial output buffer with
+    none: on two CPUs at once, two such sections overlap whenever they happen together, which
+    clears the interrupt bit for good (the firmware stops stepping) or changes a byte of a report.
+    On one CPU they overlap only if a thread is preempted inside a section of a few instructions.
+    It costs the firmware little: GRBL's thread sleeps in its serial poll nearly all the time.
+    The CPU is chosen by process id, so that the bridges of parallel test workers spread.
+    """
+    if not hasattr(os, "sched_setaffinity"):
+        return
+    cpus = sorted(os.sched_getaffinity(0))
+    try:
+        os.sched_setaffinity(0, {cpus[os.getpid() % len(cpus)]})
     except OSError:
         pass
 
@@ -200,6 +266,7 @@ class FirmwareBridge:
         if not self.path:
             self.stop()
             raise RuntimeError("grbl_pty_bridge.py printed no pty path")
+        _TRANSCRIPTS[self.path] = workdir / "traffic.jsonl"
 
     def configure(self) -> None:
         """Write the stage settings once (they persist in the bridge's EEPROM file)."""
@@ -209,9 +276,10 @@ class FirmwareBridge:
                 reply = read_until(port, b"\r\n", 3.0)
                 if b"ok" not in reply:
                     raise RuntimeError(f"firmware refused {line!r}: {reply!r}")
-        time.sleep(0.2)  # the bridge notices the close before the next open
+        await_close(self.path)  # the bridge notices the close before the next open
 
     def stop(self) -> None:
+        _TRANSCRIPTS.pop(self.path, None)
         if self.proc.poll() is None:
             os.killpg(self.proc.pid, signal.SIGTERM)
             try:
@@ -222,13 +290,18 @@ class FirmwareBridge:
         self.proc.stdout.close()
 
 
-def start_firmware() -> Iterator[str]:
-    """Start a configured bridge; yield its pty path; stop it (a generator for fixtures)."""
+def start_firmware(workdir: Path | None = None) -> Iterator[str]:
+    """Start a configured bridge; yield its pty path; stop it (a generator for fixtures).
+
+    ``workdir`` (a test's temporary folder) keeps the bridge's EEPROM file and its transcript
+    ``traffic.jsonl`` after the test, for reading what the firmware was sent and answered when
+    a test failed; without it, a temporary folder is used and removed.
+    """
     folder = firmware_dir()
     if folder is None:
         pytest.skip(skip_reason())
-    with tempfile.TemporaryDirectory(prefix="grbl-fw-") as work:
-        bridge = FirmwareBridge(folder, Path(work))
+    with tempfile.TemporaryDirectory(prefix="grbl-fw-") as scratch:
+        bridge = FirmwareBridge(folder, workdir or Path(scratch))
         try:
             bridge.configure()
             yield bridge.path
@@ -237,6 +310,6 @@ def start_firmware() -> Iterator[str]:
 
 
 @pytest.fixture(scope="module")
-def grbl_firmware() -> Iterator[str]:
+def grbl_firmware(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
     """Pty path of the real GRBL firmware with the simulator's stage settings (module-scoped)."""
-    yield from start_firmware()
+    yield from start_firmware(tmp_path_factory.mktemp("grbl-fw"))

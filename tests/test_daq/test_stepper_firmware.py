@@ -26,9 +26,9 @@ from tests.helpers.grbl_firmware import explain, restart, start_firmware
 
 
 @pytest.fixture
-def firmware():
+def firmware(tmp_path_factory):
     """The real firmware's pty, configured as the simulated stage (a fresh bridge per test)."""
-    yield from start_firmware()
+    yield from start_firmware(tmp_path_factory.mktemp("grbl-fw"))
 
 
 # A fill voided by the firmware build itself (grbl-sim stops stepping mid-jog: a race of its simulated
@@ -72,6 +72,7 @@ def test_a_15_step_fill_under_the_real_firmware_returns_to_its_start(firmware, t
         result, status = _fill_15_steps(firmware, tmp_path / f"fw{attempt}.db")
         if result.status is RunStatus.FAILED and "stopped stepping" in (result.reason or ""):
             stalls.append(explain(result.reason))
+            print(f"fill {attempt + 1} voided by the firmware build, run again: {stalls[-1]}")  # (pytest -rP)
             continue
         break
     else:
@@ -108,11 +109,12 @@ BOOT_S = 30.0
 
 
 def _write_setting(path: str, line: bytes) -> None:
-    from tests.helpers.grbl_firmware import open_port, read_until
+    from tests.helpers.grbl_firmware import await_close, open_port, read_until
 
     with open_port(path) as port:
         port.write(line + b"\n")
         assert b"ok" in read_until(port, b"ok\r\n", 5.0)
+    await_close(path)  # the driver's open, next, is then a restart (a reopen at once can go unseen)
 
 
 def test_a_firmware_reporting_inches_is_refused_in_one_line_before_anything_moves(firmware):

@@ -33,20 +33,53 @@ from .harness import connect, new_rig
 FIRMWARE_ATTEMPTS = 3  # runs voided by the firmware build (FirmwareCorrupted, FirmwareStalled) before the case fails
 SETTLE = 0.15  # wall/simulated seconds after a plain command (late replies still count: see DRAIN)
 DRAIN = 1.0  # after the last step, what is still on its way is read too
-# GRBL answers every line it reads with one ok or error:N.  A step ends once its lines are answered
+# GRBL answers every line it reads with one ok or error:N, and every '?' with a report (at its next
+# pass through its main loop: late, on a loaded machine).  A step ends once its lines are answered
 # (on the firmware at its own pace: a loaded machine answers late, and a line sent before the one ahead
-# is read can overflow its 128-byte buffer) and its wait is over, on both sides alike; a line that gets
-# no answer (in a hold, after a reset) is waited for this long at most (simulated seconds on ours).
-ANSWER_WAIT_S = 5.0
+# is read can overflow its 128-byte buffer) and its wait is over, on both sides alike.  A line that gets
+# no answer (in a hold, asleep, locked by an alarm) is waited for ANSWER_MARGIN times the slowest answer
+# of this run so far (the firmware's own pace: about 5 ms on a quiet machine, under 0.1 s at load 10),
+# and never less than ANSWER_MIN_S (simulated seconds on ours).
+ANSWER_MARGIN = 10.0
+ANSWER_MIN_S = 1.0
 
 
-def S(data: bytes, wait: float = SETTLE, *, moving: bool = False) -> tuple[bytes, float, bool]:
-    return data, wait, moving
+class _Pace:
+    """How long the slowest step of a run took to be answered: the bound for a step that is not."""
+
+    def __init__(self) -> None:
+        self.slowest_s = 0.0
+
+    def answered(self, after_s: float) -> None:
+        self.slowest_s = max(self.slowest_s, after_s)
+
+    @property
+    def unanswered_s(self) -> float:
+        return max(ANSWER_MIN_S, ANSWER_MARGIN * self.slowest_s)
 
 
-# wait until the motion is over: poll ? until the state is at rest; these polls are not compared,
-# and in a script with SYNC the intermittent WCO/Ov fields (which count polls) are dropped
-SYNC = (b"", -1.0, False)
+Step = tuple[bytes, float, bool, bytes | None]
+
+
+def S(data: bytes, wait: float = SETTLE, *, moving: bool = False, until: bytes | None = None) -> Step:
+    """One step: send ``data``, wait ``wait`` s and for the answers, and for the line ``until`` if given."""
+    return data, wait, moving, until
+
+
+# A line GRBL prints at a moment of its own clock, which on a loaded machine runs slower than the
+# host's: a step that must not go on before it (GRBL drops a reset that comes before it has printed
+# "Reset to continue"; it loses what comes before the end of a reset's start-up) waits for it, up to
+# UNTIL_MAX_S (the comparison then fails on the missing line, as it should).
+RESET_TO_CONTINUE = b"[MSG:Reset to continue]"
+LOCKED = b"[MSG:'$H'|'$X' to unlock]"  # the last line of a start-up into the alarm lock
+UNTIL_MAX_S = 30.0
+
+
+# wait until the motion is over: poll ? until the state is at rest; these polls are not compared
+# (the answers read meanwhile are: a G4 is answered when the motion ends, which on a loaded machine
+# can be after the step's wait), and in a script with SYNC the intermittent WCO/Ov fields (which
+# count polls) are dropped
+SYNC: Step = (b"", -1.0, False, None)
 RESTING = ("Idle", "Alarm", "Hold:0", "Check", "Sleep")
 
 
@@ -73,12 +106,14 @@ SCRIPTS = {
         S(b"$J=G91 Z-0.1 F60\n"), SYNC, S(b"?"), S(b"$J=G91 F60\n"), SYNC, S(b"?"),
     ],
     "soft_limit_g1_alarm": [
-        UNLOCK, S(b"G91 G1 Z5 F60\n", 1.2), S(b"?", 0.5), S(b"$X\n?", 0.5), S(b"\x18", 1.5), S(b"?"),
+        UNLOCK, S(b"G91 G1 Z5 F60\n", 1.2, until=RESET_TO_CONTINUE), S(b"?", 0.5), S(b"$X\n?", 0.5),
+        S(b"\x18", 1.5, until=LOCKED), S(b"?"),
         UNLOCK, S(b"?"),
     ],
     "reset_while_jogging": [
         # after ALARM:3 the firmware pauses 0.5 s (longer on a loaded machine) and loses what comes meanwhile
-        UNLOCK, S(b"$J=G91 Z-1 F60\n", 0.3), S(b"\x18", 3.0), S(b"?", moving=True), UNLOCK, S(b"\x18", 1.0),
+        UNLOCK, S(b"$J=G91 Z-1 F60\n", 0.3), S(b"\x18", 3.0, until=LOCKED), S(b"?", moving=True), UNLOCK,
+        S(b"\x18", 1.0),
         S(b"?", moving=True),
     ],
     "feed_hold_and_resume": [
@@ -91,11 +126,13 @@ SCRIPTS = {
     ],
     "check_mode": [
         UNLOCK, S(b"$C\n"), S(b"G1 Z-1 F60\n"), S(b"?"), S(b"$J=G91 Z-1 F60\n"), S(b"G4 P1\n"),
-        S(b"G1 Z5 F60\n", 1.2), S(b"\x18", 1.5), S(b"?"), UNLOCK, S(b"$C\n"), S(b"?"), S(b"$C\n", 1.5), S(b"?"),
+        S(b"G1 Z5 F60\n", 1.2, until=RESET_TO_CONTINUE), S(b"\x18", 1.5, until=LOCKED), S(b"?"), UNLOCK,
+        S(b"$C\n"), S(b"?"), S(b"$C\n", 1.5, until=b"Grbl 1.1h ['$' for help]"), S(b"?"),
     ],
-    "sleep": [UNLOCK, S(b"$SLP\n", 0.5), S(b"?"), S(b"$X\n"), S(b"\x18", 1.5), S(b"?")],
+    "sleep": [UNLOCK, S(b"$SLP\n", 0.5, until=b"[MSG:Sleeping]"), S(b"?"), S(b"$X\n"), S(b"\x18", 1.5, until=LOCKED),
+              S(b"?")],
     "startup_lines": [
-        UNLOCK, S(b"$N0=G91\n"), S(b"$N1=G4P0.1\n"), S(b"$N\n"), S(b"\x18", 1.5), S(b"$G\n"),
+        UNLOCK, S(b"$N0=G91\n"), S(b"$N1=G4P0.1\n"), S(b"$N\n"), S(b"\x18", 1.5, until=b">G4P0.1:ok"), S(b"$G\n"),
         S(b"$N0=\n"), S(b"$N1=\n"), S(b"$N\n"), S(b"$N2=G20\n"), S(b"$N0=G5\n"), S(b"$N\n"),
     ],
     # $13=1: positions in inches with 4 decimals, feeds in in/min with 1 (settings stay in mm); restored,
@@ -161,18 +198,24 @@ class _Lines:
 
 
 def run_on_firmware(path: str, script) -> list[str]:
-    out = _Lines(script)
+    out, pace = _Lines(script), _Pace()
     with open_port(path) as port:
-        for data, wait, moving in script:
-            if wait < 0:
-                wait_for_rest(port, RESTING)  # fails, naming the report, if the firmware stops stepping
+        for data, wait, moving, until in script:
+            if wait < 0:  # (fails, naming the report, if the firmware stops stepping)
+                heard: list[bytes] = []
+                wait_for_rest(port, RESTING, heard=heard)
+                out.add(b"".join(line + b"\r\n" for line in heard), False)  # an ok that came with the rest
                 continue
             port.write(data)
-            chunk, start, lines = b"", time.monotonic(), data.count(b"\n")
+            chunk, start, answered_s = b"", time.monotonic(), None
             while True:
                 chunk += port.read(4096)
                 waited = time.monotonic() - start
-                if waited >= wait and (_answers(chunk) >= lines or waited >= ANSWER_WAIT_S):
+                if answered_s is None and _answered(chunk, data):
+                    answered_s = waited
+                    pace.answered(answered_s)
+                if (waited >= wait and (answered_s is not None or waited >= pace.unanswered_s)
+                        and (_heard(chunk, until) or waited >= UNTIL_MAX_S)):
                     break
             out.add(chunk, moving)
         out.add(read_until(port, b"\x00", DRAIN), script[-1][2])
@@ -183,9 +226,17 @@ def run_on_firmware(path: str, script) -> list[str]:
     return out.lines
 
 
-def _answers(chunk: bytes) -> int:
-    """How many of the lines in ``chunk`` are answers to a line (``ok`` or ``error:N``)."""
-    return sum(1 for line in chunk.split(b"\r\n") if line == b"ok" or line.startswith(b"error:"))
+def _answered(chunk: bytes, data: bytes) -> bool:
+    """Whether ``chunk`` holds an answer to each line of ``data`` (``ok``/``error:N``) and a report to each ``?``."""
+    lines = chunk.split(b"\r\n")[:-1]  # complete ones
+    answers = sum(1 for line in lines if line == b"ok" or line.startswith(b"error:"))
+    reports = sum(1 for line in lines if line.startswith(b"<"))
+    return answers >= data.count(b"\n") and reports >= data.count(b"?")
+
+
+def _heard(chunk: bytes, until: bytes | None) -> bool:
+    """Whether the complete lines of ``chunk`` include ``until`` (True if there is none to wait for)."""
+    return until is None or until in chunk.split(b"\r\n")[:-1]
 
 
 def run_on_simulator(script) -> list[str]:
@@ -194,20 +245,25 @@ def run_on_simulator(script) -> list[str]:
     rig.clock.sleep(0.2)
     link.rx.clear()  # the banner (the firmware side reads it in open_port)
     out = _Lines(script)
-    for data, wait, moving in script:
+    for data, wait, moving, until in script:
         if wait < 0:
             for _ in range(600):
                 rig.clock.sleep(0.1)
-                link.take(len(link.rx))
+                heard = link.take(len(link.rx))
                 link.host_write(b"?")
                 rig.clock.sleep(0.01)
-                if _Lines.resting(link.take(len(link.rx))):
+                heard += link.take(len(link.rx))
+                out.add(b"".join(line + b"\r\n" for line in heard.split(b"\r\n")[:-1]
+                                 if not line.startswith(b"<")), False)  # as on the firmware: answers only
+                if _Lines.resting(heard):
                     break
             continue
         link.host_write(data)
         rig.clock.sleep(wait)
         chunk, waited = link.take(len(link.rx)), wait
-        while _answers(chunk) < data.count(b"\n") and waited < ANSWER_WAIT_S:  # as on the firmware
+        # as on the firmware, whose slowest answer is ours (one simulated step of 10 ms): ANSWER_MIN_S
+        while ((not _answered(chunk, data) and waited < ANSWER_MIN_S)
+               or (not _heard(chunk, until) and waited < UNTIL_MAX_S)):
             rig.clock.sleep(0.01)
             waited += 0.01
             chunk += link.take(len(link.rx))
@@ -227,8 +283,9 @@ def test_simulator_answers_as_the_firmware(grbl_firmware, name) -> None:  # noqa
         try:
             real = run_on_firmware(grbl_firmware, script)
             break
-        except (FirmwareCorrupted, FirmwareStalled):
+        except (FirmwareCorrupted, FirmwareStalled) as exc:
             if attempt == FIRMWARE_ATTEMPTS - 1:
                 raise
+            print(f"run {attempt + 1} voided by the firmware build, run again: {exc}")  # (pytest -rP shows it)
     simulated = run_on_simulator(script)
     assert simulated == real
