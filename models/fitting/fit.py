@@ -71,7 +71,8 @@ def fit_model(
         result = at_optimum(problem, best, lo, hi, opts, n_starts, floor, warnings, boot)
         try:
             return choose_intervals(problem, best.x, lo, hi, result, opts.profile_levels, opts.auto_profile_levels,
-                                    restart=attempt < MAX_RESTARTS)
+                                    restart=attempt < MAX_RESTARTS, calibration=opts.calibration, seed=opts.seed,
+                                    tolerance=opts.tolerance)
         except LowerMinimum as lower:  # the optimiser stopped short of the minimum: go on from the lower point
             starts = [lower.theta]
             n_starts += 1

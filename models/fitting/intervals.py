@@ -2,6 +2,9 @@
 
 * ``linearity``: chi^2 at the linearised 68 / 95 % limits against the rise a quadratic gives;
 * ``profile``: profile-likelihood intervals (chi^2 re-minimised over the other parameters);
+* ``lr_calibration``: thresholds of the likelihood ratio calibrated by a parametric bootstrap at the
+  optimum, for profiles whose level must not rest on Wilks' asymptotic chi^2(1) (on request: costs
+  about (1 + p + starts) refits per replicate);
 * ``choose_intervals``: the profile where it was asked for, or (``auto_profile_levels``) where the check
   fails, else the linearised errors with a warning where they are not reliable; and a warning naming
   each parameter for which neither interval can be vouched for.
@@ -23,9 +26,9 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import least_squares
 
-from .options import LINEARITY_TOLERANCE, LINEARITY_Z, RESTART_CHI2_DROP
+from .options import CALIBRATION_SEED, LINEARITY_TOLERANCE, LINEARITY_Z, RESTART_CHI2_DROP
 from .result import FitResult
-from .solve import Problem, misfit_scale, with_values
+from .solve import Problem, misfit_scale, optimise, starts_of, with_values
 
 AT_BOUND_SHARE = 1e-3  # an estimate this many linearised errors from a bound sits at the bound
 
@@ -113,14 +116,110 @@ def worst_linearity(linearity: Mapping[str, Mapping[str, tuple[float | None, flo
 
 
 
+def lr_scale(problem: Problem, theta: NDArray[np.float64], chi2: float) -> float:
+    """The errors' scale that a likelihood-ratio threshold carries, as the linearised errors do: the Birge
+    ratio squared where a model with known errors does not fit (chi-square p < MISFIT_P; else 1), the
+    reduced chi-square where the errors are known only up to a common factor."""
+    n, p = problem.m_t.size, len(problem.free)
+    if problem.sigma is None:
+        return chi2 / max(n - p, 1)
+    birge, _ = misfit_scale(problem, problem.model(theta, estimates=False).mass_apparent_g)
+    return birge * birge
+
+
+def lr_calibration(problem: Problem, best: NDArray[np.float64], lo: NDArray[np.float64], hi: NDArray[np.float64],
+                   levels: Sequence[float], replicates: int, seed: int | None, tolerance: float) -> dict:
+    """Likelihood-ratio thresholds calibrated by a parametric bootstrap at the optimum ``best``.
+
+    Wilks' theorem gives the profile's threshold, chi2(1) (1 and 3.84), only asymptotically.  With sparse
+    points and a curved model (OSL with one fill per point: a long bent eta1-eta2 valley) the law of
+    2 ln LR at the true value can differ.  This draws ``replicates`` campaigns from the fitted curve with the
+    fit's own errors (times the errors' scale), refits each as the fit was fitted (the optimum's starts and
+    ``best``), and takes 2 ln LR at the replicate's truth ``best``: per free parameter (the others
+    re-minimised, from ``best``) and jointly (all parameters at ``best``), each over the replicate's own
+    errors' scale (``lr_scale``: the data's with known errors, the replicate's own where the errors are known
+    only up to a factor).  The threshold of a level L is the k-th smallest of the B values with
+    k = ceil(L (B + 1)): where the law of 2 ln LR is the same at ``best`` as at the truth, an interval at it
+    covers with probability k / (B + 1) for any B (a Monte-Carlo test), so B = 59 gives exactly 68.3 % and
+    95 % (41 / 60, 57 / 60); a larger B only makes the limits less noisy.
+
+    Costs B (starts + p) least-squares refits (OSL, 2 parameters, 3 starts: B x 6).  Returns
+    {"replicates": B asked, "used": replicates that fitted, "seed", "thresholds": {name: {level: q}},
+    "joint": {level: q}, "mean": {name: mean 2 ln LR}} with q in units of the errors' scale; a level that
+    B is too small for (k > used) keeps chi2's quantile (and is absent)."""
+    rng = np.random.default_rng(CALIBRATION_SEED if seed is None else seed)
+    values = problem.model(best, estimates=False).mass_apparent_g
+    scale = lr_scale(problem, best, problem.chi2(best))
+    noise = problem.weight_error * math.sqrt(scale)
+    # Known errors: the data's threshold is q times their scale (the Birge ratio squared where the model does
+    # not fit, else 1), so each replicate, drawn with errors of that size, is divided by that same scale.
+    # Errors known up to a factor: each campaign (data or replicate) divides by its own estimate of it.
+    fixed_scale = scale if problem.sigma is not None else None
+    stats: dict[str, list[float]] = {name: [] for name in problem.free}
+    joint: list[float] = []
+    for _ in range(int(replicates)):
+        draw = dataclasses.replace(problem, m_e=values + noise * rng.standard_normal(values.size))
+        try:
+            ratios = _replicate_ratios(draw, best, lo, hi, tolerance, fixed_scale)
+        except (ValueError, FloatingPointError):  # a replicate the model cannot fit: left out, counted
+            continue
+        if ratios is None:
+            continue
+        for name, w in zip(problem.free, ratios[:-1]):
+            stats[name].append(w)
+        joint.append(ratios[-1])
+
+    def quantiles(sample: list[float]) -> dict[str, float]:
+        ordered, out = sorted(sample), {}
+        for level in levels:
+            k = math.ceil(level * (len(ordered) + 1) - 1e-9)
+            if 1 <= k <= len(ordered):
+                out[f"{100 * level:.3g}"] = float(ordered[k - 1])
+        return out
+
+    used = len(joint)
+    return {"replicates": int(replicates), "used": used, "seed": CALIBRATION_SEED if seed is None else seed,
+            "thresholds": {name: quantiles(v) for name, v in stats.items()}, "joint": quantiles(joint),
+            "mean": {name: float(np.mean(v)) if v else math.nan for name, v in stats.items()}}
+
+
+def _replicate_ratios(draw: Problem, truth: NDArray[np.float64], lo: NDArray[np.float64], hi: NDArray[np.float64],
+                      tolerance: float, scale: float | None) -> list[float] | None:
+    """2 ln LR at ``truth`` of one replicate campaign ``draw``, over the errors' scale (``scale``, or None: the
+    replicate's own, for errors known up to a factor): per free parameter (the others re-minimised from
+    ``truth``), then jointly; None where no start of the refit succeeded."""
+    sol = optimise(draw, [truth, *starts_of(draw, {}, lo, hi)], lo, hi, tolerance, [])
+    if sol is None:
+        return None
+    at_truth = draw.chi2(truth)
+    p = len(draw.free)
+    held = []
+    for i in range(p):
+        others = [j for j in range(p) if j != i]
+        if not others:
+            held.append(at_truth)
+            continue
+        part = least_squares(lambda t, others=others: draw.residuals(with_values(truth, others, t)), truth[others],
+                             bounds=(lo[others], hi[others]), x_scale="jac", method="trf", xtol=tolerance,
+                             ftol=tolerance, gtol=tolerance)
+        held.append(draw.chi2(with_values(truth, others, part.x)))
+    lowest = min(draw.chi2(sol.x), at_truth, *held)  # a held point below the refit's optimum: it stopped short
+    scale = lr_scale(draw, sol.x, lowest) if scale is None else scale
+    return [(c - lowest) / scale for c in (*held, at_truth)]
+
+
 def profile(problem: Problem, best: NDArray[np.float64], lo: NDArray[np.float64], hi: NDArray[np.float64],
             fit: FitResult, levels: Sequence[float], restart: bool = True,
+            thresholds: Mapping[str, Mapping[str, float]] | None = None,
             ) -> tuple[dict[str, dict[str, tuple[float, float]]], dict[str, dict[str, tuple[bool, bool]]], list[str]]:
     """Profile-likelihood intervals: for each free parameter theta_j the values where
     chi2_prof(theta_j) = min over the others of chi2 exceeds the minimum by the chi2(1) quantile of
     the level (1 at 68.3 %, 3.84 at 95 %).  With errors known only up to a common scale the
     threshold is multiplied by chi2_min / (N - p).  Unlike the linearised error this follows the
     curvature of the model (OSL's eta1-eta2 valley is bent).
+
+    ``thresholds`` (from ``lr_calibration``): per parameter and level ("68.3", "95"), the rise to use
+    instead of the chi2(1) quantile, in units of the errors' scale.
 
     Returns (intervals, at_bound, notes).  Where chi2_prof stays below the threshold all the way to a
     bound of the parameter (the empirical model's m_b >= 0 with m_b ~ 0), that limit is the bound and
@@ -135,10 +234,7 @@ def profile(problem: Problem, best: NDArray[np.float64], lo: NDArray[np.float64]
         return float(n * np.sum(problem.residuals(theta) ** 2))
 
     chi2_min = chi2_of(best)
-    # the same scale as the linearised errors: a common error scale when the errors are relative, the
-    # Birge ratio where a model with known errors does not fit
-    birge, _ = misfit_scale(problem, problem.model(best).mass_apparent_g)
-    scale = birge * birge if problem.sigma is not None else chi2_min / max(n - p, 1)
+    scale = lr_scale(problem, best, chi2_min)
     out: dict[str, dict[str, tuple[float, float]]] = {}
     at_bound: dict[str, dict[str, tuple[bool, bool]]] = {}
     notes: list[str] = []
@@ -175,7 +271,9 @@ def profile(problem: Problem, best: NDArray[np.float64], lo: NDArray[np.float64]
         limits: dict[str, tuple[float, float]] = {}
         bounded: dict[str, tuple[bool, bool]] = {}
         for level in sorted(levels):
-            q = float(chi2_dist.ppf(level, 1)) * scale
+            key = f"{100 * level:.3g}"
+            calibrated = (thresholds or {}).get(name, {}).get(key)
+            q = (float(chi2_dist.ppf(level, 1)) if calibrated is None else calibrated) * scale
             ends, hit = [], []
             for side in (-1, +1):
                 # the signed root sqrt(chi2_prof - chi2_min) is nearly linear in the parameter, so the previous
@@ -230,20 +328,30 @@ def _limit(prof: Callable[[float], float], side: int, centre: float, bound: floa
 
 def choose_intervals(problem: Problem, best: NDArray[np.float64], lo: NDArray[np.float64], hi: NDArray[np.float64],
                      result: FitResult, profile_levels: Sequence[float], auto_profile_levels: Sequence[float],
-                     restart: bool = True) -> FitResult:
+                     restart: bool = True, calibration: int = 0, seed: int | None = None,
+                     tolerance: float = 1e-8) -> FitResult:
     """``result`` with its linearisation check, and the profile intervals where asked for or (auto) where the
     check fails; ``interval_kind`` says which the fit vouches for, and the warnings say where neither can be.
 
+    ``calibration`` > 0: where profiles are computed, their thresholds come from that many parametric
+    bootstrap replicates (``lr_calibration``, drawn with ``seed``) instead of chi2(1); ``interval_kind`` is
+    then "profile-calibrated" and ``lr_calibration`` holds the thresholds.
     May raise LowerMinimum (with ``restart``): the check or a profile found a chi^2 below the minimum."""
     if result.success and result.covariance is not None:
         ratios, trusted = linearity(problem, best, np.array(result.covariance), lo, hi, restart)
         result = dataclasses.replace(result, linearity=ratios, linearised_trusted=trusted)
     levels = tuple(profile_levels) or (tuple(auto_profile_levels) if result.linearised_trusted is False else ())
     if levels and result.success:
-        limits, at_bound, notes = profile(problem, best, lo, hi, result, levels, restart)
+        cal = lr_calibration(problem, best, lo, hi, levels, calibration, seed, tolerance) if calibration > 0 else None
+        limits, at_bound, notes = profile(problem, best, lo, hi, result, levels, restart,
+                                          cal["thresholds"] if cal else None)
         if result.linearised_trusted is False:
             notes += neither_notes(problem, best, lo, hi, result, limits)
-        return dataclasses.replace(result, profile=limits, profile_at_bound=at_bound, interval_kind="profile",
+        if cal is not None and cal["used"] < cal["replicates"]:
+            notes.append(f"likelihood-ratio calibration: {cal['replicates'] - cal['used']} of {cal['replicates']} "
+                         f"replicates could not be fitted and were left out")
+        return dataclasses.replace(result, profile=limits, profile_at_bound=at_bound,
+                                   interval_kind="profile-calibrated" if cal else "profile", lr_calibration=cal,
                                    warnings=tuple(result.warnings) + tuple(notes))
     if result.linearised_trusted is False:
         worst = worst_linearity(result.linearity or {})

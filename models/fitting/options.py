@@ -27,6 +27,12 @@ LINEARITY_Z = {"68.3": 1.0, "95": 1.959964}
 # with single fills); the fit restarts from that point, at most MAX_RESTARTS times.
 RESTART_CHI2_DROP = 1e-3
 MAX_RESTARTS = 3
+# The likelihood-ratio calibration (intervals.lr_calibration): replicates of a parametric bootstrap whose
+# 2 ln LR law replaces chi2(1) for the profile's thresholds.  59 replicates make the 41st and 57th smallest
+# the 68.3 % and 95 % thresholds (41/60, 57/60: exact levels where the law at the optimum is the law at
+# the truth); their seed, fixed so that a reply (and its cache entry) does not change between requests.
+CALIBRATION_REPLICATES = 59
+CALIBRATION_SEED = 0
 JACOBIANS = ("solver", "optimiser")
 
 
@@ -41,8 +47,11 @@ class FitOptions:
     optimiser's x, f and gradient tolerances.  ``axis_length_cm``, ``resolution``, ``top``, ``bottom``: the
     model's own options (see ``predict``).  ``profile_levels``: profile-likelihood intervals at these
     levels, always; ``auto_profile_levels``: at these levels only where the linearisation check fails.
-    ``jacobian``: the covariance Jacobian of numerically solved models, "solver" (central differences at a
-    resolution where the values are accurate) or "optimiser" (least_squares' own, for comparison).
+    ``calibration``: replicates of the parametric bootstrap that calibrates the profiles' likelihood-ratio
+    thresholds (0: Wilks' chi2(1) quantiles; see intervals.lr_calibration; drawn with ``seed``, or
+    CALIBRATION_SEED).  ``jacobian``: the covariance Jacobian of numerically solved models, "solver"
+    (central differences at a resolution where the values are accurate) or "optimiser" (least_squares' own,
+    for comparison).
     """
 
     fixed: Mapping[str, float] | None = None
@@ -60,11 +69,14 @@ class FitOptions:
     profile_levels: Sequence[float] = ()
     auto_profile_levels: Sequence[float] = ()
     jacobian: str = "solver"
+    calibration: int = 0
 
     def __post_init__(self) -> None:
         """Reject a Jacobian choice that does not exist (the other options are checked where they are used)."""
         if self.jacobian not in JACOBIANS:
             raise ValueError(f"jacobian={self.jacobian!r} must be 'solver' or 'optimiser'")
+        if not isinstance(self.calibration, int) or isinstance(self.calibration, bool) or self.calibration < 0:
+            raise ValueError(f"calibration={self.calibration!r} replicates must be a whole number >= 0")
 
     def with_settings(self, settings: Mapping[str, Any]) -> FitOptions:
         """These options with some replaced by name (the keywords ``fit_model`` accepts); an unknown name

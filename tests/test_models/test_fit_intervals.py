@@ -113,3 +113,63 @@ def test_a_profile_that_finds_a_lower_chi2_restarts_the_fit_from_there() -> None
     for name, value in auto.params.items():
         low, high = auto.profile[name]["68.3"]
         assert low <= value <= high
+
+
+@pytest.mark.slow
+def test_a_calibrated_threshold_of_a_nearly_linear_fit_is_wilks_chi2() -> None:
+    # precise Janssen points (sd 2 % of M_e): chi^2 is quadratic over the interval, so 2 ln LR follows chi2(1)
+    # (reference: its closed-form quantiles 1.00 and 3.84, and mean 1).  With B = 599 the order
+    # statistics scatter by sqrt(L (1 - L) / B) / pdf(q): 0.08 at 68.3 % and 0.30 at 95 %; 4 of those allowed
+    from scipy.stats import chi2 as chi2_dist
+
+    sem = 0.02 * _janssen(MASSES, 55.0)
+    m_e = _janssen(MASSES, 55.0) + sem * np.random.default_rng(3).standard_normal(MASSES.size)
+    fit = fit_model("janssen", MASSES, m_e, sem, sigma_g=sem, profile_levels=(0.6827, 0.95), calibration=599, **RIG)
+    cal = fit.lr_calibration
+    assert fit.interval_kind == "profile-calibrated" and cal["used"] == 599
+    q = cal["thresholds"]["m_inf_g"]
+    assert q["68.3"] == pytest.approx(chi2_dist.ppf(0.6827, 1), abs=4 * 0.078)
+    assert q["95"] == pytest.approx(chi2_dist.ppf(0.95, 1), abs=4 * 0.30)
+    assert cal["mean"]["m_inf_g"] == pytest.approx(1.0, abs=4 * math.sqrt(2.0 / 599))
+    # the served interval is the profile at that threshold: chi^2 rises by q there (by hand), times the Birge
+    # ratio squared, since this campaign does not fit its errors (chi^2 27 for 9 dof, p = 0.001; its
+    # replicates are drawn with errors that much larger)
+    chi2 = lambda m: float(np.sum(((m_e - _janssen(MASSES, m)) / sem) ** 2))  # noqa: E731
+    chi2_min = chi2(fit.params["m_inf_g"])
+    assert chi2_dist.sf(chi2_min, 9) < 0.01
+    for end in fit.profile["m_inf_g"]["95"]:
+        assert chi2(end) - chi2_min == pytest.approx(q["95"] * chi2_min / 9, rel=1e-3)
+
+
+@pytest.mark.slow
+def test_a_calibrated_threshold_at_a_bound_follows_the_mixture_not_chi2() -> None:
+    # noise-free points of Janssen (the empirical model with m_b = 0, its bound): at a parameter on its bound
+    # 2 ln LR follows 1/2 chi2(0) + 1/2 chi2(1) (Self & Liang 1987), whose 68.3 % quantile is chi2(1)'s
+    # 36.5 % quantile, 0.22, not 1; the bootstrap from the fit (m_b = 0) must find it.  Scatter of the
+    # 68.3 % order statistic of B = 299: sqrt(0.683 0.317 / 299) / (pdf_chi2(1)(0.22) / 2) = 0.07
+    from scipy.stats import chi2 as chi2_dist
+
+    sem = 0.02 + 0.05 * _janssen(MASSES, 55.0)
+    fit = fit_model("empirical", MASSES, _janssen(MASSES, 55.0), sem, sigma_g=sem, profile_levels=(0.6827, 0.95),
+                    calibration=299, **RIG)
+    assert fit.params["m_b_g"] < 1e-3
+    q = fit.lr_calibration["thresholds"]["m_b_g"]
+    mixture_68 = float(chi2_dist.ppf(2 * 0.6827 - 1, 1))
+    assert mixture_68 == pytest.approx(0.22, abs=0.01)
+    assert q["68.3"] == pytest.approx(mixture_68, abs=4 * 0.07)
+    assert q["95"] == pytest.approx(chi2_dist.ppf(0.90, 1), abs=1.7)  # 2.71 (order statistic sd 0.42)
+    high = fit.profile["m_b_g"]["68.3"][1]
+    wilks = fit_model("empirical", MASSES, _janssen(MASSES, 55.0), sem, sigma_g=sem, profile_levels=(0.6827, 0.95),
+                      **RIG)
+    assert fit.profile["m_b_g"]["68.3"][0] == 0.0 and high < wilks.profile["m_b_g"]["68.3"][1]
+
+
+def test_the_calibration_is_reproducible_and_its_replicates_are_an_option() -> None:
+    sem = 0.02 + 0.05 * _janssen(MASSES, 55.0)
+    m_e = _janssen(MASSES, 55.0) + sem * np.random.default_rng(5).standard_normal(MASSES.size)
+    a, b = (fit_model("janssen", MASSES, m_e, sem, sigma_g=sem, profile_levels=(0.95,), calibration=59, **RIG)
+            for _ in range(2))
+    assert a.lr_calibration == b.lr_calibration and a.profile == b.profile  # a fixed seed: a reply is cacheable
+    assert set(a.lr_calibration["thresholds"]["m_inf_g"]) == {"95"}
+    with pytest.raises(ValueError, match="calibration=-1"):
+        fit_model("janssen", MASSES, m_e, sem, sigma_g=sem, calibration=-1, **RIG)
