@@ -1,7 +1,7 @@
 """Do the fits' intervals cover?  Coverage of the linearised, profile-likelihood and default intervals.
 
 Run:  python -m benchmarks.bench_coverage [--seeds 300] [--fills 1 30] [--models janssen osl elastic osl2d]
-      [--first-seed 0] [--only 'row 4']
+      [--first-seed 0] [--only 'row 4'] [--calibrate B]
 
 For each truth and each number of fills per point, ``--seeds`` campaigns are simulated and fitted
 with the truth's own model.  A point is the mean of n fills at one poured mass (10 masses, 10-120 g).
@@ -33,6 +33,14 @@ Three intervals per parameter:
 * default: what /fits serves by default (intervals=auto), judged by the pivot: the profile for the closed forms whose
   profiles are always computed (Janssen) and where the fit's linearisation check fails
   (models.fitting.intervals.linearity), else the linearised one.
+
+* calibrated (``--calibrate B``): the profile at the likelihood-ratio thresholds of B parametric-bootstrap
+  replicates per fit (models.fitting.intervals.lr_calibration; /fits?intervals=calibrated).  Its pivot is
+  coded 0, 1.5 or 3 (inside both, the 95 % only, neither), so only its coverage columns mean something.
+
+Under each row a line splits the default interval's hits by whether the fit warned that neither interval
+of the parameter can be vouched for (an estimate at its bound, a profile limit not found), and counts the
+silent 95 % misses (no such warning).
 
 A line per row also counts the served intervals themselves (the fit's own profile limits, found by its
 root search, or value -+ z stderr): where they and the default row differ, the root search missed.
@@ -193,22 +201,27 @@ def profile_pivot(truth: Truth, fit: FitResult, name: str, m_e, sem, delta) -> f
         held = fit_model(truth.model, MASSES_G, m_e, delta, fixed={name: truth.params[name]}, free=[], **kw)
         chi2_held = held.chi2
     dof = fit.n - len(fit.free)
-    scale = fit.chi2 / dof if dof > 0 and chi2_dist.sf(fit.chi2, dof) < MISFIT_P else 1.0
-    rise = max(float(chi2_held) - float(fit.chi2), 0.0) / scale
+    chi2_min = float(fit.chi2 if fit.chi2 is not None else math.nan)  # fitted with sigma_g: chi2 is known
+    scale = chi2_min / dof if dof > 0 and chi2_dist.sf(chi2_min, dof) < MISFIT_P else 1.0
+    rise = max(float(chi2_held if chi2_held is not None else math.nan) - chi2_min, 0.0) / scale
     return math.copysign(math.sqrt(rise), fit.params[name] - truth.params[name])
 
 
 def run(seeds: int, fills_list: list[int], models: tuple[str, ...] = ("janssen", "osl", "elastic", "osl2d"),
-        first_seed: int = 0, only: str = "") -> list[dict]:
+        first_seed: int = 0, only: str = "", calibrate: int = 0) -> list[dict]:
     rows = []
+    kinds = ("linearised", "profile", "default") + (("calibrated",) if calibrate else ())
     for truth in (t for t in truths() if t.key in models and only in t.label):
         curve = truth.curve()
         for fills in fills_list:
             t0 = time.perf_counter()
-            z: dict[tuple[str, str], list[float]] = {(kind, name): [] for kind in ("linearised", "profile", "default")
-                                                     for name in truth.params}
+            z: dict[tuple[str, str], list[float]] = {(kind, name): [] for kind in kinds for name in truth.params}
             flagged = 0
             served: dict[str, list[int]] = {name: [0, 0, 0] for name in truth.params}  # hits at 68, 95; campaigns
+            # the default interval's hits at 68, 95 and campaigns, split by whether the fit warns that neither
+            # interval of the parameter can be vouched for (its estimate at a bound, or a profile limit not found)
+            warned: dict[str, list[int]] = {name: [0, 0, 0] for name in truth.params}
+            vouched: dict[str, list[int]] = {name: [0, 0, 0] for name in truth.params}
             for seed in range(first_seed, first_seed + seeds):
                 rng = np.random.default_rng(1000 * fills + seed)
                 m_e, sem, delta = draw(truth, curve, fills, rng)
@@ -216,8 +229,8 @@ def run(seeds: int, fills_list: list[int], models: tuple[str, ...] = ("janssen",
                 # linearisation check fails; a profile that finds a lower chi^2 restarts the fit from there
                 fit = fit_model(truth.model, MASSES_G, m_e, delta, sigma_g=sem, density_g_cm3=truth.density_g_cm3,
                                 diameter_cm=DIAMETER_CM, phi_w_deg=PHI_W_DEG, dimension=truth.dimension,
-                                profile_levels=PROFILE_LEVELS if truth.model in PROFILED else (),
-                                auto_profile_levels=PROFILE_LEVELS)
+                                profile_levels=PROFILE_LEVELS if truth.model in PROFILED or calibrate else (),
+                                auto_profile_levels=PROFILE_LEVELS, calibration=calibrate)
                 if not fit.success or fit.chi2 is None:
                     continue
                 flagged += fit.linearised_trusted is False
@@ -236,10 +249,23 @@ def run(seeds: int, fills_list: list[int], models: tuple[str, ...] = ("janssen",
                         low, high = fit.interval(name, level) or (math.nan, math.nan)
                         served[name][k] += int(low <= true <= high)
                     served[name][2] += 1
-                    z[("default", name)].append(z_prof if served_profile else z_lin)
+                    z_default = z_prof if served_profile else z_lin
+                    z[("default", name)].append(z_default)
+                    neither = any(w.startswith(f"neither interval of {name} ") for w in fit.warnings)
+                    split = warned if neither else vouched
+                    split[name][0] += int(abs(z_default) <= Z[0.6827])
+                    split[name][1] += int(abs(z_default) <= Z[0.95])
+                    split[name][2] += 1
+                    if calibrate:  # z_prof^2 is 2 ln LR over the errors' scale, the unit of the calibrated thresholds
+                        q = (fit.lr_calibration or {}).get("thresholds", {}).get(name, {})
+                        q68, q95 = q.get("68.3", 1.0), q.get("95", Z[0.95] ** 2)
+                        # a pivot that the two thresholds map onto the normal's: |z| <= 1 iff z_prof^2 <= q68, etc.
+                        w = z_prof * z_prof
+                        z_cal = 0.0 if w <= q68 else (1.5 if w <= q95 else 3.0)
+                        z[("calibrated", name)].append(math.copysign(z_cal, z_prof))
                 if (seed - first_seed + 1) % 10 == 0:  # progress, so a long run can be timed early
                     print(f"#   seed {seed}: {time.perf_counter() - t0:.0f} s", file=sys.stderr, flush=True)
-            for kind in ("linearised", "profile", "default"):
+            for kind in kinds:
                 for name in truth.params:
                     zs = np.abs(np.array(z[(kind, name)]))
                     if zs.size:
@@ -255,6 +281,10 @@ def run(seeds: int, fills_list: list[int], models: tuple[str, ...] = ("janssen",
             for name, (h68, h95, n) in served.items():
                 print(f"# {truth.label}, {fills} fill(s), served interval {name}: 68 % {h68}/{n}, 95 % {h95}/{n}",
                       flush=True)
+                (v68, v95, nv), (w68, w95, nw) = vouched[name], warned[name]
+                print(f"# {truth.label}, {fills} fill(s), default {name}: vouched for in {nv}: 68 % {v68}/{nv}, "
+                      f"95 % {v95}/{nv}; 'neither interval' warned in {nw}: 68 % {w68}/{nw}, 95 % {w95}/{nw}; "
+                      f"silent 95 % misses {nv - v95}", flush=True)
     return rows
 
 
@@ -282,8 +312,11 @@ def main() -> None:
     ap.add_argument("--first-seed", type=int, default=0)
     ap.add_argument("--only", default="", metavar="TEXT", help="only the truths whose label contains TEXT "
                     "(e.g. 'row 4')")
+    ap.add_argument("--calibrate", type=int, default=0, metavar="B",
+                    help="also the profiles at likelihood-ratio thresholds calibrated by B parametric-bootstrap "
+                         "replicates per fit (/fits?intervals=calibrated uses 59; OSL: tens of seconds per fit)")
     args = ap.parse_args()
-    print(table(run(args.seeds, args.fills, tuple(args.models), args.first_seed, args.only)))
+    print(table(run(args.seeds, args.fills, tuple(args.models), args.first_seed, args.only, args.calibrate)))
 
 
 if __name__ == "__main__":

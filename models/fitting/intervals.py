@@ -370,18 +370,30 @@ def neither_notes(problem: Problem, best: NDArray[np.float64], lo: NDArray[np.fl
     its estimate sits at a bound, where the linearised error has no meaning (chi^2 is not a parabola around
     a point where its slope is not zero) and the profile's chi^2(1) threshold does not give the nominal
     level either (at a boundary the likelihood ratio follows a mixture, Self & Liang 1987).  At the bound
-    means within AT_BOUND_SHARE of the parameter's linearised error (or of 1e-9 of the bound's size)."""
+    means within AT_BOUND_SHARE of the parameter's linearised error (or of 1e-9 of the bound's size).  Where
+    another parameter sits at its bound, the profile of this one starts along that bound, and its level is
+    only approximate too (OSL row 4 with single fills: eta2 at -3, where the eta1-eta2 valley runs on past
+    the bound; eta1's 68 % profile interval then held the truth in half such campaigns)."""
     notes = []
+    edges: dict[str, float] = {}
     for i, name in enumerate(problem.free):
         se = result.stderr.get(name)
         reach = AT_BOUND_SHARE * se if se is not None and math.isfinite(se) else 1e-9 * max(abs(lo[i]), abs(hi[i]), 1.0)
         edge = next((b for b in (lo[i], hi[i]) if abs(best[i] - b) <= reach), None)
+        if edge is not None:
+            edges[name] = float(edge)
+    for name in sorted(problem.free, key=lambda k: k not in edges):  # those at a bound first
         missing = limits is not None and any(not math.isfinite(v) for pair in limits.get(name, {}).values()
                                              for v in pair)
-        if edge is not None:
+        others_at_bound = [f"{k} = {v:g}" for k, v in edges.items() if k != name]
+        if name in edges:
             notes.append(f"neither interval of {name} can be vouched for: the estimate sits at its bound {name} = "
-                         f"{float(edge):g}, where the linearised error has no meaning and the profile interval "
+                         f"{edges[name]:g}, where the linearised error has no meaning and the profile interval "
                          f"is one-sided, with a level that is only approximate")
+        elif others_at_bound:
+            notes.append(f"neither interval of {name} can be vouched for: the estimate of "
+                         f"{' and '.join(others_at_bound)} sits at its bound, so {name}'s profile runs along that "
+                         f"bound and its level is only approximate (the linearised error has no meaning there)")
         elif missing:
             notes.append(f"neither interval of {name} can be vouched for: the linearisation check failed (chi^2 is "
                          f"not quadratic within the 95 % interval) and a profile limit of {name} was not found")

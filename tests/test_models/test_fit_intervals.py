@@ -89,9 +89,11 @@ def test_an_estimate_at_its_bound_is_said_to_have_neither_interval_vouched_for_b
         assert fit.linearised_trusted is False  # the linearised path leaves the bound m_b >= 0
         neither = [w for w in fit.warnings if w.startswith("neither interval")]
         if at_bound:
-            assert fit.params["m_b_g"] < 1e-6 and len(neither) == 1, fit.warnings
+            assert fit.params["m_b_g"] < 1e-6 and len(neither) == 2, fit.warnings
             assert "neither interval of m_b_g can be vouched for" in neither[0] and "m_b_g = 0" in neither[0]
             assert "m_inf_g" not in neither[0]
+            # m_inf_g's profile runs along m_b_g = 0: its level is only approximate too, and it is said so
+            assert neither[1].startswith("neither interval of m_inf_g can be vouched for: the estimate of m_b_g = 0 ")
         else:
             assert fit.params["m_b_g"] > 0.1 and not neither, fit.warnings
 
@@ -173,3 +175,28 @@ def test_the_calibration_is_reproducible_and_its_replicates_are_an_option() -> N
     assert set(a.lr_calibration["thresholds"]["m_inf_g"]) == {"95"}
     with pytest.raises(ValueError, match="calibration=-1"):
         fit_model("janssen", MASSES, m_e, sem, sigma_g=sem, calibration=-1, **RIG)
+
+
+@pytest.mark.slow
+def test_osl_with_eta2_at_its_bound_says_neither_interval_of_eta1_either() -> None:
+    # the coverage benchmark's OSL row 4 (0.87, 0.49 at rho 1.59), single fills, seed 515: the eta1-eta2 valley
+    # runs on past eta2's bound -3 (reference, by hand: chi^2 with eta2 = -10 and eta1 re-minimised is lower
+    # still), so the fit sits at the bound, and eta1's profile runs along it
+    from scipy.optimize import minimize_scalar
+
+    rig = dict(density_g_cm3=1.59, diameter_cm=3.8, phi_w_deg=22.0)
+    truth = predict("osl", {"eta1": 0.87, "eta2": 0.49}, mass_total_g=MASSES, tolerance=1e-3, **rig)
+    sd = 3.0 * (truth.mass_apparent_g / truth.m_inf_g) ** 2 + 1e-3
+    m_e = truth.mass_apparent_g + sd * np.random.default_rng(1515).standard_normal(MASSES.size)
+    fit = fit_model("osl", MASSES, m_e, sd, sigma_g=sd, auto_profile_levels=(0.6827, 0.95), **rig)
+    assert fit.params["eta2"] == pytest.approx(-3.0, abs=1e-6)
+
+    def chi2_at(eta1: float, eta2: float) -> float:
+        values = predict("osl", {"eta1": eta1, "eta2": eta2}, mass_total_g=MASSES, **rig).mass_apparent_g
+        return float(np.sum(((m_e - values) / sd) ** 2))
+
+    beyond = minimize_scalar(lambda e1: chi2_at(e1, -10.0), bounds=(2.0, 6.0), method="bounded")
+    assert beyond.fun < fit.chi2 - 0.5
+    neither = [w for w in fit.warnings if w.startswith("neither interval")]
+    assert [w.split(" can ")[0] for w in neither] == ["neither interval of eta2", "neither interval of eta1"]
+    assert "eta2 = -3 sits at its bound" in neither[1]
