@@ -10,11 +10,12 @@
 
 from .compare import Comparison, compare_fits
 from .fit import fit_model
-from .options import DEFAULT_FIT_TOLERANCE, LINEARITY_TOLERANCE, FitOptions
+from .options import CALIBRATION_REPLICATES, DEFAULT_FIT_TOLERANCE, LINEARITY_TOLERANCE, FitOptions
 from .result import FitResult
 from .solve import FIT_ERROR_FRACTION, JACOBIAN_ERROR_SHARE, MISFIT_P, model_jacobian_g
 
 __all__ = [
+    "CALIBRATION_REPLICATES",
     "DEFAULT_FIT_TOLERANCE",
     "FIT_ERROR_FRACTION",
     "JACOBIAN_ERROR_SHARE",

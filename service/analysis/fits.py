@@ -13,7 +13,7 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 
 import models
-from models.fitting import FitResult
+from models.fitting import CALIBRATION_REPLICATES, FitResult
 from models.registry import ModelSpec
 
 from ..errors import AnalysisInputError
@@ -67,8 +67,10 @@ def fits(runs: Sequence[RunData], sel: Selection, model_names: Sequence[str], in
     Each point is weighted by its standard error, Delta_used / sqrt(n), with Delta_used from the
     dispersion model for points with few fills (see ``models.dispersion``).  ``intervals``: "auto"
     (profile-likelihood intervals for the closed-form models and for every fit whose linearisation check
-    fails, models.fitting.intervals.linearity), "linearised" (profiles for the closed-form models only) or
-    "profile" (for every model with free parameters: OSL's cost seconds, see INTERVALS)."""
+    fails, models.fitting.intervals.linearity), "linearised" (profiles for the closed-form models only),
+    "profile" (for every model with free parameters: OSL's cost seconds, see INTERVALS) or "calibrated"
+    (every model's profiles at likelihood-ratio thresholds calibrated by CALIBRATION_REPLICATES parametric
+    bootstrap replicates instead of chi2(1): OSL's cost tens of seconds per fit)."""
     if intervals not in INTERVALS:
         raise AnalysisInputError(f"intervals={intervals!r}: allowed {', '.join(INTERVALS)}")
     used, _ = select_runs(runs, sel)
@@ -77,8 +79,9 @@ def fits(runs: Sequence[RunData], sel: Selection, model_names: Sequence[str], in
     pts = ens.points
     m_t, m_e, delta, sem = (np.array([getattr(p, k) for p in pts], float)
                             for k in ("mass_total_g", "mass_apparent_g", "delta_used_g", "sem_used_g"))
-    results = [fit_one(name, m_t, m_e, delta, rig=rig, sel=sel, sem=sem, profile=intervals == "profile",
-                       auto=intervals == "auto") for name in model_names]
+    results = [fit_one(name, m_t, m_e, delta, rig=rig, sel=sel, sem=sem,
+                       profile=intervals in ("profile", "calibrated"), auto=intervals == "auto",
+                       calibrate=intervals == "calibrated") for name in model_names]
     warnings = _selection_warnings(in_tube(runs, sel.diameter_cm, sel.rig), used, ens, sel) + list(rig.warnings)
     if ens.unrelaxed_steps_left_out:
         warnings.append(f"{ens.unrelaxed_steps_left_out} step(s) whose relaxation timed out were left out "
@@ -150,15 +153,20 @@ def compare(results: Sequence[FitRead]) -> ComparisonRead:
 # (benchmarks/bench_profile_intervals.py), too slow to recompute on every landed run.
 PROFILED = ("janssen", "empirical")
 PROFILE_LEVELS = (0.6827, 0.95)
-INTERVALS = ("auto", "linearised", "profile")
+INTERVALS = ("auto", "linearised", "profile", "calibrated")
+# ?intervals=calibrated: the profiles' likelihood-ratio thresholds from CALIBRATION_REPLICATES (59) parametric-
+# bootstrap replicates per fit (the 41st and 57th smallest: exactly 68.3 % and 95 % where the law of 2 ln LR at
+# the fit is the law at the truth; models.fitting.intervals.lr_calibration), drawn with a fixed seed (cacheable)
 _Z = {"68": 1.0, "95": 1.959964}  # the linearised interval's half-width in stderr
 
 
 def fit_one(name: str, m_t: np.ndarray, m_e: np.ndarray, delta: np.ndarray, *, rig: Rig, sel: Selection,
-            sem: np.ndarray | None = None, profile: bool = False, auto: bool = False) -> FitRead:
+            sem: np.ndarray | None = None, profile: bool = False, auto: bool = False,
+            calibrate: bool = False) -> FitRead:
     """Fit one model: weights 1/sem^2 (the paper's E reported with ``delta``), parameter errors from
     the points' standard errors ``sem`` when given; profile-likelihood intervals for PROFILED models, for
-    every model when ``profile``, and with ``auto`` wherever the fit's linearisation check fails.  A fit
+    every model when ``profile``, and with ``auto`` wherever the fit's linearisation check fails; with
+    ``calibrate`` their thresholds come from a parametric bootstrap (CALIBRATION_REPLICATES).  A fit
     that cannot run or fails is reported, never raised."""
     spec = models.MODELS[name]
     head = {"model": name, "version": spec.version, "description": spec.description}
@@ -172,6 +180,7 @@ def fit_one(name: str, m_t: np.ndarray, m_e: np.ndarray, delta: np.ndarray, *, r
         fit = models.fit_model(name, m_t, m_e, delta, overload_g=sel.overload_g, fixed=fixed, sigma_g=sem,
                                profile_levels=PROFILE_LEVELS if profile or name in PROFILED else (),
                                auto_profile_levels=PROFILE_LEVELS if auto else (),
+                               calibration=CALIBRATION_REPLICATES if calibrate else 0,
                                **rig.kwargs(sel.density_g_cm3))
     except ValueError as exc:  # the models reject this input (message names value and range)
         return FitRead(model=name, version=spec.version, description=spec.description, success=False, n=len(m_t),
@@ -198,7 +207,7 @@ def _fit_dict(fit: FitResult, spec: ModelSpec) -> dict:
                   "profile_interval_95": list(prof[k]["95"]) if k in prof else None,
                   "profile_interval_68_at_bound": list(at_bound[k]["68.3"]) if k in at_bound else None,
                   "profile_interval_95_at_bound": list(at_bound[k]["95"]) if k in at_bound else None,
-                  **_served_interval(fit, k, v)}
+                  **_served_interval(fit, k, v), **_thresholds(fit, k)}
               for k, v in fit.params.items()}
     return {"success": bool(fit.success), "message": str(fit.message), "e": fit.e, "n": int(fit.n),
             "params": params, "m_inf_g": fit.m_inf_g, "derived": dict(fit.derived or {}),
@@ -210,11 +219,21 @@ def _fit_dict(fit: FitResult, spec: ModelSpec) -> dict:
             "interval": _interval_note(fit), "linearity": fit.linearity, "linearised_trusted": fit.linearised_trusted}
 
 
+def _thresholds(fit: FitResult, name: str) -> dict:
+    """The rise of chi^2 (over the errors' scale) at which the profile interval of ``name`` was drawn: 1 and
+    3.84 (Wilks' chi2(1)), or the calibrated thresholds; null where the parameter has no profile."""
+    if name not in (fit.profile or {}):
+        return {"lr_threshold_68": None, "lr_threshold_95": None}
+    calibrated = ((fit.lr_calibration or {}).get("thresholds") or {}).get(name, {})
+    return {"lr_threshold_68": calibrated.get("68.3", 1.0), "lr_threshold_95": calibrated.get("95", 3.841459)}
+
+
 def _served_interval(fit: FitResult, name: str, value: float) -> dict:
-    """The 68 / 95 % intervals the reply vouches for: the profile's where the fit has one, else value -+ z stderr."""
+    """The 68 / 95 % intervals the reply vouches for: the profile's where the fit has one, else value -+ z stderr;
+    ``interval_kind`` "profile", "profile-calibrated" or "linearised"."""
     prof = (fit.profile or {}).get(name)
     if prof is not None:
-        return {"interval_68": list(prof["68.3"]), "interval_95": list(prof["95"]), "interval_kind": "profile"}
+        return {"interval_68": list(prof["68.3"]), "interval_95": list(prof["95"]), "interval_kind": fit.interval_kind}
     se = (fit.stderr or {}).get(name)
     if se is None:
         return {"interval_68": None, "interval_95": None, "interval_kind": None}
@@ -236,7 +255,11 @@ def _interval_note(fit: FitResult) -> str:
     if fit.profile:
         why = (" because the linearisation check failed (linearised_trusted false: chi2 is not quadratic "
                "within the 95 % interval)" if getattr(fit, "linearised_trusted", None) is False else "")
-        return note + ("; profile_interval_68/95: profile-likelihood intervals (chi2 rise 1 and 3.84); a limit "
+        cal = getattr(fit, "lr_calibration", None)
+        rise = ("chi2 rise 1 and 3.84" if not cal else
+                f"chi2 rise lr_threshold_68/95, calibrated by {cal['used']} parametric-bootstrap replicates at the "
+                "fit instead of chi2(1)'s 1 and 3.84")
+        return note + (f"; profile_interval_68/95: profile-likelihood intervals ({rise}); a limit "
                        "flagged in profile_interval_68/95_at_bound is the parameter's bound (one-sided there); "
                        f"interval_68/95: the profile intervals{why}")
     if fit.free:

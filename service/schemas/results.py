@@ -103,7 +103,11 @@ class ParamRead(_Strict):
     # value -+ 1 and 1.96 stderr ("linearised"); null without an error
     interval_68: list[float | None] | None = None
     interval_95: list[float | None] | None = None
-    interval_kind: str | None = None
+    interval_kind: str | None = None  # "profile", "profile-calibrated" (?intervals=calibrated) or "linearised"
+    # the rise of chi^2 (in units of the errors' scale) at the profile interval's ends: 1 and 3.84 (chi2(1),
+    # Wilks), or those calibrated by a parametric bootstrap (?intervals=calibrated); null without a profile
+    lr_threshold_68: float | None = None
+    lr_threshold_95: float | None = None
 
 
 class ValidityRead(_Strict):
@@ -197,7 +201,8 @@ class FitsRead(_Strict):
     warnings: list[str]
     # "auto" (default): profile intervals for the closed forms and wherever the linearisation check fails;
     # "linearised": stderr for every model, profile intervals for the closed forms only; "profile":
-    # profile intervals for every model with free parameters (?intervals=profile)
+    # profile intervals for every model with free parameters (?intervals=profile); "calibrated": those
+    # profiles at likelihood-ratio thresholds calibrated by a parametric bootstrap (lr_threshold_68/95)
     intervals: str | None = None
     ensemble: EnsembleRead
     fits: list[FitRead]

@@ -93,3 +93,34 @@ def test_an_unknown_interval_kind_is_refused_by_name(client, osl_store) -> None:
     assert reply.status_code == 422
     text = reply.text
     assert "intervals" in text and "linearised" in text and "profile" in text
+
+
+@pytest.mark.slow
+def test_calibrated_intervals_are_served_on_request_with_their_thresholds(client, osl_store) -> None:
+    # Janssen's profile at the thresholds of 59 bootstrap replicates: reference by hand, Janssen's closed form on
+    # the served points and sem, where chi^2 at each 95 % end rises by the served threshold (times the Birge
+    # ratio squared, where the model does not follow the points within their errors)
+    from scipy.stats import chi2 as chi2_dist
+
+    query = {"density_g_cm3": RHO, "models": "janssen"}
+    wilks = client.get("/fits", params=query).json()["fits"][0]["params"]["m_inf_g"]
+    assert wilks["interval_kind"] == "profile" and (wilks["lr_threshold_68"], wilks["lr_threshold_95"]) == (
+        1.0, pytest.approx(3.841459, rel=1e-6))
+    reply = client.get("/fits", params={**query, "intervals": "calibrated"})
+    doc = reply.json()
+    (fit,) = doc["fits"]
+    p = fit["params"]["m_inf_g"]
+    assert doc["intervals"] == "calibrated" and p["interval_kind"] == "profile-calibrated"
+    assert "calibrated by 59 parametric-bootstrap replicates" in fit["interval"]
+    assert p["interval_95"] == p["profile_interval_95"] and p["lr_threshold_95"] != wilks["lr_threshold_95"]
+    points = doc["ensemble"]["points"]
+    m_t = np.array([q["mass_total_g"] for q in points])
+    m_e = np.array([q["mass_apparent_g"] for q in points])
+    sem = np.array([q["sem_used_g"] for q in points])
+    chi2 = lambda m: float(np.sum(((m_e - m * (1.0 - np.exp(-m_t / m))) / sem) ** 2))  # noqa: E731
+    chi2_min, dof = chi2(p["value"]), len(points) - 1
+    birge2 = chi2_min / dof if chi2_dist.sf(chi2_min, dof) < 0.01 else 1.0
+    for end in p["interval_95"]:
+        assert chi2(end) - chi2_min == pytest.approx(p["lr_threshold_95"] * birge2, rel=2e-3)
+    again = client.get("/fits", params={**query, "intervals": "calibrated"})  # a fixed seed: cached, same bytes
+    assert again.headers["etag"] == reply.headers["etag"] and again.content == reply.content
