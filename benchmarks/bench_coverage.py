@@ -42,6 +42,10 @@ Under each row a line splits the default interval's hits by whether the fit warn
 of the parameter can be vouched for (an estimate at its bound, a profile limit not found), and counts the
 silent 95 % misses (no such warning).
 
+``--fast`` skips the served intervals: each campaign is fitted without them, from its starts and four more
+along OSL's eta1-eta2 valley (the lowest chi^2 kept, in place of the profiles' restarts), and only the pivots
+are taken; the default row's pivot is the same, its "served interval" line is then meaningless.
+
 A line per row also counts the served intervals themselves (the fit's own profile limits, found by its
 root search, or value -+ z stderr): where they and the default row differ, the root search missed.
 
@@ -207,8 +211,29 @@ def profile_pivot(truth: Truth, fit: FitResult, name: str, m_e, sem, delta) -> f
     return math.copysign(math.sqrt(rise), fit.params[name] - truth.params[name])
 
 
+VALLEY_ETA2 = (-2.5, -1.0, 1.5, 2.2)  # --fast: more starts along the fit's own eta1-eta2 valley
+
+
+def valley_fit(truth: Truth, m_e, sem, delta) -> FitResult:
+    """--fast: the fit without its served intervals, from its own starts and VALLEY_ETA2 (eta1 keeping the first
+    fit's deep asymptote, k_eff = eta1 / (1 - c mu_w eta2)), the lowest chi^2 kept: it stands in for the restarts
+    that the served profiles make (models.fitting.intervals.LowerMinimum), at a fifth of their cost."""
+    kw = dict(sigma_g=sem, density_g_cm3=truth.density_g_cm3, diameter_cm=DIAMETER_CM, phi_w_deg=PHI_W_DEG,
+              dimension=truth.dimension)
+    fit = fit_model(truth.model, MASSES_G, m_e, delta, **kw)
+    if truth.model != "osl" or not fit.success:
+        return fit
+    c = (2.0 / 3.0 if truth.dimension == 3 else 0.5) * math.tan(math.radians(PHI_W_DEG))
+    k_eff = fit.params["eta1"] / (1.0 - c * fit.params["eta2"])
+    for eta2 in VALLEY_ETA2:
+        other = fit_model("osl", MASSES_G, m_e, delta, start={"eta1": k_eff * (1.0 - c * eta2), "eta2": eta2}, **kw)
+        if other.success and other.chi2 is not None and fit.chi2 is not None and other.chi2 < fit.chi2 - 1e-6:
+            fit = other
+    return fit
+
+
 def run(seeds: int, fills_list: list[int], models: tuple[str, ...] = ("janssen", "osl", "elastic", "osl2d"),
-        first_seed: int = 0, only: str = "", calibrate: int = 0) -> list[dict]:
+        first_seed: int = 0, only: str = "", calibrate: int = 0, fast: bool = False) -> list[dict]:
     rows = []
     kinds = ("linearised", "profile", "default") + (("calibrated",) if calibrate else ())
     for truth in (t for t in truths() if t.key in models and only in t.label):
@@ -227,10 +252,14 @@ def run(seeds: int, fills_list: list[int], models: tuple[str, ...] = ("janssen",
                 m_e, sem, delta = draw(truth, curve, fills, rng)
                 # fitted as /fits does by default (intervals=auto): profiles for the closed forms and where the
                 # linearisation check fails; a profile that finds a lower chi^2 restarts the fit from there
-                fit = fit_model(truth.model, MASSES_G, m_e, delta, sigma_g=sem, density_g_cm3=truth.density_g_cm3,
-                                diameter_cm=DIAMETER_CM, phi_w_deg=PHI_W_DEG, dimension=truth.dimension,
-                                profile_levels=PROFILE_LEVELS if truth.model in PROFILED or calibrate else (),
-                                auto_profile_levels=PROFILE_LEVELS, calibration=calibrate)
+                if fast:
+                    fit = valley_fit(truth, m_e, sem, delta)
+                else:
+                    fit = fit_model(truth.model, MASSES_G, m_e, delta, sigma_g=sem,
+                                    density_g_cm3=truth.density_g_cm3, diameter_cm=DIAMETER_CM, phi_w_deg=PHI_W_DEG,
+                                    dimension=truth.dimension,
+                                    profile_levels=PROFILE_LEVELS if truth.model in PROFILED or calibrate else (),
+                                    auto_profile_levels=PROFILE_LEVELS, calibration=calibrate)
                 if not fit.success or fit.chi2 is None:
                     continue
                 flagged += fit.linearised_trusted is False
@@ -315,8 +344,13 @@ def main() -> None:
     ap.add_argument("--calibrate", type=int, default=0, metavar="B",
                     help="also the profiles at likelihood-ratio thresholds calibrated by B parametric-bootstrap "
                          "replicates per fit (/fits?intervals=calibrated uses 59; OSL: tens of seconds per fit)")
+    ap.add_argument("--fast", action="store_true",
+                    help="the pivots without the served intervals (no profile limits searched; more starts along "
+                         "OSL's valley in place of the profiles' restarts): about 5 times quicker for OSL; the "
+                         "'served interval' lines then count value -+ z stderr")
     args = ap.parse_args()
-    print(table(run(args.seeds, args.fills, tuple(args.models), args.first_seed, args.only, args.calibrate)))
+    print(table(run(args.seeds, args.fills, tuple(args.models), args.first_seed, args.only, args.calibrate,
+                    args.fast)))
 
 
 if __name__ == "__main__":
