@@ -1,6 +1,6 @@
 """What /fits?intervals=profile (and the default, auto) cost: each model's fit with and without profiles.
 
-Run:  python -m benchmarks.bench_profile_intervals [--repeat 3]
+Run:  python -m benchmarks.bench_profile_intervals [--repeat 3] [--calibrated]
 
 The campaign of docs/guide/statistics.md's figure (8 poured masses x 8 fills from the simulator's OSL
 truth and packing noise, plus single fills at 5, 150 and 260 g; rho* = 1.55 g/cm3), fitted as /fits
@@ -8,12 +8,15 @@ fits it (``service.analysis.fit_one``), once with the default linearised errors 
 profile intervals of every free parameter (68.3 % and 95 %), and as the default (intervals=auto) does:
 profiles only where the fit's linearisation check fails ("check" says whether it passed).  Times are
 medians of ``--repeat`` calls after a warm-up; the last line is the whole /fits computation for the
-default models.
+default models.  ``--calibrated`` adds /fits?intervals=calibrated (the profiles at likelihood-ratio thresholds
+from 59 parametric-bootstrap replicates per fit; timed once, after the warm-up, whatever ``--repeat``).
 """
 
 from __future__ import annotations
 
 import argparse
+import time
+from collections.abc import Callable
 
 import numpy as np
 
@@ -25,7 +28,14 @@ from tests.helpers.campaign import simulated_runs
 RHO = 1.55
 
 
-def run(repeat: int) -> str:
+def once_s(fn: Callable[[], object]) -> float:
+    """One call's duration (s): a calibrated fit costs tens of seconds, and its warm-up is the other columns'."""
+    t0 = time.perf_counter()
+    fn()
+    return time.perf_counter() - t0
+
+
+def run(repeat: int, calibrated: bool = False) -> str:
     runs = simulated_runs((10, 25, 50, 75, 100, 125, 175, 200), 8, seed=1)
     runs += simulated_runs((5, 150, 260), 1, seed=99, first_id=10_000)
     sel = analysis.Selection(RHO)
@@ -34,29 +44,36 @@ def run(repeat: int) -> str:
     pts = analysis.ensemble(runs, sel).points
     m_t, m_e, delta, sem = (np.array([getattr(p, k) for p in pts], float)
                             for k in ("mass_total_g", "mass_apparent_g", "delta_used_g", "sem_used_g"))
-    lines = ["| model | free parameters | linearised (s) | with profile intervals (s) | ratio | auto (s) | check |",
-             "|---|---:|---:|---:|---:|---:|---|"]
+    extra = (" calibrated (s) |", "---:|") if calibrated else ("", "")
+    lines = ["| model | free parameters | linearised (s) | with profile intervals (s) | ratio | auto (s) | check |"
+             + extra[0], "|---|---:|---:|---:|---:|---:|---|" + extra[1]]
     for name in analysis.default_models():
-        def one(profile: bool, auto: bool = False, name: str = name) -> FitRead:
-            return analysis.fit_one(name, m_t, m_e, delta, rig=rig, sel=sel, sem=sem, profile=profile, auto=auto)
+        def one(profile: bool, auto: bool = False, name: str = name, calibrate: bool = False) -> FitRead:
+            return analysis.fit_one(name, m_t, m_e, delta, rig=rig, sel=sel, sem=sem, profile=profile, auto=auto,
+                                    calibrate=calibrate)
         doc = one(True)  # warm-up (numba, the elastic table)
         fast, slow = median_time_s(lambda: one(False), repeat), median_time_s(lambda: one(True), repeat)
         auto = median_time_s(lambda: one(False, True), repeat)
+        cal = f" {once_s(lambda: one(True, calibrate=True)):.1f} |" if calibrated else ""
         n_free = len(doc.free or [])
         check = {True: "passed", False: "failed", None: "-"}[doc.linearised_trusted]
-        lines.append(f"| {name} | {n_free} | {fast:.2f} | {slow:.2f} | {slow / fast:.1f} | {auto:.2f} | {check} |")
+        lines.append(f"| {name} | {n_free} | {fast:.2f} | {slow:.2f} | {slow / fast:.1f} | {auto:.2f} | {check} |"
+                     + cal)
     names = analysis.default_models()
     fast = median_time_s(lambda: analysis.fits(runs, sel, names, "linearised"), repeat)
     slow = median_time_s(lambda: analysis.fits(runs, sel, names, "profile"), repeat)
     auto = median_time_s(lambda: analysis.fits(runs, sel, names), repeat)
-    lines.append(f"| all default models (/fits) | | {fast:.2f} | {slow:.2f} | {slow / fast:.1f} | {auto:.2f} | |")
+    cal = f" {once_s(lambda: analysis.fits(runs, sel, names, 'calibrated')):.1f} |" if calibrated else ""
+    lines.append(f"| all default models (/fits) | | {fast:.2f} | {slow:.2f} | {slow / fast:.1f} | {auto:.2f} | |" + cal)
     return "\n".join(lines)
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=3)
-    print(run(ap.parse_args().repeat))
+    ap.add_argument("--calibrated", action="store_true", help="also time /fits?intervals=calibrated (once)")
+    args = ap.parse_args()
+    print(run(args.repeat, args.calibrated))
 
 
 if __name__ == "__main__":
