@@ -143,7 +143,7 @@ def lr_calibration(problem: Problem, best: NDArray[np.float64], lo: NDArray[np.f
     covers with probability k / (B + 1) for any B (a Monte-Carlo test), so B = 59 gives exactly 68.3 % and
     95 % (41 / 60, 57 / 60); a larger B only makes the limits less noisy.
 
-    Costs B (starts + p) least-squares refits (OSL, 2 parameters, 3 starts: B x 6).  Returns
+    Costs B (starts + 1 + p) least-squares refits (OSL: 3 starts, the optimum, 2 held fits: B x 6).  Returns
     {"replicates": B asked, "used": replicates that fitted, "seed", "thresholds": {name: {level: q}},
     "joint": {level: q}, "mean": {name: mean 2 ln LR}} with q in units of the errors' scale; a level that
     B is too small for (k > used) keeps chi2's quantile (and is absent)."""

@@ -64,7 +64,9 @@ def fuzz_schema(fuzz_app):
 def test_no_server_error_for_any_input(fuzz_schema, label):
     operation = fuzz_schema.find_operation_by_label(label)
 
-    @given(case=operation.as_strategy())
+    # /fits?intervals=calibrated refits every model 59 times (tens of seconds, more than a request's 10 s
+    # timeout here, by design: it is asked for explicitly); test_profile_intervals.py serves it for real
+    @given(case=operation.as_strategy().filter(lambda c: (c.query or {}).get("intervals") != "calibrated"))
     @settings(max_examples=40, deadline=None, suppress_health_check=list(HealthCheck), derandomize=True,
               database=None)
     def fuzz(case) -> None:
