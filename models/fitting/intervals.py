@@ -141,7 +141,9 @@ def lr_calibration(problem: Problem, best: NDArray[np.float64], lo: NDArray[np.f
     only up to a factor).  The threshold of a level L is the k-th smallest of the B values with
     k = ceil(L (B + 1)): where the law of 2 ln LR is the same at ``best`` as at the truth, an interval at it
     covers with probability k / (B + 1) for any B (a Monte-Carlo test), so B = 59 gives exactly 68.3 % and
-    95 % (41 / 60, 57 / 60); a larger B only makes the limits less noisy.
+    95 % (41 / 60, 57 / 60); a larger B only makes the limits less noisy.  Where ``best`` sits on a bound, the
+    law there is not the law at a truth inside the bounds (the bootstrap is not consistent at a boundary), so
+    the calibration does not give such a fit its level either: its neither-interval warning stands.
 
     Costs B (starts + 1 + p) least-squares refits (OSL: 3 starts, the optimum, 2 held fits: B x 6).  Returns
     {"replicates": B asked, "used": replicates that fitted, "seed", "thresholds": {name: {level: q}},
