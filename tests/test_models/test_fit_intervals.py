@@ -89,9 +89,11 @@ def test_an_estimate_at_its_bound_is_said_to_have_neither_interval_vouched_for_b
         assert fit.linearised_trusted is False  # the linearised path leaves the bound m_b >= 0
         neither = [w for w in fit.warnings if w.startswith("neither interval")]
         if at_bound:
-            assert fit.params["m_b_g"] < 1e-6 and len(neither) == 1, fit.warnings
+            assert fit.params["m_b_g"] < 1e-6 and len(neither) == 2, fit.warnings
             assert "neither interval of m_b_g can be vouched for" in neither[0] and "m_b_g = 0" in neither[0]
             assert "m_inf_g" not in neither[0]
+            # m_inf_g's profile runs along m_b_g = 0: its level is only approximate too, and it is said so
+            assert neither[1].startswith("neither interval of m_inf_g can be vouched for: the estimate of m_b_g = 0 ")
         else:
             assert fit.params["m_b_g"] > 0.1 and not neither, fit.warnings
 
@@ -113,3 +115,88 @@ def test_a_profile_that_finds_a_lower_chi2_restarts_the_fit_from_there() -> None
     for name, value in auto.params.items():
         low, high = auto.profile[name]["68.3"]
         assert low <= value <= high
+
+
+@pytest.mark.slow
+def test_a_calibrated_threshold_of_a_nearly_linear_fit_is_wilks_chi2() -> None:
+    # precise Janssen points (sd 2 % of M_e): chi^2 is quadratic over the interval, so 2 ln LR follows chi2(1)
+    # (reference: its closed-form quantiles 1.00 and 3.84, and mean 1).  With B = 599 the order
+    # statistics scatter by sqrt(L (1 - L) / B) / pdf(q): 0.08 at 68.3 % and 0.30 at 95 %; 4 of those allowed
+    from scipy.stats import chi2 as chi2_dist
+
+    sem = 0.02 * _janssen(MASSES, 55.0)
+    m_e = _janssen(MASSES, 55.0) + sem * np.random.default_rng(3).standard_normal(MASSES.size)
+    fit = fit_model("janssen", MASSES, m_e, sem, sigma_g=sem, profile_levels=(0.6827, 0.95), calibration=599, **RIG)
+    cal = fit.lr_calibration
+    assert fit.interval_kind == "profile-calibrated" and cal["used"] == 599
+    q = cal["thresholds"]["m_inf_g"]
+    assert q["68.3"] == pytest.approx(chi2_dist.ppf(0.6827, 1), abs=4 * 0.078)
+    assert q["95"] == pytest.approx(chi2_dist.ppf(0.95, 1), abs=4 * 0.30)
+    assert cal["mean"]["m_inf_g"] == pytest.approx(1.0, abs=4 * math.sqrt(2.0 / 599))
+    # the served interval is the profile at that threshold: chi^2 rises by q there (by hand), times the Birge
+    # ratio squared, since this campaign does not fit its errors (chi^2 27 for 9 dof, p = 0.001; its
+    # replicates are drawn with errors that much larger)
+    chi2 = lambda m: float(np.sum(((m_e - _janssen(MASSES, m)) / sem) ** 2))  # noqa: E731
+    chi2_min = chi2(fit.params["m_inf_g"])
+    assert chi2_dist.sf(chi2_min, 9) < 0.01
+    for end in fit.profile["m_inf_g"]["95"]:
+        assert chi2(end) - chi2_min == pytest.approx(q["95"] * chi2_min / 9, rel=1e-3)
+
+
+@pytest.mark.slow
+def test_a_calibrated_threshold_at_a_bound_follows_the_mixture_not_chi2() -> None:
+    # noise-free points of Janssen (the empirical model with m_b = 0, its bound): at a parameter on its bound
+    # 2 ln LR follows 1/2 chi2(0) + 1/2 chi2(1) (Self & Liang 1987), whose 68.3 % quantile is chi2(1)'s
+    # 36.5 % quantile, 0.22, not 1; the bootstrap from the fit (m_b = 0) must find it.  Scatter of the
+    # 68.3 % order statistic of B = 299: sqrt(0.683 0.317 / 299) / (pdf_chi2(1)(0.22) / 2) = 0.07
+    from scipy.stats import chi2 as chi2_dist
+
+    sem = 0.02 + 0.05 * _janssen(MASSES, 55.0)
+    fit = fit_model("empirical", MASSES, _janssen(MASSES, 55.0), sem, sigma_g=sem, profile_levels=(0.6827, 0.95),
+                    calibration=299, **RIG)
+    assert fit.params["m_b_g"] < 1e-3
+    q = fit.lr_calibration["thresholds"]["m_b_g"]
+    mixture_68 = float(chi2_dist.ppf(2 * 0.6827 - 1, 1))
+    assert mixture_68 == pytest.approx(0.22, abs=0.01)
+    assert q["68.3"] == pytest.approx(mixture_68, abs=4 * 0.07)
+    assert q["95"] == pytest.approx(chi2_dist.ppf(0.90, 1), abs=1.7)  # 2.71 (order statistic sd 0.42)
+    high = fit.profile["m_b_g"]["68.3"][1]
+    wilks = fit_model("empirical", MASSES, _janssen(MASSES, 55.0), sem, sigma_g=sem, profile_levels=(0.6827, 0.95),
+                      **RIG)
+    assert fit.profile["m_b_g"]["68.3"][0] == 0.0 and high < wilks.profile["m_b_g"]["68.3"][1]
+
+
+def test_the_calibration_is_reproducible_and_its_replicates_are_an_option() -> None:
+    sem = 0.02 + 0.05 * _janssen(MASSES, 55.0)
+    m_e = _janssen(MASSES, 55.0) + sem * np.random.default_rng(5).standard_normal(MASSES.size)
+    a, b = (fit_model("janssen", MASSES, m_e, sem, sigma_g=sem, profile_levels=(0.95,), calibration=59, **RIG)
+            for _ in range(2))
+    assert a.lr_calibration == b.lr_calibration and a.profile == b.profile  # a fixed seed: a reply is cacheable
+    assert set(a.lr_calibration["thresholds"]["m_inf_g"]) == {"95"}
+    with pytest.raises(ValueError, match="calibration=-1"):
+        fit_model("janssen", MASSES, m_e, sem, sigma_g=sem, calibration=-1, **RIG)
+
+
+@pytest.mark.slow
+def test_osl_with_eta2_at_its_bound_says_neither_interval_of_eta1_either() -> None:
+    # the coverage benchmark's OSL row 4 (0.87, 0.49 at rho 1.59), single fills, seed 515: the eta1-eta2 valley
+    # runs on past eta2's bound -3 (reference, by hand: chi^2 with eta2 = -10 and eta1 re-minimised is lower
+    # still), so the fit sits at the bound, and eta1's profile runs along it
+    from scipy.optimize import minimize_scalar
+
+    rig = dict(density_g_cm3=1.59, diameter_cm=3.8, phi_w_deg=22.0)
+    truth = predict("osl", {"eta1": 0.87, "eta2": 0.49}, mass_total_g=MASSES, tolerance=1e-3, **rig)
+    sd = 3.0 * (truth.mass_apparent_g / truth.m_inf_g) ** 2 + 1e-3
+    m_e = truth.mass_apparent_g + sd * np.random.default_rng(1515).standard_normal(MASSES.size)
+    fit = fit_model("osl", MASSES, m_e, sd, sigma_g=sd, auto_profile_levels=(0.6827, 0.95), **rig)
+    assert fit.params["eta2"] == pytest.approx(-3.0, abs=1e-6)
+
+    def chi2_at(eta1: float, eta2: float) -> float:
+        values = predict("osl", {"eta1": eta1, "eta2": eta2}, mass_total_g=MASSES, **rig).mass_apparent_g
+        return float(np.sum(((m_e - values) / sd) ** 2))
+
+    beyond = minimize_scalar(lambda e1: chi2_at(e1, -10.0), bounds=(2.0, 6.0), method="bounded")
+    assert beyond.fun < fit.chi2 - 0.5
+    neither = [w for w in fit.warnings if w.startswith("neither interval")]
+    assert [w.split(" can ")[0] for w in neither] == ["neither interval of eta2", "neither interval of eta1"]
+    assert "eta2 = -3 sits at its bound" in neither[1]
