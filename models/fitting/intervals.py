@@ -190,7 +190,7 @@ def _replicate_ratios(draw: Problem, truth: NDArray[np.float64], lo: NDArray[np.
     """2 ln LR at ``truth`` of one replicate campaign ``draw``, over the errors' scale (``scale``, or None: the
     replicate's own, for errors known up to a factor): per free parameter (the others re-minimised from
     ``truth``), then jointly; None where no start of the refit succeeded."""
-    sol = optimise(draw, [truth, *starts_of(draw, {}, lo, hi)], lo, hi, tolerance, [])
+    sol, _ = optimise(draw, [truth, *starts_of(draw, {}, lo, hi)], lo, hi, tolerance, [])
     if sol is None:
         return None
     at_truth = draw.chi2(truth)
