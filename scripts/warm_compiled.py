@@ -1,7 +1,7 @@
 """Compile the numba kernels once, into their on-disk cache, before the test suite starts.
 
-The models' compiled kernels (the OSL lattice march and its regularised grid, the IFE march by
-characteristics) are cached next to their sources (``numba.njit(cache=True)``). A fresh clone has
+The models' compiled kernels (the OSL lattice march, its values-only call for fits and its
+regularised grid, the IFE march by characteristics) are cached next to their sources (``numba.njit(cache=True)``). A fresh clone has
 no cache, and each pytest-xdist worker that reaches one of these kernels first compiles it
 itself: measured on this 2-core machine, about 22 s of CPU for the IFE march and 5 s for OSL's,
 paid once per worker. ``.ci/run`` runs this on the second core while docs, ruff and mypy keep
@@ -33,6 +33,13 @@ def _osl_lattice() -> None:
         solver.KERNELS = "auto"
 
 
+def _osl_values() -> None:
+    from models.osl import solver
+
+    solver.osl_values([0.5, 1.0, 2.0], eta1=0.64, eta2=0.5, mu_w=0.4)  # a fit's inner loop: always compiled
+    solver.osl_values([0.5, 1.0], eta1=0.64, eta2=0.5, mu_w=0.4, dimension=2)
+
+
 def _osl_regularised() -> None:
     from models.osl import solver
 
@@ -57,6 +64,7 @@ def _truth_tables() -> None:
 
 KERNELS: dict[str, Callable[[], None]] = {
     "OSL lattice march": _osl_lattice,
+    "OSL values-only march (fits)": _osl_values,
     "OSL regularised grid": _osl_regularised,
     "IFE march by characteristics": _ife_characteristics,
     "simulator truth tables (ideal, paper)": _truth_tables,

@@ -265,12 +265,7 @@ def osl_curve(
         every error is NaN and every value flagged unconverged, so nothing unvouched-for passes as
         converged.  Ignored (estimates are made) with an axis regularisation length.
     """
-    xs = as_finite_array("x", x, non_negative=True)
-    mu_w = require_in_range("mu_w", mu_w, 0.0, 10.0, open_low=True)
-    if dimension not in (2, 3):
-        raise ValueError(f"dimension={dimension!r} must be 2 or 3")
-    e1, e2 = require_admissible(eta1, eta2, mu_w, dimension)
-    n = int(require_in_range("resolution", resolution, 16, 4096))
+    xs, e1, e2, mu_w, n = _checked(x, eta1, eta2, mu_w, dimension, resolution)
     tol = require_in_range("tolerance", tolerance, 1e-14, 1.0, open_low=True)
     ell = require_non_negative("axis_length_r", axis_length_r)
     if ell > 0.0:
@@ -279,6 +274,17 @@ def osl_curve(
         return OslCurve(**_osl_grid.regularised_curve(xs, e1, e2, mu_w, dimension, n, tol,
                                                        tuple(overloads_over_m_inf), ell, X_CAP))
     return _lattice_curve(xs, e1, e2, mu_w, dimension, n, tol, tuple(overloads_over_m_inf), diagnostics, estimates)
+
+
+def _checked(x: ArrayLike, eta1: float, eta2: float, mu_w: float, dimension: int,
+             resolution: int) -> tuple[NDArray[np.float64], float, float, float, int]:
+    """The arguments of ``osl_curve`` and ``osl_values`` checked (ValueError naming the bad one)."""
+    xs = as_finite_array("x", x, non_negative=True)
+    mu_w = require_in_range("mu_w", mu_w, 0.0, 10.0, open_low=True)
+    if dimension not in (2, 3):
+        raise ValueError(f"dimension={dimension!r} must be 2 or 3")
+    e1, e2 = require_admissible(eta1, eta2, mu_w, dimension)
+    return xs, e1, e2, mu_w, int(require_in_range("resolution", resolution, 16, 4096))
 
 
 def osl_values(
@@ -295,12 +301,7 @@ def osl_values(
     bookkeeping a call at the fits' resolution costs about a third less, at the coarse resolutions of a
     fit's first phase (``models.fitting.solve``) several times less.
     """
-    xs = as_finite_array("x", x, non_negative=True)
-    mu_w = require_in_range("mu_w", mu_w, 0.0, 10.0, open_low=True)
-    if dimension not in (2, 3):
-        raise ValueError(f"dimension={dimension!r} must be 2 or 3")
-    e1, e2 = require_admissible(eta1, eta2, mu_w, dimension)
-    n = int(require_in_range("resolution", resolution, 16, 4096))
+    xs, e1, e2, mu_w, n = _checked(x, eta1, eta2, mu_w, dimension, resolution)
     plan = _plan(xs, e1, e2, mu_w, dimension, n)
     if plan is None:  # the Janssen limit, in closed form
         return -np.expm1(-xs), np.exp(-xs)
