@@ -12,7 +12,7 @@ A file's name is the SHA-256 of the node's key and of the bytes of every source 
 ``models`` and of the truth itself, so that a change to the models (or to how the tables are
 made) is a miss, never a stale table.  Files are written atomically (a reader sees a whole file
 or none); one that cannot be read or does not match its key is computed again.  The newest
-``FILES_KEPT`` are kept.
+``FILES_KEPT`` are kept (pruned at a process's first write).
 """
 
 from __future__ import annotations
@@ -80,14 +80,31 @@ def store(key: str, table: dict[str, Any]) -> None:
     file = _file(key)
     if file is None:
         return
+    tmp = None
     try:
         file.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(dir=file.parent, prefix=".truth.")
         with os.fdopen(fd, "w", encoding="utf-8") as handle:
             json.dump({"key": key, "table": table}, handle)
         os.replace(tmp, file)
-        kept = sorted(file.parent.glob("*.json"), key=lambda f: f.stat().st_mtime)
-        for stale in kept[:-FILES_KEPT]:
-            stale.unlink(missing_ok=True)
+        tmp = None
+        _prune_once(file.parent)
     except OSError:
         pass  # a read-only or full cache folder: the next process computes the table again
+    finally:
+        if tmp is not None:  # written in part (a full disk): not left behind
+            Path(tmp).unlink(missing_ok=True)
+
+
+_PRUNED: set[Path] = set()
+
+
+def _prune_once(folder: Path) -> None:
+    """Keep the newest FILES_KEPT files of ``folder``, once per process (a rig's first open stores a few
+    dozen nodes; listing the folder after each would be that many listings of up to FILES_KEPT files)."""
+    if folder in _PRUNED:
+        return
+    _PRUNED.add(folder)
+    kept = sorted(folder.glob("*.json"), key=lambda f: f.stat().st_mtime)
+    for stale in kept[:-FILES_KEPT]:
+        stale.unlink(missing_ok=True)

@@ -25,6 +25,7 @@ def fresh_node(monkeypatch, folder):
 
 @pytest.fixture
 def computed(monkeypatch, tmp_path):
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))  # where it would go if 'off' were ignored
     return fresh_node(monkeypatch, "off")
 
 
@@ -56,7 +57,7 @@ def test_a_damaged_file_is_computed_again_and_replaced(monkeypatch, tmp_path, co
 
 
 def test_off_keeps_nothing_and_an_unwritable_folder_is_no_error(monkeypatch, tmp_path, computed):
-    assert not any(tmp_path.iterdir())  # the 'off' fixture wrote nowhere
+    assert not any(tmp_path.iterdir())  # the 'off' fixture wrote nowhere: not here, nor in the default folder
     blocked = tmp_path / "a file, not a folder"
     blocked.write_text("")
     assert fresh_node(monkeypatch, blocked / "cache") == computed
