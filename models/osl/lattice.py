@@ -55,7 +55,6 @@ def march(eta1, cp, am, mu_w, three_d, n, z_max, probe_z, q_tension, z_tension_m
     n_probe = probe_z.size
     probe_p = np.zeros((n_probe, n + 1))
     probe_s = np.zeros((n_probe, n + 1))
-    next_probe = np.zeros(n + 1, dtype=np.int64)
     n_q = q_tension.size
     tension_min = np.full((n_q, 2), np.inf)
     tension_r = np.zeros((n_q, 2))
@@ -88,7 +87,11 @@ def march(eta1, cp, am, mu_w, three_d, n, z_max, probe_z, q_tension, z_tension_m
     inv_e1cpm = 1.0 / (eta1 * cpm)
     src_p = dzp * eta1  # trapezoid of eta1 * 1 over a full + step
     src_m = dzm * eta1
-    track = probe_z.size > 0 or q_tension.size > 0
+    taken_from = np.full(n_probe, n + 1)  # probe k is taken in the columns taken_from[k] .. n
+    k_all = 0  # probes below this index are taken in every column
+    z_t_max = -np.inf
+    for m in range(n_q):
+        z_t_max = max(z_t_max, z_tension_max[m])
 
     for a in range(1, n_rows + 1):
         # first column whose node in this row is at or below the surface
@@ -196,36 +199,44 @@ def march(eta1, cp, am, mu_w, three_d, n, z_max, probe_z, q_tension, z_tension_m
             j += 1
 
         wall_s[a] = s[n]
-        # probes and the tension check, column by column (previous node in a column: row a-1)
-        for j in range(j0, n + 1 if track else 0):
-            z = a * h - (n - j) * dzp
-            if ok_prev[j]:
-                z_lo = z - h
-                p_lo = p_prev[j]
-                s_lo = s_prev[j]
-            else:
-                z_lo = 0.0
-                p_lo = 0.0
-                s_lo = 0.0
-            k = next_probe[j]
-            while k < n_probe and probe_z[k] <= z:
+        # probes, linear in z between a column's first node at or below the probe and the node above it
+        # (row a-1, or the free surface).  Node depths grow with the column and the row, so the columns that
+        # have taken probe k are those from taken_from[k] to the wall: in this row, probe k goes to the
+        # columns below taken_from[k] whose node is at or below it, found walking towards the axis.
+        for k in range(k_all, n_probe):
+            if probe_z[k] > a * h:  # deeper than the row's deepest node (the wall's), and so are the next
+                break
+            j = taken_from[k] - 1
+            while j >= j0:
+                z = a * h - (n - j) * dzp
+                if z < probe_z[k]:
+                    break
+                z_lo, p_lo, s_lo = (z - h, p_prev[j], s_prev[j]) if ok_prev[j] else (0.0, 0.0, 0.0)
                 w = (probe_z[k] - z_lo) / (z - z_lo) if z > z_lo else 1.0
                 probe_p[k, j] = p_lo + w * (p[j] - p_lo)
                 probe_s[k, j] = s_lo + w * (s[j] - s_lo)
-                k += 1
-            next_probe[j] = k
-            if n_q > 0 and ok_prev[j]:
-                mid = 0.5 * (p[j] + p_lo)
-                dpdz = (p[j] - p_lo) / h
-                region = 0 if j < 0.1 * n else 1
-                for m in range(n_q):
-                    if z > z_tension_max[m]:
-                        continue
-                    comb = mid + q_tension[m] * dpdz
-                    if comb < tension_min[m, region]:
-                        tension_min[m, region] = comb
-                        tension_r[m, region] = j / n
-                        tension_z[m, region] = z - 0.5 * h
+                j -= 1
+            taken_from[k] = j + 1
+        while k_all < n_probe and taken_from[k_all] == 0:
+            k_all += 1
+        # the tension check, column by column (previous node in a column: row a-1), in the rows that reach
+        # as shallow as the deepest checked depth (no node of a row is above a h - N dz+)
+        for j in range(j0, n + 1 if n_q > 0 and a * h - n * dzp <= z_t_max else 0):
+            if not ok_prev[j]:
+                continue
+            z = a * h - (n - j) * dzp
+            p_lo = p_prev[j]
+            mid = 0.5 * (p[j] + p_lo)
+            dpdz = (p[j] - p_lo) / h
+            region = 0 if j < 0.1 * n else 1
+            for m in range(n_q):
+                if z > z_tension_max[m]:
+                    continue
+                comb = mid + q_tension[m] * dpdz
+                if comb < tension_min[m, region]:
+                    tension_min[m, region] = comb
+                    tension_r[m, region] = j / n
+                    tension_z[m, region] = z - 0.5 * h
         wp_prev, wp = wp, wp_prev
         wm_prev, wm = wm, wm_prev
         s_prev, s = s, s_prev
@@ -243,38 +254,44 @@ def interpolate(z, h, m, fq, seg):  # pragma: no cover - compiled
     a stencil straddling one would smear it).
     """
     n_out = z.size
-    last = m.size - 1
     out_m = np.empty(n_out)
     out_q = np.empty(n_out)
     for i in range(n_out):
-        u = z[i] / h
-        k = min(int(u), last - 1)
-        t = u - k
-        h00 = (1.0 + 2.0 * t) * (1.0 - t) * (1.0 - t)
-        h10 = t * (1.0 - t) * (1.0 - t)
-        h01 = t * t * (3.0 - 2.0 * t)
-        h11 = t * t * (t - 1.0)
-        out_m[i] = h00 * m[k] + h10 * h * fq[k] + h01 * m[k + 1] + h11 * h * fq[k + 1]
-        lo_seg = (k // seg) * seg
-        hi_seg = min(lo_seg + seg, last)
-        start = k - 1
-        if start > hi_seg - 3:
-            start = hi_seg - 3
-        if start < lo_seg:
-            start = lo_seg
-        if start + 3 > last:
-            start = max(0, last - 3)
-        tt = u - start
-        acc = 0.0
-        for a in range(4):
-            basis = 1.0
-            for b in range(4):
-                if b != a:
-                    basis *= (tt - b) / (a - b)
-            acc += basis * fq[start + a]
-        out_q[i] = acc
+        out_m[i], out_q[i] = _at(z[i], h, m, fq, seg)
     return out_m, out_q
 
+
+@numba.njit(cache=True)
+def _at(zi, h, m, fq, seg):  # pragma: no cover - compiled
+    """``interpolate`` at one depth zi."""
+    last = m.size - 1
+    u = zi / h
+    k = min(int(u), last - 1)
+    t = u - k
+    h00 = (1.0 + 2.0 * t) * (1.0 - t) * (1.0 - t)
+    h10 = t * (1.0 - t) * (1.0 - t)
+    h01 = t * t * (3.0 - 2.0 * t)
+    h11 = t * t * (t - 1.0)
+    out_m = h00 * m[k] + h10 * h * fq[k] + h01 * m[k + 1] + h11 * h * fq[k + 1]
+    lo_seg = (k // seg) * seg
+    hi_seg = min(lo_seg + seg, last)
+    start = k - 1
+    if start > hi_seg - 3:
+        start = hi_seg - 3
+    if start < lo_seg:
+        start = lo_seg
+    if start + 3 > last:
+        start = max(0, last - 3)
+    tt = u - start
+    # the Lagrange basis prod_{b != a} (tt - b) / (a - b), b in order, written out: a division by +-1 or
+    # +-2 is the multiplication by +-1 or +-0.5 (the same real number, so the same rounding), leaving the
+    # two divisions by 3 (``lattice_numpy.interpolate`` divides; the bits are the same)
+    t0, t1, t2, t3 = tt, tt - 1.0, tt - 2.0, tt - 3.0
+    acc = 0.0 + ((-t1) * (t2 * -0.5)) * (t3 / -3.0) * fq[start]  # 0.0 + as the loop starts: -0.0 becomes 0.0
+    acc += (t0 * -t2) * (t3 * -0.5) * fq[start + 1]
+    acc += ((t0 * 0.5) * t1) * (-t3) * fq[start + 2]
+    acc += ((t0 / 3.0) * (t1 * 0.5)) * t2 * fq[start + 3]
+    return out_m, acc
 
 
 @numba.njit(cache=True)
@@ -310,3 +327,159 @@ def _wall_mass(h, s, c_d):  # pragma: no cover - compiled
         acc = term if k == 0 else acc + term
         m[k + 1] = acc
     return m
+
+
+_P_LOW = 2.0**0.3  # 2^p at the low end (p = 0.3) of the observed order's range [0.3, 2]
+_WINDOW_STEPS = 9  # grid steps of h/4 on each side of a point: covers +- 2 h after rounding to the grid
+
+
+@numba.njit(cache=True)
+def curve(eta1, cp, am, mu_w, three_d, n, z_max, z_max_coarsest, z, probe_z, q_tension, z_tension_max,
+          m_inf, tol, scan_to):  # pragma: no cover - compiled
+    """Everything ``solver.osl_curve`` takes from the marches N/2, N and 2N, in one compiled call.
+
+    The marches at n // 2 (to ``z_max_coarsest``), n and 2n (to ``z_max``; the fine one takes the probes
+    and the tension check), the wall balance, the Richardson extrapolation of n and 2n and its
+    interpolation at the depths z (the bits of ``values``), and the error estimates: at each z the
+    windowed estimate (``_estimate`` at z and at the grid nodes j h/4 within 2 h of it, h the coarse
+    step), and the depth of the first failure (estimate > tol) among the requested depths, or with
+    ``scan_to`` >= 0 on the grid j h/4 from 0 to scan_to (the deepest examined depth if none fails).
+
+    Returns (M_e / mass unit, fQ, f0 error, fQ error) at z, (first failure depth for f0, for fQ),
+    (M_e / mass unit, S at the wall) of the extrapolated trace at its last node, the mass-balance
+    residual of the fine march (max over the probe depths of |M_e by the base integral of sigma_zz -
+    M_e by the wall balance| / m_inf; 0 without probes) and its tension arrays (min, r, z).
+    """
+    none = np.zeros(0)
+    c_d = 2.0 if three_d else 1.0
+    t0 = march(eta1, cp, am, mu_w, three_d, n // 2, z_max_coarsest, none, none, none)
+    t1 = march(eta1, cp, am, mu_w, three_d, n, z_max, none, none, none)
+    t2 = march(eta1, cp, am, mu_w, three_d, 2 * n, z_max, probe_z, q_tension, z_tension_max)
+    h, s1, s2 = t1[0], t1[1], t2[1]
+    traces = ((t0[0], _wall_mass(t0[0], t0[1], c_d), 1.0 - c_d * t0[1], n // 2),
+              (h, _wall_mass(h, s1, c_d), 1.0 - c_d * s1, n),
+              (t2[0], _wall_mass(t2[0], s2, c_d), 1.0 - c_d * s2, 2 * n))
+    m1, m2 = traces[1][1], traces[2][1]
+    k = min(s1.size, (s2.size + 1) // 2)
+    m_r = np.empty(k)
+    fq_r = np.empty(k)
+    for i in range(k):
+        m_r[i] = (4.0 * m2[2 * i] - m1[i]) / 3.0
+        fq_r[i] = 1.0 - c_d * ((4.0 * s2[2 * i] - s1[i]) / 3.0)
+    s_r_last = (4.0 * s2[2 * (k - 1)] - s1[k - 1]) / 3.0
+    out_m, out_q = interpolate(z, h, m_r, fq_r, n)
+
+    # estimates at the grid nodes j h/4, each made once, when a window first needs it
+    step = h / 4.0
+    reach = 2.0 * h + 1e-12
+    n_scan = int(scan_to / step) + 1 if scan_to >= 0.0 else 0
+    top = n_scan + _WINDOW_STEPS
+    for i in range(z.size):
+        top = max(top, int(np.rint(z[i] / step)) + _WINDOW_STEPS + 1)
+    node_0 = np.empty(top)
+    node_q = np.empty(top)
+    done = np.zeros(top, dtype=np.bool_)
+
+    err_0 = np.empty(z.size)
+    err_q = np.empty(z.size)
+    for i in range(z.size):
+        e0, eq = _estimate(z[i], traces, m_inf)
+        err_0[i], err_q[i] = _windowed(z[i], e0, eq, step, reach, traces, m_inf, node_0, node_q, done)
+    if scan_to >= 0.0:
+        bad_0 = bad_q = (n_scan - 1) * step
+        found_0 = found_q = False
+        for j in range(n_scan):
+            zj = j * step
+            if not done[j]:
+                node_0[j], node_q[j] = _estimate(zj, traces, m_inf)
+                done[j] = True
+            e0, eq = _windowed(zj, node_0[j], node_q[j], step, reach, traces, m_inf, node_0, node_q, done)
+            if e0 > tol and not found_0:
+                bad_0, found_0 = zj, True
+            if eq > tol and not found_q:
+                bad_q, found_q = zj, True
+            if found_0 and found_q:
+                break
+    else:
+        bad_0, bad_q = _first_bad(z, err_0, tol), _first_bad(z, err_q, tol)
+    wall = interpolate(probe_z, t2[0], traces[2][1], traces[2][2], max(m2.size, 4))[0]
+    residual = 0.0
+    for i in range(probe_z.size):
+        residual = max(residual, abs(_base_mass(t2[2][i], 2 * n, three_d) - wall[i]))
+    return (out_m, out_q, err_0, err_q, bad_0, bad_q, m_r[k - 1], s_r_last, residual / m_inf, t2[4], t2[5], t2[6])
+
+
+@numba.njit(cache=True)
+def _base_mass(p_row, n, three_d):  # pragma: no cover - compiled
+    """M_e / mass unit at one probe depth from sigma_zz across the base: the trapezoid rule in r on the
+    nodes r_j = j/n of 2 int P r dr (3D) or int P dx (2D), summed from the axis out."""
+    acc = 0.0
+    for j in range(n):
+        r0, r1 = j / n, (j + 1) / n
+        y0, y1 = (p_row[j] * (2.0 * r0), p_row[j + 1] * (2.0 * r1)) if three_d else (p_row[j], p_row[j + 1])
+        term = (r1 - r0) * (y1 + y0) / 2.0
+        acc = term if j == 0 else acc + term
+    return acc
+
+
+@numba.njit(cache=True)
+def _first_bad(z, err, tol):  # pragma: no cover - compiled
+    """The shallowest depth with err > tol, else the deepest depth examined (0 for none): the curve is
+    called converged up to there, and nothing is claimed beyond what was looked at."""
+    bad = np.inf
+    deepest = 0.0
+    for i in range(z.size):
+        deepest = max(deepest, z[i])
+        if err[i] > tol:
+            bad = min(bad, z[i])
+    return bad if bad < np.inf else deepest
+
+
+@numba.njit(cache=True)
+def _estimate(zi, traces, m_inf):  # pragma: no cover - compiled
+    """Pointwise error estimates of the reported (f0, fQ) at depth zi from the traces at n/2, n and 2n.
+
+    With d1 = f(n/2) - f(n) and d2 = f(n) - f(2n), the observed order p = log2(|d1|/|d2|) (clipped to
+    [0.3, 2]; the low end where convergence is not monotone) gives max(|d2|, |d1|/4) / (2^p - 1):
+    |d2|/3 in smooth parts, about 3 |d2| next to the cusps at the singular depths, where p drops to
+    1 - k delta; |d1|/4 keeps the estimate off zero where the error of f(2n) changes sign.  Being
+    interpolated, the three curves also see the interpolation error near those cusps.  2^p is |d1|/|d2|
+    itself clipped to [2^0.3, 4], so no logarithm is taken: the estimate is made of the four basic
+    operations only, which numpy and the compiled code round alike (``lattice_numpy`` gives its bits).
+    """
+    a_m, a_q = _at(zi, traces[0][0], traces[0][1], traces[0][2], traces[0][3])
+    b_m, b_q = _at(zi, traces[1][0], traces[1][1], traces[1][2], traces[1][3])
+    c_m, c_q = _at(zi, traces[2][0], traces[2][1], traces[2][2], traces[2][3])
+    return _bound(a_m - b_m, b_m - c_m) / m_inf, _bound(a_q - b_q, b_q - c_q)
+
+
+@numba.njit(cache=True)
+def _bound(d1, d2):  # pragma: no cover - compiled
+    """max(|d2|, |d1|/4) / (2^p - 1), 2^p = |d1|/|d2| clipped to [2^0.3, 4] (2^0.3 unless d1 d2 > 0)."""
+    den = _P_LOW - 1.0
+    if d1 * d2 > 0.0:
+        ratio = abs(d1) / abs(d2)
+        if math.isfinite(ratio):
+            den = min(max(ratio, _P_LOW), 4.0) - 1.0
+    return max(abs(d2), 0.25 * abs(d1)) / den
+
+
+@numba.njit(cache=True)
+def _windowed(zi, e0, eq, step, reach, traces, m_inf, node_0, node_q, done):  # pragma: no cover - compiled
+    """The largest of the estimates (e0, eq) at zi and at the grid nodes j step within ``reach`` of it.
+
+    Next to the cusps at the front-return depths the three marches are not yet in their asymptotic
+    regime and a pointwise estimate can miss a sharp local error by a large factor; the window catches
+    it.  The grid and the window depend only on zi, the parameters and the resolution, never on the
+    other requested depths: a point's estimate and its converged flag are the same whatever else was
+    asked for (the marches are causal in z and run past the deepest window, see ``solver._plan``).
+    """
+    centre = int(np.rint(zi / step))
+    for j in range(max(centre - _WINDOW_STEPS, 0), centre + _WINDOW_STEPS + 1):
+        if abs(j * step - zi) <= reach:
+            if not done[j]:
+                node_0[j], node_q[j] = _estimate(j * step, traces, m_inf)
+                done[j] = True
+            e0 = max(e0, node_0[j])
+            eq = max(eq, node_q[j])
+    return e0, eq

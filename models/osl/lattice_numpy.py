@@ -295,3 +295,102 @@ def interpolate(z, h, m, fq, seg):
                 basis *= (tt - b) / (a - b)
         acc += basis * fq[start + a]
     return out_m, acc
+
+
+def _wall_mass(h, s, c_d):
+    """M_e / mass unit at the wall nodes by the global balance (``lattice._wall_mass``)."""
+    m = np.empty_like(s)
+    m[0] = 0.0
+    np.cumsum(h * (1.0 - 0.5 * c_d * (s[1:] + s[:-1])), out=m[1:])
+    return m
+
+
+def values(eta1, cp, am, mu_w, three_d, n, z_max, z):
+    """``lattice.values`` in numpy: (M_e / mass unit, fQ) at depths z of the Richardson extrapolation."""
+    none = np.zeros(0)
+    c_d = 2.0 if three_d else 1.0
+    h, s1 = march(eta1, cp, am, mu_w, three_d, n, z_max, none, none, none)[:2]
+    h2, s2 = march(eta1, cp, am, mu_w, three_d, 2 * n, z_max, none, none, none)[:2]
+    m_r, fq_r, _ = _richardson(_wall_mass(h, s1, c_d), s1, _wall_mass(h2, s2, c_d), s2, c_d)
+    return interpolate(z, h, m_r, fq_r, n)
+
+
+def _richardson(m1, s1, m2, s2, c_d):
+    """(M_e, fQ, S) of (4 f(2n) - f(n)) / 3 on the coarse wall nodes."""
+    k = min(s1.size, (s2.size + 1) // 2)
+    s_r = (4.0 * s2[:k * 2:2] - s1[:k]) / 3.0
+    return (4.0 * m2[:k * 2:2] - m1[:k]) / 3.0, 1.0 - c_d * s_r, s_r
+
+
+_P_LOW = 2.0**0.3  # as in ``lattice``
+_WINDOW_STEPS = 9
+
+
+def curve(eta1, cp, am, mu_w, three_d, n, z_max, z_max_coarsest, z, probe_z, q_tension, z_tension_max,
+          m_inf, tol, scan_to):
+    """``lattice.curve`` in numpy: same arguments, same results (its docstring says which)."""
+    none = np.zeros(0)
+    c_d = 2.0 if three_d else 1.0
+    t0 = march(eta1, cp, am, mu_w, three_d, n // 2, z_max_coarsest, none, none, none)
+    t1 = march(eta1, cp, am, mu_w, three_d, n, z_max, none, none, none)
+    t2 = march(eta1, cp, am, mu_w, three_d, 2 * n, z_max, probe_z, q_tension, z_tension_max)
+    h, s1, s2 = t1[0], t1[1], t2[1]
+    traces = [(t[0], _wall_mass(t[0], t[1], c_d), 1.0 - c_d * t[1], seg)
+              for t, seg in ((t0, n // 2), (t1, n), (t2, 2 * n))]
+    m_r, fq_r, s_r = _richardson(traces[1][1], s1, traces[2][1], s2, c_d)
+    out_m, out_q = interpolate(z, h, m_r, fq_r, n)
+
+    def estimate(zs):
+        (a_m, a_q), (b_m, b_q), (c_m, c_q) = (interpolate(zs, *trace) for trace in traces)
+        return _bound(a_m - b_m, b_m - c_m) / m_inf, _bound(a_q - b_q, b_q - c_q)
+
+    step = h / 4.0
+    reach = 2.0 * h + 1e-12
+
+    def windowed(zs):  # the largest estimate at zs and at the grid nodes j step within reach of it
+        e0, eq = estimate(zs)
+        if zs.size == 0:
+            return e0, eq
+        offsets = np.arange(-_WINDOW_STEPS, _WINDOW_STEPS + 1)
+        index = np.maximum(np.rint(zs / step).astype(np.int64)[:, None] + offsets[None, :], 0)
+        lo, hi = int(index.min()), int(index.max())
+        u0, uq = estimate(np.arange(lo, hi + 1) * step)  # each node once (the estimate is pointwise)
+        inside = np.abs(index * step - zs[:, None]) <= reach
+        w0 = np.where(inside, u0[index - lo], 0.0).max(axis=1)
+        wq = np.where(inside, uq[index - lo], 0.0).max(axis=1)
+        return np.maximum(e0, w0), np.maximum(eq, wq)
+
+    err_0, err_q = windowed(z)
+    if scan_to >= 0.0:
+        z_scan = np.arange(0, int(scan_to / step) + 1, dtype=np.float64) * step
+        e0_scan, eq_scan = windowed(z_scan)
+        bad_0, bad_q = _first_bad(z_scan, e0_scan, tol), _first_bad(z_scan, eq_scan, tol)
+    else:
+        bad_0, bad_q = _first_bad(z, err_0, tol), _first_bad(z, err_q, tol)
+    wall = interpolate(probe_z, *traces[2][:3], max(traces[2][1].size, 4))[0]
+    residual = np.abs(_base_mass(t2[2], 2 * n, three_d) - wall).max(initial=0.0)
+    return (out_m, out_q, err_0, err_q, bad_0, bad_q, m_r[-1], s_r[-1], residual / m_inf, t2[4], t2[5], t2[6])
+
+
+def _base_mass(probe_p, n, three_d):
+    """``lattice._base_mass`` for every probe depth (the rows of probe_p): a sum in order, as np.cumsum adds."""
+    r = np.arange(n + 1) / n
+    y = probe_p * (2.0 * r) if three_d else probe_p
+    terms = (r[1:] - r[:-1]) * (y[:, 1:] + y[:, :-1]) / 2.0
+    return np.cumsum(terms, axis=1)[:, -1] if probe_p.shape[0] else np.zeros(0)
+
+
+def _bound(d1, d2):
+    """``lattice._bound`` on arrays."""
+    a1, a2 = np.abs(d1), np.abs(d2)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = a1 / a2
+    den = np.where((d1 * d2 > 0.0) & np.isfinite(ratio), np.minimum(np.maximum(ratio, _P_LOW), 4.0) - 1.0,
+                   _P_LOW - 1.0)
+    return np.maximum(a2, 0.25 * a1) / den
+
+
+def _first_bad(z, err, tol):
+    """``lattice._first_bad``: the shallowest depth with err > tol, else the deepest depth (0 for none)."""
+    bad = err > tol
+    return float(z[bad].min()) if bad.any() else float(z.max(initial=0.0))

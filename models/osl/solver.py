@@ -43,6 +43,7 @@ values-only evaluations (``osl_values``, a hundred or so a fit) load it at once.
 
 from __future__ import annotations
 
+import functools
 import math
 import sys
 from collections.abc import Sequence
@@ -199,37 +200,6 @@ def _march(
     return _Trace(h, s, m, probe_z, pp, ps, np.stack([tmin, tr, tz]), kernels)
 
 
-def _base_mass(trace: _Trace, n: int, dimension: int) -> NDArray[np.float64]:
-    """M_e at the probe depths by integrating sigma_zz over the base (trapezoid in r)."""
-    r = np.arange(n + 1) / n
-    weight = 2.0 * r if dimension == 3 else np.ones_like(r)  # 2 int P r dr, or int P dx
-    return np.asarray(np.trapezoid(trace.probe_p * weight, r, axis=1), dtype=np.float64)
-
-
-def _hermite(
-    z: NDArray[np.float64], h: float, y: NDArray[np.float64], dy: NDArray[np.float64], kernels: ModuleType
-) -> NDArray[np.float64]:
-    """Cubic Hermite interpolation of nodal values y with slopes dy (nodes at k h)."""
-    return kernels.interpolate(z, h, y, dy, max(y.size, 4))[0]
-
-
-def _first_failure_x(
-    z: NDArray[np.float64], err: NDArray[np.float64], tol: float, m_inf: float, z_limit: float
-) -> float:
-    """Return the x (= z / m_inf) up to which every examined depth is within tol: the shallowest
-    failure, else the deepest depth examined (nothing is claimed beyond what was looked at)."""
-    bad = err > tol
-    z_bad = float(z[bad].min()) if bad.any() else float(z.max(initial=0.0))
-    return min(z_bad, z_limit) / m_inf
-
-
-def _interpolate(
-    z: NDArray[np.float64], trace: _Trace, n: int, c_d: float
-) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Return (M_e / mass unit, fQ) of a wall trace at depths z (see ``lattice.interpolate``)."""
-    return trace.kernels.interpolate(z, trace.h, trace.m, 1.0 - c_d * trace.s, n)
-
-
 def osl_curve(
     x: ArrayLike,
     *,
@@ -310,14 +280,7 @@ def osl_values(
     kernels = _kernels(_lattice_nodes(ch.c_plus, z_trip, n, z_run) + _lattice_nodes(ch.c_plus, z_trip, 2 * n, z_run),
                        inner_loop=True)
     z = np.minimum(xs * m_inf, z_march)
-    if hasattr(kernels, "values"):  # compiled: both marches, the extrapolation and the interpolation in one call
-        f0, fq = kernels.values(e1, ch.c_plus, ch.c_minus_abs, mu_w, dimension == 3, n, z_run, z)
-    else:
-        none = np.zeros(0)
-        c_d = 2.0 if dimension == 3 else 1.0
-        coarse = _march(e1, e2, mu_w, dimension, n, z_run, none, none, none, kernels)
-        fine = _march(e1, e2, mu_w, dimension, 2 * n, z_run, none, none, none, kernels)
-        f0, fq = _interpolate(z, _Marches(coarse, coarse, fine, n, c_d, m_inf).richardson(), n, c_d)
+    f0, fq = kernels.values(e1, ch.c_plus, ch.c_minus_abs, mu_w, dimension == 3, n, z_run, z)  # one call
     f0 = f0 / m_inf
     beyond = xs > x_limit
     if beyond.any():
@@ -328,6 +291,21 @@ def osl_values(
 def _plan(xs: NDArray[np.float64], e1: float, e2: float, mu_w: float, dimension: int, n: int):
     """The march's extent for the points xs: (M_inf unit, singular depths, characteristics, coarse step,
     depth budget, x limit, deepest marched depth, depth of the run); None in the Janssen limit."""
+    constants = _constants(e1, e2, mu_w, dimension, n)
+    if constants is None:
+        return None
+    m_inf, sing, ch, h_coarse, z_budget, x_limit = constants
+    z_req = float(xs.max(initial=0.0)) * m_inf
+    z_march = min(z_req, x_limit * m_inf)
+    z_run = z_march + 6.0 * h_coarse  # the error window reaches 2 h past the deepest point, its stencil 2 more
+    return m_inf, sing, ch, h_coarse, z_budget, x_limit, z_march, z_run
+
+
+@functools.lru_cache(maxsize=512)
+def _constants(e1: float, e2: float, mu_w: float, dimension: int, n: int):
+    """The part of ``_plan`` that depends on the parameters alone (pure, and so kept for calls that repeat
+    them: a live page, a curve drawn again): (M_inf unit, singular depths, characteristics, coarse step,
+    depth budget, x limit); None in the Janssen limit."""
     m_inf = m_inf_unit(e1, e2, mu_w, dimension)
     sing = singular_depths(e1, e2, mu_w, dimension)
     ch = characteristics(e1, e2)
@@ -336,10 +314,7 @@ def _plan(xs: NDArray[np.float64], e1: float, e2: float, mu_w: float, dimension:
     h_coarse = ch.round_trip_depth / n
     z_budget = _NODE_BUDGET / (2 * n + 1) * (h_coarse / 2.0) - 1.0 / ch.c_plus - 8.0 * h_coarse
     x_limit = min(sing.undefined_from_x, X_CAP, max(z_budget, 0.0) / m_inf)
-    z_req = float(xs.max(initial=0.0)) * m_inf
-    z_march = min(z_req, x_limit * m_inf)
-    z_run = z_march + 6.0 * h_coarse  # the error window reaches 2 h past the deepest point, its stencil 2 more
-    return m_inf, sing, ch, h_coarse, z_budget, x_limit, z_march, z_run
+    return m_inf, sing, ch, h_coarse, z_budget, x_limit
 
 
 def _lattice_curve(
@@ -355,7 +330,10 @@ def _lattice_curve(
     m_inf, sing, ch, h_coarse, z_budget, x_limit, z_march, z_run = plan
     z_req = float(xs.max(initial=0.0)) * m_inf
     z_field = min(z_march, sing.field_unbounded_from_x * m_inf)  # where the fields are bounded
-    probe_z = np.linspace(0.0, z_field, _N_PROBES + 1)[1:] if z_field > 0 and diagnostics else np.zeros(0)
+    probe_z = np.zeros(0)
+    if z_field > 0 and diagnostics:  # np.linspace(0, z_field, _N_PROBES + 1)[1:], its bits, without its cost
+        step = z_field / _N_PROBES
+        probe_z = np.array([k * step + 0.0 for k in range(1, _N_PROBES)] + [z_field])
     # overload fields are unbounded near the axis from the first axis focus on (docs/theory/osl.md,
     # 'Axis focusing'): the
     # tension check only looks above it (where it converges), and says where it stopped
@@ -366,28 +344,21 @@ def _lattice_curve(
     z_trip = ch.round_trip_depth
     kernels = _kernels(_lattice_nodes(ch.c_plus, z_trip, n // 2, z_run + 4 * h_coarse) * estimates
                        + _lattice_nodes(ch.c_plus, z_trip, n, z_run) + _lattice_nodes(ch.c_plus, z_trip, 2 * n, z_run))
-    none = np.zeros(0)
-    coarse = _march(e1, e2, mu_w, dimension, n, z_run, probe_z, none, none, kernels)
-    marches = _Marches(
-        _march(e1, e2, mu_w, dimension, n // 2, z_run + 4 * h_coarse, none, none, none, kernels) if estimates
-        else coarse,  # values only: the coarsest march serves the estimates alone
-        coarse,
-        _march(e1, e2, mu_w, dimension, 2 * n, z_run, probe_z, q_t, z_t, kernels),
-        n, 2.0 if dimension == 3 else 1.0, m_inf)
-
     z = np.minimum(xs * m_inf, z_march)
-    richardson = marches.richardson()
-    f0, fq = _interpolate(z, richardson, n, marches.c_d)
+    if not estimates:  # values only: the marches N and 2N and nothing else (``osl_values``'s call)
+        f0, fq = kernels.values(e1, ch.c_plus, ch.c_minus_abs, mu_w, dimension == 3, n, z_run, z)
+        return _values_only(xs, f0 / m_inf, fq, e1, e2, mu_w, dimension, n, tol, m_inf, sing, x_limit)
+    # one call: the marches N/2, N, 2N, the extrapolated values, each point's error estimate (the largest
+    # over a window of +- 2 coarse cells, so that the cusps at the front-return depths are not missed, and
+    # the same whatever else was asked for), the first failure (on a scan of the whole range with the
+    # diagnostics), and the fine march's probes and tension check (see ``lattice.curve``)
+    (f0, fq, f0_err, fq_err, bad_0, bad_q, m_last, s_last, residual, t_min, t_r, t_z) = kernels.curve(
+        e1, ch.c_plus, ch.c_minus_abs, mu_w, dimension == 3, n, z_run, z_run + 4 * h_coarse, z, probe_z, q_t, z_t,
+        m_inf, tol, z_march if diagnostics else -1.0)
     f0 = f0 / m_inf
-    if not estimates:
-        return _values_only(xs, f0, fq, e1, e2, mu_w, dimension, n, tol, m_inf, sing, x_limit)
-    f0_err, fq_err = marches.windowed(z)  # per point, independent of the other points asked for
-    if diagnostics:  # the converged range between the requested points, from a scan
-        z_scan, e0_scan, eq_scan = marches.scan(z_march)
-    else:
-        z_scan, e0_scan, eq_scan = z, f0_err, fq_err
-    f0_to_x = _first_failure_x(z_scan, e0_scan, tol, m_inf, x_limit * m_inf)
-    fq_to_x = min(_first_failure_x(z_scan, eq_scan, tol, m_inf, x_limit * m_inf), sing.field_unbounded_from_x)
+    z_limit = x_limit * m_inf
+    f0_to_x = min(float(bad_0), z_limit) / m_inf
+    fq_to_x = min(min(float(bad_q), z_limit) / m_inf, sing.field_unbounded_from_x)
     f0_ok = (f0_err <= tol) & (xs <= x_limit)
     fq_ok = (fq_err <= tol) & (xs < sing.field_unbounded_from_x) & (xs <= x_limit)
 
@@ -395,102 +366,23 @@ def _lattice_curve(
     beyond = xs > x_limit
     if beyond.any():
         f0, fq = np.where(beyond, 1.0, f0), np.where(beyond, 0.0, fq)
-        if x_limit >= X_CAP and _settled(richardson, m_inf, tol):
+        settled = abs(m_last / m_inf - 1.0) <= tol and abs(1.0 - 2.0 * s_last) <= tol  # at the deep asymptote
+        if x_limit >= X_CAP and settled:
             f0_ok, fq_ok = f0_ok | beyond, fq_ok | beyond
         else:
             f0_ok, fq_ok = f0_ok & ~beyond, fq_ok & ~beyond
             warnings.append(_beyond_warning(x_limit, sing, z_budget / m_inf))
-    tension = tuple(_tension(marches.fine, i, q / m_inf, x_q, z_focus / m_inf, m_inf)
+    tension = tuple(TensionCheck(q / m_inf, *_region_min(t_min[i, 0], t_r[i, 0], t_z[i, 0], m_inf),
+                                 *_region_min(t_min[i, 1], t_r[i, 1], t_z[i, 1], m_inf),
+                                 checked_to_x=min(x_q, z_focus / m_inf), past_focus=x_q > z_focus / m_inf)
                     for i, (q, (_, x_q)) in enumerate(zip(q_t, pairs)))
     return OslCurve(
         x=xs, f0=f0, fq=fq, f0_error=f0_err, fq_error=fq_err, f0_converged=f0_ok, fq_converged=fq_ok,
         f0_converged_to_x=f0_to_x, fq_converged_to_x=fq_to_x, eta1=e1, eta2=e2, mu_w=mu_w,
         dimension=dimension, resolution=n, tolerance=tol, m_inf_unit=m_inf, singular=sing,
-        balance_residual=_balance_residual(marches.fine, 2 * n, dimension, m_inf) if diagnostics else None,
+        balance_residual=float(residual) if diagnostics else None,
         tension=tension, warnings=tuple(warnings),
     )
-
-
-@dataclass(frozen=True)
-class _Marches:
-    """The three marches (N/2, N, 2N) of one curve and the error estimates built from them."""
-
-    coarsest: _Trace
-    coarse: _Trace
-    fine: _Trace
-    n: int
-    c_d: float
-    m_inf: float
-
-    def richardson(self) -> _Trace:
-        """Wall trace of (4 f(2N) - f(N)) / 3 on the coarse nodes."""
-        k = min(self.coarse.s.size, (self.fine.s.size + 1) // 2)
-        s_r = (4.0 * self.fine.s[:k * 2:2] - self.coarse.s[:k]) / 3.0
-        m_r = (4.0 * self.fine.m[:k * 2:2] - self.coarse.m[:k]) / 3.0
-        return _Trace(self.coarse.h, s_r, m_r, self.coarse.probe_z, self.coarse.probe_p, self.coarse.probe_s,
-                      self.coarse.tension, self.coarse.kernels)
-
-    def estimate(self, z: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """Pointwise error estimates of the reported (f0, fQ) at depths z.
-
-        With d1 = f(N/2) - f(N) and d2 = f(N) - f(2N), the observed order p = log2(|d1|/|d2|) (clipped
-        to [0.3, 2]; the low end where convergence is not monotone) gives max(|d2|, |d1|/4) / (2^p - 1):
-        |d2|/3 in smooth parts, about 3 |d2| next to the cusps at the singular depths, where p drops to
-        1 - k delta; |d1|/4 keeps the estimate off zero where the error of f(2N) changes sign.  Being
-        interpolated, the three curves also see the interpolation error near those cusps.
-        """
-        traces = ((self.coarsest, self.n // 2), (self.coarse, self.n), (self.fine, 2 * self.n))
-        curves = [_interpolate(z, t, nn, self.c_d) for t, nn in traces]  # each (M_e, fQ), once per trace
-        out = []
-        for k in (0, 1):
-            a, b, c = (curve[k] for curve in curves)
-            d1, d2 = a - b, b - c
-            with np.errstate(divide="ignore", invalid="ignore"):
-                p = np.log2(np.abs(d1) / np.abs(d2))
-            p = np.where((d1 * d2 > 0) & np.isfinite(p), np.clip(p, 0.3, 2.0), 0.3)
-            out.append(np.maximum(np.abs(d2), 0.25 * np.abs(d1)) / (2.0**p - 1.0))
-        return out[0] / self.m_inf, out[1]
-
-    def windowed(self, z: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """Error estimates of the reported (f0, fQ) at depths z, each the largest of ``estimate`` over
-        the window z +- 2 coarse cells, sampled on the fixed grid j h/4 (and at z itself).
-
-        Next to the cusps at the front-return depths the three marches are not yet in their
-        asymptotic regime and a pointwise estimate can miss a sharp local error by a large factor;
-        the window catches it.  The grid and the window depend only on z, the parameters and the
-        resolution, never on the other requested depths: a point's estimate and its converged flag
-        are the same whatever else was asked for (the marches are causal in z and run past the
-        deepest window, see ``_lattice_curve``).
-        """
-        e0, eq = self.estimate(z)
-        if z.size == 0:
-            return e0, eq
-        step = self.coarse.h / 4.0
-        offsets = np.arange(-_WINDOW_STEPS, _WINDOW_STEPS + 1)
-        centre = np.rint(z / step).astype(np.int64)
-        index = np.maximum(centre[:, None] + offsets[None, :], 0)
-        grid = index * step
-        # nearby points share most of their windows: estimate each grid node once (``estimate`` is
-        # pointwise, so the values are those of estimating every window apart)
-        lo, hi = int(index.min()), int(index.max())
-        if hi - lo < 4 * index.size:  # a dense span: index the nodes directly
-            nodes, where = np.arange(lo, hi + 1), index - lo
-        else:
-            nodes, where = np.unique(index, return_inverse=True)
-        u0, uq = self.estimate(np.asarray(nodes * step, dtype=np.float64))
-        w0, wq = u0[where.reshape(grid.shape)], uq[where.reshape(grid.shape)]
-        # the window is +- 2 h around z itself: grid points just outside it (by rounding) are dropped
-        inside = np.abs(grid - z[:, None]) <= 2.0 * self.coarse.h + 1e-12
-        w0 = np.where(inside, w0, 0.0).max(axis=1)
-        wq = np.where(inside, wq, 0.0).max(axis=1)
-        return np.maximum(e0, w0), np.maximum(eq, wq)
-
-    def scan(self, z_march: float) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-        """Windowed estimates on the fixed grid j h/4 from 0 to z_march (for the converged range)."""
-        step = self.coarse.h / 4.0
-        z_scan = np.arange(0, int(z_march / step) + 1, dtype=np.float64) * step
-        e0, eq = self.windowed(z_scan)
-        return z_scan, e0, eq
 
 
 def _values_only(xs, f0, fq, e1, e2, mu_w, dimension, n, tol, m_inf, sing, x_limit) -> OslCurve:
@@ -507,9 +399,6 @@ def _values_only(xs, f0, fq, e1, e2, mu_w, dimension, n, tol, m_inf, sing, x_lim
         resolution=n, tolerance=tol, m_inf_unit=m_inf, singular=sing, balance_residual=None,
         warnings=("values only (estimates=False): no error estimates, nothing flagged converged",),
     )
-
-
-_WINDOW_STEPS = 9  # grid steps of h/4 on each side of a point: covers +- 2 h after rounding to the grid
 
 
 def _janssen_limit(xs, e1, e2, mu_w, dimension, n, tol, ratio, sing) -> OslCurve:
@@ -540,29 +429,9 @@ def _beyond_warning(x_limit: float, sing: SingularDepths, x_budget: float) -> st
     return f"x > {x_limit:.3g}: {why}; the deep asymptote f0 = 1, fQ = 0 is returned, flagged unconverged"
 
 
-def _tension(fine: _Trace, i: int, q: float, x_q: float, x_focus: float, m_inf: float) -> TensionCheck:
-    t = fine.tension
-    return TensionCheck(q, *_region_min(t[:, i, 0], m_inf), *_region_min(t[:, i, 1], m_inf),
-                        checked_to_x=min(x_q, x_focus), past_focus=x_q > x_focus)
-
-
-def _region_min(col: NDArray[np.float64], m_inf: float) -> tuple[float | None, float, float]:
+def _region_min(t_min: float, t_r: float, t_z: float, m_inf: float) -> tuple[float | None, float, float]:
     """(min, r, x) of one tension region; a region with no node checked reports None."""
-    return (float(col[0]), float(col[1]), float(col[2]) / m_inf) if np.isfinite(col[0]) else (None, 0.0, 0.0)
-
-
-def _settled(trace: _Trace, m_inf: float, tol: float) -> bool:
-    """True if the marched curve has reached the deep asymptote within tol at its end."""
-    return bool(abs(trace.m[-1] / m_inf - 1.0) <= tol and abs(1.0 - 2.0 * trace.s[-1]) <= tol)
-
-
-def _balance_residual(trace: _Trace, n: int, dimension: int, m_inf: float) -> float | None:
-    if trace.probe_z.size == 0:
-        return 0.0
-    base = _base_mass(trace, n, dimension)
-    c_d = 2.0 if dimension == 3 else 1.0
-    wall = _hermite(trace.probe_z, trace.h, trace.m, 1.0 - c_d * trace.s, trace.kernels)
-    return float(np.max(np.abs(base - wall)) / m_inf)
+    return (float(t_min), float(t_r), float(t_z) / m_inf) if math.isfinite(t_min) else (None, 0.0, 0.0)
 
 
 @dataclass(frozen=True)
