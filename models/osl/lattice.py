@@ -105,7 +105,28 @@ def march(eta1, cp, am, mu_w, three_d, n, z_max, probe_z, q_tension, z_tension_m
             for j in range(j0):
                 ok[j] = False
         j = j0
+        # A deep row (it and the row above below the surface, every interior node's - characteristic from
+        # the row above): its interior nodes 2 .. N-1 all take the fast branch, in one tight loop that carries
+        # the + predecessor's w+ and S in registers.  Along a row each node waits for the one before it; read
+        # back from memory, right after being stored, that value costs the chain a store-to-load forwarding
+        # per node (a third of the march's time).  The operations are those of the fast branch: the same bits.
+        deep = a >= 2 and (a - 1) * h >= n * dzp and a * h - (n - 2) * dzp - dzm >= 0.0
         while j <= n:
+            if deep and j == 2:
+                wp_l = wp[1]
+                s_l = s[1]
+                for i in range(2, n):
+                    a_ = wp_l + src_p - 0.5 * dzp * eta1 * (s_l * inv_r[i - 1] * geo)
+                    b_ = wm_prev[i + 1] + src_m - 0.5 * dzm * eta1 * (s_prev[i + 1] * inv_r[i + 1] * geo)
+                    s_l = (a_ - b_) * inv_den[i]
+                    wp_l = a_ - alpha_c[i] * s_l
+                    wm_i = b_ - beta_c[i] * s_l
+                    wp[i] = wp_l
+                    wm[i] = wm_i
+                    s[i] = s_l
+                    p[i] = (cp * wm_i + am * wp_l) * inv_e1cpm
+                    ok[i] = True
+                j = n
             z = a * h - (n - j) * dzp
             dm = 0.0
             wm0 = 0.0
@@ -261,7 +282,7 @@ def interpolate(z, h, m, fq, seg):  # pragma: no cover - compiled
     return out_m, out_q
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _at(zi, h, m, fq, seg):  # pragma: no cover - compiled
     """``interpolate`` at one depth zi."""
     last = m.size - 1
@@ -435,7 +456,7 @@ def _first_bad(z, err, tol):  # pragma: no cover - compiled
     return bad if bad < np.inf else deepest
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _estimate(zi, traces, m_inf):  # pragma: no cover - compiled
     """Pointwise error estimates of the reported (f0, fQ) at depth zi from the traces at n/2, n and 2n.
 
@@ -453,7 +474,7 @@ def _estimate(zi, traces, m_inf):  # pragma: no cover - compiled
     return _bound(a_m - b_m, b_m - c_m) / m_inf, _bound(a_q - b_q, b_q - c_q)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _bound(d1, d2):  # pragma: no cover - compiled
     """max(|d2|, |d1|/4) / (2^p - 1), 2^p = |d1|/|d2| clipped to [2^0.3, 4] (2^0.3 unless d1 d2 > 0)."""
     den = _P_LOW - 1.0
@@ -464,7 +485,7 @@ def _bound(d1, d2):  # pragma: no cover - compiled
     return max(abs(d2), 0.25 * abs(d1)) / den
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _windowed(zi, e0, eq, step, reach, traces, m_inf, node_0, node_q, done):  # pragma: no cover - compiled
     """The largest of the estimates (e0, eq) at zi and at the grid nodes j step within ``reach`` of it.
 
