@@ -23,6 +23,11 @@ axis w+ = w- with S/r at the axis closed implicitly by interpolating S/r at r_1 
 above and below (the explicit closure has a growing odd-even mode, docs/theory/osl.md, 'Numerical schemes').
 Characteristics that start above the first node of a column are traced to the free surface
 (P = S = 0 there).
+
+Besides the march and the interpolation of its wall trace, two calls do all that ``solver`` needs
+of the marches in one go: ``values`` (a fit's values) and ``curve`` (a curve's values, error
+estimates, converged range, mass-balance residual and tension check).  ``lattice_numpy`` gives the
+same bits for each.
 """
 
 from __future__ import annotations

@@ -2,7 +2,9 @@
 
 The same scheme as the compiled ``lattice.march`` and ``lattice.interpolate`` (their docstrings give
 the lattice, the equations and the boundary closures), node for node and operation for operation,
-so that the two give the same bits (tests/test_models/test_osl_kernels.py).  It exists for start-up:
+so that the two give the same bits (tests/test_models/test_osl_kernels.py); so are ``values`` and
+``curve``, what ``solver`` asks of the marches for fits and for curves (extrapolation, error
+estimates, converged range, mass balance).  It exists for start-up:
 a fresh process pays about a second to import numba and load the compiled march from its cache,
 while this march costs about a microsecond per node, so ``solver`` marches with it while a process
 has marched few nodes (``daq predict``) and with the compiled march after that.
