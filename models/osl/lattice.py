@@ -98,177 +98,304 @@ def march(eta1, cp, am, mu_w, three_d, n, z_max, probe_z, q_tension, z_tension_m
     for m in range(n_q):
         z_t_max = max(z_t_max, z_tension_max[m])
 
-    for a in range(1, n_rows + 1):
-        # first column whose node in this row is at or below the surface
-        j0 = 0
-        if a * h < n * dzp:
-            j0 = int(math.ceil(n - a * h / dzp - 1e-9))
-            while j0 > 0 and a * h - (n - j0 + 1) * dzp >= 0.0:
-                j0 -= 1
-            while a * h - (n - j0) * dzp < 0.0:
-                j0 += 1
-            for j in range(j0):
-                ok[j] = False
-        j = j0
+    # the row after the row (a pair of deep rows is marched together, below)
+    wp_next = np.zeros(n + 1)
+    wm_next = np.zeros(n + 1)
+    s_next = np.zeros(n + 1)
+    p_next = np.zeros(n + 1)
+    ok_next = np.zeros(n + 1, dtype=np.bool_)
+    a = 1
+    while a <= n_rows:
         # A deep row (it and the row above below the surface, every interior node's - characteristic from
-        # the row above): its interior nodes 2 .. N-1 all take the fast branch, in one tight loop that carries
-        # the + predecessor's w+ and S in registers.  Along a row each node waits for the one before it; read
-        # back from memory, right after being stored, that value costs the chain a store-to-load forwarding
-        # per node (a third of the march's time).  The operations are those of the fast branch: the same bits.
+        # the row above): its interior nodes 2 .. N-1 all take the fast branch.  Along a row each node waits
+        # for the one before it, a chain of dependent multiplications and additions; so two deep rows are
+        # marched together, node (a + 1, j - 1) right after (a, j), its - predecessor: two independent
+        # chains for the processor.  The tight loop carries each chain's last w+ and S in registers: read
+        # back from memory right after being stored, they would cost the chain a store-to-load forwarding
+        # per node.  Every node is computed by the operations of the fast branch, the axis pair and the
+        # wall as one row at a time computes them: the same bits.
         deep = a >= 2 and (a - 1) * h >= n * dzp and a * h - (n - 2) * dzp - dzm >= 0.0
-        while j <= n:
-            if deep and j == 2:
-                wp_l = wp[1]
-                s_l = s[1]
-                for i in range(2, n):
-                    a_ = wp_l + src_p - 0.5 * dzp * eta1 * (s_l * inv_r[i - 1] * geo)
-                    b_ = wm_prev[i + 1] + src_m - 0.5 * dzm * eta1 * (s_prev[i + 1] * inv_r[i + 1] * geo)
-                    s_l = (a_ - b_) * inv_den[i]
-                    wp_l = a_ - alpha_c[i] * s_l
-                    wm_i = b_ - beta_c[i] * s_l
-                    wp[i] = wp_l
-                    wm[i] = wm_i
-                    s[i] = s_l
-                    p[i] = (cp * wm_i + am * wp_l) * inv_e1cpm
-                    ok[i] = True
-                j = n
-            z = a * h - (n - j) * dzp
-            dm = 0.0
-            wm0 = 0.0
-            sm0 = 0.0
-            # incoming - characteristic (for j < n): from (a-1, j+1) or from the surface
-            if j < n:
-                if ok_prev[j + 1] and z - dzm >= 0.0:
-                    dm = dzm
-                    wm0 = wm_prev[j + 1]
-                    sm0 = s_prev[j + 1] * inv_r[j + 1] * geo
-                else:
-                    dm = z
-                    wm0 = 0.0
-                    sm0 = 0.0
-            if j == 0:
-                # axis: w+ = w-, S = 0; S/r at the axis = interpolation of S/r at r_1 between the
-                # point above (row a-1 or the surface) and the node (a, 1) below, solved jointly.
-                z_up = z - dm
-                s_up = sm0 if dm == dzm else 0.0  # S/r at r_1 above (on the - predecessor)
-                lam = dzp / (dzp + (z - z_up))  # weight of the upper value
-                w0 = wm0 + 0.5 * dm * eta1 * ((1.0 - sm0) + 1.0)
-                # node (a, 1): - characteristic from (a-1, 2) or the surface
-                z1 = z + dzp
-                if ok_prev[2] and z1 - dzm >= 0.0:
-                    d1 = dzm
-                    wm1 = wm_prev[2]
-                    sm1 = s_prev[2] * inv_r[2] * geo
-                else:
-                    d1 = z1
-                    wm1 = 0.0
-                    sm1 = 0.0
-                b1 = wm1 + 0.5 * d1 * eta1 * ((1.0 - sm1) + 1.0)
-                beta1 = 0.5 * d1 * eta1 * inv_r[1] * geo
-                mu_ax = (1.0 - lam) * inv_r[1] * geo  # sigma_ax = lam s_up geo + mu_ax S1
-                sig0 = lam * s_up * geo
-                # w_ax = w0 - dm/2 eta1 sigma_ax ; w+_1 = w_ax + dzp/2 eta1 (2 - sigma_ax - S1/r1)
-                a1 = w0 - 0.5 * dm * eta1 * sig0 + dzp * eta1 - 0.5 * dzp * eta1 * sig0
-                alpha1 = 0.5 * (dm + dzp) * eta1 * mu_ax + 0.5 * dzp * eta1 * inv_r[1] * geo
-                s1 = (a1 - b1) / (cpm + alpha1 - beta1)
-                sig_ax = sig0 + mu_ax * s1
-                w_ax = w0 - 0.5 * dm * eta1 * sig_ax
-                wp[0] = w_ax
-                wm[0] = w_ax
-                s[0] = 0.0
-                p[0] = w_ax / eta1
-                ok[0] = True
-                wp[1] = a1 - alpha1 * s1
-                wm[1] = b1 - beta1 * s1
-                s[1] = s1
-                p[1] = (cp * wm[1] + am * wp[1]) / (eta1 * cpm)
-                ok[1] = True
-                j = 2
-                continue
-            # incoming + characteristic: from (a, j-1) or from the surface
-            if j > j0:
-                dp = dzp
-                wp0 = wp[j - 1]
-                sp0 = s[j - 1] * inv_r[j - 1] * geo
-            else:
-                dp = z
-                wp0 = 0.0
-                sp0 = 0.0
-            if j < n and dp == dzp and dm == dzm:
-                a_ = wp0 + src_p - 0.5 * dzp * eta1 * sp0
-                b_ = wm0 + src_m - 0.5 * dzm * eta1 * sm0
-                sj = (a_ - b_) * inv_den[j]
-                wp[j] = a_ - alpha_c[j] * sj
-                wm[j] = b_ - beta_c[j] * sj
-                s[j] = sj
-                p[j] = (cp * wm[j] + am * wp[j]) * inv_e1cpm
+        rows = 2 if deep and a < n_rows and n >= 4 else 1
+        if rows == 2:
+            j0 = 0
+            # row a: the axis pair, then (a, 2)
+            z = a * h - n * dzp
+            dm, wm0, sm0 = (dzm, wm_prev[1], s_prev[1] * inv_r[1] * geo) if ok_prev[1] and z - dzm >= 0.0 else (
+                z, 0.0, 0.0)
+            wp[0], p[0], wp[1], wm[1], s[1], p[1] = _axis(
+                z, dm, wm0, sm0, ok_prev[2], wm_prev[2], s_prev[2], dzp, dzm, eta1, cp, am, cpm, geo, inv_r[1],
+                inv_r[2])
+            wm[0] = wp[0]
+            s[0] = 0.0
+            ok[0] = True
+            ok[1] = True
+            wp_l = wp[1]
+            s_l = s[1]
+            a_ = wp_l + src_p - 0.5 * dzp * eta1 * (s_l * inv_r[1] * geo)
+            b_ = wm_prev[3] + src_m - 0.5 * dzm * eta1 * (s_prev[3] * inv_r[3] * geo)
+            s_l = (a_ - b_) * inv_den[2]
+            wp_l = a_ - alpha_c[2] * s_l
+            wm_l = b_ - beta_c[2] * s_l
+            wp[2] = wp_l
+            wm[2] = wm_l
+            s[2] = s_l
+            p[2] = (cp * wm_l + am * wp_l) * inv_e1cpm
+            ok[2] = True
+            # row a + 1: its axis pair (from (a, 1) and (a, 2))
+            z = (a + 1) * h - n * dzp
+            dm, wm0, sm0 = (dzm, wm[1], s[1] * inv_r[1] * geo) if ok[1] and z - dzm >= 0.0 else (z, 0.0, 0.0)
+            wp_next[0], p_next[0], wp_next[1], wm_next[1], s_next[1], p_next[1] = _axis(
+                z, dm, wm0, sm0, ok[2], wm[2], s[2], dzp, dzm, eta1, cp, am, cpm, geo, inv_r[1], inv_r[2])
+            wm_next[0] = wp_next[0]
+            s_next[0] = 0.0
+            ok_next[0] = True
+            ok_next[1] = True
+            wq_l = wp_next[1]
+            sq_l = s_next[1]
+            for j in range(3, n):
+                a_ = wp_l + src_p - 0.5 * dzp * eta1 * (s_l * inv_r[j - 1] * geo)
+                b_ = wm_prev[j + 1] + src_m - 0.5 * dzm * eta1 * (s_prev[j + 1] * inv_r[j + 1] * geo)
+                s_l = (a_ - b_) * inv_den[j]
+                wp_l = a_ - alpha_c[j] * s_l
+                wm_l = b_ - beta_c[j] * s_l
+                wp[j] = wp_l
+                wm[j] = wm_l
+                s[j] = s_l
+                p[j] = (cp * wm_l + am * wp_l) * inv_e1cpm
                 ok[j] = True
-                j += 1
-                continue
-            a_ = wp0 + 0.5 * dp * eta1 * ((1.0 - sp0) + 1.0)
-            alpha = 0.5 * dp * eta1 * inv_r[j] * geo
-            if j == n:
-                # wall: w- = rho_w w+, S = (1 - rho_w) w+ / (c+ - c-)
-                wpn = a_ / (1.0 + alpha * (1.0 - rho_w) / cpm)
-                wp[j] = wpn
-                wm[j] = rho_w * wpn
-                s[j] = (1.0 - rho_w) * wpn / cpm
+                i = j - 1  # node (a + 1, j - 1): + from (a + 1, j - 2), - from (a, j) just made
+                a_ = wq_l + src_p - 0.5 * dzp * eta1 * (sq_l * inv_r[i - 1] * geo)
+                b_ = wm_l + src_m - 0.5 * dzm * eta1 * (s_l * inv_r[j] * geo)
+                sq_l = (a_ - b_) * inv_den[i]
+                wq_l = a_ - alpha_c[i] * sq_l
+                wmq = b_ - beta_c[i] * sq_l
+                wp_next[i] = wq_l
+                wm_next[i] = wmq
+                s_next[i] = sq_l
+                p_next[i] = (cp * wmq + am * wq_l) * inv_e1cpm
+                ok_next[i] = True
+            # the wall of row a, the node (a + 1, N - 1), the wall of row a + 1
+            wp[n], wm[n], s[n], p[n] = _wall(wp_l, s_l * inv_r[n - 1] * geo, dzp, eta1, cp, am, cpm, rho_w, geo,
+                                             inv_r[n])
+            ok[n] = True
+            i = n - 1
+            a_ = wq_l + src_p - 0.5 * dzp * eta1 * (sq_l * inv_r[i - 1] * geo)
+            b_ = wm[n] + src_m - 0.5 * dzm * eta1 * (s[n] * inv_r[n] * geo)
+            sq_l = (a_ - b_) * inv_den[i]
+            wq_l = a_ - alpha_c[i] * sq_l
+            wmq = b_ - beta_c[i] * sq_l
+            wp_next[i] = wq_l
+            wm_next[i] = wmq
+            s_next[i] = sq_l
+            p_next[i] = (cp * wmq + am * wq_l) * inv_e1cpm
+            ok_next[i] = True
+            wp_next[n], wm_next[n], s_next[n], p_next[n] = _wall(
+                wq_l, sq_l * inv_r[n - 1] * geo, dzp, eta1, cp, am, cpm, rho_w, geo, inv_r[n])
+            ok_next[n] = True
+            wall_s[a] = s[n]
+            wall_s[a + 1] = s_next[n]
+        else:
+            j0 = _single_row(a, n, h, dzp, dzm, eta1, cp, am, cpm, rho_w, geo, src_p, src_m, inv_e1cpm, inv_r,
+                             alpha_c, beta_c, inv_den, wm_prev, s_prev, ok_prev, wp, wm, s, p, ok)
+            wall_s[a] = s[n]
+        for r in range(rows):  # the probes and the tension check of the rows just marched
+            ar = a + r
+            p_up, s_up, ok_up, p_r, s_r = (p_prev, s_prev, ok_prev, p, s) if r == 0 else (p, s, ok, p_next, s_next)
+            # probes, linear in z between a column's first node at or below the probe and the node above it
+            # (row a-1, or the free surface).  Node depths grow with the column and the row, so the columns that
+            # have taken probe k are those from taken_from[k] to the wall: in this row, probe k goes to the
+            # columns below taken_from[k] whose node is at or below it, found walking towards the axis.
+            for k in range(k_all, n_probe):
+                if probe_z[k] > ar * h:  # deeper than the row's deepest node (the wall's), and so are the next
+                    break
+                j = taken_from[k] - 1
+                while j >= j0:
+                    z = ar * h - (n - j) * dzp
+                    if z < probe_z[k]:
+                        break
+                    z_lo, p_lo, s_lo = (z - h, p_up[j], s_up[j]) if ok_up[j] else (0.0, 0.0, 0.0)
+                    w = (probe_z[k] - z_lo) / (z - z_lo) if z > z_lo else 1.0
+                    probe_p[k, j] = p_lo + w * (p_r[j] - p_lo)
+                    probe_s[k, j] = s_lo + w * (s_r[j] - s_lo)
+                    j -= 1
+                taken_from[k] = j + 1
+            while k_all < n_probe and taken_from[k_all] == 0:
+                k_all += 1
+            # the tension check, column by column (previous node in a column: row a-1), in the rows that reach
+            # as shallow as the deepest checked depth (no node of a row is above a h - N dz+)
+            for j in range(j0, n + 1 if n_q > 0 and ar * h - n * dzp <= z_t_max else 0):
+                if not ok_up[j]:
+                    continue
+                z = ar * h - (n - j) * dzp
+                p_lo = p_up[j]
+                mid = 0.5 * (p_r[j] + p_lo)
+                dpdz = (p_r[j] - p_lo) / h
+                region = 0 if j < 0.1 * n else 1
+                for m in range(n_q):
+                    if z > z_tension_max[m]:
+                        continue
+                    comb = mid + q_tension[m] * dpdz
+                    if comb < tension_min[m, region]:
+                        tension_min[m, region] = comb
+                        tension_r[m, region] = j / n
+                        tension_z[m, region] = z - 0.5 * h
+        if rows == 2:
+            wp_prev, wp, wp_next = wp_next, wp_prev, wp
+            wm_prev, wm, wm_next = wm_next, wm_prev, wm
+            s_prev, s, s_next = s_next, s_prev, s
+            p_prev, p, p_next = p_next, p_prev, p
+            ok_prev, ok, ok_next = ok_next, ok_prev, ok
+        else:
+            wp_prev, wp = wp, wp_prev
+            wm_prev, wm = wm, wm_prev
+            s_prev, s = s, s_prev
+            p_prev, p = p, p_prev
+            ok_prev, ok = ok, ok_prev
+        a += rows
+    return h, wall_s, probe_p, probe_s, tension_min, tension_r, tension_z
+
+
+@numba.njit(cache=True)
+def _single_row(a, n, h, dzp, dzm, eta1, cp, am, cpm, rho_w, geo, src_p, src_m, inv_e1cpm, inv_r, alpha_c, beta_c,
+                inv_den, wm_prev, s_prev, ok_prev, wp, wm, s, p, ok):  # pragma: no cover - compiled
+    """Row a of the march, node by node (surface rows; deep rows whose pair would end past the last row);
+    returns the row's first column at or below the surface."""
+    j0 = 0
+    if a * h < n * dzp:
+        j0 = int(math.ceil(n - a * h / dzp - 1e-9))
+        while j0 > 0 and a * h - (n - j0 + 1) * dzp >= 0.0:
+            j0 -= 1
+        while a * h - (n - j0) * dzp < 0.0:
+            j0 += 1
+        for j in range(j0):
+            ok[j] = False
+    j = j0
+    # a deep row (see ``march``): the interior in one tight loop, the + predecessor kept in registers
+    deep = a >= 2 and (a - 1) * h >= n * dzp and a * h - (n - 2) * dzp - dzm >= 0.0
+    while j <= n:
+        if deep and j == 2:
+            wp_l = wp[1]
+            s_l = s[1]
+            for i in range(2, n):
+                a_ = wp_l + src_p - 0.5 * dzp * eta1 * (s_l * inv_r[i - 1] * geo)
+                b_ = wm_prev[i + 1] + src_m - 0.5 * dzm * eta1 * (s_prev[i + 1] * inv_r[i + 1] * geo)
+                s_l = (a_ - b_) * inv_den[i]
+                wp_l = a_ - alpha_c[i] * s_l
+                wm_i = b_ - beta_c[i] * s_l
+                wp[i] = wp_l
+                wm[i] = wm_i
+                s[i] = s_l
+                p[i] = (cp * wm_i + am * wp_l) * inv_e1cpm
+                ok[i] = True
+            j = n
+        z = a * h - (n - j) * dzp
+        dm = 0.0
+        wm0 = 0.0
+        sm0 = 0.0
+        # incoming - characteristic (for j < n): from (a-1, j+1) or from the surface
+        if j < n:
+            if ok_prev[j + 1] and z - dzm >= 0.0:
+                dm = dzm
+                wm0 = wm_prev[j + 1]
+                sm0 = s_prev[j + 1] * inv_r[j + 1] * geo
             else:
-                b_ = wm0 + 0.5 * dm * eta1 * ((1.0 - sm0) + 1.0)
-                beta = 0.5 * dm * eta1 * inv_r[j] * geo
-                sj = (a_ - b_) / (cpm + alpha - beta)
-                wp[j] = a_ - alpha * sj
-                wm[j] = b_ - beta * sj
-                s[j] = sj
-            p[j] = (cp * wm[j] + am * wp[j]) / (eta1 * cpm)
+                dm = z
+                wm0 = 0.0
+                sm0 = 0.0
+        if j == 0:
+            # axis: w+ = w-, S = 0, and the node (a, 1), solved jointly (``_axis``)
+            wp[0], p[0], wp[1], wm[1], s[1], p[1] = _axis(
+                z, dm, wm0, sm0, ok_prev[2], wm_prev[2], s_prev[2], dzp, dzm, eta1, cp, am, cpm, geo, inv_r[1],
+                inv_r[2])
+            wm[0] = wp[0]
+            s[0] = 0.0
+            ok[0] = True
+            ok[1] = True
+            j = 2
+            continue
+        # incoming + characteristic: from (a, j-1) or from the surface
+        if j > j0:
+            dp = dzp
+            wp0 = wp[j - 1]
+            sp0 = s[j - 1] * inv_r[j - 1] * geo
+        else:
+            dp = z
+            wp0 = 0.0
+            sp0 = 0.0
+        if j < n and dp == dzp and dm == dzm:
+            a_ = wp0 + src_p - 0.5 * dzp * eta1 * sp0
+            b_ = wm0 + src_m - 0.5 * dzm * eta1 * sm0
+            sj = (a_ - b_) * inv_den[j]
+            wp[j] = a_ - alpha_c[j] * sj
+            wm[j] = b_ - beta_c[j] * sj
+            s[j] = sj
+            p[j] = (cp * wm[j] + am * wp[j]) * inv_e1cpm
             ok[j] = True
             j += 1
+            continue
+        if j == n:
+            wp[j], wm[j], s[j], p[j] = _wall(wp0, sp0, dp, eta1, cp, am, cpm, rho_w, geo, inv_r[n])
+            ok[j] = True
+            j += 1
+            continue
+        a_ = wp0 + 0.5 * dp * eta1 * ((1.0 - sp0) + 1.0)
+        alpha = 0.5 * dp * eta1 * inv_r[j] * geo
+        b_ = wm0 + 0.5 * dm * eta1 * ((1.0 - sm0) + 1.0)
+        beta = 0.5 * dm * eta1 * inv_r[j] * geo
+        sj = (a_ - b_) / (cpm + alpha - beta)
+        wp[j] = a_ - alpha * sj
+        wm[j] = b_ - beta * sj
+        s[j] = sj
+        p[j] = (cp * wm[j] + am * wp[j]) / (eta1 * cpm)
+        ok[j] = True
+        j += 1
+    return j0
 
-        wall_s[a] = s[n]
-        # probes, linear in z between a column's first node at or below the probe and the node above it
-        # (row a-1, or the free surface).  Node depths grow with the column and the row, so the columns that
-        # have taken probe k are those from taken_from[k] to the wall: in this row, probe k goes to the
-        # columns below taken_from[k] whose node is at or below it, found walking towards the axis.
-        for k in range(k_all, n_probe):
-            if probe_z[k] > a * h:  # deeper than the row's deepest node (the wall's), and so are the next
-                break
-            j = taken_from[k] - 1
-            while j >= j0:
-                z = a * h - (n - j) * dzp
-                if z < probe_z[k]:
-                    break
-                z_lo, p_lo, s_lo = (z - h, p_prev[j], s_prev[j]) if ok_prev[j] else (0.0, 0.0, 0.0)
-                w = (probe_z[k] - z_lo) / (z - z_lo) if z > z_lo else 1.0
-                probe_p[k, j] = p_lo + w * (p[j] - p_lo)
-                probe_s[k, j] = s_lo + w * (s[j] - s_lo)
-                j -= 1
-            taken_from[k] = j + 1
-        while k_all < n_probe and taken_from[k_all] == 0:
-            k_all += 1
-        # the tension check, column by column (previous node in a column: row a-1), in the rows that reach
-        # as shallow as the deepest checked depth (no node of a row is above a h - N dz+)
-        for j in range(j0, n + 1 if n_q > 0 and a * h - n * dzp <= z_t_max else 0):
-            if not ok_prev[j]:
-                continue
-            z = a * h - (n - j) * dzp
-            p_lo = p_prev[j]
-            mid = 0.5 * (p[j] + p_lo)
-            dpdz = (p[j] - p_lo) / h
-            region = 0 if j < 0.1 * n else 1
-            for m in range(n_q):
-                if z > z_tension_max[m]:
-                    continue
-                comb = mid + q_tension[m] * dpdz
-                if comb < tension_min[m, region]:
-                    tension_min[m, region] = comb
-                    tension_r[m, region] = j / n
-                    tension_z[m, region] = z - 0.5 * h
-        wp_prev, wp = wp, wp_prev
-        wm_prev, wm = wm, wm_prev
-        s_prev, s = s, s_prev
-        p_prev, p = p, p_prev
-        ok_prev, ok = ok, ok_prev
-    return h, wall_s, probe_p, probe_s, tension_min, tension_r, tension_z
+
+@numba.njit(cache=True, inline="always")
+def _axis(z, dm, wm0, sm0, ok2, wm2, s2, dzp, dzm, eta1, cp, am, cpm, geo, inv_r1, inv_r2):  # pragma: no cover
+    """The axis node (a, 0) at depth z and the node (a, 1), solved jointly: w+ = w-, S = 0 on the axis,
+    S/r at the axis the interpolation of S/r at r_1 between the point above (row a-1 or the surface) and
+    (a, 1).  The axis node's - characteristic is (dm, wm0, sm0); (a-1, 2) is (ok2, wm2, s2).  Returns
+    (w at the axis, P at the axis, w+, w-, S, P at (a, 1)).  Scalars only: no array to count references of."""
+    z_up = z - dm
+    s_up = sm0 if dm == dzm else 0.0  # S/r at r_1 above (on the - predecessor)
+    lam = dzp / (dzp + (z - z_up))  # weight of the upper value
+    w0 = wm0 + 0.5 * dm * eta1 * ((1.0 - sm0) + 1.0)
+    # node (a, 1): - characteristic from (a-1, 2) or the surface
+    z1 = z + dzp
+    if ok2 and z1 - dzm >= 0.0:
+        d1 = dzm
+        wm1 = wm2
+        sm1 = s2 * inv_r2 * geo
+    else:
+        d1 = z1
+        wm1 = 0.0
+        sm1 = 0.0
+    b1 = wm1 + 0.5 * d1 * eta1 * ((1.0 - sm1) + 1.0)
+    beta1 = 0.5 * d1 * eta1 * inv_r1 * geo
+    mu_ax = (1.0 - lam) * inv_r1 * geo  # sigma_ax = lam s_up geo + mu_ax S1
+    sig0 = lam * s_up * geo
+    # w_ax = w0 - dm/2 eta1 sigma_ax ; w+_1 = w_ax + dzp/2 eta1 (2 - sigma_ax - S1/r1)
+    a1 = w0 - 0.5 * dm * eta1 * sig0 + dzp * eta1 - 0.5 * dzp * eta1 * sig0
+    alpha1 = 0.5 * (dm + dzp) * eta1 * mu_ax + 0.5 * dzp * eta1 * inv_r1 * geo
+    s1 = (a1 - b1) / (cpm + alpha1 - beta1)
+    sig_ax = sig0 + mu_ax * s1
+    w_ax = w0 - 0.5 * dm * eta1 * sig_ax
+    wp1 = a1 - alpha1 * s1
+    wm1_ = b1 - beta1 * s1
+    return w_ax, w_ax / eta1, wp1, wm1_, s1, (cp * wm1_ + am * wp1) / (eta1 * cpm)
+
+
+@numba.njit(cache=True, inline="always")
+def _wall(wp0, sp0, dp, eta1, cp, am, cpm, rho_w, geo, inv_rn):  # pragma: no cover - compiled
+    """The wall node from its + characteristic (w+ wp0, S/r sp0 over the depth step dp): w- = rho_w w+,
+    S = (1 - rho_w) w+ / (c+ - c-).  Returns (w+, w-, S, P)."""
+    a_ = wp0 + 0.5 * dp * eta1 * ((1.0 - sp0) + 1.0)
+    alpha = 0.5 * dp * eta1 * inv_rn * geo
+    wpn = a_ / (1.0 + alpha * (1.0 - rho_w) / cpm)
+    wmn = rho_w * wpn
+    return wpn, wmn, (1.0 - rho_w) * wpn / cpm, (cp * wmn + am * wpn) / (eta1 * cpm)
 
 
 @numba.njit(cache=True)
