@@ -98,304 +98,177 @@ def march(eta1, cp, am, mu_w, three_d, n, z_max, probe_z, q_tension, z_tension_m
     for m in range(n_q):
         z_t_max = max(z_t_max, z_tension_max[m])
 
-    # the row after the row (a pair of deep rows is marched together, below)
-    wp_next = np.zeros(n + 1)
-    wm_next = np.zeros(n + 1)
-    s_next = np.zeros(n + 1)
-    p_next = np.zeros(n + 1)
-    ok_next = np.zeros(n + 1, dtype=np.bool_)
-    a = 1
-    while a <= n_rows:
+    for a in range(1, n_rows + 1):
+        # first column whose node in this row is at or below the surface
+        j0 = 0
+        if a * h < n * dzp:
+            j0 = int(math.ceil(n - a * h / dzp - 1e-9))
+            while j0 > 0 and a * h - (n - j0 + 1) * dzp >= 0.0:
+                j0 -= 1
+            while a * h - (n - j0) * dzp < 0.0:
+                j0 += 1
+            for j in range(j0):
+                ok[j] = False
+        j = j0
         # A deep row (it and the row above below the surface, every interior node's - characteristic from
-        # the row above): its interior nodes 2 .. N-1 all take the fast branch.  Along a row each node waits
-        # for the one before it, a chain of dependent multiplications and additions; so two deep rows are
-        # marched together, node (a + 1, j - 1) right after (a, j), its - predecessor: two independent
-        # chains for the processor.  The tight loop carries each chain's last w+ and S in registers: read
-        # back from memory right after being stored, they would cost the chain a store-to-load forwarding
-        # per node.  Every node is computed by the operations of the fast branch, the axis pair and the
-        # wall as one row at a time computes them: the same bits.
+        # the row above): its interior nodes 2 .. N-1 all take the fast branch, in one tight loop that carries
+        # the + predecessor's w+ and S in registers.  Along a row each node waits for the one before it; read
+        # back from memory, right after being stored, that value costs the chain a store-to-load forwarding
+        # per node (a third of the march's time).  The operations are those of the fast branch: the same bits.
         deep = a >= 2 and (a - 1) * h >= n * dzp and a * h - (n - 2) * dzp - dzm >= 0.0
-        rows = 2 if deep and a < n_rows and n >= 4 else 1
-        if rows == 2:
-            j0 = 0
-            # row a: the axis pair, then (a, 2)
-            z = a * h - n * dzp
-            dm, wm0, sm0 = (dzm, wm_prev[1], s_prev[1] * inv_r[1] * geo) if ok_prev[1] and z - dzm >= 0.0 else (
-                z, 0.0, 0.0)
-            wp[0], p[0], wp[1], wm[1], s[1], p[1] = _axis(
-                z, dm, wm0, sm0, ok_prev[2], wm_prev[2], s_prev[2], dzp, dzm, eta1, cp, am, cpm, geo, inv_r[1],
-                inv_r[2])
-            wm[0] = wp[0]
-            s[0] = 0.0
-            ok[0] = True
-            ok[1] = True
-            wp_l = wp[1]
-            s_l = s[1]
-            a_ = wp_l + src_p - 0.5 * dzp * eta1 * (s_l * inv_r[1] * geo)
-            b_ = wm_prev[3] + src_m - 0.5 * dzm * eta1 * (s_prev[3] * inv_r[3] * geo)
-            s_l = (a_ - b_) * inv_den[2]
-            wp_l = a_ - alpha_c[2] * s_l
-            wm_l = b_ - beta_c[2] * s_l
-            wp[2] = wp_l
-            wm[2] = wm_l
-            s[2] = s_l
-            p[2] = (cp * wm_l + am * wp_l) * inv_e1cpm
-            ok[2] = True
-            # row a + 1: its axis pair (from (a, 1) and (a, 2))
-            z = (a + 1) * h - n * dzp
-            dm, wm0, sm0 = (dzm, wm[1], s[1] * inv_r[1] * geo) if ok[1] and z - dzm >= 0.0 else (z, 0.0, 0.0)
-            wp_next[0], p_next[0], wp_next[1], wm_next[1], s_next[1], p_next[1] = _axis(
-                z, dm, wm0, sm0, ok[2], wm[2], s[2], dzp, dzm, eta1, cp, am, cpm, geo, inv_r[1], inv_r[2])
-            wm_next[0] = wp_next[0]
-            s_next[0] = 0.0
-            ok_next[0] = True
-            ok_next[1] = True
-            wq_l = wp_next[1]
-            sq_l = s_next[1]
-            for j in range(3, n):
-                a_ = wp_l + src_p - 0.5 * dzp * eta1 * (s_l * inv_r[j - 1] * geo)
-                b_ = wm_prev[j + 1] + src_m - 0.5 * dzm * eta1 * (s_prev[j + 1] * inv_r[j + 1] * geo)
-                s_l = (a_ - b_) * inv_den[j]
-                wp_l = a_ - alpha_c[j] * s_l
-                wm_l = b_ - beta_c[j] * s_l
-                wp[j] = wp_l
-                wm[j] = wm_l
-                s[j] = s_l
-                p[j] = (cp * wm_l + am * wp_l) * inv_e1cpm
-                ok[j] = True
-                i = j - 1  # node (a + 1, j - 1): + from (a + 1, j - 2), - from (a, j) just made
-                a_ = wq_l + src_p - 0.5 * dzp * eta1 * (sq_l * inv_r[i - 1] * geo)
-                b_ = wm_l + src_m - 0.5 * dzm * eta1 * (s_l * inv_r[j] * geo)
-                sq_l = (a_ - b_) * inv_den[i]
-                wq_l = a_ - alpha_c[i] * sq_l
-                wmq = b_ - beta_c[i] * sq_l
-                wp_next[i] = wq_l
-                wm_next[i] = wmq
-                s_next[i] = sq_l
-                p_next[i] = (cp * wmq + am * wq_l) * inv_e1cpm
-                ok_next[i] = True
-            # the wall of row a, the node (a + 1, N - 1), the wall of row a + 1
-            wp[n], wm[n], s[n], p[n] = _wall(wp_l, s_l * inv_r[n - 1] * geo, dzp, eta1, cp, am, cpm, rho_w, geo,
-                                             inv_r[n])
-            ok[n] = True
-            i = n - 1
-            a_ = wq_l + src_p - 0.5 * dzp * eta1 * (sq_l * inv_r[i - 1] * geo)
-            b_ = wm[n] + src_m - 0.5 * dzm * eta1 * (s[n] * inv_r[n] * geo)
-            sq_l = (a_ - b_) * inv_den[i]
-            wq_l = a_ - alpha_c[i] * sq_l
-            wmq = b_ - beta_c[i] * sq_l
-            wp_next[i] = wq_l
-            wm_next[i] = wmq
-            s_next[i] = sq_l
-            p_next[i] = (cp * wmq + am * wq_l) * inv_e1cpm
-            ok_next[i] = True
-            wp_next[n], wm_next[n], s_next[n], p_next[n] = _wall(
-                wq_l, sq_l * inv_r[n - 1] * geo, dzp, eta1, cp, am, cpm, rho_w, geo, inv_r[n])
-            ok_next[n] = True
-            wall_s[a] = s[n]
-            wall_s[a + 1] = s_next[n]
-        else:
-            j0 = _single_row(a, n, h, dzp, dzm, eta1, cp, am, cpm, rho_w, geo, src_p, src_m, inv_e1cpm, inv_r,
-                             alpha_c, beta_c, inv_den, wm_prev, s_prev, ok_prev, wp, wm, s, p, ok)
-            wall_s[a] = s[n]
-        for r in range(rows):  # the probes and the tension check of the rows just marched
-            ar = a + r
-            p_up, s_up, ok_up, p_r, s_r = (p_prev, s_prev, ok_prev, p, s) if r == 0 else (p, s, ok, p_next, s_next)
-            # probes, linear in z between a column's first node at or below the probe and the node above it
-            # (row a-1, or the free surface).  Node depths grow with the column and the row, so the columns that
-            # have taken probe k are those from taken_from[k] to the wall: in this row, probe k goes to the
-            # columns below taken_from[k] whose node is at or below it, found walking towards the axis.
-            for k in range(k_all, n_probe):
-                if probe_z[k] > ar * h:  # deeper than the row's deepest node (the wall's), and so are the next
-                    break
-                j = taken_from[k] - 1
-                while j >= j0:
-                    z = ar * h - (n - j) * dzp
-                    if z < probe_z[k]:
-                        break
-                    z_lo, p_lo, s_lo = (z - h, p_up[j], s_up[j]) if ok_up[j] else (0.0, 0.0, 0.0)
-                    w = (probe_z[k] - z_lo) / (z - z_lo) if z > z_lo else 1.0
-                    probe_p[k, j] = p_lo + w * (p_r[j] - p_lo)
-                    probe_s[k, j] = s_lo + w * (s_r[j] - s_lo)
-                    j -= 1
-                taken_from[k] = j + 1
-            while k_all < n_probe and taken_from[k_all] == 0:
-                k_all += 1
-            # the tension check, column by column (previous node in a column: row a-1), in the rows that reach
-            # as shallow as the deepest checked depth (no node of a row is above a h - N dz+)
-            for j in range(j0, n + 1 if n_q > 0 and ar * h - n * dzp <= z_t_max else 0):
-                if not ok_up[j]:
-                    continue
-                z = ar * h - (n - j) * dzp
-                p_lo = p_up[j]
-                mid = 0.5 * (p_r[j] + p_lo)
-                dpdz = (p_r[j] - p_lo) / h
-                region = 0 if j < 0.1 * n else 1
-                for m in range(n_q):
-                    if z > z_tension_max[m]:
-                        continue
-                    comb = mid + q_tension[m] * dpdz
-                    if comb < tension_min[m, region]:
-                        tension_min[m, region] = comb
-                        tension_r[m, region] = j / n
-                        tension_z[m, region] = z - 0.5 * h
-        if rows == 2:
-            wp_prev, wp, wp_next = wp_next, wp_prev, wp
-            wm_prev, wm, wm_next = wm_next, wm_prev, wm
-            s_prev, s, s_next = s_next, s_prev, s
-            p_prev, p, p_next = p_next, p_prev, p
-            ok_prev, ok, ok_next = ok_next, ok_prev, ok
-        else:
-            wp_prev, wp = wp, wp_prev
-            wm_prev, wm = wm, wm_prev
-            s_prev, s = s, s_prev
-            p_prev, p = p, p_prev
-            ok_prev, ok = ok, ok_prev
-        a += rows
-    return h, wall_s, probe_p, probe_s, tension_min, tension_r, tension_z
-
-
-@numba.njit(cache=True)
-def _single_row(a, n, h, dzp, dzm, eta1, cp, am, cpm, rho_w, geo, src_p, src_m, inv_e1cpm, inv_r, alpha_c, beta_c,
-                inv_den, wm_prev, s_prev, ok_prev, wp, wm, s, p, ok):  # pragma: no cover - compiled
-    """Row a of the march, node by node (surface rows; deep rows whose pair would end past the last row);
-    returns the row's first column at or below the surface."""
-    j0 = 0
-    if a * h < n * dzp:
-        j0 = int(math.ceil(n - a * h / dzp - 1e-9))
-        while j0 > 0 and a * h - (n - j0 + 1) * dzp >= 0.0:
-            j0 -= 1
-        while a * h - (n - j0) * dzp < 0.0:
-            j0 += 1
-        for j in range(j0):
-            ok[j] = False
-    j = j0
-    # a deep row (see ``march``): the interior in one tight loop, the + predecessor kept in registers
-    deep = a >= 2 and (a - 1) * h >= n * dzp and a * h - (n - 2) * dzp - dzm >= 0.0
-    while j <= n:
-        if deep and j == 2:
-            wp_l = wp[1]
-            s_l = s[1]
-            for i in range(2, n):
-                a_ = wp_l + src_p - 0.5 * dzp * eta1 * (s_l * inv_r[i - 1] * geo)
-                b_ = wm_prev[i + 1] + src_m - 0.5 * dzm * eta1 * (s_prev[i + 1] * inv_r[i + 1] * geo)
-                s_l = (a_ - b_) * inv_den[i]
-                wp_l = a_ - alpha_c[i] * s_l
-                wm_i = b_ - beta_c[i] * s_l
-                wp[i] = wp_l
-                wm[i] = wm_i
-                s[i] = s_l
-                p[i] = (cp * wm_i + am * wp_l) * inv_e1cpm
-                ok[i] = True
-            j = n
-        z = a * h - (n - j) * dzp
-        dm = 0.0
-        wm0 = 0.0
-        sm0 = 0.0
-        # incoming - characteristic (for j < n): from (a-1, j+1) or from the surface
-        if j < n:
-            if ok_prev[j + 1] and z - dzm >= 0.0:
-                dm = dzm
-                wm0 = wm_prev[j + 1]
-                sm0 = s_prev[j + 1] * inv_r[j + 1] * geo
+        while j <= n:
+            if deep and j == 2:
+                wp_l = wp[1]
+                s_l = s[1]
+                for i in range(2, n):
+                    a_ = wp_l + src_p - 0.5 * dzp * eta1 * (s_l * inv_r[i - 1] * geo)
+                    b_ = wm_prev[i + 1] + src_m - 0.5 * dzm * eta1 * (s_prev[i + 1] * inv_r[i + 1] * geo)
+                    s_l = (a_ - b_) * inv_den[i]
+                    wp_l = a_ - alpha_c[i] * s_l
+                    wm_i = b_ - beta_c[i] * s_l
+                    wp[i] = wp_l
+                    wm[i] = wm_i
+                    s[i] = s_l
+                    p[i] = (cp * wm_i + am * wp_l) * inv_e1cpm
+                    ok[i] = True
+                j = n
+            z = a * h - (n - j) * dzp
+            dm = 0.0
+            wm0 = 0.0
+            sm0 = 0.0
+            # incoming - characteristic (for j < n): from (a-1, j+1) or from the surface
+            if j < n:
+                if ok_prev[j + 1] and z - dzm >= 0.0:
+                    dm = dzm
+                    wm0 = wm_prev[j + 1]
+                    sm0 = s_prev[j + 1] * inv_r[j + 1] * geo
+                else:
+                    dm = z
+                    wm0 = 0.0
+                    sm0 = 0.0
+            if j == 0:
+                # axis: w+ = w-, S = 0; S/r at the axis = interpolation of S/r at r_1 between the
+                # point above (row a-1 or the surface) and the node (a, 1) below, solved jointly.
+                z_up = z - dm
+                s_up = sm0 if dm == dzm else 0.0  # S/r at r_1 above (on the - predecessor)
+                lam = dzp / (dzp + (z - z_up))  # weight of the upper value
+                w0 = wm0 + 0.5 * dm * eta1 * ((1.0 - sm0) + 1.0)
+                # node (a, 1): - characteristic from (a-1, 2) or the surface
+                z1 = z + dzp
+                if ok_prev[2] and z1 - dzm >= 0.0:
+                    d1 = dzm
+                    wm1 = wm_prev[2]
+                    sm1 = s_prev[2] * inv_r[2] * geo
+                else:
+                    d1 = z1
+                    wm1 = 0.0
+                    sm1 = 0.0
+                b1 = wm1 + 0.5 * d1 * eta1 * ((1.0 - sm1) + 1.0)
+                beta1 = 0.5 * d1 * eta1 * inv_r[1] * geo
+                mu_ax = (1.0 - lam) * inv_r[1] * geo  # sigma_ax = lam s_up geo + mu_ax S1
+                sig0 = lam * s_up * geo
+                # w_ax = w0 - dm/2 eta1 sigma_ax ; w+_1 = w_ax + dzp/2 eta1 (2 - sigma_ax - S1/r1)
+                a1 = w0 - 0.5 * dm * eta1 * sig0 + dzp * eta1 - 0.5 * dzp * eta1 * sig0
+                alpha1 = 0.5 * (dm + dzp) * eta1 * mu_ax + 0.5 * dzp * eta1 * inv_r[1] * geo
+                s1 = (a1 - b1) / (cpm + alpha1 - beta1)
+                sig_ax = sig0 + mu_ax * s1
+                w_ax = w0 - 0.5 * dm * eta1 * sig_ax
+                wp[0] = w_ax
+                wm[0] = w_ax
+                s[0] = 0.0
+                p[0] = w_ax / eta1
+                ok[0] = True
+                wp[1] = a1 - alpha1 * s1
+                wm[1] = b1 - beta1 * s1
+                s[1] = s1
+                p[1] = (cp * wm[1] + am * wp[1]) / (eta1 * cpm)
+                ok[1] = True
+                j = 2
+                continue
+            # incoming + characteristic: from (a, j-1) or from the surface
+            if j > j0:
+                dp = dzp
+                wp0 = wp[j - 1]
+                sp0 = s[j - 1] * inv_r[j - 1] * geo
             else:
-                dm = z
-                wm0 = 0.0
-                sm0 = 0.0
-        if j == 0:
-            # axis: w+ = w-, S = 0, and the node (a, 1), solved jointly (``_axis``)
-            wp[0], p[0], wp[1], wm[1], s[1], p[1] = _axis(
-                z, dm, wm0, sm0, ok_prev[2], wm_prev[2], s_prev[2], dzp, dzm, eta1, cp, am, cpm, geo, inv_r[1],
-                inv_r[2])
-            wm[0] = wp[0]
-            s[0] = 0.0
-            ok[0] = True
-            ok[1] = True
-            j = 2
-            continue
-        # incoming + characteristic: from (a, j-1) or from the surface
-        if j > j0:
-            dp = dzp
-            wp0 = wp[j - 1]
-            sp0 = s[j - 1] * inv_r[j - 1] * geo
-        else:
-            dp = z
-            wp0 = 0.0
-            sp0 = 0.0
-        if j < n and dp == dzp and dm == dzm:
-            a_ = wp0 + src_p - 0.5 * dzp * eta1 * sp0
-            b_ = wm0 + src_m - 0.5 * dzm * eta1 * sm0
-            sj = (a_ - b_) * inv_den[j]
-            wp[j] = a_ - alpha_c[j] * sj
-            wm[j] = b_ - beta_c[j] * sj
-            s[j] = sj
-            p[j] = (cp * wm[j] + am * wp[j]) * inv_e1cpm
+                dp = z
+                wp0 = 0.0
+                sp0 = 0.0
+            if j < n and dp == dzp and dm == dzm:
+                a_ = wp0 + src_p - 0.5 * dzp * eta1 * sp0
+                b_ = wm0 + src_m - 0.5 * dzm * eta1 * sm0
+                sj = (a_ - b_) * inv_den[j]
+                wp[j] = a_ - alpha_c[j] * sj
+                wm[j] = b_ - beta_c[j] * sj
+                s[j] = sj
+                p[j] = (cp * wm[j] + am * wp[j]) * inv_e1cpm
+                ok[j] = True
+                j += 1
+                continue
+            a_ = wp0 + 0.5 * dp * eta1 * ((1.0 - sp0) + 1.0)
+            alpha = 0.5 * dp * eta1 * inv_r[j] * geo
+            if j == n:
+                # wall: w- = rho_w w+, S = (1 - rho_w) w+ / (c+ - c-)
+                wpn = a_ / (1.0 + alpha * (1.0 - rho_w) / cpm)
+                wp[j] = wpn
+                wm[j] = rho_w * wpn
+                s[j] = (1.0 - rho_w) * wpn / cpm
+            else:
+                b_ = wm0 + 0.5 * dm * eta1 * ((1.0 - sm0) + 1.0)
+                beta = 0.5 * dm * eta1 * inv_r[j] * geo
+                sj = (a_ - b_) / (cpm + alpha - beta)
+                wp[j] = a_ - alpha * sj
+                wm[j] = b_ - beta * sj
+                s[j] = sj
+            p[j] = (cp * wm[j] + am * wp[j]) / (eta1 * cpm)
             ok[j] = True
             j += 1
-            continue
-        if j == n:
-            wp[j], wm[j], s[j], p[j] = _wall(wp0, sp0, dp, eta1, cp, am, cpm, rho_w, geo, inv_r[n])
-            ok[j] = True
-            j += 1
-            continue
-        a_ = wp0 + 0.5 * dp * eta1 * ((1.0 - sp0) + 1.0)
-        alpha = 0.5 * dp * eta1 * inv_r[j] * geo
-        b_ = wm0 + 0.5 * dm * eta1 * ((1.0 - sm0) + 1.0)
-        beta = 0.5 * dm * eta1 * inv_r[j] * geo
-        sj = (a_ - b_) / (cpm + alpha - beta)
-        wp[j] = a_ - alpha * sj
-        wm[j] = b_ - beta * sj
-        s[j] = sj
-        p[j] = (cp * wm[j] + am * wp[j]) / (eta1 * cpm)
-        ok[j] = True
-        j += 1
-    return j0
 
-
-@numba.njit(cache=True, inline="always")
-def _axis(z, dm, wm0, sm0, ok2, wm2, s2, dzp, dzm, eta1, cp, am, cpm, geo, inv_r1, inv_r2):  # pragma: no cover
-    """The axis node (a, 0) at depth z and the node (a, 1), solved jointly: w+ = w-, S = 0 on the axis,
-    S/r at the axis the interpolation of S/r at r_1 between the point above (row a-1 or the surface) and
-    (a, 1).  The axis node's - characteristic is (dm, wm0, sm0); (a-1, 2) is (ok2, wm2, s2).  Returns
-    (w at the axis, P at the axis, w+, w-, S, P at (a, 1)).  Scalars only: no array to count references of."""
-    z_up = z - dm
-    s_up = sm0 if dm == dzm else 0.0  # S/r at r_1 above (on the - predecessor)
-    lam = dzp / (dzp + (z - z_up))  # weight of the upper value
-    w0 = wm0 + 0.5 * dm * eta1 * ((1.0 - sm0) + 1.0)
-    # node (a, 1): - characteristic from (a-1, 2) or the surface
-    z1 = z + dzp
-    if ok2 and z1 - dzm >= 0.0:
-        d1 = dzm
-        wm1 = wm2
-        sm1 = s2 * inv_r2 * geo
-    else:
-        d1 = z1
-        wm1 = 0.0
-        sm1 = 0.0
-    b1 = wm1 + 0.5 * d1 * eta1 * ((1.0 - sm1) + 1.0)
-    beta1 = 0.5 * d1 * eta1 * inv_r1 * geo
-    mu_ax = (1.0 - lam) * inv_r1 * geo  # sigma_ax = lam s_up geo + mu_ax S1
-    sig0 = lam * s_up * geo
-    # w_ax = w0 - dm/2 eta1 sigma_ax ; w+_1 = w_ax + dzp/2 eta1 (2 - sigma_ax - S1/r1)
-    a1 = w0 - 0.5 * dm * eta1 * sig0 + dzp * eta1 - 0.5 * dzp * eta1 * sig0
-    alpha1 = 0.5 * (dm + dzp) * eta1 * mu_ax + 0.5 * dzp * eta1 * inv_r1 * geo
-    s1 = (a1 - b1) / (cpm + alpha1 - beta1)
-    sig_ax = sig0 + mu_ax * s1
-    w_ax = w0 - 0.5 * dm * eta1 * sig_ax
-    wp1 = a1 - alpha1 * s1
-    wm1_ = b1 - beta1 * s1
-    return w_ax, w_ax / eta1, wp1, wm1_, s1, (cp * wm1_ + am * wp1) / (eta1 * cpm)
-
-
-@numba.njit(cache=True, inline="always")
-def _wall(wp0, sp0, dp, eta1, cp, am, cpm, rho_w, geo, inv_rn):  # pragma: no cover - compiled
-    """The wall node from its + characteristic (w+ wp0, S/r sp0 over the depth step dp): w- = rho_w w+,
-    S = (1 - rho_w) w+ / (c+ - c-).  Returns (w+, w-, S, P)."""
-    a_ = wp0 + 0.5 * dp * eta1 * ((1.0 - sp0) + 1.0)
-    alpha = 0.5 * dp * eta1 * inv_rn * geo
-    wpn = a_ / (1.0 + alpha * (1.0 - rho_w) / cpm)
-    wmn = rho_w * wpn
-    return wpn, wmn, (1.0 - rho_w) * wpn / cpm, (cp * wmn + am * wpn) / (eta1 * cpm)
+        wall_s[a] = s[n]
+        # probes, linear in z between a column's first node at or below the probe and the node above it
+        # (row a-1, or the free surface).  Node depths grow with the column and the row, so the columns that
+        # have taken probe k are those from taken_from[k] to the wall: in this row, probe k goes to the
+        # columns below taken_from[k] whose node is at or below it, found walking towards the axis.
+        for k in range(k_all, n_probe):
+            if probe_z[k] > a * h:  # deeper than the row's deepest node (the wall's), and so are the next
+                break
+            j = taken_from[k] - 1
+            while j >= j0:
+                z = a * h - (n - j) * dzp
+                if z < probe_z[k]:
+                    break
+                z_lo, p_lo, s_lo = (z - h, p_prev[j], s_prev[j]) if ok_prev[j] else (0.0, 0.0, 0.0)
+                w = (probe_z[k] - z_lo) / (z - z_lo) if z > z_lo else 1.0
+                probe_p[k, j] = p_lo + w * (p[j] - p_lo)
+                probe_s[k, j] = s_lo + w * (s[j] - s_lo)
+                j -= 1
+            taken_from[k] = j + 1
+        while k_all < n_probe and taken_from[k_all] == 0:
+            k_all += 1
+        # the tension check, column by column (previous node in a column: row a-1), in the rows that reach
+        # as shallow as the deepest checked depth (no node of a row is above a h - N dz+)
+        for j in range(j0, n + 1 if n_q > 0 and a * h - n * dzp <= z_t_max else 0):
+            if not ok_prev[j]:
+                continue
+            z = a * h - (n - j) * dzp
+            p_lo = p_prev[j]
+            mid = 0.5 * (p[j] + p_lo)
+            dpdz = (p[j] - p_lo) / h
+            region = 0 if j < 0.1 * n else 1
+            for m in range(n_q):
+                if z > z_tension_max[m]:
+                    continue
+                comb = mid + q_tension[m] * dpdz
+                if comb < tension_min[m, region]:
+                    tension_min[m, region] = comb
+                    tension_r[m, region] = j / n
+                    tension_z[m, region] = z - 0.5 * h
+        wp_prev, wp = wp, wp_prev
+        wm_prev, wm = wm, wm_prev
+        s_prev, s = s, s_prev
+        p_prev, p = p, p_prev
+        ok_prev, ok = ok, ok_prev
+    return h, wall_s, probe_p, probe_s, tension_min, tension_r, tension_z
 
 
 @numba.njit(cache=True)
@@ -494,7 +367,7 @@ def curve(eta1, cp, am, mu_w, three_d, n, z_max, z_max_coarsest, z, probe_z, q_t
     The marches at n // 2 (to ``z_max_coarsest``), n and 2n (to ``z_max``; the fine one takes the probes
     and the tension check), the wall balance, the Richardson extrapolation of n and 2n and its
     interpolation at the depths z (the bits of ``values``), and the error estimates: at each z the
-    windowed estimate (``_estimate`` at z and at the grid nodes j h/4 within 2 h of it, h the coarse
+    windowed estimate (``_estimates`` at z and at the grid nodes j h/4 within 2 h of it, h the coarse
     step), and the depth of the first failure (estimate > tol) among the requested depths, or with
     ``scan_to`` >= 0 on the grid j h/4 from 0 to scan_to (the deepest examined depth if none fails).
 
@@ -522,31 +395,45 @@ def curve(eta1, cp, am, mu_w, three_d, n, z_max, z_max_coarsest, z, probe_z, q_t
     s_r_last = (4.0 * s2[2 * (k - 1)] - s1[k - 1]) / 3.0
     out_m, out_q = interpolate(z, h, m_r, fq_r, n)
 
-    # estimates at the grid nodes j h/4, each made once, when a window first needs it
+    # estimates at the grid nodes j h/4 that some window reaches, each made once
     step = h / 4.0
     reach = 2.0 * h + 1e-12
     n_scan = int(scan_to / step) + 1 if scan_to >= 0.0 else 0
     top = n_scan + _WINDOW_STEPS
     for i in range(z.size):
         top = max(top, int(np.rint(z[i] / step)) + _WINDOW_STEPS + 1)
-    node_0 = np.empty(top)
-    node_q = np.empty(top)
-    done = np.zeros(top, dtype=np.bool_)
-
-    err_0 = np.empty(z.size)
-    err_q = np.empty(z.size)
+    needed = np.zeros(top, dtype=np.bool_)
+    for j in range(n_scan + _WINDOW_STEPS if n_scan > 0 else 0):  # the scan's windows (a few nodes past their reach)
+        needed[j] = True
     for i in range(z.size):
-        e0, eq = _estimate(z[i], traces, m_inf)
-        err_0[i], err_q[i] = _windowed(z[i], e0, eq, step, reach, traces, m_inf, node_0, node_q, done)
+        centre = int(np.rint(z[i] / step))
+        for j in range(max(centre - _WINDOW_STEPS, 0), centre + _WINDOW_STEPS + 1):
+            needed[j] = needed[j] or abs(j * step - z[i]) <= reach
+    nodes = np.empty(top)  # their depths
+    count = 0
+    for j in range(top):
+        if needed[j]:
+            nodes[count] = j * step
+            count += 1
+    e0_nodes, eq_nodes = _estimates(nodes[:count], traces, m_inf)
+    node_0 = np.zeros(top)
+    node_q = np.zeros(top)
+    count = 0
+    for j in range(top):
+        if needed[j]:
+            node_0[j] = e0_nodes[count]
+            node_q[j] = eq_nodes[count]
+            count += 1
+
+    err_0, err_q = _estimates(z, traces, m_inf)
+    for i in range(z.size):
+        err_0[i], err_q[i] = _windowed(z[i], err_0[i], err_q[i], step, reach, node_0, node_q)
     if scan_to >= 0.0:
         bad_0 = bad_q = (n_scan - 1) * step
         found_0 = found_q = False
         for j in range(n_scan):
             zj = j * step
-            if not done[j]:
-                node_0[j], node_q[j] = _estimate(zj, traces, m_inf)
-                done[j] = True
-            e0, eq = _windowed(zj, node_0[j], node_q[j], step, reach, traces, m_inf, node_0, node_q, done)
+            e0, eq = _windowed(zj, node_0[j], node_q[j], step, reach, node_0, node_q)
             if e0 > tol and not found_0:
                 bad_0, found_0 = zj, True
             if eq > tol and not found_q:
@@ -589,24 +476,6 @@ def _first_bad(z, err, tol):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True, inline="always")
-def _estimate(zi, traces, m_inf):  # pragma: no cover - compiled
-    """Pointwise error estimates of the reported (f0, fQ) at depth zi from the traces at n/2, n and 2n.
-
-    With d1 = f(n/2) - f(n) and d2 = f(n) - f(2n), the observed order p = log2(|d1|/|d2|) (clipped to
-    [0.3, 2]; the low end where convergence is not monotone) gives max(|d2|, |d1|/4) / (2^p - 1):
-    |d2|/3 in smooth parts, about 3 |d2| next to the cusps at the singular depths, where p drops to
-    1 - k delta; |d1|/4 keeps the estimate off zero where the error of f(2n) changes sign.  Being
-    interpolated, the three curves also see the interpolation error near those cusps.  2^p is |d1|/|d2|
-    itself clipped to [2^0.3, 4], so no logarithm is taken: the estimate is made of the four basic
-    operations only, which numpy and the compiled code round alike (``lattice_numpy`` gives its bits).
-    """
-    a_m, a_q = _at(zi, traces[0][0], traces[0][1], traces[0][2], traces[0][3])
-    b_m, b_q = _at(zi, traces[1][0], traces[1][1], traces[1][2], traces[1][3])
-    c_m, c_q = _at(zi, traces[2][0], traces[2][1], traces[2][2], traces[2][3])
-    return _bound(a_m - b_m, b_m - c_m) / m_inf, _bound(a_q - b_q, b_q - c_q)
-
-
-@numba.njit(cache=True, inline="always")
 def _bound(d1, d2):  # pragma: no cover - compiled
     """max(|d2|, |d1|/4) / (2^p - 1), 2^p = |d1|/|d2| clipped to [2^0.3, 4] (2^0.3 unless d1 d2 > 0)."""
     den = _P_LOW - 1.0
@@ -618,8 +487,9 @@ def _bound(d1, d2):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True, inline="always")
-def _windowed(zi, e0, eq, step, reach, traces, m_inf, node_0, node_q, done):  # pragma: no cover - compiled
-    """The largest of the estimates (e0, eq) at zi and at the grid nodes j step within ``reach`` of it.
+def _windowed(zi, e0, eq, step, reach, node_0, node_q):  # pragma: no cover - compiled
+    """The largest of the estimates (e0, eq) at zi and at the grid nodes j step within ``reach`` of it
+    (node_0, node_q: the estimates at the nodes).
 
     Next to the cusps at the front-return depths the three marches are not yet in their asymptotic
     regime and a pointwise estimate can miss a sharp local error by a large factor; the window catches
@@ -630,9 +500,29 @@ def _windowed(zi, e0, eq, step, reach, traces, m_inf, node_0, node_q, done):  # 
     centre = int(np.rint(zi / step))
     for j in range(max(centre - _WINDOW_STEPS, 0), centre + _WINDOW_STEPS + 1):
         if abs(j * step - zi) <= reach:
-            if not done[j]:
-                node_0[j], node_q[j] = _estimate(j * step, traces, m_inf)
-                done[j] = True
             e0 = max(e0, node_0[j])
             eq = max(eq, node_q[j])
+    return e0, eq
+
+
+@numba.njit(cache=True)
+def _estimates(zs, traces, m_inf):  # pragma: no cover - compiled
+    """Pointwise error estimates of the reported (f0, fQ) at the depths zs from the traces at n/2, n, 2n.
+
+    With d1 = f(n/2) - f(n) and d2 = f(n) - f(2n), the observed order p = log2(|d1|/|d2|) (clipped to
+    [0.3, 2]; the low end where convergence is not monotone) gives max(|d2|, |d1|/4) / (2^p - 1):
+    |d2|/3 in smooth parts, about 3 |d2| next to the cusps at the singular depths, where p drops to
+    1 - k delta; |d1|/4 keeps the estimate off zero where the error of f(2n) changes sign.  Being
+    interpolated, the three curves also see the interpolation error near those cusps.  2^p is |d1|/|d2|
+    itself clipped to [2^0.3, 4], so no logarithm is taken: the estimate is made of the four basic
+    operations only, which numpy and the compiled code round alike (``lattice_numpy`` gives its bits).
+    """
+    a_m, a_q = interpolate(zs, traces[0][0], traces[0][1], traces[0][2], traces[0][3])
+    b_m, b_q = interpolate(zs, traces[1][0], traces[1][1], traces[1][2], traces[1][3])
+    c_m, c_q = interpolate(zs, traces[2][0], traces[2][1], traces[2][2], traces[2][3])
+    e0 = np.empty(zs.size)
+    eq = np.empty(zs.size)
+    for i in range(zs.size):
+        e0[i] = _bound(a_m[i] - b_m[i], b_m[i] - c_m[i]) / m_inf
+        eq[i] = _bound(a_q[i] - b_q[i], b_q[i] - c_q[i])
     return e0, eq
