@@ -336,42 +336,57 @@ def curve(eta1, cp, am, mu_w, three_d, n, z_max, z_max_coarsest, z, probe_z, q_t
     t0 = march(eta1, cp, am, mu_w, three_d, n // 2, z_max_coarsest, none, none, none)
     t1 = march(eta1, cp, am, mu_w, three_d, n, z_max, none, none, none)
     t2 = march(eta1, cp, am, mu_w, three_d, 2 * n, z_max, probe_z, q_tension, z_tension_max)
-    h, s1, s2 = t1[0], t1[1], t2[1]
-    traces = [(t[0], _wall_mass(t[0], t[1], c_d), 1.0 - c_d * t[1], seg)
-              for t, seg in ((t0, n // 2), (t1, n), (t2, 2 * n))]
-    m_r, fq_r, s_r = _richardson(traces[1][1], s1, traces[2][1], s2, c_d)
-    out_m, out_q = interpolate(z, h, m_r, fq_r, n)
+    traces = wall_traces(((t0[0], t0[1]), (t1[0], t1[1]), (t2[0], t2[1])), n, c_d)
+    m_r, fq_r, s_r = _richardson(traces[1][1], t1[1], traces[2][1], t2[1], c_d)
+    out_m, out_q = interpolate(z, t1[0], m_r, fq_r, n)
+    err_0, err_q = windowed_estimates(traces, m_inf, z)
+    if scan_to >= 0.0:
+        z_scan = scan_depths(traces, scan_to)
+        e0_scan, eq_scan = windowed_estimates(traces, m_inf, z_scan)
+        bad_0, bad_q = first_bad(z_scan, e0_scan, tol), first_bad(z_scan, eq_scan, tol)
+    else:
+        bad_0, bad_q = first_bad(z, err_0, tol), first_bad(z, err_q, tol)
+    h2, m2, fq2, _ = traces[2]
+    wall = interpolate(probe_z, h2, m2, fq2, max(m2.size, 4))[0]
+    residual = np.abs(_base_mass(t2[2], 2 * n, three_d) - wall).max(initial=0.0)
+    return (out_m, out_q, err_0, err_q, bad_0, bad_q, m_r[-1], s_r[-1], residual / m_inf, t2[4], t2[5], t2[6])
 
-    def estimate(zs):
-        (a_m, a_q), (b_m, b_q), (c_m, c_q) = (interpolate(zs, *trace) for trace in traces)
+
+def wall_traces(steps_and_shears, n, c_d):
+    """The wall traces (h, M_e, fQ, segment) of the marches N/2, N and 2N from each one's (h, S) at the wall:
+    what the error estimates read.  Also fed by traces that did not come from a march (the OSL table)."""
+    return [(h, _wall_mass(h, s, c_d), 1.0 - c_d * s, seg)
+            for (h, s), seg in zip(steps_and_shears, (n // 2, n, 2 * n))]
+
+
+def scan_depths(traces, scan_to):
+    """The depths of the converged-range scan down to scan_to: a quarter of the N march's step apart."""
+    step = traces[1][0] / 4.0
+    return np.arange(0, int(scan_to / step) + 1, dtype=np.float64) * step
+
+
+def windowed_estimates(traces, m_inf, zs):
+    """Each depth's error estimates (f0 in units of M_inf, fQ): the largest of the observed-order estimate
+    at zs and at the grid nodes a quarter step apart within +- 2 steps of the N march around it."""
+    h = traces[1][0]
+
+    def estimate(at):
+        (a_m, a_q), (b_m, b_q), (c_m, c_q) = (interpolate(at, *trace) for trace in traces)
         return _bound(a_m - b_m, b_m - c_m) / m_inf, _bound(a_q - b_q, b_q - c_q)
 
     step = h / 4.0
     reach = 2.0 * h + 1e-12
-
-    def windowed(zs):  # the largest estimate at zs and at the grid nodes j step within reach of it
-        e0, eq = estimate(zs)
-        if zs.size == 0:
-            return e0, eq
-        offsets = np.arange(-_WINDOW_STEPS, _WINDOW_STEPS + 1)
-        index = np.maximum(np.rint(zs / step).astype(np.int64)[:, None] + offsets[None, :], 0)
-        lo, hi = int(index.min()), int(index.max())
-        u0, uq = estimate(np.arange(lo, hi + 1) * step)  # each node once (the estimate is pointwise)
-        inside = np.abs(index * step - zs[:, None]) <= reach
-        w0 = np.where(inside, u0[index - lo], 0.0).max(axis=1)
-        wq = np.where(inside, uq[index - lo], 0.0).max(axis=1)
-        return np.maximum(e0, w0), np.maximum(eq, wq)
-
-    err_0, err_q = windowed(z)
-    if scan_to >= 0.0:
-        z_scan = np.arange(0, int(scan_to / step) + 1, dtype=np.float64) * step
-        e0_scan, eq_scan = windowed(z_scan)
-        bad_0, bad_q = _first_bad(z_scan, e0_scan, tol), _first_bad(z_scan, eq_scan, tol)
-    else:
-        bad_0, bad_q = _first_bad(z, err_0, tol), _first_bad(z, err_q, tol)
-    wall = interpolate(probe_z, *traces[2][:3], max(traces[2][1].size, 4))[0]
-    residual = np.abs(_base_mass(t2[2], 2 * n, three_d) - wall).max(initial=0.0)
-    return (out_m, out_q, err_0, err_q, bad_0, bad_q, m_r[-1], s_r[-1], residual / m_inf, t2[4], t2[5], t2[6])
+    e0, eq = estimate(zs)
+    if zs.size == 0:
+        return e0, eq
+    offsets = np.arange(-_WINDOW_STEPS, _WINDOW_STEPS + 1)
+    index = np.maximum(np.rint(zs / step).astype(np.int64)[:, None] + offsets[None, :], 0)
+    lo, hi = int(index.min()), int(index.max())
+    u0, uq = estimate(np.arange(lo, hi + 1) * step)  # each node once (the estimate is pointwise)
+    inside = np.abs(index * step - zs[:, None]) <= reach
+    w0 = np.where(inside, u0[index - lo], 0.0).max(axis=1)
+    wq = np.where(inside, uq[index - lo], 0.0).max(axis=1)
+    return np.maximum(e0, w0), np.maximum(eq, wq)
 
 
 def _base_mass(probe_p, n, three_d):
@@ -392,7 +407,7 @@ def _bound(d1, d2):
     return np.maximum(a2, 0.25 * a1) / den
 
 
-def _first_bad(z, err, tol):
+def first_bad(z, err, tol):
     """``lattice._first_bad``: the shallowest depth with err > tol, else the deepest depth (0 for none)."""
     bad = err > tol
     return float(z[bad].min()) if bad.any() else float(z.max(initial=0.0))
