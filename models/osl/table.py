@@ -1,0 +1,265 @@
+"""The OSL-3D march at the default resolution, precomputed: its wall traces tabulated over (eta1, eta2).
+
+Why it can be tabulated exactly.  The march (``models.osl.solver``) runs on a lattice whose row step is
+h = Z / N, Z = R/c+ + R/|c-| the round-trip depth of the corner front.  In the depth coordinate
+s = z / Z (round trips) its nodes sit at s = j / N for *every* parameter set, and so do the cusps of
+f0 and fQ (the front returns to the wall at s = 1, 2, ...).  Each nodal value of the wall trace, at a
+fixed node j, is then a smooth function of the parameters: measured, a Chebyshev series of 14 x 26
+terms in (log eta1, delta) reproduces the march's nodal values to about 1e-8, cusps included, where
+a table smooth in depth cannot get below 1e-4 next to a cusp.  So the table holds, for the three
+marches of a curve (resolutions N/2, N, 2N), the wall shear sigma_rz(R, j h) at every node down to
+``S_MAX`` round trips, as Chebyshev coefficients in
+
+    a = log(eta1) on ETA1_RANGE,   d = delta = eta2 / sqrt(eta2^2 + 4 eta1) on DELTA_RANGE,
+
+at the one wall friction the rigs use (``MU_W``, phi_w = 22 deg).  Evaluating it rebuilds the three
+traces and hands them to the solver's own Richardson extrapolation, interpolation, windowed error
+estimates and converged-range scan: a curve from the table is the march's curve, every field of it,
+to the table's interpolation error (``bound``, verified against the march at parameter points off
+the build grid by ``python -m models.osl.build_table``), which is added to each error estimate.
+
+delta is the second coordinate because the validity depths depend on it alone: in s, M_e is undefined
+from k2 - (1 - delta)/2 (k2 = ceil(2/delta)), so with delta <= 0.64 the whole table, down to S_MAX,
+lies above it.  Outside the table (its parameter box, another wall friction, another resolution, a
+2D column, an axis regularisation length, an overload's tension check, or a point deeper than S_MAX
+round trips) nothing is answered here: ``covers`` says why and the caller marches.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+TABLE_PATH = Path(__file__).with_name("osl_table.npz")
+PHI_W_DEG = 22.0
+MU_W = math.tan(math.radians(PHI_W_DEG))  # = models.janssen.wall_friction(22.0), bit for bit
+# cells (at N = 64) past a patch's depth: the error window reaches 2 cells past a point, its stencil 2 more
+MARGIN_CELLS = 8
+NEAR_CUSP_CELLS = 4  # within this many cells of a front return, a point is in the return's own bound class
+
+
+@dataclass(frozen=True)
+class Patch:
+    """One box of the table: (eta1, delta) ranges, its Chebyshev nodes, its depth, its resolutions.
+
+    Every trace of the box is valid down to ``s_max`` round trips (M_e is undefined from
+    k2 - (1 - delta)/2, k2 = ceil(2/delta)), and the whole box is admissible (mu_w eta2 < 1 at its
+    corner): a node in tension would make the march's trace grow with depth and spoil the series."""
+
+    eta1_range: tuple[float, float]
+    delta_range: tuple[float, float]
+    n_eta1: int
+    n_delta: int
+    s_max: float
+    resolutions: tuple[int, ...]  # curves the patch answers; it holds the traces at n/2, n and 2n of each
+
+    @property
+    def trace_resolutions(self) -> tuple[int, ...]:
+        """The marches whose wall traces the patch holds."""
+        return tuple(sorted({v for n in self.resolutions for v in resolutions(n)}))
+
+    def trace_nodes(self, n: int) -> int:
+        """Nodes of the tabulated wall trace of the march at resolution n (down to s_max plus the margin)."""
+        return int(round(self.s_max * n)) + MARGIN_CELLS * n // 64 + 1
+
+    @property
+    def depth_classes(self) -> int:
+        """Bound classes (``depth_class``)."""
+        return 2 * int(math.ceil(self.s_max))
+
+    def coordinates(self, eta1: float, eta2: float) -> tuple[float, float]:
+        """The patch's Chebyshev coordinates (a, d), in [-1, 1] inside it."""
+        la, lb = math.log(self.eta1_range[0]), math.log(self.eta1_range[1])
+        lo, hi = self.delta_range
+        return (2.0 * math.log(eta1) - la - lb) / (lb - la), (2.0 * delta_of(eta1, eta2) - lo - hi) / (hi - lo)
+
+    def holds(self, eta1: float, eta2: float) -> bool:
+        """True if (eta1, eta2) lies in the patch."""
+        a, d = self.coordinates(eta1, eta2)
+        return -1.0 <= a <= 1.0 and -1.0 <= d <= 1.0
+
+    def node_parameters(self) -> list[tuple[float, float]]:
+        """The (eta1, eta2) of every build node, in the coefficients' (a, d) order."""
+        la, lb = math.log(self.eta1_range[0]), math.log(self.eta1_range[1])
+        out = []
+        for a in chebyshev_nodes(self.n_eta1):
+            eta1 = math.exp(la + (lb - la) * (a + 1.0) / 2.0)
+            for d in chebyshev_nodes(self.n_delta):
+                out.append((eta1, eta2_of(eta1, self.delta_range[0] + (self.delta_range[1] - self.delta_range[0])
+                                              * (d + 1.0) / 2.0)))
+        return out
+
+
+# The main patch holds the defaults (64) and the fits' covariance resolution (128) down to 3.5 round trips
+# (delta <= 0.64: M_e defined down to 3.82); the second holds the steeper closures fits pass through on
+# their way (delta up to 0.8, where M_e is undefined from 2.9 round trips) at 64, down to 2.5.
+PATCHES = (
+    Patch((0.15, 2.2), (-0.9, 0.64), 12, 24, 3.5, (64, 128)),  # corner: mu_w eta2 = 0.98
+    Patch((0.15, 0.85), (0.6, 0.8), 10, 10, 2.5, (64,)),  # corner: mu_w eta2 = 0.994
+)
+RESOLUTIONS = (64, 128)  # every resolution some patch answers
+# what a table file must have been built with to be read
+LAYOUT = tuple(v for p in PATCHES for v in (*p.eta1_range, *p.delta_range, p.n_eta1, p.n_delta, p.s_max,
+                                              *p.resolutions)) + (MARGIN_CELLS, NEAR_CUSP_CELLS, MU_W)
+
+
+def depth_class(s: NDArray[np.float64], n: int, classes: int) -> NDArray[np.int64]:
+    """The bound's class of each depth s (round trips) at resolution n: 2 k for the round trip k away from
+    its ends, 2 k + 1 within NEAR_CUSP_CELLS cells of the front return at s = k (k >= 1).  Next to a
+    return the traces' nodes vary fastest with the parameters (like |s - k|^(-k delta) at a fixed node),
+    so the table is least accurate there; elsewhere it is some hundred times better."""
+    k = np.rint(s)
+    near = (k >= 1) & (np.abs(s - k) <= NEAR_CUSP_CELLS / n)
+    trip = np.where(near, k, np.floor(s))
+    return np.clip(2 * trip + near, 0, classes - 1).astype(np.int64)
+
+
+def resolutions(n: int) -> tuple[int, int, int]:
+    """The three marches of a curve at resolution n: n/2 (estimates only), n, 2n (Richardson)."""
+    return n // 2, n, 2 * n
+
+
+def delta_of(eta1: float, eta2: float) -> float:
+    """delta = eta2 / sqrt(eta2^2 + 4 eta1), the loss of Hoelder exponent per axis passage."""
+    return eta2 / math.sqrt(eta2 * eta2 + 4.0 * eta1)
+
+
+def eta2_of(eta1: float, delta: float) -> float:
+    """The eta2 with this delta at this eta1 (the inverse of ``delta_of``, |delta| < 1)."""
+    return delta * math.sqrt(4.0 * eta1 / (1.0 - delta * delta))
+
+
+def chebyshev_nodes(n: int) -> NDArray[np.float64]:
+    """The n Chebyshev-Lobatto points on [-1, 1], ascending."""
+    return np.cos(np.pi * np.arange(n - 1, -1, -1) / (n - 1))
+
+
+def _basis(t: float, n: int) -> NDArray[np.float64]:
+    """T_0..T_{n-1} at t in [-1, 1]: cos(k arccos t)."""
+    return np.cos(np.arange(n) * math.acos(min(max(t, -1.0), 1.0)))
+
+
+@dataclass(frozen=True)
+class Traces:
+    """The wall shear sigma_rz(R, j h_n) / (rho g R) of the three marches at one parameter set."""
+
+    coarsest: NDArray[np.float64]
+    coarse: NDArray[np.float64]
+    fine: NDArray[np.float64]
+
+
+class PatchTable:
+    """One patch's coefficients and bounds, as shipped."""
+
+    def __init__(self, patch: Patch, coef: NDArray, bound_f0: NDArray, bound_fq: NDArray) -> None:
+        self.patch = patch
+        coef = np.asarray(coef, dtype=np.float64)  # (n_eta1 * n_delta, nodes of the traces end to end)
+        ends = np.cumsum([0] + [patch.trace_nodes(n) for n in patch.trace_resolutions])
+        # one contiguous block per trace: a contraction reads only the traces it needs
+        self.coef = {n: np.ascontiguousarray(coef[:, lo:hi])
+                     for n, lo, hi in zip(patch.trace_resolutions, ends, ends[1:])}
+        self._richardson: dict[int, tuple[NDArray[np.float64], int]] = {}
+        # the interpolation bound at each resolution and depth class (``depth_class``), verified off the build grid
+        self.bound_f0 = dict(zip(patch.resolutions, np.asarray(bound_f0, dtype=np.float64)))
+        self.bound_fq = dict(zip(patch.resolutions, np.asarray(bound_fq, dtype=np.float64)))
+
+    def weights(self, eta1: float, eta2: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The Chebyshev bases (in a, in d) at covered (eta1, eta2)."""
+        a, d = self.patch.coordinates(eta1, eta2)
+        return _basis(a, self.patch.n_eta1), _basis(d, self.patch.n_delta)
+
+    def trace(self, eta1: float, eta2: float, n: int) -> NDArray[np.float64]:
+        """The wall trace of the march at resolution n (a held trace) at covered (eta1, eta2)."""
+        ta, td = self.weights(eta1, eta2)
+        # a matrix-vector product (a threaded BLAS's matrix product takes milliseconds on a loaded machine)
+        return np.outer(ta, td).ravel() @ self.coef[n]
+
+    def traces(self, eta1: float, eta2: float, n: int) -> Traces:
+        """The three wall traces of a curve at resolution n (one the patch answers) at covered (eta1, eta2)."""
+        return Traces(*(self.trace(eta1, eta2, v) for v in resolutions(n)))
+
+    def richardson(self, n: int) -> tuple[NDArray[np.float64], int]:
+        """The coefficients of the Richardson-extrapolated wall trace of the curve at resolution n, node by node,
+        and its node count k: rows 0..k-1 give sigma_rz(R, j h), rows k..2k-1 the part of M_e(j h) / h that
+        depends on the parameters, from the trace integral M_e(j h) = h sum_i<j (1 - sigma_i - sigma_i+1) (3D),
+        so that M_e / h = j + (that row) . w.  Linear in the traces' coefficients, so a value needs only the
+        rows of its own nodes.  Made once per resolution."""
+        if n in self._richardson:
+            return self._richardson[n]
+        coarse, fine = self.coef[n], self.coef[2 * n]
+        k = coarse.shape[1]
+        sigma = (4.0 * fine[:, : 2 * k : 2] - coarse) / 3.0
+
+        def integral(c: NDArray[np.float64]) -> NDArray[np.float64]:
+            out = np.zeros_like(c)
+            np.cumsum(c[:, 1:] + c[:, :-1], axis=1, out=out[:, 1:])
+            return -out
+
+        # M_e(2N) at its node 2j over h_fine = h/2 is twice M_e/h; (4 M_f - M_c)/3 over h is (2 F - C)/3
+        mass = (2.0 * integral(fine)[:, : 2 * k : 2] - integral(coarse)) / 3.0
+        # node-major, sigma's nodes then the mass part's: a point's nodes are a gather of whole rows
+        self._richardson[n] = (np.ascontiguousarray(np.concatenate([sigma, mass], axis=1).T), k)
+        return self._richardson[n]
+
+    def bounds(self, s: NDArray[np.float64], n: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The interpolation bounds (f0, fQ) at depths s (round trips) of the curve at resolution n."""
+        c = depth_class(s, n, self.patch.depth_classes)
+        return self.bound_f0[n][c], self.bound_fq[n][c]
+
+
+class Table:
+    """The shipped table: its patches (see the module docstring)."""
+
+    def __init__(self, data: dict[str, NDArray]) -> None:
+        self.patches = [PatchTable(p, data[f"coef_{i}"], data[f"bound_f0_{i}"], data[f"bound_fq_{i}"])
+                        for i, p in enumerate(PATCHES)]
+
+    def find(self, eta1: float, eta2: float, n: int, s_max: float) -> PatchTable | None:
+        """The first patch holding (eta1, eta2) at resolution n down to s_max round trips (None: none does)."""
+        for p in self.patches:
+            if n in p.patch.resolutions and s_max <= p.patch.s_max and p.patch.holds(eta1, eta2):
+                return p
+        return None
+
+
+@lru_cache(maxsize=1)
+def load() -> Table | None:
+    """The shipped table, or None if it has not been built (or was built for another layout)."""
+    if not TABLE_PATH.exists():
+        return None
+    with np.load(TABLE_PATH) as npz:
+        data = {k: npz[k] for k in npz.files}
+    if "layout" not in data or not np.array_equal(data["layout"], np.array(LAYOUT, dtype=np.float64)):
+        return None
+    return Table(data)
+
+
+def find(eta1: float, eta2: float, mu_w: float, dimension: int, resolution: int,
+         s_max: float) -> PatchTable | None:
+    """The patch that answers this request (None: the table does not; ``refusal`` says why).  ``s_max``:
+    the deepest point, in round trips."""
+    if dimension != 3 or resolution not in RESOLUTIONS or abs(mu_w - MU_W) > 1e-12 * MU_W:
+        return None
+    tab = load()
+    return None if tab is None else tab.find(eta1, eta2, resolution, s_max)
+
+
+def refusal(eta1: float, eta2: float, mu_w: float, dimension: int, resolution: int, s_max: float) -> str | None:
+    """Why the table does not answer this request (None: it does)."""
+    if dimension != 3:
+        return "a 2D column"
+    if resolution not in RESOLUTIONS:
+        return f"resolution {resolution} (the table holds {', '.join(map(str, RESOLUTIONS))})"
+    if abs(mu_w - MU_W) > 1e-12 * MU_W:
+        return f"mu_w = {mu_w:.6g} (the table holds phi_w = {PHI_W_DEG:g} deg only)"
+    if load() is None:
+        return "the table is not built (python -m models.osl.build_table)"
+    if find(eta1, eta2, mu_w, dimension, resolution, s_max) is None:
+        return (f"(eta1, eta2) = ({eta1:.4g}, {eta2:.4g}) (delta = {delta_of(eta1, eta2):.3g}) down to {s_max:.3g} "
+                f"round trips at resolution {resolution}: in no patch of the table")
+    return None

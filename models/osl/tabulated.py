@@ -1,0 +1,248 @@
+"""OSL curves and values answered from the precomputed table (``models.osl.table``), without marching.
+
+``curve`` rebuilds the three wall traces of a curve from the table and runs on them what
+``models.osl.solver`` runs on the traces of its marches: the Richardson extrapolation, the
+interpolation, the windowed error estimates and the converged-range scan (the same functions; the
+body of ``solver._lattice_curve`` after its marches is mirrored here, without the probes and the
+tension check, which need the field).  Each error estimate then gets the table's interpolation bound
+added.  ``values`` is ``solver.osl_values`` from the table, and ``values_and_gradient`` adds the
+exact derivatives of those values with respect to (eta1, eta2) (the table's Chebyshev series, the
+traces' integral and the interpolation, differentiated by hand), which fits take as their Jacobian.
+
+Each returns None where the table does not answer (``table.refusal``): the caller marches.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import NDArray
+
+from models._checks import require_non_negative
+from models.osl import lattice_numpy, solver, table
+
+_C_D = 2.0  # 3D: fQ = 1 - 2 sigma_rz(R, H) / (rho g R)
+
+
+def _trace(s: NDArray[np.float64], h: float) -> solver._Trace:
+    """A wall trace as ``solver._march`` returns it (M_e by the wall balance, as it integrates it)."""
+    m = np.empty_like(s)
+    m[0] = 0.0
+    np.cumsum(h * (1.0 - 0.5 * _C_D * (s[1:] + s[:-1])), out=m[1:])
+    none = np.zeros(0)
+    return solver._Trace(h, s, m, none, np.zeros((0, 1)), np.zeros((0, 1)), np.zeros((3, 0, 2)), lattice_numpy)
+
+
+def _prepared(xs: NDArray[np.float64], e1: float, e2: float, mu_w: float, dimension: int, n: int):
+    """(plan, patch of the table) where the table answers these points, else None."""
+    if xs.size == 0 or dimension != 3:
+        return None
+    plan = solver._plan(xs, e1, e2, mu_w, dimension, n)
+    if plan is None:  # the Janssen limit: the solver's closed form
+        return None
+    z_march, ch = plan[6], plan[2]
+    tab = table.find(e1, e2, mu_w, dimension, n, z_march / ch.round_trip_depth)
+    return None if tab is None else (plan, tab)
+
+
+def _marches(tab: table.PatchTable, e1: float, e2: float, n: int, z_trip: float, m_inf: float) -> solver._Marches:
+    tr = tab.traces(e1, e2, n)
+    n_half, n, n_fine = table.resolutions(n)
+    return solver._Marches(_trace(tr.coarsest, z_trip / n_half), _trace(tr.coarse, z_trip / n),
+                           _trace(tr.fine, z_trip / n_fine), n, _C_D, m_inf)
+
+
+def curve(xs: NDArray[np.float64], e1: float, e2: float, mu_w: float, dimension: int, n: int, tol: float,
+          diagnostics: bool = True, estimates: bool = True, overloads: tuple = ()) -> solver.OslCurve | None:
+    """``osl_curve`` without an axis length, from the table (None: not covered).  The values are those of
+    ``values`` bit for bit; the error estimates and the converged range are the march's, from the three
+    traces the table holds, plus the table's bound.  An overload's tension check needs the stress field,
+    which the table does not hold: it is the march's own, from the one fine march it runs for it."""
+    ready = _prepared(xs, e1, e2, mu_w, dimension, n)
+    if ready is None:
+        return None
+    (m_inf, sing, ch, _, z_budget, x_limit, z_march, z_run), tab = ready
+    got = _evaluate(xs, e1, e2, mu_w, dimension, n, False)
+    assert got is not None  # covered: _prepared said so
+    f0, fq = got
+    if not estimates:
+        values_only = solver._values_only(xs, f0, fq, e1, e2, mu_w, dimension, n, tol, m_inf, sing, x_limit)
+        return _tagged(values_only)
+    marches = _marches(tab, e1, e2, n, ch.round_trip_depth, m_inf)
+    z = np.minimum(xs * m_inf, z_march)
+    f0_err, fq_err = marches.windowed(z)
+    if diagnostics:
+        z_scan, e0_scan, eq_scan = marches.scan(z_march)
+    else:
+        z_scan, e0_scan, eq_scan = z, f0_err, fq_err
+    # the table's own interpolation error, on top of the march's estimate (conservative: both added)
+    b0, bq = tab.bounds(z / ch.round_trip_depth, n)
+    f0_err, fq_err = f0_err + b0, fq_err + bq
+    b0, bq = tab.bounds(z_scan / ch.round_trip_depth, n)
+    e0_scan, eq_scan = e0_scan + b0, eq_scan + bq
+    f0_to_x = solver._first_failure_x(z_scan, e0_scan, tol, m_inf, x_limit * m_inf)
+    fq_to_x = min(solver._first_failure_x(z_scan, eq_scan, tol, m_inf, x_limit * m_inf), sing.field_unbounded_from_x)
+    f0_ok = (f0_err <= tol) & (xs <= x_limit)
+    fq_ok = (fq_err <= tol) & (xs < sing.field_unbounded_from_x) & (xs <= x_limit)
+    warnings: list[str] = []
+    beyond = xs > x_limit
+    if beyond.any():  # not reached: a covered point lies above the validity depth (the patch's depth)
+        f0_ok, fq_ok = f0_ok & ~beyond, fq_ok & ~beyond
+        warnings.append(solver._beyond_warning(x_limit, sing, z_budget / m_inf))
+    return solver.OslCurve(
+        x=xs, f0=f0, fq=fq, f0_error=f0_err, fq_error=fq_err, f0_converged=f0_ok, fq_converged=fq_ok,
+        f0_converged_to_x=f0_to_x, fq_converged_to_x=fq_to_x, eta1=e1, eta2=e2, mu_w=mu_w,
+        dimension=dimension, resolution=n, tolerance=tol, m_inf_unit=m_inf, singular=sing,
+        balance_residual=None, solver="table", warnings=tuple(warnings),
+        tension=_tension(xs, e1, e2, mu_w, n, m_inf, sing, ch, z_march, z_run, overloads),
+    )
+
+
+def _tension(xs, e1, e2, mu_w, n, m_inf, sing, ch, z_march, z_run, overloads) -> tuple[solver.TensionCheck, ...]:
+    """The tension check of ``solver._lattice_curve``, from the fine march alone (its tension outputs do not
+    depend on the other marches or on the probes)."""
+    if not overloads:
+        return ()
+    z_req = float(xs.max(initial=0.0)) * m_inf
+    z_field = min(z_march, sing.field_unbounded_from_x * m_inf)
+    z_focus = 1.0 / ch.c_minus_abs
+    pairs = [q if isinstance(q, tuple) else (q, z_req / m_inf) for q in overloads]
+    q_t = np.array([require_non_negative("overload", q) for q, _ in pairs], dtype=np.float64) * m_inf
+    z_t = np.array([min(x_q * m_inf, z_field, z_focus) for _, x_q in pairs], dtype=np.float64)
+    kernels = solver._kernels(solver._lattice_nodes(ch.c_plus, ch.round_trip_depth, 2 * n, z_run))
+    none = np.zeros(0)
+    fine = solver._march(e1, e2, mu_w, 3, 2 * n, z_run, none, q_t, z_t, kernels)
+    return tuple(solver._tension(fine, i, q / m_inf, x_q, z_focus / m_inf, m_inf)
+                 for i, (q, (_, x_q)) in enumerate(zip(q_t, pairs)))
+
+
+def _tagged(c: solver.OslCurve) -> solver.OslCurve:
+    from dataclasses import replace
+
+    return replace(c, solver="table")
+
+
+def values(xs: NDArray[np.float64], e1: float, e2: float, mu_w: float, dimension: int,
+           n: int) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
+    """``osl_values`` from the table (None: not covered)."""
+    got = _evaluate(xs, e1, e2, mu_w, dimension, n, False)
+    return None if got is None else (got[0], got[1])
+
+
+def values_and_gradient(xs: NDArray[np.float64], e1: float, e2: float, mu_w: float, dimension: int, n: int,
+                        with_x: bool = False):
+    """(f0, fQ, d f0 / d (eta1, eta2), d fQ / d (eta1, eta2)) at fixed x from the table, the gradients of shape
+    (2, len(xs)); with ``with_x`` also d f0 / dx and d fQ / dx.  None where the table does not answer.  The
+    values are those of ``values``; the derivatives are exact for them (the table's series differentiated,
+    then the trace integral and the interpolation)."""
+    got = _evaluate(xs, e1, e2, mu_w, dimension, n, True)
+    if got is None:
+        return None
+    return got if with_x else got[:4]
+
+
+def _evaluate(xs: NDArray[np.float64], e1: float, e2: float, mu_w: float, dimension: int, n: int, gradient: bool):
+    """The values (f0, fQ), and with ``gradient`` their derivatives in (eta1, eta2) and x, from the nodes the
+    points need alone: the interpolation of ``lattice_numpy.interpolate`` (cubic Hermite for M_e with the
+    nodal fQ as its slope, a 4-node Lagrange stencil inside the round trip for fQ) on the Richardson trace."""
+    ready = _prepared(xs, e1, e2, mu_w, dimension, n)
+    if ready is None:
+        return None
+    (m_inf, _, ch, _, _, x_limit, z_march, _), tab = ready
+    patch = tab.patch
+    rows_c, k = tab.richardson(n)
+    last = k - 1
+    z_trip = ch.round_trip_depth
+    h = z_trip / n
+    clamped = xs * m_inf > z_march
+    z = np.minimum(xs * m_inf, z_march)
+    u = z / h
+    j = np.minimum(u.astype(np.int64), last - 1)
+    t = u - j
+    lo_seg = (j // n) * n
+    hi_seg = np.minimum(lo_seg + n, last)
+    first = np.maximum(np.minimum(j - 1, hi_seg - 3), lo_seg)
+    first = np.where(first + 3 > last, max(0, last - 3), first)
+    cols = np.stack([j, j + 1, first, first + 1, first + 2, first + 3])  # (6, points)
+    a, d = patch.coordinates(e1, e2)
+    ta, dta = _basis_and_derivative(a, patch.n_eta1, gradient)
+    td, dtd = _basis_and_derivative(d, patch.n_delta, gradient)
+    ws = [np.outer(ta, td).ravel()]
+    if gradient:
+        ws += [np.outer(dta, td).ravel(), np.outer(ta, dtd).ravel()]
+    # the rows of the points' nodes (sigma at the 6, the mass part at the first 2), one gather, then one
+    # matrix-vector product per basis (value, d/da, d/dd)
+    wanted = np.concatenate([cols.ravel(), k + cols[:2].ravel()])
+    if wanted.size < rows_c.shape[0] // 2:
+        picked = rows_c[wanted]
+        got = np.stack([picked @ w for w in ws])
+    else:  # many points (a curve): every node once, then the points' ones
+        got = np.stack([rows_c @ w for w in ws])[:, wanted]
+    size = xs.size
+    sig = got[:, : 6 * size].reshape(len(ws), 6, size)
+    mas = got[:, 6 * size:].reshape(len(ws), 2, size)
+    big_f = 1.0 - _C_D * sig[0]  # nodal fQ at (j, j+1, stencil)
+    big_m = h * (cols[:2] + mas[0])  # nodal M_e at (j, j+1)
+    h00, h10 = (1.0 + 2.0 * t) * (1.0 - t) ** 2, t * (1.0 - t) ** 2
+    h01, h11 = t * t * (3.0 - 2.0 * t), t * t * (t - 1.0)
+    big_h = h00 * big_m[0] + h10 * h * big_f[0] + h01 * big_m[1] + h11 * h * big_f[1]
+    tt = u - first
+    basis, slope = _lagrange(tt)
+    fq = np.einsum("ip,ip->p", basis, big_f[2:])
+    f0 = big_h / m_inf
+    beyond = xs > x_limit
+    if not gradient:
+        if beyond.any():
+            f0, fq = np.where(beyond, 1.0, f0), np.where(beyond, 0.0, fq)
+        return f0, fq
+    # the chain to (eta1, eta2): the coordinates (a, d), the round-trip depth Z (h = Z / n) and M_inf
+    root = math.sqrt(e2 * e2 + 4.0 * e1)
+    la, lb = math.log(patch.eta1_range[0]), math.log(patch.eta1_range[1])
+    da = np.array([2.0 / ((lb - la) * e1), 0.0])
+    dd = np.array([-2.0 * e2, 4.0 * e1]) / root**3 * (2.0 / (patch.delta_range[1] - patch.delta_range[0]))
+    dh = np.array([2.0 / (root * e1) - root / (e1 * e1), e2 / (root * e1)]) / n
+    dm_inf = np.array([-m_inf / e1, -1.0 / (3.0 * e1)])
+    dsig = da[:, None, None] * sig[1] + dd[:, None, None] * sig[2]  # (2, 6, points)
+    dbig_f = -_C_D * dsig
+    dbig_m = dh[:, None, None] * (cols[:2] + mas[0]) + h * (da[:, None, None] * mas[1] + dd[:, None, None] * mas[2])
+    du = np.where(clamped, 0.0, xs)[None, :] * dm_inf[:, None] / h - np.outer(dh, u / h)  # d(z / h)
+    g00, g10 = 6.0 * t * t - 6.0 * t, 3.0 * t * t - 4.0 * t + 1.0
+    g01, g11 = 6.0 * t - 6.0 * t * t, 3.0 * t * t - 2.0 * t
+    dh_du = g00 * big_m[0] + g10 * h * big_f[0] + g01 * big_m[1] + g11 * h * big_f[1]
+    dbig_h = (dh_du * du + h00 * dbig_m[:, 0] + h10 * (np.outer(dh, big_f[0]) + h * dbig_f[:, 0])
+              + h01 * dbig_m[:, 1] + h11 * (np.outer(dh, big_f[1]) + h * dbig_f[:, 1]))
+    df0 = dbig_h / m_inf - np.outer(dm_inf, big_h) / (m_inf * m_inf)
+    fq_u = np.einsum("ip,ip->p", slope, big_f[2:])
+    dfq = fq_u * du + np.einsum("ip,kip->kp", basis, dbig_f[:, 2:])
+    du_dx = np.where(clamped, 0.0, m_inf / h)
+    f0_x, fq_x = dh_du * du_dx / m_inf, fq_u * du_dx
+    if beyond.any():
+        f0, fq = np.where(beyond, 1.0, f0), np.where(beyond, 0.0, fq)
+        df0, dfq = np.where(beyond, 0.0, df0), np.where(beyond, 0.0, dfq)
+        f0_x, fq_x = np.where(beyond, 0.0, f0_x), np.where(beyond, 0.0, fq_x)
+    return f0, fq, df0, dfq, f0_x, fq_x
+
+
+def _lagrange(tt: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The 4-node Lagrange weights at tt (nodes 0..3) and their derivatives, each (4, points)."""
+    r1, r2, r3 = tt - 1.0, tt - 2.0, tt - 3.0
+    basis = np.stack([-r1 * r2 * r3 / 6.0, tt * r2 * r3 / 2.0, -tt * r1 * r3 / 2.0, tt * r1 * r2 / 6.0])
+    slope = np.stack([-(r2 * r3 + r1 * r3 + r1 * r2) / 6.0, (r2 * r3 + tt * r3 + tt * r2) / 2.0,
+                      -(r1 * r3 + tt * r3 + tt * r1) / 2.0, (r1 * r2 + tt * r2 + tt * r1) / 6.0])
+    return basis, slope
+
+
+def _basis_and_derivative(t: float, n: int, derivative: bool = True) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """T_0..T_{n-1} at t and (with ``derivative``) their derivatives (T'_{k+1} = 2 T_k + 2 t T'_k - T'_{k-1})."""
+    if not derivative:
+        return np.cos(np.arange(n) * math.acos(min(max(t, -1.0), 1.0))), np.zeros(0)
+    val, der = np.zeros(n), np.zeros(n)
+    val[0] = 1.0
+    if n > 1:
+        val[1], der[1] = t, 1.0
+    for k in range(1, n - 1):
+        val[k + 1] = 2.0 * t * val[k] - val[k - 1]
+        der[k + 1] = 2.0 * val[k] + 2.0 * t * der[k] - der[k - 1]
+    return val, der
+
