@@ -223,7 +223,8 @@ def _osl_evaluate(params, column, m_t, q, options) -> Evaluation:
                         f"{options.tolerance:g} (see converged flags)")
     derived = {"m_inf_g": m_inf, "k_eff": eta1 / (1.0 - (2.0 / 3.0 if column.dimension == 3 else 0.5) * mu_w * eta2),
                "tau_deg": tau, "psi_deg": psi, "resolution": float(curve.resolution),
-               "axis_length_cm": float(options.axis_length_cm)}
+               "axis_length_cm": float(options.axis_length_cm),
+               "osl_table": float(curve.solver == "table")}  # 1: answered by the precomputed table, 0: marched
     if curve.balance_residual is not None:
         derived["balance_residual"] = curve.balance_residual
     error = m_inf * curve.f0_error + q * curve.fq_error

@@ -45,6 +45,7 @@ from scipy.optimize import OptimizeResult, least_squares
 from .._checks import as_finite_array, require_non_negative
 from ..predict import broadcast_overload
 from ..registry import Column, Evaluation, ModelSpec, Options, get_model
+from . import fast
 from .options import FitOptions
 from .result import FitResult
 
@@ -241,9 +242,10 @@ def _each_start(problem: Problem, starts: Sequence[NDArray[np.float64]], lo: NDA
                 hi: NDArray[np.float64], tolerance: float, warnings: list[str]) -> list[OptimizeResult]:
     """least_squares from each start (a start that raises is noted in ``warnings`` and skipped)."""
     out = []
+    fun, jac = fast.objective(problem)  # the OSL table's residuals and exact Jacobian where it serves the problem
     for x0 in starts:
         try:
-            out.append(least_squares(problem.residuals, x0, bounds=(lo, hi), x_scale="jac", method="trf",
+            out.append(least_squares(fun, x0, jac=jac, bounds=(lo, hi), x_scale="jac", method="trf",
                                      xtol=tolerance, ftol=tolerance, gtol=tolerance, max_nfev=200 * (len(x0) + 1)))
         except (ValueError, FloatingPointError) as exc:  # pragma: no cover - defensive
             warnings.append(f"start {dict(zip(problem.free, x0))} failed: {exc}")
@@ -253,6 +255,8 @@ def _each_start(problem: Problem, starts: Sequence[NDArray[np.float64]], lo: NDA
 def _coarse(problem: Problem) -> Problem | None:
     """The problem at COARSE_RESOLUTION for a model solved at a resolution (None: no coarse phase)."""
     if problem.spec.name not in COARSE_MODELS or problem.options.axis_length_cm > 0.0:
+        return None
+    if fast.serves(problem):  # the table answers without marching: nothing for a coarse phase to save
         return None
     if problem.options.resolution <= COARSE_RESOLUTION:
         return None

@@ -1,0 +1,122 @@
+"""The fits' fast path for OSL: the precomputed table's values and exact derivatives, no march.
+
+Where the table (``models.osl.table``) holds the problem's column and resolution, every model value a
+fit asks for (the optimiser's residuals, the covariance's differences, the linearisation check and the
+profiles) is answered from it by the evaluators themselves (``models.osl.solver`` looks there first),
+so the fit needs no march, no numba and no coarse phase (``serves``; the coarse phase exists to make
+marches cheap).  ``jacobian`` gives least_squares the residuals' exact Jacobian from the table's
+derivatives instead of its own differences.  At a parameter point the table does not cover (outside
+its box, or a point deeper than it holds) the evaluators march and the Jacobian is differenced: the
+fit is then today's, point by point, and its result says which path its optimum took
+(``derived["osl_table"]``: 1 the table, 0 the march).
+
+The accuracy contract is the table's: its values are the march's at the same resolution within the
+bound its build verified off the build grid (about 1e-8 of M_inf in f0 away from the front returns),
+and that bound is added to every error estimate, so a fit's values, errors and converged flags are
+the march's within it.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import TYPE_CHECKING
+
+import numpy as np
+from numpy.typing import NDArray
+
+if TYPE_CHECKING:
+    from .solve import Problem
+
+
+def serves(problem: Problem) -> bool:
+    """True if the table holds this problem's model and options (OSL, 3D, the rigs' phi_w, no axis length,
+    a tabulated resolution), so its evaluations come from the table wherever the parameters are covered."""
+    if problem.spec.name != "osl" or problem.options.axis_length_cm > 0.0 or problem.column.dimension != 3:
+        return False
+    from models.osl import solver, table
+
+    if not solver.TABLE or problem.options.resolution not in table.RESOLUTIONS:
+        return False
+    return abs(problem.column.mu_w - table.MU_W) <= 1e-12 * table.MU_W and table.load() is not None
+
+
+def objective(problem: Problem) -> tuple[Callable[[NDArray[np.float64]], NDArray[np.float64]],
+                                         Callable[[NDArray[np.float64]], NDArray[np.float64]] | str]:
+    """least_squares' ``fun`` and ``jac`` for the residuals of ``problem``: where the problem is served, the
+    table's values and their exact Jacobian from one evaluation (least_squares asks for both at each
+    accepted point); otherwise ``problem.residuals`` and "2-point" (least_squares' own differences)."""
+    if not serves(problem) or not set(problem.free) <= {"eta1", "eta2"}:
+        return problem.residuals, "2-point"
+    objective_ = _Objective(problem)
+    return objective_, objective_.jacobian
+
+
+class _Objective:
+    """The residuals from the table, keeping the Jacobian of the last point evaluated (see ``objective``)."""
+
+    def __init__(self, problem: Problem) -> None:
+        self.problem = problem
+        self.theta: NDArray[np.float64] | None = None
+        self.jac: NDArray[np.float64] | None = None
+
+    def __call__(self, theta: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The residuals at theta (the table's values; where it does not answer, ``problem.residuals``)."""
+        got = _residuals_and_jacobian(self.problem, theta)
+        if got is None:
+            self.theta, self.jac = None, None
+            return self.problem.residuals(theta)
+        self.theta, self.jac = np.array(theta, dtype=np.float64), got[1]
+        return got[0]
+
+    def jacobian(self, theta: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The Jacobian at theta: kept from the residuals' evaluation there, else computed."""
+        if self.theta is not None and self.jac is not None and np.array_equal(theta, self.theta):
+            return self.jac
+        got = _residuals_and_jacobian(self.problem, theta)
+        return _differenced(self.problem, theta) if got is None else got[1]
+
+
+def _residuals_and_jacobian(problem: Problem,
+                            theta: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
+    """(residuals, d residual_i / d theta_j) from the table; None where it does not answer.
+
+    residual = (M_e - model) / w / sqrt(N), model = M_inf f0(x) + Q fQ(x), x = M_t / M_inf."""
+    from models.osl import params as osl_params
+    from models.osl import tabulated
+
+    try:
+        canonical = problem.spec.normalise(problem.params(theta), problem.column)
+    except ValueError:  # outside the admissible domain: ``problem.residuals`` says so (1e6)
+        return None
+    e1, e2 = canonical["eta1"], canonical["eta2"]
+    column = problem.column
+    mu_w = column.mu_w
+    unit = osl_params.mass_unit_g(column.density_g_cm3, column.diameter_cm, 3)
+    m_inf_u = osl_params.m_inf_unit(e1, e2, mu_w, 3)
+    m_inf = unit * m_inf_u
+    x = problem.m_t / m_inf
+    got = tabulated.values_and_gradient(x, e1, e2, mu_w, 3, problem.options.resolution, with_x=True)
+    if got is None:
+        return None
+    f0, fq, df0, dfq, f0_x, fq_x = got
+    w = problem.weight_error * math.sqrt(problem.m_t.size)
+    residuals = (problem.m_e - (m_inf * f0 + problem.q * fq)) / w
+    dm_inf = unit * np.array([-m_inf_u / e1, -1.0 / (3.0 * e1)])  # d M_inf / d (eta1, eta2), g
+    dx = -np.outer(dm_inf, x) / m_inf  # d x / d (eta1, eta2) at fixed M_t
+    d_model = np.outer(dm_inf, f0) + m_inf * (df0 + f0_x * dx) + problem.q * (dfq + fq_x * dx)  # (2, n)
+    names = ("eta1", "eta2")
+    jac = np.column_stack([-d_model[names.index(name)] for name in problem.free]) / w[:, None]
+    return residuals, jac
+
+
+def _differenced(problem: Problem, theta: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Forward differences of the residuals (least_squares' "2-point" steps)."""
+    r0 = problem.residuals(theta)
+    out = np.empty((r0.size, theta.size))
+    for j in range(theta.size):
+        h = math.sqrt(np.finfo(float).eps) * max(1.0, abs(float(theta[j])))
+        t = theta.copy()
+        t[j] += h
+        out[:, j] = (problem.residuals(t) - r0) / h
+    return out
