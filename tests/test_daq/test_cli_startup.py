@@ -54,9 +54,17 @@ def test_closed_form_predict_loads_no_numpy_and_no_solver(model):
     assert not {"models.osl.solver", "models.ife.moc", "models.elastic.model", "models.fitting"} & loaded
 
 
-def test_a_single_osl_predict_marches_without_numba():
+def test_a_single_osl_predict_is_answered_by_the_table_without_numba():
+    # the rigs' wall friction (22 deg, the default) and the default resolution: the precomputed table
     loaded = _imported_by("predict", "--model", "osl", "--eta1", "0.55", "--eta2", "1.03", "--density", "1.51",
                           "--mass", "10g", "50g", "--json")
+    assert "numpy" in loaded and "models.osl.tabulated" in loaded
+    assert not {"numba", "scipy", "models.osl.lattice"} & loaded, sorted(loaded)
+
+
+def test_a_single_osl_predict_the_table_does_not_hold_marches_without_numba():
+    loaded = _imported_by("predict", "--model", "osl", "--eta1", "0.55", "--eta2", "1.03", "--density", "1.51",
+                          "--phi-w", "25deg", "--mass", "10g", "50g", "--json")
     assert "numpy" in loaded and "models.osl.lattice_numpy" in loaded  # it did march
     assert not {"numba", "scipy", "models.osl.lattice"} & loaded, sorted(loaded)
 

@@ -1,0 +1,183 @@
+"""The precomputed OSL table (models.osl.table) against the march it stands for, and the fits' fast path.
+
+The march (``solver.TABLE = False``) is the independent reference here: the table's numbers are compared
+with it at parameter points drawn off the table's build nodes, never with the table's own numbers.
+"""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from models.fitting import fit_model
+from models.osl import solver, table, tabulated
+from models.osl.params import characteristics, m_inf_unit
+from models.predict import predict
+
+MU_W = table.MU_W
+RIG = dict(density_g_cm3=1.51, diameter_cm=3.8, phi_w_deg=22.0)
+
+
+def _points(patch: table.Patch, count: int, seed: int) -> list[tuple[float, float]]:
+    """Admissible random (eta1, eta2) inside the patch (answered by it), none a build node."""
+    rng = np.random.default_rng(seed)
+    earlier = table.PATCHES[:table.PATCHES.index(patch)]
+    out: list[tuple[float, float]] = []
+    while len(out) < count:
+        eta1 = math.exp(rng.uniform(*np.log(patch.eta1_range)))
+        eta2 = table.eta2_of(eta1, rng.uniform(*patch.delta_range))
+        if MU_W * eta2 < 0.999 and not any(p.holds(eta1, eta2) for p in earlier):
+            out.append((eta1, eta2))
+    return out
+
+
+def _curves(x, monkeypatch, **kwargs):
+    monkeypatch.setattr(solver, "TABLE", True)
+    ours = solver.osl_curve(x, mu_w=MU_W, **kwargs)
+    monkeypatch.setattr(solver, "TABLE", False)
+    march = solver.osl_curve(x, mu_w=MU_W, **kwargs)
+    monkeypatch.setattr(solver, "TABLE", True)
+    return ours, march
+
+
+def test_the_table_is_shipped_and_read():
+    # a table built for another layout is ignored (the fast path would silently vanish): this one is read
+    assert table.load() is not None
+    assert table.TABLE_PATH.stat().st_size < 3e6
+
+
+@pytest.mark.parametrize("patch_index", range(len(table.PATCHES)))
+@pytest.mark.parametrize("resolution", [64, 128])
+def test_table_values_are_the_march_within_the_bound_off_the_build_grid(patch_index, resolution, monkeypatch):
+    patch = table.PATCHES[patch_index]
+    if resolution not in patch.resolutions:
+        pytest.skip("this patch holds the default resolution only")
+    rng = np.random.default_rng(100 + patch_index)
+    flags = same_f0 = same_fq = 0
+    for eta1, eta2 in _points(patch, 6, seed=7 + patch_index + resolution):
+        ch = characteristics(eta1, eta2)
+        s = np.sort(rng.uniform(0.0, patch.s_max, 60))
+        x = s * ch.round_trip_depth / m_inf_unit(eta1, eta2, MU_W, 3)
+        ours, march = _curves(x, monkeypatch, eta1=eta1, eta2=eta2, resolution=resolution)
+        assert ours.solver == "table" and march.solver == "lattice"
+        tab = table.find(eta1, eta2, MU_W, 3, resolution, float(s.max()))
+        assert tab is not None
+        b0, bq = tab.bounds(s, resolution)
+        assert (np.abs(ours.f0 - march.f0) <= b0).all()
+        bounded = x < march.singular.field_unbounded_from_x
+        assert (np.abs(ours.fq - march.fq)[bounded] <= bq[bounded]).all()
+        # the estimates are the march's (from the table's traces) plus the bound: never below the march's by much
+        relevant = march.f0_error > 1e-6
+        assert (ours.f0_error[relevant] >= 0.25 * march.f0_error[relevant]).all()
+        flags += x.size
+        same_f0 += int((ours.f0_converged == march.f0_converged).sum())
+        same_fq += int((ours.fq_converged == march.fq_converged).sum())
+        assert ours.f0_converged_to_x == pytest.approx(march.f0_converged_to_x, abs=0.02)
+    # f0's flags differ only where the march's estimate sits at the tolerance; fQ's also just past the third
+    # front return, where the table's bound on fQ (1e-4) takes it over the tolerance (the march is rarely
+    # converged there either)
+    assert same_f0 >= 0.98 * flags and same_fq >= 0.95 * flags
+
+
+def test_the_table_matches_the_paper_rows_reference_within_its_tolerance():
+    # the independent reference (tests/data/reference/osl_3d_table1.toml, row 1), through the table
+    x = np.array([0.1, 0.25, 0.5, 0.75, 1.0, 1.5])
+    f0 = np.array([0.0969, 0.2306, 0.4229, 0.5778, 0.6966, 0.8330])
+    fq = np.array([0.9377, 0.8452, 0.6938, 0.5464, 0.4047, 0.1491])
+    c = solver.osl_curve(x, eta1=0.55, eta2=1.03, mu_w=MU_W)
+    assert c.solver == "table"
+    assert np.abs(c.f0 - f0).max() < 1e-4 and np.abs(c.fq - fq).max() < 1.5e-4
+
+
+def test_the_tables_derivatives_are_the_marchs_differences():
+    # d f0 / d eta and d fQ / d eta at fixed x, against central differences of the march (not of the table)
+    eta1, eta2 = 0.61, 0.83
+    x = np.array([0.2, 0.7, 1.3, 2.4, 3.1])
+    got = tabulated.values_and_gradient(x, eta1, eta2, MU_W, 3, 64)
+    assert got is not None
+    _, _, df0, dfq = got
+    for j, step in enumerate((1e-4, 1e-4)):
+        plus, minus = [eta1, eta2], [eta1, eta2]
+        plus[j] += step
+        minus[j] -= step
+        from models.osl.solver import _lattice_curve
+
+        a = _lattice_curve(x, *plus, MU_W, 3, 64, 1e-4, (), False, False)
+        b = _lattice_curve(x, *minus, MU_W, 3, 64, 1e-4, (), False, False)
+        assert np.allclose(df0[j], (a.f0 - b.f0) / (2 * step), atol=2e-5)
+        assert np.allclose(dfq[j], (a.fq - b.fq) / (2 * step), atol=2e-4)
+
+
+@pytest.mark.parametrize(("kwargs", "why"), [
+    (dict(eta1=3.0, eta2=0.5), "eta1 outside the table"),
+    (dict(eta1=0.3, eta2=1.6), "delta = 0.83, outside every patch"),
+    (dict(eta1=0.55, eta2=1.03, resolution=256), "a resolution the table does not hold"),
+    (dict(eta1=0.55, eta2=1.03, dimension=2), "a 2D column"),
+    (dict(eta1=0.55, eta2=1.03, axis_length_r=0.05), "an axis regularisation length"),
+])
+def test_outside_the_table_the_march_answers(kwargs, why):
+    c = solver.osl_curve([0.5, 1.5], mu_w=MU_W, **kwargs)
+    assert c.solver != "table", why
+
+
+def test_another_wall_friction_or_a_deep_point_marches():
+    assert solver.osl_curve([0.5], eta1=0.55, eta2=1.03, mu_w=math.tan(math.radians(25.0))).solver != "table"
+    # row 1: 3.5 round trips are x = 7.1; M_e is undefined from x = 7.64: x = 7.3 is past the table, not past validity
+    deep = solver.osl_curve([0.5, 7.3], eta1=0.55, eta2=1.03, mu_w=MU_W)
+    assert deep.solver == "lattice"
+    assert solver.osl_curve([0.5, 6.9], eta1=0.55, eta2=1.03, mu_w=MU_W).solver == "table"
+
+
+def test_an_overloads_tension_check_is_the_marchs(monkeypatch):
+    x = [0.1, 0.9, 1.9]
+    ours, march = _curves(x, monkeypatch, eta1=0.55, eta2=1.03, overloads_over_m_inf=[0.4, (2.0, 1.0)])
+    assert ours.solver == "table" and ours.tension == march.tension and len(ours.tension) == 2
+
+
+def _ensemble(e1: float, e2: float, fills: int = 1, seed: int = 3):
+    m_t = np.linspace(5.0, 190.0, 12)
+    truth = np.asarray(predict("osl", {"eta1": e1, "eta2": e2}, mass_total_g=m_t, **RIG).mass_apparent_g)
+    delta = 0.05 + 0.04 * truth
+    return m_t, truth + np.random.default_rng(seed).normal(0.0, 1.0, 12) * delta / math.sqrt(fills), delta
+
+
+@pytest.mark.parametrize(("e1", "e2", "fills"), [(0.55, 1.03, 1), (0.55, 1.03, 30), (0.87, 0.49, 1)])
+def test_a_fit_on_the_fast_path_finds_the_marchs_minimum(e1, e2, fills, monkeypatch):
+    m_t, m_e, delta = _ensemble(e1, e2, fills)
+    sigma = delta / math.sqrt(fills) if fills > 1 else None
+    fast = fit_model("osl", m_t, m_e, delta, sigma_g=sigma, **RIG)
+    monkeypatch.setattr(solver, "TABLE", False)
+    slow = fit_model("osl", m_t, m_e, delta, sigma_g=sigma, **RIG)
+    assert fast.derived["osl_table"] == 1.0 and slow.derived["osl_table"] == 0.0
+    assert fast.success and slow.success
+    for name in ("eta1", "eta2"):
+        assert abs(fast.params[name] - slow.params[name]) < 0.01 * slow.stderr[name], name
+        assert fast.stderr[name] == pytest.approx(slow.stderr[name], rel=1e-3), name
+    assert fast.e == pytest.approx(slow.e, rel=1e-6)
+    assert fast.converged == slow.converged
+
+
+def test_a_fit_the_table_does_not_hold_is_todays_fit():
+    m_t, m_e, delta = _ensemble(0.55, 1.03)
+    r = fit_model("osl", m_t, m_e, delta, density_g_cm3=1.51, diameter_cm=3.8, phi_w_deg=25.0)
+    assert r.success and r.derived["osl_table"] == 0.0
+
+
+@pytest.mark.slow
+def test_a_fresh_process_evaluates_and_fits_osl_without_numba():
+    code = (
+        "import sys, numpy as np\n"
+        "from models.osl.solver import osl_curve\n"
+        "from models.fitting import fit_model\n"
+        "c = osl_curve(np.linspace(0, 4, 200), eta1=0.55, eta2=1.03, mu_w=0.4040262258351568)\n"
+        "m = np.linspace(5, 190, 12)\n"
+        "r = fit_model('osl', m, 53 * (1 - np.exp(-m / 53)), 0.05 + 0.04 * m / 4, density_g_cm3=1.51,"
+        " diameter_cm=3.8, phi_w_deg=22.0)\n"
+        "print(c.solver, r.derived['osl_table'], 'numba' in sys.modules, 'models.osl.lattice' in sys.modules)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
+    assert out == ["table", "1.0", "False", "False"]
