@@ -12,13 +12,15 @@ equations (semi-Lagrangian characteristics, N = 128), sharing no code with ``mod
 also gives one bare march of the model's own lattice at N = 128 (numba, no Richardson, no
 estimates), the cheapest solve the model's scheme offers.
 
-* OSL evaluation: ``osl_curve`` (default settings) against the reference on the same 200 masses up to
-  x = 4; steady state (medians after a warm-up, numba's march loaded), and from a fresh process
-  (import + the first 8 calls, at 8 nearby parameter sets as a fit would ask, each side in its own
-  new process).
+* OSL evaluation: ``osl_curve`` (default settings: answered by the precomputed table, ``models.osl.table``,
+  where it holds the parameters) against the reference on the same 200 masses up to x = 4, and the
+  model's march alone (the table off) beside it; steady state (medians after a warm-up, numba's march
+  loaded), and from a fresh process (import + the first 8 calls, at 8 nearby parameter sets as a fit
+  would ask, each side in its own new process).
   Accuracy: the largest error of each against the model's march at N = 512 on the points both flag
   converged.
-* OSL fit of 12 points with single-fill errors against one reference solve of the same 12 points;
+* OSL fit of 12 points with single-fill errors against one reference solve of the same 12 points (on the
+  table's fast path, and with the table off: the march alone);
   the same fit with 68 % profile intervals; a fit of 12 means of 30 fills (a sharp minimum: one start).
 * ``daq predict --model osl`` and ``daq --help`` as whole processes (interleaved, medians).
 * The first ``GET /fits`` after ``daq serve`` says it is ready, on a store the size of the demo's
@@ -37,6 +39,8 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from functools import partial
 from pathlib import Path
 
@@ -99,7 +103,10 @@ def _model_march(x: np.ndarray, e1: float, e2: float, n: int = REFERENCE_N) -> N
 
 def evaluation_rows(repeat: int, fresh_rounds: int) -> list[str]:
     """Steady-state and fresh-process evaluation rows, with the accuracy of each against N = 512."""
-    from models.osl import lattice  # noqa: F401 - steady state: the compiled march loaded, as a long-lived process has it
+    from models.osl import (
+        lattice,  # noqa: F401 - steady state: the compiled march loaded, as a long-lived process has it
+        solver,
+    )
     from models.osl.solver import osl_curve
 
     rows = []
@@ -108,6 +115,8 @@ def evaluation_rows(repeat: int, fresh_rounds: int) -> list[str]:
         ref = partial(reference_curve, X, e1, e2, MU_W)
         t_ref, t_ours = median_time_s(ref, repeat), median_time_s(ours, repeat)
         t_bare = median_time_s(partial(_model_march, X, e1, e2), repeat)
+        with _march_only(solver):
+            t_march = median_time_s(ours, repeat)
         c = ours()
         truth = osl_curve(X, eta1=e1, eta2=e2, mu_w=MU_W, resolution=512, diagnostics=False)
         f0_r, fq_r = ref()
@@ -115,7 +124,8 @@ def evaluation_rows(repeat: int, fresh_rounds: int) -> list[str]:
         err_ours = (np.abs(c.f0 - truth.f0)[ok0].max(initial=0), np.abs(c.fq - truth.fq)[okq].max(initial=0))
         err_ref = (np.abs(f0_r - truth.f0)[ok0].max(initial=0), np.abs(fq_r - truth.fq)[okq].max(initial=0))
         rows.append(f"| evaluation, steady: 200 masses to x = 4, {label} | {t_ours * 1e3:.2f} ms "
-                    f"({ok0.sum()}/{okq.sum()} points converged in f0/fQ; max error there {err_ours[0]:.1e} / "
+                    f"(answered by: {c.solver}; the march: {t_march * 1e3:.2f} ms; "
+                    f"{ok0.sum()}/{okq.sum()} points converged in f0/fQ; max error there {err_ours[0]:.1e} / "
                     f"{err_ours[1]:.1e}) | {t_ref * 1e3:.2f} ms (max error there {err_ref[0]:.1e} / "
                     f"{err_ref[1]:.1e}) | {t_ref / t_ours:.1f}x |")
         rows.append(f"| one bare march of the model's lattice at N = {REFERENCE_N} (numba), {label} | "
@@ -132,6 +142,16 @@ def evaluation_rows(repeat: int, fresh_rounds: int) -> list[str]:
     return rows
 
 
+@contextmanager
+def _march_only(solver) -> Iterator[None]:
+    """The model's march alone, the precomputed table switched off (``solver.TABLE``)."""
+    solver.TABLE = False
+    try:
+        yield
+    finally:
+        solver.TABLE = True
+
+
 def _ensemble(e1: float, e2: float, n: int = 12, seed: int = 3,
               fills: int = 1) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     from models.predict import predict
@@ -146,6 +166,7 @@ def _ensemble(e1: float, e2: float, n: int = 12, seed: int = 3,
 def fit_rows(repeat: int) -> list[str]:
     """A 12-point OSL fit, and with 68 % profile intervals, against one reference solve of the 12 points."""
     from models.fitting import fit_model
+    from models.osl import solver
     from models.osl.params import m_inf_unit, mass_unit_g
 
     rows = []
@@ -156,8 +177,13 @@ def fit_rows(repeat: int) -> list[str]:
         fit = partial(fit_model, "osl", m_t, m_e, delta, **RIG)
         t_fit = median_time_s(fit, repeat)
         r = fit()
-        rows.append(f"| fit, 12 points, {label} | {t_fit * 1e3:.1f} ms ({r.n_starts} starts) | "
-                    f"{t_ref * 1e3:.2f} ms (one solve) | {t_ref / t_fit:.2f}x |")
+        path = "table" if r.derived.get("osl_table") == 1.0 else "march"
+        rows.append(f"| fit, 12 points, {label} | {t_fit * 1e3:.1f} ms ({r.n_starts} starts, optimum from the "
+                    f"{path}) | {t_ref * 1e3:.2f} ms (one solve) | {t_ref / t_fit:.2f}x |")
+        with _march_only(solver):
+            t_march = median_time_s(fit, repeat)
+        rows.append(f"| fit, 12 points, the march alone (table off), {label} | {t_march * 1e3:.1f} ms | "
+                    f"{t_ref * 1e3:.2f} ms (one solve) | {t_ref / t_march:.2f}x |")
         prof = partial(fit_model, "osl", m_t, m_e, delta, profile_levels=(0.68,), **RIG)
         t_prof = median_time_s(prof, max(1, repeat // 3))
         rows.append(f"| fit + 68 % profile intervals, {label} | {t_prof * 1e3:.0f} ms | {t_ref * 1e3:.2f} ms "

@@ -208,6 +208,12 @@ def optimise(problem: Problem, starts: Sequence[NDArray[np.float64]], lo: NDArra
     ``two_phase=False`` (a restart from such a point, already next to its minimum) skips the coarse phase.
     """
     coarse = _coarse(problem) if two_phase else None
+    if coarse is None and two_phase and fast.serves(problem):  # the OSL table: one phase, the starts chosen alike
+        found = _each_start(problem, starts[:1], lo, hi, tolerance, warnings)
+        if len(starts) == 1 or (found and not _shallow(problem, found[0], starts[1:])):
+            return (found[0] if found else None), 1
+        found += _each_start(problem, starts[1:], lo, hi, tolerance, warnings)
+        return (min(found, key=lambda sol: sol.cost) if found else None), len(starts)
     if coarse is None:  # a closed form, or already at the coarse resolution: one phase
         found = _each_start(problem, starts, lo, hi, tolerance, warnings)
         return (min(found, key=lambda sol: sol.cost) if found else None), len(starts)

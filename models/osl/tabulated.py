@@ -15,6 +15,7 @@ Each returns None where the table does not answer (``table.refusal``): the calle
 from __future__ import annotations
 
 import math
+import sys
 
 import numpy as np
 from numpy.typing import NDArray
@@ -26,12 +27,14 @@ _C_D = 2.0  # 3D: fQ = 1 - 2 sigma_rz(R, H) / (rho g R)
 
 
 def _trace(s: NDArray[np.float64], h: float) -> solver._Trace:
-    """A wall trace as ``solver._march`` returns it (M_e by the wall balance, as it integrates it)."""
+    """A wall trace as ``solver._march`` returns it (M_e by the wall balance, as it integrates it), with the
+    compiled interpolation where this process has loaded it (the same bits as numpy's, faster), else numpy's."""
     m = np.empty_like(s)
     m[0] = 0.0
     np.cumsum(h * (1.0 - 0.5 * _C_D * (s[1:] + s[:-1])), out=m[1:])
     none = np.zeros(0)
-    return solver._Trace(h, s, m, none, np.zeros((0, 1)), np.zeros((0, 1)), np.zeros((3, 0, 2)), lattice_numpy)
+    kernels = sys.modules.get("models.osl.lattice", lattice_numpy)
+    return solver._Trace(h, s, m, none, np.zeros((0, 1)), np.zeros((0, 1)), np.zeros((3, 0, 2)), kernels)
 
 
 def _prepared(xs: NDArray[np.float64], e1: float, e2: float, mu_w: float, dimension: int, n: int):
@@ -234,15 +237,14 @@ def _lagrange(tt: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.
 
 
 def _basis_and_derivative(t: float, n: int, derivative: bool = True) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """T_0..T_{n-1} at t and (with ``derivative``) their derivatives (T'_{k+1} = 2 T_k + 2 t T'_k - T'_{k-1})."""
+    """T_0..T_{n-1} at t in [-1, 1] (cos k theta, t = cos theta) and, with ``derivative``, their derivatives
+    k sin(k theta) / sin(theta) (k^2 and (-1)^(k+1) k^2 at the ends)."""
+    theta = math.acos(min(max(t, -1.0), 1.0))
+    k = np.arange(n)
+    val = np.cos(k * theta)
     if not derivative:
-        return np.cos(np.arange(n) * math.acos(min(max(t, -1.0), 1.0))), np.zeros(0)
-    val, der = np.zeros(n), np.zeros(n)
-    val[0] = 1.0
-    if n > 1:
-        val[1], der[1] = t, 1.0
-    for k in range(1, n - 1):
-        val[k + 1] = 2.0 * t * val[k] - val[k - 1]
-        der[k + 1] = 2.0 * val[k] + 2.0 * t * der[k] - der[k - 1]
-    return val, der
-
+        return val, val[:0]
+    sin = math.sin(theta)
+    if sin < 1e-6:  # at an end of the interval (a node of the Lobatto grid can sit there)
+        return val, (k * k) * (1.0 if t > 0 else -(-1.0) ** k)
+    return val, k * np.sin(k * theta) / sin
