@@ -31,6 +31,11 @@ the depth where M_e is undefined the deep asymptote (f0 = 1, fQ = 0) is returned
 unconverged.  An axis regularisation length (off by default) switches to the regularised solver
 of ``_osl_grid`` and is recorded in the result.
 
+Where it holds the request (phi_w = 22 deg, resolution 64 or 128, the common parameters and depths), a
+precomputed table of the march's wall traces answers instead of marching (``models.osl.table``,
+``tabulated``; ``TABLE``): the same curve within a bound verified against the march, which is added to
+every error estimate.  ``OslCurve.solver`` says which answered.
+
 The march has two implementations that give the same bits: numba's compiled ``lattice`` and the
 numpy ``lattice_numpy`` (vectorised along the lattice's anti-diagonals, slower per node).  Importing
 numba and loading the compiled march from its cache costs a fresh process about a second, more than

@@ -1,28 +1,25 @@
-"""The OSL-3D march at the default resolution, precomputed: its wall traces tabulated over (eta1, eta2).
+"""The OSL-3D march precomputed: its wall traces tabulated over (eta1, eta2) at the rigs' wall friction.
 
 Why it can be tabulated exactly.  The march (``models.osl.solver``) runs on a lattice whose row step is
 h = Z / N, Z = R/c+ + R/|c-| the round-trip depth of the corner front.  In the depth coordinate
-s = z / Z (round trips) its nodes sit at s = j / N for *every* parameter set, and so do the cusps of
-f0 and fQ (the front returns to the wall at s = 1, 2, ...).  Each nodal value of the wall trace, at a
-fixed node j, is then a smooth function of the parameters: measured, a Chebyshev series of 14 x 26
-terms in (log eta1, delta) reproduces the march's nodal values to about 1e-8, cusps included, where
-a table smooth in depth cannot get below 1e-4 next to a cusp.  So the table holds, for the three
-marches of a curve (resolutions N/2, N, 2N), the wall shear sigma_rz(R, j h) at every node down to
-``S_MAX`` round trips, as Chebyshev coefficients in
+s = z / Z (round trips) its wall nodes sit at s = j / N for *every* parameter set, and so do the cusps
+of f0 and fQ (the front returns to the wall at s = 1, 2, ...).  Each nodal value of the wall trace, at
+a fixed node j, is then a smooth function of the parameters: a Chebyshev series of 12 x 24 terms in
+(log eta1, delta) reproduces the march's nodal values to about 1e-7, cusps included, where a series
+smooth in depth misses the march by 1e-5 to 1e-3 next to a cusp.  So the table holds the wall shear
+sigma_rz(R, j h) of the marches at N = 32, 64, 128 and 256 (the three marches, N/2, N, 2N, of the
+curves at 64 and 128) down to a patch's depth, as Chebyshev coefficients in
 
-    a = log(eta1) on ETA1_RANGE,   d = delta = eta2 / sqrt(eta2^2 + 4 eta1) on DELTA_RANGE,
+    a = log(eta1) on the patch's eta1 range,   d = delta = eta2 / sqrt(eta2^2 + 4 eta1) on its delta range,
 
-at the one wall friction the rigs use (``MU_W``, phi_w = 22 deg).  Evaluating it rebuilds the three
-traces and hands them to the solver's own Richardson extrapolation, interpolation, windowed error
-estimates and converged-range scan: a curve from the table is the march's curve, every field of it,
-to the table's interpolation error (``bound``, verified against the march at parameter points off
-the build grid by ``python -m models.osl.build_table``), which is added to each error estimate.
-
-delta is the second coordinate because the validity depths depend on it alone: in s, M_e is undefined
-from k2 - (1 - delta)/2 (k2 = ceil(2/delta)), so with delta <= 0.64 the whole table, down to S_MAX,
-lies above it.  Outside the table (its parameter box, another wall friction, another resolution, a
-2D column, an axis regularisation length, an overload's tension check, or a point deeper than S_MAX
-round trips) nothing is answered here: ``covers`` says why and the caller marches.
+at the one wall friction the rigs use (``MU_W``, phi_w = 22 deg).  delta is the second coordinate
+because the validity depths depend on it alone: in s, M_e is undefined from k2 - (1 - delta)/2
+(k2 = ceil(2/delta)).  Each patch (``PATCHES``) is valid down to its depth and admissible at every
+node.  ``models.osl.tabulated`` turns the traces into curves and values (and their derivatives);
+``bounds`` gives the interpolation bound, by depth class, that ``python -m models.osl.build_table``
+verified against the march at parameter points off the build grid.  Outside the table (another wall
+friction or resolution, a 2D column, parameters in no patch, a point deeper than the patch holds)
+``find`` returns None, ``refusal`` says why, and the caller marches.
 """
 
 from __future__ import annotations
