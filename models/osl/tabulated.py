@@ -167,7 +167,8 @@ def _evaluate(xs: NDArray[np.float64], e1: float, e2: float, mu_w: float, dimens
     hi_seg = np.minimum(lo_seg + n, last)
     first = np.maximum(np.minimum(j - 1, hi_seg - 3), lo_seg)
     first = np.where(first + 3 > last, max(0, last - 3), first)
-    cols = np.stack([j, j + 1, first, first + 1, first + 2, first + 3])  # (6, points)
+    cols = first + _SHIFTS  # (6, points): j, j + 1 and the 4-node stencil
+    cols[0], cols[1] = j, j + 1
     a, d = patch.coordinates(e1, e2)
     ta, dta = _basis_and_derivative(a, patch.n_eta1, gradient)
     td, dtd = _basis_and_derivative(d, patch.n_delta, gradient)
@@ -185,55 +186,58 @@ def _evaluate(xs: NDArray[np.float64], e1: float, e2: float, mu_w: float, dimens
     size = xs.size
     sig = got[:, : 6 * size].reshape(len(ws), 6, size)
     mas = got[:, 6 * size:].reshape(len(ws), 2, size)
-    big_f = 1.0 - _C_D * sig[0]  # nodal fQ at (j, j+1, stencil)
-    big_m = h * (cols[:2] + mas[0])  # nodal M_e at (j, j+1)
-    h00, h10 = (1.0 + 2.0 * t) * (1.0 - t) ** 2, t * (1.0 - t) ** 2
-    h01, h11 = t * t * (3.0 - 2.0 * t), t * t * (t - 1.0)
-    big_h = h00 * big_m[0] + h10 * h * big_f[0] + h01 * big_m[1] + h11 * h * big_f[1]
-    tt = u - first
-    basis, slope = _lagrange(tt)
-    fq = np.einsum("ip,ip->p", basis, big_f[2:])
-    f0 = big_h / m_inf
-    beyond = xs > x_limit
+    # nodal fQ at (j, j+1, stencil) and M_e at (j, j+1), for each row (value, d/da, d/dd at fixed h)
+    big_f = -_C_D * sig
+    big_f[0] += 1.0
+    big_m = h * mas
+    big_m[0] += h * cols[:2]
+    # cubic Hermite (M_e, slope fQ) and the Lagrange stencil (fQ), as matrices on the powers of t and tt
+    powers_t = t ** _POWERS
+    powers_tt = (u - first) ** _POWERS
+    nodal = np.stack([big_m[:, 0], h * big_f[:, 0], big_m[:, 1], h * big_f[:, 1]], axis=1)  # (rows, 4, points)
+    basis = _LAGRANGE @ powers_tt
     if not gradient:
-        if beyond.any():
-            f0, fq = np.where(beyond, 1.0, f0), np.where(beyond, 0.0, fq)
+        f0 = np.einsum("ip,ip->p", _HERMITE @ powers_t, nodal[0]) / m_inf
+        fq = np.einsum("ip,ip->p", basis, big_f[0, 2:])
+        if (xs > x_limit).any():
+            f0, fq = np.where(xs > x_limit, 1.0, f0), np.where(xs > x_limit, 0.0, fq)
         return f0, fq
-    # the chain to (eta1, eta2): the coordinates (a, d), the round-trip depth Z (h = Z / n) and M_inf
+    big_h = np.einsum("ip,rip->rp", _HERMITE @ powers_t, nodal)  # (rows, points)
+    fq_rows = np.einsum("ip,rip->rp", basis, big_f[:, 2:])
+    f0, fq = big_h[0] / m_inf, fq_rows[0]
+    # the chain to (eta1, eta2): the coordinates (a, d), the step h = Z / n (M_e is of degree 1 in h at
+    # fixed sigma: d/dh = M_e / h), the point's lattice coordinate u = x M_inf / h, and M_inf
     root = math.sqrt(e2 * e2 + 4.0 * e1)
     la, lb = math.log(patch.eta1_range[0]), math.log(patch.eta1_range[1])
     da = np.array([2.0 / ((lb - la) * e1), 0.0])
     dd = np.array([-2.0 * e2, 4.0 * e1]) / root**3 * (2.0 / (patch.delta_range[1] - patch.delta_range[0]))
     dh = np.array([2.0 / (root * e1) - root / (e1 * e1), e2 / (root * e1)]) / n
     dm_inf = np.array([-m_inf / e1, -1.0 / (3.0 * e1)])
-    dsig = da[:, None, None] * sig[1] + dd[:, None, None] * sig[2]  # (2, 6, points)
-    dbig_f = -_C_D * dsig
-    dbig_m = dh[:, None, None] * (cols[:2] + mas[0]) + h * (da[:, None, None] * mas[1] + dd[:, None, None] * mas[2])
-    du = np.where(clamped, 0.0, xs)[None, :] * dm_inf[:, None] / h - np.outer(dh, u / h)  # d(z / h)
-    g00, g10 = 6.0 * t * t - 6.0 * t, 3.0 * t * t - 4.0 * t + 1.0
-    g01, g11 = 6.0 * t - 6.0 * t * t, 3.0 * t * t - 2.0 * t
-    dh_du = g00 * big_m[0] + g10 * h * big_f[0] + g01 * big_m[1] + g11 * h * big_f[1]
-    dbig_h = (dh_du * du + h00 * dbig_m[:, 0] + h10 * (np.outer(dh, big_f[0]) + h * dbig_f[:, 0])
-              + h01 * dbig_m[:, 1] + h11 * (np.outer(dh, big_f[1]) + h * dbig_f[:, 1]))
-    df0 = dbig_h / m_inf - np.outer(dm_inf, big_h) / (m_inf * m_inf)
-    fq_u = np.einsum("ip,ip->p", slope, big_f[2:])
-    dfq = fq_u * du + np.einsum("ip,kip->kp", basis, dbig_f[:, 2:])
+    du = np.outer(dm_inf, np.where(clamped, 0.0, xs) / h) - np.outer(dh, u / h)  # d(z / h)
+    dh_du = np.einsum("ip,ip->p", _HERMITE_SLOPE @ powers_t, nodal[0])
+    fq_u = np.einsum("ip,ip->p", _LAGRANGE_SLOPE @ powers_tt, big_f[0, 2:])
+    dbig_h = dh_du * du + np.outer(da, big_h[1]) + np.outer(dd, big_h[2]) + np.outer(dh, big_h[0] / h)
+    df0 = dbig_h / m_inf - np.outer(dm_inf, big_h[0]) / (m_inf * m_inf)
+    dfq = fq_u * du + np.outer(da, fq_rows[1]) + np.outer(dd, fq_rows[2])
     du_dx = np.where(clamped, 0.0, m_inf / h)
     f0_x, fq_x = dh_du * du_dx / m_inf, fq_u * du_dx
+    beyond = xs > x_limit
     if beyond.any():
         f0, fq = np.where(beyond, 1.0, f0), np.where(beyond, 0.0, fq)
         df0, dfq = np.where(beyond, 0.0, df0), np.where(beyond, 0.0, dfq)
         f0_x, fq_x = np.where(beyond, 0.0, f0_x), np.where(beyond, 0.0, fq_x)
     return f0, fq, df0, dfq, f0_x, fq_x
 
-
-def _lagrange(tt: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """The 4-node Lagrange weights at tt (nodes 0..3) and their derivatives, each (4, points)."""
-    r1, r2, r3 = tt - 1.0, tt - 2.0, tt - 3.0
-    basis = np.stack([-r1 * r2 * r3 / 6.0, tt * r2 * r3 / 2.0, -tt * r1 * r3 / 2.0, tt * r1 * r2 / 6.0])
-    slope = np.stack([-(r2 * r3 + r1 * r3 + r1 * r2) / 6.0, (r2 * r3 + tt * r3 + tt * r2) / 2.0,
-                      -(r1 * r3 + tt * r3 + tt * r1) / 2.0, (r1 * r2 + tt * r2 + tt * r1) / 6.0])
-    return basis, slope
+_POWERS = np.arange(4.0)[:, None]  # t^0 .. t^3 as rows
+_SHIFTS = np.arange(-2, 4)[:, None]  # rows 2..5: first + 0..3 (rows 0, 1 are overwritten with j, j + 1)
+# cubic Hermite on [0, 1] (h00, h10, h01, h11) and their t-derivatives, on the powers 1, t, t^2, t^3
+_HERMITE = np.array([[1.0, 0.0, -3.0, 2.0], [0.0, 1.0, -2.0, 1.0], [0.0, 0.0, 3.0, -2.0], [0.0, 0.0, -1.0, 1.0]])
+_HERMITE_SLOPE = np.array([[0.0, -6.0, 6.0, 0.0], [1.0, -4.0, 3.0, 0.0], [0.0, 6.0, -6.0, 0.0], [0.0, -2.0, 3.0, 0.0]])
+# the 4-node Lagrange weights on the nodes 0, 1, 2, 3 and their derivatives, on the same powers
+_LAGRANGE = np.array([[1.0, -11.0 / 6.0, 1.0, -1.0 / 6.0], [0.0, 3.0, -2.5, 0.5],
+                      [0.0, -1.5, 2.0, -0.5], [0.0, 1.0 / 3.0, -0.5, 1.0 / 6.0]])
+_LAGRANGE_SLOPE = np.array([[-11.0 / 6.0, 2.0, -0.5, 0.0], [3.0, -5.0, 1.5, 0.0],
+                            [-1.5, 4.0, -1.5, 0.0], [1.0 / 3.0, -1.0, 0.5, 0.0]])
 
 
 def _basis_and_derivative(t: float, n: int, derivative: bool = True) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
