@@ -60,10 +60,12 @@ FRESH_OURS = """
 import time
 t0 = time.perf_counter()
 import numpy as np
+from models.osl import tabulated
 from models.osl.solver import osl_curve
 x = np.linspace(0.0, 4.0, 200)
-for i in range(8):
-    c = osl_curve(x, eta1={e1} * (1 + 0.01 * i), eta2={e2} * (1 - 0.01 * i), mu_w={mu})
+for i in range(8):  # the model's evaluation: the table where it holds the request, else the march
+    kw = dict(eta1={e1} * (1 + 0.01 * i), eta2={e2} * (1 - 0.01 * i), mu_w={mu})
+    c = tabulated.osl_curve(x, **kw) or osl_curve(x, **kw)
 import sys
 print(time.perf_counter() - t0, 'numba' in sys.modules)
 """
@@ -105,18 +107,19 @@ def evaluation_rows(repeat: int, fresh_rounds: int) -> list[str]:
     """Steady-state and fresh-process evaluation rows, with the accuracy of each against N = 512."""
     from models.osl import (
         lattice,  # noqa: F401 - steady state: the compiled march loaded, as a long-lived process has it
-        solver,
+        tabulated,
     )
     from models.osl.solver import osl_curve
 
     rows = []
     for label, (e1, e2) in SETS.items():
-        ours = partial(osl_curve, X, eta1=e1, eta2=e2, mu_w=MU_W)
+        # the model's evaluation: the table where it holds the request, else the march (models.registry)
+        ours = partial(lambda *a, **k: tabulated.osl_curve(*a, **k) or osl_curve(*a, **k), X, eta1=e1, eta2=e2,
+                       mu_w=MU_W)
         ref = partial(reference_curve, X, e1, e2, MU_W)
         t_ref, t_ours = median_time_s(ref, repeat), median_time_s(ours, repeat)
         t_bare = median_time_s(partial(_model_march, X, e1, e2), repeat)
-        with _march_only(solver):
-            t_march = median_time_s(ours, repeat)
+        t_march = median_time_s(partial(osl_curve, X, eta1=e1, eta2=e2, mu_w=MU_W), repeat)
         c = ours()
         truth = osl_curve(X, eta1=e1, eta2=e2, mu_w=MU_W, resolution=512, diagnostics=False)
         f0_r, fq_r = ref()
@@ -143,13 +146,15 @@ def evaluation_rows(repeat: int, fresh_rounds: int) -> list[str]:
 
 
 @contextmanager
-def _march_only(solver) -> Iterator[None]:
-    """The model's march alone, the precomputed table switched off (``solver.TABLE``)."""
-    solver.TABLE = False
+def _march_only() -> Iterator[None]:
+    """The model's march alone: the precomputed table switched off (``models.osl.table.ENABLED``)."""
+    from models.osl import table
+
+    table.ENABLED = False
     try:
         yield
     finally:
-        solver.TABLE = True
+        table.ENABLED = True
 
 
 def _ensemble(e1: float, e2: float, n: int = 12, seed: int = 3,
@@ -166,7 +171,6 @@ def _ensemble(e1: float, e2: float, n: int = 12, seed: int = 3,
 def fit_rows(repeat: int) -> list[str]:
     """A 12-point OSL fit, and with 68 % profile intervals, against one reference solve of the 12 points."""
     from models.fitting import fit_model
-    from models.osl import solver
     from models.osl.params import m_inf_unit, mass_unit_g
 
     rows = []
@@ -180,7 +184,7 @@ def fit_rows(repeat: int) -> list[str]:
         path = "table" if r.derived.get("osl_table") == 1.0 else "march"
         rows.append(f"| fit, 12 points, {label} | {t_fit * 1e3:.1f} ms ({r.n_starts} starts, optimum from the "
                     f"{path}) | {t_ref * 1e3:.2f} ms (one solve) | {t_ref / t_fit:.2f}x |")
-        with _march_only(solver):
+        with _march_only():
             t_march = median_time_s(fit, repeat)
         rows.append(f"| fit, 12 points, the march alone (table off), {label} | {t_march * 1e3:.1f} ms | "
                     f"{t_ref * 1e3:.2f} ms (one solve) | {t_ref / t_march:.2f}x |")

@@ -206,10 +206,14 @@ def _osl_evaluate(params, column, m_t, q, options) -> Evaluation:
     # tension check for each overload down to its deepest point
     loads = sorted({float(v) for v in q if v > 0.0})
     deepest = {v: float(m_t[q == v].max()) for v in loads}
-    curve = osl.osl_curve(m_t / m_inf, eta1=eta1, eta2=eta2, mu_w=mu_w, dimension=column.dimension,
-                          resolution=options.resolution, tolerance=options.tolerance,
-                          overloads_over_m_inf=[(v / m_inf, deepest[v] / m_inf) for v in loads],
-                          axis_length_r=ell_r, diagnostics=options.diagnostics, estimates=options.estimates)
+    kwargs = dict(eta1=eta1, eta2=eta2, mu_w=mu_w, dimension=column.dimension, resolution=options.resolution,
+                  tolerance=options.tolerance, overloads_over_m_inf=[(v / m_inf, deepest[v] / m_inf) for v in loads],
+                  diagnostics=options.diagnostics, estimates=options.estimates)
+    from models.osl import tabulated  # the precomputed march first (None where it does not hold the request)
+
+    curve = tabulated.osl_curve(m_t / m_inf, **kwargs) if ell_r == 0.0 else None
+    if curve is None:
+        curve = osl.osl_curve(m_t / m_inf, axis_length_r=ell_r, **kwargs)
     m_e = m_inf * curve.f0 + q * curve.fq
     loaded = q > 0.0
     converged = curve.f0_converged & (~loaded | curve.fq_converged)
@@ -240,8 +244,11 @@ def _osl_values_only(osl, eta1, eta2, column, m_t, q, m_inf, resolution) -> Eval
     beyond saying so."""
     import numpy as np  # loaded already: the solver uses it
 
-    f0, fq = osl.osl_values(m_t / m_inf, eta1=eta1, eta2=eta2, mu_w=column.mu_w, dimension=column.dimension,
-                            resolution=resolution)
+    from models.osl import tabulated  # the precomputed march first (None where it does not hold the request)
+
+    kwargs = dict(eta1=eta1, eta2=eta2, mu_w=column.mu_w, dimension=column.dimension, resolution=resolution)
+    got = tabulated.osl_values(m_t / m_inf, **kwargs)
+    f0, fq = got if got is not None else osl.osl_values(m_t / m_inf, **kwargs)
     none = np.zeros(m_t.size, dtype=bool)
     return Evaluation(m_inf * f0 + q * fq, none, m_inf, 0.0, {"m_inf_g": m_inf, "resolution": float(resolution)},
                       ("values only (estimates=False): no error estimates, nothing flagged converged",),

@@ -2,13 +2,13 @@
 
 Where the table (``models.osl.table``) holds the problem's column and resolution, every model value a
 fit asks for (the optimiser's residuals, the covariance's differences, the linearisation check and the
-profiles) is answered from it by the evaluators themselves (``models.osl.solver`` looks there first),
-so the fit needs no march, no numba and no coarse phase (``serves``; the coarse phase exists to make
-marches cheap).  ``jacobian`` gives least_squares the residuals' exact Jacobian from the table's
-derivatives instead of its own differences.  At a parameter point the table does not cover (outside
-its box, or a point deeper than it holds) the evaluators march and the Jacobian is differenced: the
-fit is then today's, point by point, and its result says which path its optimum took
-(``derived["osl_table"]``: 1 the table, 0 the march).
+profiles) is answered from it by the model's evaluator itself (``models.registry`` asks
+``models.osl.tabulated`` first), so the fit needs no march, no numba and no coarse phase (``serves``;
+the coarse phase exists to make marches cheap).  ``objective`` gives least_squares the table's residuals
+and their exact Jacobian, from one evaluation, instead of its own differences.  At a parameter point
+the table does not cover (outside its patches, or a point deeper than it holds) the evaluator marches
+and the Jacobian is differenced: the fit is then today's, point by point, and its result says which
+path its optimum took (``derived["osl_table"]``: 1 the table, 0 the march).
 
 The accuracy contract is the table's: its values are the march's at the same resolution within the
 bound its build verified off the build grid (about 1e-8 of M_inf in f0 away from the front returns),
@@ -20,13 +20,43 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from typing import TYPE_CHECKING
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
 
-if TYPE_CHECKING:
-    from .solve import Problem
+
+class Problem(Protocol):
+    """What this module reads of a fit's problem (``solve.Problem``; named here structurally, so that the
+    two modules do not import each other)."""
+
+    @property
+    def spec(self) -> Any: ...  # noqa: D102
+
+    @property
+    def column(self) -> Any: ...  # noqa: D102
+
+    @property
+    def options(self) -> Any: ...  # noqa: D102
+
+    @property
+    def m_t(self) -> NDArray[np.float64]: ...  # noqa: D102
+
+    @property
+    def m_e(self) -> NDArray[np.float64]: ...  # noqa: D102
+
+    @property
+    def q(self) -> NDArray[np.float64]: ...  # noqa: D102
+
+    @property
+    def free(self) -> tuple[str, ...]: ...  # noqa: D102
+
+    @property
+    def weight_error(self) -> NDArray[np.float64]: ...  # noqa: D102
+
+    def params(self, theta: NDArray[np.float64]) -> dict[str, float]: ...  # noqa: D102
+
+    def residuals(self, theta: NDArray[np.float64]) -> NDArray[np.float64]: ...  # noqa: D102
 
 
 def serves(problem: Problem) -> bool:
@@ -34,9 +64,9 @@ def serves(problem: Problem) -> bool:
     a tabulated resolution), so its evaluations come from the table wherever the parameters are covered."""
     if problem.spec.name != "osl" or problem.options.axis_length_cm > 0.0 or problem.column.dimension != 3:
         return False
-    from models.osl import solver, table
+    from models.osl import table
 
-    if not solver.TABLE or problem.options.resolution not in table.RESOLUTIONS:
+    if not table.ENABLED or problem.options.resolution not in table.RESOLUTIONS:
         return False
     return abs(problem.column.mu_w - table.MU_W) <= 1e-12 * table.MU_W and table.load() is not None
 

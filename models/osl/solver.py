@@ -31,11 +31,6 @@ the depth where M_e is undefined the deep asymptote (f0 = 1, fQ = 0) is returned
 unconverged.  An axis regularisation length (off by default) switches to the regularised solver
 of ``_osl_grid`` and is recorded in the result.
 
-Where it holds the request (phi_w = 22 deg, resolution 64 or 128, the common parameters and depths), a
-precomputed table of the march's wall traces answers instead of marching (``models.osl.table``,
-``tabulated``; ``TABLE``): the same curve within a bound verified against the march, which is added to
-every error estimate.  ``OslCurve.solver`` says which answered.
-
 The march has two implementations that give the same bits: numba's compiled ``lattice`` and the
 numpy ``lattice_numpy`` (vectorised along the lattice's anti-diagonals, slower per node).  Importing
 numba and loading the compiled march from its cache costs a fresh process about a second, more than
@@ -72,9 +67,6 @@ _N_PROBES = 6
 _NODE_BUDGET = 4.0e7  # lattice nodes of the fine march (~0.3 s); deeper columns are flagged, not marched
 _JANSSEN_LIMIT_RATIO = 0.01  # a front round trip below 1% of H_inf: the curve is Janssen's to 5e-6
 
-# True: osl_curve and osl_values answer from the precomputed table (models.osl.table) where it covers the
-# request, marching nowhere; False: always march (tests set it to compare the two)
-TABLE = True
 KERNELS = "auto"  # which march: "auto" (below), "numpy" or "compiled"; tests set it to compare the two
 # ~1-2 s of numpy march (2.5e5-4e5 nodes/s on this 2-core machine): about what importing numba and loading
 # the march costs (0.8-0.9 s measured; seconds when the machine is overloaded).  2e6 nodes (calibrated as
@@ -281,12 +273,6 @@ def osl_curve(
 
         return OslCurve(**_osl_grid.regularised_curve(xs, e1, e2, mu_w, dimension, n, tol,
                                                        tuple(overloads_over_m_inf), ell, X_CAP))
-    if TABLE:  # the precomputed table answers where it covers the request (else None)
-        from models.osl import tabulated
-
-        tab = tabulated.curve(xs, e1, e2, mu_w, dimension, n, tol, diagnostics, estimates, tuple(overloads_over_m_inf))
-        if tab is not None:
-            return tab
     return _lattice_curve(xs, e1, e2, mu_w, dimension, n, tol, tuple(overloads_over_m_inf), diagnostics, estimates)
 
 
@@ -316,12 +302,6 @@ def osl_values(
     fit's first phase (``models.fitting.solve``) several times less.
     """
     xs, e1, e2, mu_w, n = _checked(x, eta1, eta2, mu_w, dimension, resolution)
-    if TABLE:  # the precomputed table answers where it covers the request (else None)
-        from models.osl import tabulated
-
-        tab = tabulated.values(xs, e1, e2, mu_w, dimension, n)
-        if tab is not None:
-            return tab
     plan = _plan(xs, e1, e2, mu_w, dimension, n)
     if plan is None:  # the Janssen limit, in closed form
         return -np.expm1(-xs), np.exp(-xs)

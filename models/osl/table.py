@@ -33,6 +33,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 TABLE_PATH = Path(__file__).with_name("osl_table.npz")
+# True: the model's evaluations (models.registry: predict, fits) ask the table first; False: they always march
+# (tests and benchmarks set it to compare the two)
+ENABLED = True
 PHI_W_DEG = 22.0
 MU_W = math.tan(math.radians(PHI_W_DEG))  # = models.janssen.wall_friction(22.0), bit for bit
 # cells (at N = 64) past a patch's depth: the error window reaches 2 cells past a point, its stencil 2 more
@@ -155,11 +158,10 @@ class PatchTable:
 
     def __init__(self, patch: Patch, coef: NDArray, bound_f0: NDArray, bound_fq: NDArray) -> None:
         self.patch = patch
-        coef = np.asarray(coef, dtype=np.float64)  # (n_eta1 * n_delta, nodes of the traces end to end)
         ends = np.cumsum([0] + [patch.trace_nodes(n) for n in patch.trace_resolutions])
-        # one contiguous block per trace: a contraction reads only the traces it needs
-        self.coef = {n: np.ascontiguousarray(coef[:, lo:hi])
-                     for n, lo, hi in zip(patch.trace_resolutions, ends, ends[1:])}
+        # (n_eta1 * n_delta, nodes of the traces end to end) as shipped; one contiguous float64 block per
+        # trace, made when first used (a default-resolution call never reads the 256 trace)
+        self.coef = _Blocks(coef, dict(zip(patch.trace_resolutions, zip(ends, ends[1:]))))
         self._richardson: dict[int, tuple[NDArray[np.float64], int]] = {}
         # the interpolation bound at each resolution and depth class (``depth_class``), verified off the build grid
         self.bound_f0 = dict(zip(patch.resolutions, np.asarray(bound_f0, dtype=np.float64)))
@@ -209,6 +211,20 @@ class PatchTable:
         return self.bound_f0[n][c], self.bound_fq[n][c]
 
 
+class _Blocks:
+    """The coefficients of each trace, by resolution, as contiguous float64 blocks made on first use."""
+
+    def __init__(self, raw: NDArray, spans: dict[int, tuple[int, int]]) -> None:
+        self.raw, self.spans = raw, spans
+        self.made: dict[int, NDArray[np.float64]] = {}
+
+    def __getitem__(self, n: int) -> NDArray[np.float64]:
+        if n not in self.made:
+            lo, hi = self.spans[n]
+            self.made[n] = np.ascontiguousarray(self.raw[:, lo:hi], dtype=np.float64)
+        return self.made[n]
+
+
 class Table:
     """The shipped table: its patches (see the module docstring)."""
 
@@ -240,7 +256,7 @@ def find(eta1: float, eta2: float, mu_w: float, dimension: int, resolution: int,
          s_max: float) -> PatchTable | None:
     """The patch that answers this request (None: the table does not; ``refusal`` says why).  ``s_max``:
     the deepest point, in round trips."""
-    if dimension != 3 or resolution not in RESOLUTIONS or abs(mu_w - MU_W) > 1e-12 * MU_W:
+    if not ENABLED or dimension != 3 or resolution not in RESOLUTIONS or abs(mu_w - MU_W) > 1e-12 * MU_W:
         return None
     tab = load()
     return None if tab is None else tab.find(eta1, eta2, resolution, s_max)
@@ -248,6 +264,8 @@ def find(eta1: float, eta2: float, mu_w: float, dimension: int, resolution: int,
 
 def refusal(eta1: float, eta2: float, mu_w: float, dimension: int, resolution: int, s_max: float) -> str | None:
     """Why the table does not answer this request (None: it does)."""
+    if not ENABLED:
+        return "the table is switched off (models.osl.table.ENABLED)"
     if dimension != 3:
         return "a 2D column"
     if resolution not in RESOLUTIONS:

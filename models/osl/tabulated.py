@@ -1,5 +1,9 @@
 """OSL curves and values answered from the precomputed table (``models.osl.table``), without marching.
 
+``osl_curve`` and ``osl_values`` take the arguments of the solver's functions of those names and return
+None where the table does not answer; the model's evaluator (``models.registry``: predict, fits) asks
+them first and marches otherwise.  ``solver.osl_curve`` itself always marches.
+
 ``curve`` rebuilds the three wall traces of a curve from the table and runs on them what
 ``models.osl.solver`` runs on the traces of its marches: the Richardson extrapolation, the
 interpolation, the windowed error estimates and the converged-range scan (the same functions; the
@@ -9,21 +13,42 @@ added.  ``values`` is ``solver.osl_values`` from the table, and ``values_and_gra
 exact derivatives of those values with respect to (eta1, eta2) (the table's Chebyshev series, the
 traces' integral and the interpolation, differentiated by hand), which fits take as their Jacobian.
 
-Each returns None where the table does not answer (``table.refusal``): the caller marches.
+Each returns None where the table does not answer (``table.refusal``): the caller marches.  This module
+uses the solver's own pieces; the solver does not know of it.
 """
 
 from __future__ import annotations
 
 import math
 import sys
+from collections.abc import Sequence
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
-from models._checks import require_non_negative
-from models.osl import lattice_numpy, solver, table
+from models._checks import require_in_range, require_non_negative
+from models.osl import DEFAULT_RESOLUTION, DEFAULT_TOLERANCE, lattice_numpy, solver, table
 
 _C_D = 2.0  # 3D: fQ = 1 - 2 sigma_rz(R, H) / (rho g R)
+
+
+def osl_curve(x: ArrayLike, *, eta1: float, eta2: float, mu_w: float, dimension: int = 3,
+              resolution: int = DEFAULT_RESOLUTION, tolerance: float = DEFAULT_TOLERANCE,
+              overloads_over_m_inf: Sequence[float] | Sequence[tuple[float, float]] = (),
+              diagnostics: bool = True, estimates: bool = True) -> solver.OslCurve | None:
+    """``solver.osl_curve`` (no axis length) from the table, with the same arguments and checks; None where
+    the table does not answer (``table.refusal``): the caller marches."""
+    xs, e1, e2, mu_w, n = solver._checked(x, eta1, eta2, mu_w, dimension, resolution)
+    tol = require_in_range("tolerance", tolerance, 1e-14, 1.0, open_low=True)
+    return curve(xs, e1, e2, mu_w, dimension, n, tol, diagnostics, estimates, tuple(overloads_over_m_inf))
+
+
+def osl_values(x: ArrayLike, *, eta1: float, eta2: float, mu_w: float, dimension: int = 3,
+               resolution: int = DEFAULT_RESOLUTION) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
+    """``solver.osl_values`` from the table, the values of ``osl_curve`` here bit for bit; None where the
+    table does not answer."""
+    xs, e1, e2, mu_w, n = solver._checked(x, eta1, eta2, mu_w, dimension, resolution)
+    return values(xs, e1, e2, mu_w, dimension, n)
 
 
 def _trace(s: NDArray[np.float64], h: float) -> solver._Trace:

@@ -21,7 +21,6 @@ from models import (
     osl_m_inf_g,
     osl_validity,
 )
-from models.osl import solver
 from models.osl.lattice import march
 from models.osl.params import characteristics
 from tests.helpers.vectors import load_vector
@@ -188,10 +187,8 @@ def test_deep_asymptote_closed_form_table1() -> None:
 
 
 @pytest.mark.parametrize("eta2", [-0.5, 0.0, 0.3, 1.03])
-def test_3d_global_mass_balance(eta2: float, monkeypatch) -> None:
-    # base integral of sigma_zz vs M_t - wall shear integral, at probe depths in the bounded range; a check of
-    # the march's field, which the precomputed table does not hold (it reports balance_residual None)
-    monkeypatch.setattr(solver, "TABLE", False)
+def test_3d_global_mass_balance(eta2: float) -> None:
+    # base integral of sigma_zz vs M_t - wall shear integral, at probe depths in the bounded range
     c = osl_curve(np.linspace(0, 3, 7), eta1=0.55, eta2=eta2, mu_w=MU, resolution=64)
     assert c.balance_residual is not None and c.balance_residual < 2e-4
 

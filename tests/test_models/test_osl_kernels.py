@@ -47,7 +47,6 @@ def test_a_curve_is_the_same_whichever_march(monkeypatch):
                   overloads_over_m_inf=[0.4])
     x = [0.1, 0.9, 1.9, 2.5]
     curves = {}
-    monkeypatch.setattr(solver, "TABLE", False)  # the marches themselves, not the precomputed table
     for kernels in ("compiled", "numpy"):
         monkeypatch.setattr(solver, "KERNELS", kernels)
         curves[kernels] = solver.osl_curve(x, **kwargs)

@@ -1,7 +1,8 @@
 """The precomputed OSL table (models.osl.table) against the march it stands for, and the fits' fast path.
 
-The march (``solver.TABLE = False``) is the independent reference here: the table's numbers are compared
-with it at parameter points drawn off the table's build nodes, never with the table's own numbers.
+The march (``solver.osl_curve``, which never reads the table) is the independent reference here: the
+table's numbers (``tabulated.osl_curve``) are compared with it at parameter points drawn off the table's
+build nodes, never with the table's own numbers.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ from models.fitting import fit_model
 from models.osl import solver, table, tabulated
 from models.osl.params import characteristics, m_inf_unit
 from models.predict import predict
+from models.registry import Column, Options, get_model
 
 MU_W = table.MU_W
 RIG = dict(density_g_cm3=1.51, diameter_cm=3.8, phi_w_deg=22.0)
@@ -35,13 +37,10 @@ def _points(patch: table.Patch, count: int, seed: int) -> list[tuple[float, floa
     return out
 
 
-def _curves(x, monkeypatch, **kwargs):
-    monkeypatch.setattr(solver, "TABLE", True)
-    ours = solver.osl_curve(x, mu_w=MU_W, **kwargs)
-    monkeypatch.setattr(solver, "TABLE", False)
-    march = solver.osl_curve(x, mu_w=MU_W, **kwargs)
-    monkeypatch.setattr(solver, "TABLE", True)
-    return ours, march
+def _curves(x, **kwargs):
+    ours = tabulated.osl_curve(x, mu_w=MU_W, **kwargs)
+    assert ours is not None
+    return ours, solver.osl_curve(x, mu_w=MU_W, **kwargs)
 
 
 def test_the_table_is_shipped_and_read():
@@ -52,7 +51,7 @@ def test_the_table_is_shipped_and_read():
 
 @pytest.mark.parametrize("patch_index", range(len(table.PATCHES)))
 @pytest.mark.parametrize("resolution", [64, 128])
-def test_table_values_are_the_march_within_the_bound_off_the_build_grid(patch_index, resolution, monkeypatch):
+def test_table_values_are_the_march_within_the_bound_off_the_build_grid(patch_index, resolution):
     patch = table.PATCHES[patch_index]
     if resolution not in patch.resolutions:
         pytest.skip("this patch holds the default resolution only")
@@ -62,7 +61,7 @@ def test_table_values_are_the_march_within_the_bound_off_the_build_grid(patch_in
         ch = characteristics(eta1, eta2)
         s = np.sort(rng.uniform(0.0, patch.s_max, 60))
         x = s * ch.round_trip_depth / m_inf_unit(eta1, eta2, MU_W, 3)
-        ours, march = _curves(x, monkeypatch, eta1=eta1, eta2=eta2, resolution=resolution)
+        ours, march = _curves(x, eta1=eta1, eta2=eta2, resolution=resolution)
         assert ours.solver == "table" and march.solver == "lattice"
         tab = table.find(eta1, eta2, MU_W, 3, resolution, float(s.max()))
         assert tab is not None
@@ -88,8 +87,8 @@ def test_the_table_matches_the_paper_rows_reference_within_its_tolerance():
     x = np.array([0.1, 0.25, 0.5, 0.75, 1.0, 1.5])
     f0 = np.array([0.0969, 0.2306, 0.4229, 0.5778, 0.6966, 0.8330])
     fq = np.array([0.9377, 0.8452, 0.6938, 0.5464, 0.4047, 0.1491])
-    c = solver.osl_curve(x, eta1=0.55, eta2=1.03, mu_w=MU_W)
-    assert c.solver == "table"
+    c = tabulated.osl_curve(x, eta1=0.55, eta2=1.03, mu_w=MU_W)
+    assert c is not None and c.solver == "table"
     assert np.abs(c.f0 - f0).max() < 1e-4 and np.abs(c.fq - fq).max() < 1.5e-4
 
 
@@ -120,21 +119,30 @@ def test_the_tables_derivatives_are_the_marchs_differences():
     (dict(eta1=0.55, eta2=1.03, axis_length_r=0.05), "an axis regularisation length"),
 ])
 def test_outside_the_table_the_march_answers(kwargs, why):
-    c = solver.osl_curve([0.5, 1.5], mu_w=MU_W, **kwargs)
-    assert c.solver != "table", why
+    # through the model's evaluator, which asks the table first: OslCurve.solver says which answered
+    spec, rig = get_model("osl"), dict(RIG)
+    column = Column(rig["density_g_cm3"], rig["diameter_cm"], rig["phi_w_deg"], kwargs.pop("dimension", 3))
+    options = Options(resolution=kwargs.pop("resolution", 64), axis_length_cm=1.9 * kwargs.pop("axis_length_r", 0.0))
+    ev = spec.evaluate(kwargs, column, np.array([20.0, 60.0]), np.zeros(2), options)
+    assert ev.derived["osl_table"] == 0.0, why
+    inside = spec.evaluate({"eta1": 0.55, "eta2": 1.03}, Column(1.51, 3.8, 22.0), np.array([20.0, 60.0]),
+                           np.zeros(2), Options())
+    assert inside.derived["osl_table"] == 1.0
+    assert tabulated.osl_curve([0.5, 1.5], eta1=0.55, eta2=1.03, mu_w=MU_W) is not None
 
 
-def test_another_wall_friction_or_a_deep_point_marches():
-    assert solver.osl_curve([0.5], eta1=0.55, eta2=1.03, mu_w=math.tan(math.radians(25.0))).solver != "table"
+def test_another_wall_friction_or_a_deep_point_is_not_in_the_table():
+    assert tabulated.osl_curve([0.5], eta1=0.55, eta2=1.03, mu_w=math.tan(math.radians(25.0))) is None
     # row 1: 3.5 round trips are x = 7.1; M_e is undefined from x = 7.64: x = 7.3 is past the table, not past validity
-    deep = solver.osl_curve([0.5, 7.3], eta1=0.55, eta2=1.03, mu_w=MU_W)
-    assert deep.solver == "lattice"
-    assert solver.osl_curve([0.5, 6.9], eta1=0.55, eta2=1.03, mu_w=MU_W).solver == "table"
+    assert tabulated.osl_curve([0.5, 7.3], eta1=0.55, eta2=1.03, mu_w=MU_W) is None
+    assert tabulated.osl_curve([0.5, 6.9], eta1=0.55, eta2=1.03, mu_w=MU_W) is not None
+    assert table.refusal(0.55, 1.03, MU_W, 3, 64, 3.6) is not None
+    assert table.refusal(0.55, 1.03, MU_W, 3, 64, 3.4) is None
 
 
-def test_an_overloads_tension_check_is_the_marchs(monkeypatch):
+def test_an_overloads_tension_check_is_the_marchs():
     x = [0.1, 0.9, 1.9]
-    ours, march = _curves(x, monkeypatch, eta1=0.55, eta2=1.03, overloads_over_m_inf=[0.4, (2.0, 1.0)])
+    ours, march = _curves(x, eta1=0.55, eta2=1.03, overloads_over_m_inf=[0.4, (2.0, 1.0)])
     assert ours.solver == "table" and ours.tension == march.tension and len(ours.tension) == 2
 
 
@@ -150,7 +158,7 @@ def test_a_fit_on_the_fast_path_finds_the_marchs_minimum(e1, e2, fills, monkeypa
     m_t, m_e, delta = _ensemble(e1, e2, fills)
     sigma = delta / math.sqrt(fills) if fills > 1 else None
     fast = fit_model("osl", m_t, m_e, delta, sigma_g=sigma, **RIG)
-    monkeypatch.setattr(solver, "TABLE", False)
+    monkeypatch.setattr(table, "ENABLED", False)
     slow = fit_model("osl", m_t, m_e, delta, sigma_g=sigma, **RIG)
     assert fast.derived["osl_table"] == 1.0 and slow.derived["osl_table"] == 0.0
     assert fast.success and slow.success
@@ -159,6 +167,23 @@ def test_a_fit_on_the_fast_path_finds_the_marchs_minimum(e1, e2, fills, monkeypa
         assert fast.stderr[name] == pytest.approx(slow.stderr[name], rel=1e-3), name
     assert fast.e == pytest.approx(slow.e, rel=1e-6)
     assert fast.converged == slow.converged
+
+
+def test_a_fit_with_overloads_on_the_fast_path_finds_the_marchs_minimum(monkeypatch):
+    # half the points under a 20 g overload: the residuals use fQ, the Jacobian its derivatives
+    m_t = np.linspace(5.0, 120.0, 12)
+    q = np.where(np.arange(12) % 2 == 1, 20.0, 0.0)
+    truth = np.asarray(predict("osl", {"eta1": 0.6, "eta2": 0.8}, mass_total_g=m_t, overload_g=q,
+                               **RIG).mass_apparent_g)
+    delta = 0.05 + 0.04 * truth
+    m_e = truth + np.random.default_rng(11).normal(0.0, 1.0, 12) * delta
+    fast = fit_model("osl", m_t, m_e, delta, overload_g=q, **RIG)
+    monkeypatch.setattr(table, "ENABLED", False)
+    slow = fit_model("osl", m_t, m_e, delta, overload_g=q, **RIG)
+    assert fast.derived["osl_table"] == 1.0 and slow.derived["osl_table"] == 0.0
+    for name in ("eta1", "eta2"):
+        assert abs(fast.params[name] - slow.params[name]) < 0.01 * slow.stderr[name], name
+    assert fast.warnings == slow.warnings  # the tension check's verdicts too
 
 
 def test_a_fit_the_table_does_not_hold_is_todays_fit():
@@ -171,13 +196,15 @@ def test_a_fit_the_table_does_not_hold_is_todays_fit():
 def test_a_fresh_process_evaluates_and_fits_osl_without_numba():
     code = (
         "import sys, numpy as np\n"
-        "from models.osl.solver import osl_curve\n"
+        "from models.predict import predict\n"
         "from models.fitting import fit_model\n"
-        "c = osl_curve(np.linspace(0, 4, 200), eta1=0.55, eta2=1.03, mu_w=0.4040262258351568)\n"
+        "c = predict('osl', {'eta1': 0.55, 'eta2': 1.03}, mass_total_g=np.linspace(1, 200, 200), density_g_cm3=1.51,"
+        " diameter_cm=3.8, phi_w_deg=22.0)\n"
         "m = np.linspace(5, 190, 12)\n"
         "r = fit_model('osl', m, 53 * (1 - np.exp(-m / 53)), 0.05 + 0.04 * m / 4, density_g_cm3=1.51,"
         " diameter_cm=3.8, phi_w_deg=22.0)\n"
-        "print(c.solver, r.derived['osl_table'], 'numba' in sys.modules, 'models.osl.lattice' in sys.modules)\n"
+        "print(c.derived['osl_table'], r.derived['osl_table'], 'numba' in sys.modules,"
+        " 'models.osl.lattice' in sys.modules)\n"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
-    assert out == ["table", "1.0", "False", "False"]
+    assert out == ["1.0", "1.0", "False", "False"]
