@@ -208,12 +208,8 @@ def optimise(problem: Problem, starts: Sequence[NDArray[np.float64]], lo: NDArra
     ``two_phase=False`` (a restart from such a point, already next to its minimum) skips the coarse phase.
     """
     coarse = _coarse(problem) if two_phase else None
-    if coarse is None and two_phase and fast.serves(problem):  # the OSL table: one phase, the starts chosen alike
-        found = _each_start(problem, starts[:1], lo, hi, tolerance, warnings)
-        if len(starts) == 1 or (found and not _shallow(problem, found[0], starts[1:])):
-            return (found[0] if found else None), 1
-        found += _each_start(problem, starts[1:], lo, hi, tolerance, warnings)
-        return (min(found, key=lambda sol: sol.cost) if found else None), len(starts)
+    if coarse is None and two_phase and fast.serves(problem):  # the OSL table: no coarse resolution to go to
+        return _table_phases(problem, starts, lo, hi, tolerance, warnings)
     if coarse is None:  # a closed form, or already at the coarse resolution: one phase
         found = _each_start(problem, starts, lo, hi, tolerance, warnings)
         return (min(found, key=lambda sol: sol.cost) if found else None), len(starts)
@@ -240,6 +236,34 @@ def optimise(problem: Problem, starts: Sequence[NDArray[np.float64]], lo: NDArra
     margin = max(POLISH_CHI2_MARGIN, 10.0 * gain)
     for sol in distinct[1:]:
         if problem.chi2(sol.x) - 2.0 * best.cost * problem.m_t.size < margin:
+            best = min([best, *_each_start(problem, [sol.x], lo, hi, tolerance, warnings)], key=lambda s: s.cost)
+    return best, n_run
+
+
+def _table_phases(problem: Problem, starts: Sequence[NDArray[np.float64]], lo: NDArray[np.float64],
+                  hi: NDArray[np.float64], tolerance: float, warnings: list[str]) -> tuple[OptimizeResult | None, int]:
+    """``optimise`` where the OSL table serves the problem: the two phases at one resolution (the table's
+    values cost the same at any).  Each start stops at COARSE_TOLERANCE (the further starts only where the
+    first start's minimum is shallow), then the best minimum is polished at the fit's tolerance, and any
+    other whose chi^2 is within POLISH_CHI2_MARGIN of the polished best: the same choices as the two-phase
+    fit, a third fewer evaluations than every start at the fit's tolerance."""
+    found = _each_start(problem, starts[:1], lo, hi, COARSE_TOLERANCE, warnings)
+    n_run = 1
+    if len(starts) > 1 and (not found or _shallow(problem, found[0], starts[1:])):
+        found += _each_start(problem, starts[1:], lo, hi, COARSE_TOLERANCE, warnings)
+        n_run = len(starts)
+    if not found:
+        return None, n_run
+    found.sort(key=lambda sol: sol.cost)
+    polished = _each_start(problem, [found[0].x], lo, hi, tolerance, warnings)
+    if not polished:
+        return None, n_run
+    best = polished[0]
+    n = problem.m_t.size
+    for sol in found[1:]:
+        if np.allclose(sol.x, found[0].x, rtol=1e-4, atol=1e-6):
+            continue
+        if 2.0 * (sol.cost - best.cost) * n < POLISH_CHI2_MARGIN:
             best = min([best, *_each_start(problem, [sol.x], lo, hi, tolerance, warnings)], key=lambda s: s.cost)
     return best, n_run
 
