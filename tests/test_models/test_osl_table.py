@@ -208,3 +208,16 @@ def test_a_fresh_process_evaluates_and_fits_osl_without_numba():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
     assert out == ["1.0", "1.0", "False", "False"]
+
+
+def test_the_builds_check_reproduces_the_shipped_bounds_on_a_sample():
+    # the build's own check (models.osl.build_table.compare) on two fresh points: every difference it finds
+    # is within the bound the shipped table carries (four times the largest the build saw)
+    from models.osl import build_table
+
+    tab = table.load()
+    assert tab is not None
+    for i, patch in enumerate(table.PATCHES):
+        got = build_table.compare(patch, _points(patch, 2, seed=500 + i), seed=500 + i, n=64, depths=40)
+        assert (got["f0"] <= tab.patches[i].bound_f0[64]).all() and (got["fq"] <= tab.patches[i].bound_fq[64]).all()
+        assert got["values"] == 80 and got["flags"] <= 2
