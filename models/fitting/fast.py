@@ -5,7 +5,10 @@ fit asks for (the optimiser's residuals, the covariance's differences, the linea
 profiles) is answered from it by the model's evaluator itself (``models.registry`` asks
 ``models.osl.tabulated`` first), so the fit needs no march, no numba and no coarse phase (``serves``;
 the coarse phase exists to make marches cheap).  ``objective`` gives least_squares the table's residuals
-and their exact Jacobian, from one evaluation, instead of its own differences.  At a parameter point
+and their exact Jacobian, from one evaluation, instead of its own differences.  ``minimise`` is the fits' own
+minimiser there: Levenberg-Marquardt on those residuals and that Jacobian, a 2 x 2 solve per iteration
+(least_squares' trust-region machinery costs more per iteration than the table's evaluation); where the
+table stops answering on its path, the fit runs least_squares instead.  At a parameter point
 the table does not cover (outside its patches, or a point deeper than it holds) the evaluator marches
 and the Jacobian is differenced: the fit is then today's, point by point, and its result says which
 path its optimum took (``derived["osl_table"]``: 1 the table, 0 the march).
@@ -24,6 +27,7 @@ from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.optimize import OptimizeResult
 
 
 class Problem(Protocol):
@@ -105,6 +109,86 @@ class _Objective:
             return self.jac
         got = _residuals_and_jacobian(self.problem, theta)
         return _differenced(self.problem, theta) if got is None else got[1]
+
+
+def applies(problem: Problem) -> bool:
+    """True where ``objective`` gives the table's exact Jacobian (served, and only eta1 / eta2 free): the
+    fits then minimise with ``minimise``."""
+    return serves(problem) and set(problem.free) <= {"eta1", "eta2"}
+
+
+def minimise(problem: Problem, x0: NDArray[np.float64], lo: NDArray[np.float64], hi: NDArray[np.float64],
+             tolerance: float, max_evaluations: int = 200) -> OptimizeResult | None:
+    """The minimum of the table's residuals from ``x0`` within the bounds, by Levenberg-Marquardt on their
+    exact Jacobian: at most two parameters, so each iteration is a 2 x 2 solve (least_squares' trust-region
+    machinery costs more per iteration than the table's evaluation).  None where the table does not answer
+    at some point of the path (the caller runs least_squares instead, which marches there).
+
+    Bounds: a parameter at its bound whose gradient points outwards is held there for the iteration (the
+    projected step); a step is clipped into the box.  Stops, as least_squares does with the same
+    ``tolerance`` for its ftol, xtol and gtol, where an accepted step lowered the cost by less than
+    tolerance times the cost, moved x by less than tolerance (tolerance + |x|), or where the scaled
+    gradient is below tolerance.  Returns least_squares' fields (x, cost, fun, jac, grad, nfev, njev,
+    status, success, message)."""
+    x = np.clip(np.asarray(x0, dtype=np.float64), lo, hi)
+    got = _residuals_and_jacobian(problem, x)
+    if got is None:
+        return None
+    r, jac = got
+    cost = 0.5 * float(r @ r)
+    # the damping mu on More's scaling D (the largest diagonal of J^T J met so far), updated by the ratio of
+    # the actual to the predicted decrease (Nielsen's rule: no step is wasted on a fixed schedule)
+    nfev, mu, nu, status = 1, 1e-3, 2.0, 0
+    d = np.zeros_like(x)
+    while status == 0:
+        g = jac.T @ r
+        a = jac.T @ jac
+        d = np.maximum(d, np.diag(a))
+        if float(np.max(np.abs(g) / np.sqrt(np.maximum(np.diag(a), 1e-300)))) <= tolerance * math.sqrt(2.0 * cost):
+            status = 1  # the residuals are orthogonal to every column of J, to the tolerance
+            break
+        free = ~(((x <= lo) & (g > 0.0)) | ((x >= hi) & (g < 0.0)))  # a bound the gradient pushes against holds
+        if not free.any():
+            status = 1
+            break
+        while status == 0:
+            step = np.zeros_like(x)
+            try:
+                step[free] = np.linalg.solve(a[np.ix_(free, free)] + mu * np.diag(d[free]), -g[free])
+            except np.linalg.LinAlgError:
+                return None
+            x_new = np.clip(x + step, lo, hi)
+            step = x_new - x
+            predicted = -float(g @ step + 0.5 * step @ a @ step)
+            if nfev >= max_evaluations:
+                status = -1
+                break
+            if predicted <= 1e-15 * cost:  # no step left that can lower the cost: at the minimum to rounding
+                status = 2
+                break
+            got = _residuals_and_jacobian(problem, x_new)
+            nfev += 1
+            if got is None:
+                return None
+            cost_new = 0.5 * float(got[0] @ got[0])
+            rho = (cost - cost_new) / predicted
+            if rho > 0.0:
+                dropped, moved = cost - cost_new, float(np.linalg.norm(step))
+                x, (r, jac), cost = x_new, got, cost_new
+                mu *= max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3)
+                nu = 2.0
+                if dropped <= tolerance * cost and rho > 0.25:
+                    status = 2  # the cost changes by less than the tolerance
+                elif moved <= tolerance * (tolerance + float(np.linalg.norm(x))):
+                    status = 3  # the step is below the tolerance
+                break
+            mu *= nu
+            nu *= 2.0
+    return OptimizeResult(x=x, cost=cost, fun=r, jac=jac, grad=jac.T @ r, nfev=nfev, njev=nfev, status=status,
+                          success=status > 0, optimality=float(np.max(np.abs(jac.T @ r))),
+                          message={1: "the gradient is below the tolerance", 2: "the cost changes by less than "
+                                   "the tolerance", 3: "the step is below the tolerance",
+                                   -1: "the evaluation budget is spent"}[status])
 
 
 def _residuals_and_jacobian(problem: Problem,

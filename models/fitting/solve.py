@@ -270,10 +270,17 @@ def _table_phases(problem: Problem, starts: Sequence[NDArray[np.float64]], lo: N
 
 def _each_start(problem: Problem, starts: Sequence[NDArray[np.float64]], lo: NDArray[np.float64],
                 hi: NDArray[np.float64], tolerance: float, warnings: list[str]) -> list[OptimizeResult]:
-    """least_squares from each start (a start that raises is noted in ``warnings`` and skipped)."""
+    """least_squares from each start (a start that raises is noted in ``warnings`` and skipped); where the OSL
+    table serves the problem, the table's own minimiser (``fast.minimise``), least_squares where it stops."""
     out = []
     fun, jac = fast.objective(problem)  # the OSL table's residuals and exact Jacobian where it serves the problem
+    table = fast.applies(problem)
     for x0 in starts:
+        if table:  # the table's own minimiser (two parameters, exact Jacobian); least_squares where it stops
+            sol = fast.minimise(problem, x0, lo, hi, tolerance, max_evaluations=200 * (len(x0) + 1))
+            if sol is not None and sol.success:
+                out.append(sol)
+                continue
         try:
             out.append(least_squares(fun, x0, jac=jac, bounds=(lo, hi), x_scale="jac", method="trf",
                                      xtol=tolerance, ftol=tolerance, gtol=tolerance, max_nfev=200 * (len(x0) + 1)))

@@ -1,0 +1,77 @@
+"""The fits' own minimiser on the OSL table (models.fitting.fast.minimise) against scipy's least_squares.
+
+least_squares (trust-region reflective, on the same residuals and Jacobian) is the independent second
+method: from the same start, in the same valley, both must stop at the same minimum, well within a
+standard error; where the table does not answer on the way, the minimiser must say so (None) rather
+than return a point it could not evaluate.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.optimize import least_squares
+
+from models.fitting import fast, fit_model, solve
+from models.fitting.options import FitOptions
+from models.predict import predict
+from models.registry import Column, get_model
+
+RIG = dict(density_g_cm3=1.51, diameter_cm=3.8, phi_w_deg=22.0)
+
+
+def _problem(e1: float, e2: float, fills: int, seed: int = 3, phi_w_deg: float = 22.0, errors: bool = True):
+    m_t = np.linspace(5.0, 190.0, 12)
+    truth = np.asarray(predict("osl", {"eta1": e1, "eta2": e2}, mass_total_g=m_t, **RIG).mass_apparent_g)
+    delta = 0.05 + 0.04 * truth
+    m_e = truth + np.random.default_rng(seed).normal(0.0, 1.0, 12) * delta / math.sqrt(fills)
+    sigma = delta / math.sqrt(fills) if fills > 1 else None
+    column = Column(1.51, 3.8, phi_w_deg, 3)
+    problem, _, _ = solve.prepare(get_model("osl"), column, m_t, m_e, delta, 0.0, sigma, FitOptions())
+    lo, hi = solve.bounds_of(problem.spec, column, problem.free, {})
+    if not errors:
+        return problem, lo, hi, None
+    stderr = fit_model("osl", m_t, m_e, delta, sigma_g=sigma, **RIG).stderr
+    return problem, lo, hi, np.array([stderr["eta1"], stderr["eta2"]])
+
+
+@pytest.mark.parametrize(("e1", "e2", "fills"), [(0.55, 1.03, 1), (0.55, 1.03, 30), (0.87, 0.49, 30)])
+def test_the_minimiser_stops_where_least_squares_does(e1, e2, fills):
+    problem, lo, hi, stderr = _problem(e1, e2, fills)
+    assert fast.applies(problem)
+    fun, jac = fast.objective(problem)
+    x0 = np.array([e1 * 0.9, e2 * 1.1])  # in the truth's valley: both methods go to the same minimum
+    ours = fast.minimise(problem, x0, lo, hi, 1e-8)
+    ref = least_squares(fun, x0, jac=jac, bounds=(lo, hi), x_scale="jac", method="trf", xtol=1e-12, ftol=1e-12,
+                        gtol=1e-12)
+    assert ours is not None and ours.success and ref.success
+    assert np.all(np.abs(ours.x - ref.x) < 1e-3 * stderr), (ours.x, ref.x, stderr)
+    assert ours.cost == pytest.approx(ref.cost, rel=1e-9, abs=0.0)
+    np.testing.assert_allclose(ours.fun, problem.residuals(ours.x), rtol=1e-7, atol=1e-9)
+
+
+def test_at_a_bound_the_minimiser_stops_on_it_as_least_squares_does():
+    problem, lo, hi, stderr = _problem(0.55, 1.03, 30)
+    hi = hi.copy()
+    hi[1] = 0.8  # below the minimum's eta2 (about 1): the constrained minimum sits on this bound
+    fun, jac = fast.objective(problem)
+    x0 = np.array([0.5, 0.6])
+    ours = fast.minimise(problem, x0, lo, hi, 1e-8)
+    ref = least_squares(fun, x0, jac=jac, bounds=(lo, hi), x_scale="jac", method="trf", xtol=1e-12, ftol=1e-12,
+                        gtol=1e-12)
+    assert ours is not None and ours.success
+    assert ours.x[1] == 0.8 and ref.x[1] == pytest.approx(0.8, abs=1e-9)
+    assert abs(ours.x[0] - ref.x[0]) < 1e-3 * stderr[0]
+    assert ours.cost == pytest.approx(ref.cost, rel=1e-9, abs=0.0)
+
+
+def test_where_the_table_does_not_answer_the_minimiser_says_so():
+    problem, lo, hi, _ = _problem(0.55, 1.03, 1, errors=False)
+    assert fast.minimise(problem, np.array([5.0, 1.0]), lo, hi, 1e-8) is None  # eta1 = 5: in no patch
+
+
+def test_a_fit_whose_table_does_not_serve_it_never_uses_the_minimiser():
+    problem, _, _, _ = _problem(0.55, 1.03, 1, phi_w_deg=25.0, errors=False)
+    assert not fast.applies(problem)
