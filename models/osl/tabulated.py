@@ -192,58 +192,55 @@ def _evaluate(xs: NDArray[np.float64], e1: float, e2: float, mu_w: float, dimens
     hi_seg = np.minimum(lo_seg + n, last)
     first = np.maximum(np.minimum(j - 1, hi_seg - 3), lo_seg)
     first = np.where(first + 3 > last, max(0, last - 3), first)
-    cols = first + _SHIFTS  # (6, points): j, j + 1 and the 4-node stencil
-    cols[0], cols[1] = j, j + 1
+    size = xs.size
+    # the rows of the points' nodes: sigma at j, j + 1 and the 4-node stencil, the mass part at j, j + 1
+    wanted = np.concatenate([j, j + 1, first, first + 1, first + 2, first + 3, k + j, k + 1 + j])
     a, d = patch.coordinates(e1, e2)
     ta, dta = _basis_and_derivative(a, patch.n_eta1, gradient)
     td, dtd = _basis_and_derivative(d, patch.n_delta, gradient)
-    ws = [np.outer(ta, td).ravel()]
+    ws = [(ta[:, None] * td).ravel()]
     if gradient:
-        ws += [np.outer(dta, td).ravel(), np.outer(ta, dtd).ravel()]
-    # the rows of the points' nodes (sigma at the 6, the mass part at the first 2), one gather, then one
-    # matrix-vector product per basis (value, d/da, d/dd)
-    wanted = np.concatenate([cols.ravel(), k + cols[:2].ravel()])
+        ws += [(dta[:, None] * td).ravel(), (ta[:, None] * dtd).ravel()]
+    # one gather of the points' rows, then one matrix-vector product per basis (value, d/da, d/dd)
     if wanted.size < rows_c.shape[0] // 2:
         picked = rows_c[wanted]
         got = np.stack([picked @ w for w in ws])
     else:  # many points (a curve): every node once, then the points' ones
         got = np.stack([rows_c @ w for w in ws])[:, wanted]
-    size = xs.size
-    sig = got[:, : 6 * size].reshape(len(ws), 6, size)
-    mas = got[:, 6 * size:].reshape(len(ws), 2, size)
+    sig = got[:, : 6 * size].reshape(-1, 6, size)
+    mas = got[:, 6 * size:].reshape(-1, 2, size)
     # nodal fQ at (j, j+1, stencil) and M_e at (j, j+1), for each row (value, d/da, d/dd at fixed h)
     big_f = -_C_D * sig
     big_f[0] += 1.0
     big_m = h * mas
-    big_m[0] += h * cols[:2]
+    big_m[0] += h * wanted[: 2 * size].reshape(2, size)
     # cubic Hermite (M_e, slope fQ) and the Lagrange stencil (fQ), as matrices on the powers of t and tt
     powers_t = t ** _POWERS
     powers_tt = (u - first) ** _POWERS
-    nodal = np.stack([big_m[:, 0], h * big_f[:, 0], big_m[:, 1], h * big_f[:, 1]], axis=1)  # (rows, 4, points)
+    herm = _HERMITE @ powers_t  # (4, points): the weights of M_j, h F_j, M_j+1, h F_j+1
     basis = _LAGRANGE @ powers_tt
+    big_h = herm[0] * big_m[:, 0] + herm[2] * big_m[:, 1] + h * (herm[1] * big_f[:, 0] + herm[3] * big_f[:, 1])
+    fq_rows = (basis * big_f[:, 2:]).sum(axis=1)
+    f0, fq = big_h[0] / m_inf, fq_rows[0]
     if not gradient:
-        f0 = np.einsum("ip,ip->p", _HERMITE @ powers_t, nodal[0]) / m_inf
-        fq = np.einsum("ip,ip->p", basis, big_f[0, 2:])
         if (xs > x_limit).any():
             f0, fq = np.where(xs > x_limit, 1.0, f0), np.where(xs > x_limit, 0.0, fq)
         return f0, fq
-    big_h = np.einsum("ip,rip->rp", _HERMITE @ powers_t, nodal)  # (rows, points)
-    fq_rows = np.einsum("ip,rip->rp", basis, big_f[:, 2:])
-    f0, fq = big_h[0] / m_inf, fq_rows[0]
     # the chain to (eta1, eta2): the coordinates (a, d), the step h = Z / n (M_e is of degree 1 in h at
     # fixed sigma: d/dh = M_e / h), the point's lattice coordinate u = x M_inf / h, and M_inf
     root = math.sqrt(e2 * e2 + 4.0 * e1)
     la, lb = math.log(patch.eta1_range[0]), math.log(patch.eta1_range[1])
-    da = np.array([2.0 / ((lb - la) * e1), 0.0])
-    dd = np.array([-2.0 * e2, 4.0 * e1]) / root**3 * (2.0 / (patch.delta_range[1] - patch.delta_range[0]))
-    dh = np.array([2.0 / (root * e1) - root / (e1 * e1), e2 / (root * e1)]) / n
-    dm_inf = np.array([-m_inf / e1, -1.0 / (3.0 * e1)])
-    du = np.outer(dm_inf, np.where(clamped, 0.0, xs) / h) - np.outer(dh, u / h)  # d(z / h)
-    dh_du = np.einsum("ip,ip->p", _HERMITE_SLOPE @ powers_t, nodal[0])
-    fq_u = np.einsum("ip,ip->p", _LAGRANGE_SLOPE @ powers_tt, big_f[0, 2:])
-    dbig_h = dh_du * du + np.outer(da, big_h[1]) + np.outer(dd, big_h[2]) + np.outer(dh, big_h[0] / h)
-    df0 = dbig_h / m_inf - np.outer(dm_inf, big_h[0]) / (m_inf * m_inf)
-    dfq = fq_u * du + np.outer(da, fq_rows[1]) + np.outer(dd, fq_rows[2])
+    da = np.array([[2.0 / ((lb - la) * e1)], [0.0]])
+    dd = np.array([[-2.0 * e2], [4.0 * e1]]) * (2.0 / (root**3 * (patch.delta_range[1] - patch.delta_range[0])))
+    dh = np.array([[2.0 / (root * e1) - root / (e1 * e1)], [e2 / (root * e1)]]) / n
+    dm_inf = np.array([[-m_inf / e1], [-1.0 / (3.0 * e1)]])
+    du = dm_inf * (np.where(clamped, 0.0, xs) / h) - dh * (u / h)  # d(z / h), (2, points)
+    slope = _HERMITE_SLOPE @ powers_t
+    dh_du = slope[0] * big_m[0, 0] + slope[2] * big_m[0, 1] + h * (slope[1] * big_f[0, 0] + slope[3] * big_f[0, 1])
+    fq_u = ((_LAGRANGE_SLOPE @ powers_tt) * big_f[0, 2:]).sum(axis=0)
+    dbig_h = dh_du * du + da * big_h[1] + dd * big_h[2] + dh * (big_h[0] / h)
+    df0 = dbig_h / m_inf - dm_inf * (big_h[0] / (m_inf * m_inf))
+    dfq = fq_u * du + da * fq_rows[1] + dd * fq_rows[2]
     du_dx = np.where(clamped, 0.0, m_inf / h)
     f0_x, fq_x = dh_du * du_dx / m_inf, fq_u * du_dx
     beyond = xs > x_limit
@@ -254,7 +251,6 @@ def _evaluate(xs: NDArray[np.float64], e1: float, e2: float, mu_w: float, dimens
     return f0, fq, df0, dfq, f0_x, fq_x
 
 _POWERS = np.arange(4.0)[:, None]  # t^0 .. t^3 as rows
-_SHIFTS = np.arange(-2, 4)[:, None]  # rows 2..5: first + 0..3 (rows 0, 1 are overwritten with j, j + 1)
 # cubic Hermite on [0, 1] (h00, h10, h01, h11) and their t-derivatives, on the powers 1, t, t^2, t^3
 _HERMITE = np.array([[1.0, 0.0, -3.0, 2.0], [0.0, 1.0, -2.0, 1.0], [0.0, 0.0, 3.0, -2.0], [0.0, 0.0, -1.0, 1.0]])
 _HERMITE_SLOPE = np.array([[0.0, -6.0, 6.0, 0.0], [1.0, -4.0, 3.0, 0.0], [0.0, 6.0, -6.0, 0.0], [0.0, -2.0, 3.0, 0.0]])
