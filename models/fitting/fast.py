@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from functools import lru_cache
 from typing import Any, Protocol
 
 import numpy as np
@@ -125,11 +126,12 @@ def minimise(problem: Problem, x0: NDArray[np.float64], lo: NDArray[np.float64],
     at some point of the path (the caller runs least_squares instead, which marches there).
 
     Bounds: a parameter at its bound whose gradient points outwards is held there for the iteration (the
-    projected step); a step is clipped into the box.  Stops, as least_squares does with the same
-    ``tolerance`` for its ftol, xtol and gtol, where an accepted step lowered the cost by less than
-    tolerance times the cost, moved x by less than tolerance (tolerance + |x|), or where the scaled
-    gradient is below tolerance.  Returns least_squares' fields (x, cost, fun, jac, grad, nfev, njev,
-    status, success, message)."""
+    projected step); a step is clipped into the box.  Stops where the undamped Gauss-Newton step promises
+    a decrease of the cost below ``tolerance`` times the cost, where the residuals are orthogonal to every
+    column of the Jacobian to ``tolerance``, or where no damped step lowers the cost (at the minimum to
+    rounding).  Not on a small decrease of an accepted step: in a long flat valley (the eta1-eta2 valley
+    of single fills) a damped step gains little while the minimum is still far along it.  Returns
+    least_squares' fields (x, cost, fun, jac, grad, nfev, njev, status, success, message)."""
     x = np.clip(np.asarray(x0, dtype=np.float64), lo, hi)
     got = _residuals_and_jacobian(problem, x)
     if got is None:
@@ -151,6 +153,14 @@ def minimise(problem: Problem, x0: NDArray[np.float64], lo: NDArray[np.float64],
         if not free.any():
             status = 1
             break
+        try:  # the decrease the undamped Gauss-Newton step promises (its "decrement"): small at the minimum only,
+            # where a damped step's small decrease can also mean a long flat valley still to go
+            promised = 0.5 * float(g[free] @ np.linalg.solve(a[np.ix_(free, free)], g[free]))
+        except np.linalg.LinAlgError:
+            promised = math.inf
+        if 0.0 <= promised <= tolerance * cost:
+            status = 2  # the cost can change by less than the tolerance
+            break
         while status == 0:
             step = np.zeros_like(x)
             try:
@@ -163,9 +173,13 @@ def minimise(problem: Problem, x0: NDArray[np.float64], lo: NDArray[np.float64],
             if nfev >= max_evaluations:
                 status = -1
                 break
-            if predicted <= 1e-15 * cost:  # no step left that can lower the cost: at the minimum to rounding
+            if mu > 1e12:  # no step left that lowers the cost: at the minimum to rounding
                 status = 2
                 break
+            if predicted <= 1e-15 * cost:  # the step clipped at a bound is no descent: damp it, shorter
+                mu *= nu
+                nu *= 2.0
+                continue
             got = _residuals_and_jacobian(problem, x_new)
             nfev += 1
             if got is None:
@@ -173,22 +187,134 @@ def minimise(problem: Problem, x0: NDArray[np.float64], lo: NDArray[np.float64],
             cost_new = 0.5 * float(got[0] @ got[0])
             rho = (cost - cost_new) / predicted
             if rho > 0.0:
-                dropped, moved = cost - cost_new, float(np.linalg.norm(step))
                 x, (r, jac), cost = x_new, got, cost_new
                 mu *= max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3)
                 nu = 2.0
-                if dropped <= tolerance * cost and rho > 0.25:
-                    status = 2  # the cost changes by less than the tolerance
-                elif moved <= tolerance * (tolerance + float(np.linalg.norm(x))):
-                    status = 3  # the step is below the tolerance
                 break
             mu *= nu
             nu *= 2.0
     return OptimizeResult(x=x, cost=cost, fun=r, jac=jac, grad=jac.T @ r, nfev=nfev, njev=nfev, status=status,
                           success=status > 0, optimality=float(np.max(np.abs(jac.T @ r))),
                           message={1: "the gradient is below the tolerance", 2: "the cost changes by less than "
-                                   "the tolerance", 3: "the step is below the tolerance",
-                                   -1: "the evaluation budget is spent"}[status])
+                                   "the tolerance", -1: "the evaluation budget is spent"}[status])
+
+
+# The coarse chi^2 map that tells a fit whether its first start's valley is the lowest (``grid_starts``): a
+# GRID x GRID lattice of the table's main patch in its coordinates (a, d), inside its box, at the fit's
+# resolution.  A valley of a 12-point single-fill fit is a few grid cells long and about one wide, so a grid
+# point lies within about a standard error of each valley's floor.
+GRID = 16
+GRID_EDGE = 0.97  # the lattice's extent in the patch's coordinates (its edge points are inside the box)
+# a grid point starts a further minimisation where its chi^2 is below the first start's minimum plus this
+# (a grid point sits above its valley's floor by up to a few units of chi^2 with single fills)
+GRID_CHI2_MARGIN = 2.0
+
+
+@lru_cache(maxsize=4)
+def _grid(n: int):
+    """The grid's parameters and the Richardson wall traces there (sigma and the mass part of M_e / h, as
+    ``table.PatchTable.richardson`` gives them), made once per process; None without a table."""
+    from models.osl import params as osl_params
+    from models.osl import table
+
+    tab = table.load()
+    if tab is None:
+        return None
+    patch_table = tab.patches[0]
+    patch = patch_table.patch
+    if n not in patch.resolutions:
+        return None
+    rows, k = patch_table.richardson(n)
+    side = np.linspace(-GRID_EDGE, GRID_EDGE, GRID)
+    la, lb = math.log(patch.eta1_range[0]), math.log(patch.eta1_range[1])
+    lo_d, hi_d = patch.delta_range
+    e1, e2, weights = [], [], []
+    for a in side:
+        eta1 = math.exp(la + (lb - la) * (a + 1.0) / 2.0)
+        ta = np.cos(np.arange(patch.n_eta1) * math.acos(a))
+        for d in side:
+            e1.append(eta1)
+            e2.append(table.eta2_of(eta1, lo_d + (hi_d - lo_d) * (d + 1.0) / 2.0))
+            weights.append((ta[:, None] * np.cos(np.arange(patch.n_delta) * math.acos(d))).ravel())
+    traces = rows @ np.array(weights).T  # (2k, points): once per process
+    eta1_a, eta2_a = np.array(e1), np.array(e2)
+    m_inf_u = np.array([osl_params.m_inf_unit(u, v, table.MU_W, 3) for u, v in zip(e1, e2)])
+    z_trip = np.sqrt(eta2_a * eta2_a + 4.0 * eta1_a) / eta1_a
+    # the validity depth of each grid point (x; past it the model's value is M_inf, as the evaluations say)
+    x_limit = np.array([_validity_x(u, v, n) for u, v in zip(e1, e2)])
+    return eta1_a, eta2_a, m_inf_u, z_trip, np.ascontiguousarray(traces[:k].T), np.ascontiguousarray(traces[k:].T), \
+        k, patch.s_max, x_limit
+
+
+def _validity_x(eta1: float, eta2: float, n: int) -> float:
+    """The solver's validity depth (x) at (eta1, eta2): where the march's values stop (its plan's x_limit)."""
+    from models.osl import solver, table
+
+    plan = solver._plan(np.array([1.0]), eta1, eta2, table.MU_W, 3, n)
+    return math.inf if plan is None else float(plan[5])
+
+
+def grid_chi2(problem: Problem) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]] | None:
+    """chi^2 of the problem's points at every grid point (inf where a point lies deeper than the patch holds)
+    and the grid's (eta1, eta2); None where the grid does not apply (see ``grid_starts``).  The values are the
+    table's interpolation of M_e (cubic Hermite with the nodal fQ as its slope) and fQ (linear between the
+    nodes): a map to choose starts on, not a fit's values."""
+    if not applies(problem) or tuple(sorted(problem.free)) != ("eta1", "eta2"):
+        return None
+    got = _grid(problem.options.resolution)
+    if got is None:
+        return None
+    from models.osl import params as osl_params
+
+    eta1, eta2, m_inf_u, z_trip, sig, mas, k, s_max, x_limit = got
+    n = problem.options.resolution
+    column = problem.column
+    z = problem.m_t / osl_params.mass_unit_g(column.density_g_cm3, column.diameter_cm, 3)  # depth / R, as M_t / unit
+    u = z[None, :] / (z_trip[:, None] / n)  # lattice coordinate of each point at each grid point
+    deep = u.max(axis=1) > s_max * n
+    j = np.minimum(u.astype(np.int64), k - 2)
+    t = u - j
+    rows = np.arange(eta1.size)[:, None]
+    f_j, f_k = 1.0 - 2.0 * sig[rows, j], 1.0 - 2.0 * sig[rows, j + 1]
+    h = (z_trip / n)[:, None]
+    m_j, m_k = j + mas[rows, j], j + 1 + mas[rows, j + 1]
+    tt = t * t
+    m_e_unit = h * ((1.0 - 3.0 * tt + 2.0 * tt * t) * m_j + (t - 2.0 * tt + tt * t) * f_j
+                    + (3.0 * tt - 2.0 * tt * t) * m_k + (tt * t - tt) * f_k)
+    unit = osl_params.mass_unit_g(column.density_g_cm3, column.diameter_cm, 3)
+    beyond = z[None, :] > (x_limit * m_inf_u)[:, None]  # past the validity depth: f0 = 1, fQ = 0
+    model = np.where(beyond, unit * m_inf_u[:, None], unit * m_e_unit + problem.q * ((1.0 - t) * f_j + t * f_k))
+    chi2 = (((problem.m_e - model) / problem.weight_error) ** 2).sum(axis=1)
+    return np.where(deep, np.inf, chi2), eta1, eta2
+
+
+def grid_starts(problem: Problem, chi2_found: float, lo: NDArray[np.float64],
+                hi: NDArray[np.float64]) -> list[tuple[NDArray[np.float64], float]] | None:
+    """The grid's local minima (of its 4-neighbourhood) below chi2_found + GRID_CHI2_MARGIN (``chi2_found``: the
+    chi^2 of a minimum found so far, or inf for all of them), within the bounds, lowest first, as starts (in
+    ``problem.free``'s order) with their chi^2; an empty list where the grid shows no valley that might be lower;
+    None where the grid does not apply (not both eta1 and eta2 free, the problem not served, a resolution the
+    main patch does not hold): the caller runs its own starts."""
+    got = grid_chi2(problem)
+    if got is None:
+        return None
+    chi2, eta1, eta2 = got
+    c = chi2.reshape(GRID, GRID)
+    padded = np.pad(c, 1, constant_values=np.inf)
+    local = ((c <= padded[:-2, 1:-1]) & (c <= padded[2:, 1:-1]) & (c <= padded[1:-1, :-2])
+             & (c <= padded[1:-1, 2:])).ravel()
+    order = np.argsort(chi2)
+    i1, i2 = problem.free.index("eta1"), problem.free.index("eta2")
+    out = []
+    for i in order:
+        if not chi2[i] < chi2_found + GRID_CHI2_MARGIN:
+            break
+        if local[i]:
+            x = np.empty(2)
+            x[i1], x[i2] = eta1[i], eta2[i]
+            if np.all(x >= lo) and np.all(x <= hi):
+                out.append((x, float(chi2[i])))
+    return out
 
 
 def _residuals_and_jacobian(problem: Problem,

@@ -75,6 +75,9 @@ SHARP_DISTANCE = 10.0
 # is within this (or ten times what the polish gained on the best) of the polished best: from 16 to 64, the
 # chi^2 of a minimum moved by 0.025 at most over 12 minima of 12-point single-fill campaigns.
 POLISH_CHI2_MARGIN = 0.25
+# A grid point of the OSL table's chi^2 map (fast.grid_starts) closer than this many linearised standard
+# errors to the first start's minimum lies in its valley: it starts no further minimisation.
+GRID_SAME_VALLEY = 2.0
 
 
 @dataclass(frozen=True)
@@ -247,11 +250,23 @@ def _table_phases(problem: Problem, starts: Sequence[NDArray[np.float64]], lo: N
     first start's minimum is shallow), then the best minimum is polished at the fit's tolerance, and any
     other whose chi^2 is within POLISH_CHI2_MARGIN of the polished best: the same choices as the two-phase
     fit, a third fewer evaluations than every start at the fit's tolerance."""
-    found = _each_start(problem, starts[:1], lo, hi, COARSE_TOLERANCE, warnings)
+    # the table's chi^2 map, where it applies (``fast.grid_starts``): the first start is its lowest local minimum,
+    # and where that start's minimum is shallow its other local minima below that minimum's chi^2, or near it
+    # and off its valley, are the further starts (none where the map shows that valley lowest); elsewhere the
+    # problem's own starts
+    grid = fast.grid_starts(problem, math.inf, lo, hi)
+    found = _each_start(problem, [grid[0][0]] if grid else starts[:1], lo, hi, COARSE_TOLERANCE, warnings)
     n_run = 1
-    if len(starts) > 1 and (not found or _shallow(problem, found[0], starts[1:])):
-        found += _each_start(problem, starts[1:], lo, hi, COARSE_TOLERANCE, warnings)
-        n_run = len(starts)
+    others = list(starts) if grid else list(starts[1:])
+    if others and (not found or _shallow(problem, found[0], others)):
+        if not grid or not found:
+            extra = others
+        else:  # below the first minimum: another valley for sure; above it and next to it: its own valley
+            chi2_found = 2.0 * found[0].cost * problem.m_t.size
+            extra = [x for x, chi2 in grid[1:] if chi2 < chi2_found + fast.GRID_CHI2_MARGIN
+                     and (chi2 < chi2_found or _distance2(problem, found[0], x) > GRID_SAME_VALLEY**2)]
+        found += _each_start(problem, extra, lo, hi, COARSE_TOLERANCE, warnings)
+        n_run += len(extra)
     if not found:
         return None, n_run
     found.sort(key=lambda sol: sol.cost)
@@ -298,6 +313,20 @@ def _coarse(problem: Problem) -> Problem | None:
     if problem.options.resolution <= COARSE_RESOLUTION:
         return None
     return dataclasses.replace(problem, options=dataclasses.replace(problem.options, resolution=COARSE_RESOLUTION))
+
+
+def _distance2(problem: Problem, sol: OptimizeResult, x: NDArray[np.float64]) -> float:
+    """The squared linearised distance (in standard errors, as ``_shallow`` measures it) of x from ``sol``'s
+    minimum; inf where that covariance is not defined."""
+    n, p = problem.m_t.size, sol.x.size
+    jac = np.asarray(sol.jac) * math.sqrt(n)
+    info = jac.T @ jac
+    if problem.sigma is None:
+        if n <= p:
+            return math.inf
+        info = info / max(2.0 * sol.cost * n / (n - p), 1e-300)
+    d2 = float((x - sol.x) @ info @ (x - sol.x))
+    return d2 if math.isfinite(d2) else math.inf
 
 
 def _shallow(problem: Problem, sol: OptimizeResult, others: Sequence[NDArray[np.float64]]) -> bool:
