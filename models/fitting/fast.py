@@ -121,9 +121,10 @@ def applies(problem: Problem) -> bool:
 def minimise(problem: Problem, x0: NDArray[np.float64], lo: NDArray[np.float64], hi: NDArray[np.float64],
              tolerance: float, max_evaluations: int = 200) -> OptimizeResult | None:
     """The minimum of the table's residuals from ``x0`` within the bounds, by Levenberg-Marquardt on their
-    exact Jacobian: at most two parameters, so each iteration is a 2 x 2 solve (least_squares' trust-region
-    machinery costs more per iteration than the table's evaluation).  None where the table does not answer
-    at some point of the path (the caller runs least_squares instead, which marches there).
+    exact Jacobian (with NL2SOL's secant term for the residuals' own curvature): at most two parameters, so
+    each iteration is a 2 x 2 solve (least_squares' trust-region machinery costs more per iteration than the
+    table's evaluation).  None where the table does not answer at some point of the path (the caller runs
+    least_squares instead, which marches there).
 
     Bounds: a parameter at its bound whose gradient points outwards is held there for the iteration (the
     projected step); a step is clipped into the box.  Stops where the undamped Gauss-Newton step promises
@@ -139,9 +140,13 @@ def minimise(problem: Problem, x0: NDArray[np.float64], lo: NDArray[np.float64],
     r, jac = got
     cost = 0.5 * float(r @ r)
     # the damping mu on More's scaling D (the largest diagonal of J^T J met so far), updated by the ratio of
-    # the actual to the predicted decrease (Nielsen's rule: no step is wasted on a fixed schedule)
+    # the actual to the predicted decrease (Nielsen's rule: no step is wasted on a fixed schedule).  The model
+    # Hessian is J^T J plus S, a secant estimate of sum_i r_i Hess(r_i) (Dennis, Gay and Welsch's NL2SOL
+    # update, sized down where it overstates the curvature along a step): single-fill residuals are not
+    # small, and Gauss-Newton alone overshoots along the curved valley and converges only linearly
     nfev, mu, nu, status = 1, 1e-3, 2.0, 0
     d = np.zeros_like(x)
+    s_hess = np.zeros((x.size, x.size))
     while status == 0:
         g = jac.T @ r
         a = jac.T @ jac
@@ -153,9 +158,15 @@ def minimise(problem: Problem, x0: NDArray[np.float64], lo: NDArray[np.float64],
         if not free.any():
             status = 1
             break
-        try:  # the decrease the undamped Gauss-Newton step promises (its "decrement"): small at the minimum only,
-            # where a damped step's small decrease can also mean a long flat valley still to go
-            promised = 0.5 * float(g[free] @ np.linalg.solve(a[np.ix_(free, free)], g[free]))
+        hess = a + s_hess
+        try:  # the secant term only where the model stays convex
+            np.linalg.cholesky(hess[np.ix_(free, free)])
+        except np.linalg.LinAlgError:
+            hess = a
+        h_free = hess[np.ix_(free, free)]
+        try:  # the decrease the undamped step promises (its "decrement"): small at the minimum only, where a
+            # damped step's small decrease can also mean a long flat valley still to go
+            promised = 0.5 * float(g[free] @ np.linalg.solve(h_free, g[free]))
         except np.linalg.LinAlgError:
             promised = math.inf
         if 0.0 <= promised <= tolerance * cost:
@@ -164,12 +175,12 @@ def minimise(problem: Problem, x0: NDArray[np.float64], lo: NDArray[np.float64],
         while status == 0:
             step = np.zeros_like(x)
             try:
-                step[free] = np.linalg.solve(a[np.ix_(free, free)] + mu * np.diag(d[free]), -g[free])
+                step[free] = np.linalg.solve(h_free + mu * np.diag(d[free]), -g[free])
             except np.linalg.LinAlgError:
                 return None
             x_new = np.clip(x + step, lo, hi)
             step = x_new - x
-            predicted = -float(g @ step + 0.5 * step @ a @ step)
+            predicted = -float(g @ step + 0.5 * step @ hess @ step)
             if nfev >= max_evaluations:
                 status = -1
                 break
@@ -187,6 +198,7 @@ def minimise(problem: Problem, x0: NDArray[np.float64], lo: NDArray[np.float64],
             cost_new = 0.5 * float(got[0] @ got[0])
             rho = (cost - cost_new) / predicted
             if rho > 0.0:
+                s_hess = _secant(s_hess, step, jac, got[0], got[1], g)
                 x, (r, jac), cost = x_new, got, cost_new
                 mu *= max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3)
                 nu = 2.0
@@ -197,6 +209,23 @@ def minimise(problem: Problem, x0: NDArray[np.float64], lo: NDArray[np.float64],
                           success=status > 0, optimality=float(np.max(np.abs(jac.T @ r))),
                           message={1: "the gradient is below the tolerance", 2: "the cost changes by less than "
                                    "the tolerance", -1: "the evaluation budget is spent"}[status])
+
+
+def _secant(s_hess: NDArray[np.float64], step: NDArray[np.float64], jac: NDArray[np.float64],
+            r_new: NDArray[np.float64], jac_new: NDArray[np.float64], g: NDArray[np.float64]) -> NDArray[np.float64]:
+    """NL2SOL's update of S ~ sum_i r_i Hess(r_i) after the accepted ``step``: y = the gradient's change,
+    y# = (J_new - J)^T r_new (the part of it J^T J does not explain); S first scaled by
+    min(1, |s.y#| / s.S.s), then the symmetric rank-two secant correction; unchanged where s.y <= 0."""
+    y = jac_new.T @ r_new - g
+    y_sharp = (jac_new - jac).T @ r_new
+    ys = float(y @ step)
+    if ys <= 0.0:
+        return s_hess
+    curvature = float(step @ s_hess @ step)
+    if curvature > 0.0:
+        s_hess = s_hess * min(1.0, abs(float(step @ y_sharp)) / curvature)
+    v = y_sharp - s_hess @ step
+    return s_hess + (np.outer(v, y) + np.outer(y, v)) / ys - float(v @ step) * np.outer(y, y) / (ys * ys)
 
 
 # The coarse chi^2 map that tells a fit whether its first start's valley is the lowest (``grid_starts``): a
