@@ -75,8 +75,8 @@ SHARP_DISTANCE = 10.0
 # is within this (or ten times what the polish gained on the best) of the polished best: from 16 to 64, the
 # chi^2 of a minimum moved by 0.025 at most over 12 minima of 12-point single-fill campaigns.
 POLISH_CHI2_MARGIN = 0.25
-# A grid point of the OSL table's chi^2 map (fast.grid_starts) closer than this many linearised standard
-# errors to the first start's minimum lies in its valley: it starts no further minimisation.
+# The OSL table's chi^2 map (``_map_starts``): a node within this many linearised standard errors of a minimum
+# lies in its valley.
 GRID_SAME_VALLEY = 2.0
 
 
@@ -250,21 +250,14 @@ def _table_phases(problem: Problem, starts: Sequence[NDArray[np.float64]], lo: N
     first start's minimum is shallow), then the best minimum is polished at the fit's tolerance, and any
     other whose chi^2 is within POLISH_CHI2_MARGIN of the polished best: the same choices as the two-phase
     fit, a third fewer evaluations than every start at the fit's tolerance."""
-    # the table's chi^2 map, where it applies (``fast.grid_starts``): the first start is its lowest local minimum,
-    # and where that start's minimum is shallow its other local minima below that minimum's chi^2, or near it
-    # and off its valley, are the further starts (none where the map shows that valley lowest); elsewhere the
-    # problem's own starts
-    grid = fast.grid_starts(problem, math.inf, lo, hi)
-    found = _each_start(problem, [grid[0][0]] if grid else starts[:1], lo, hi, COARSE_TOLERANCE, warnings)
+    found = _each_start(problem, starts[:1], lo, hi, COARSE_TOLERANCE, warnings)
     n_run = 1
-    others = list(starts) if grid else list(starts[1:])
-    if others and (not found or _shallow(problem, found[0], others)):
-        if not grid or not found:
-            extra = others
-        else:  # below the first minimum: another valley for sure; above it and next to it: its own valley
-            chi2_found = 2.0 * found[0].cost * problem.m_t.size
-            extra = [x for x, chi2 in grid[1:] if chi2 < chi2_found + fast.GRID_CHI2_MARGIN
-                     and (chi2 < chi2_found or _distance2(problem, found[0], x) > GRID_SAME_VALLEY**2)]
+    if len(starts) > 1 and (not found or _shallow(problem, found[0], starts[1:])):
+        # where the first minimum is shallow: the problem's own further starts, or the table's chi^2 map's
+        # (``_map_starts``) where the map resolves this problem's valleys
+        extra = _map_starts(problem, found[0], lo, hi) if found else None
+        if extra is None:
+            extra = list(starts[1:])
         found += _each_start(problem, extra, lo, hi, COARSE_TOLERANCE, warnings)
         n_run += len(extra)
     if not found:
@@ -315,18 +308,46 @@ def _coarse(problem: Problem) -> Problem | None:
     return dataclasses.replace(problem, options=dataclasses.replace(problem.options, resolution=COARSE_RESOLUTION))
 
 
-def _distance2(problem: Problem, sol: OptimizeResult, x: NDArray[np.float64]) -> float:
-    """The squared linearised distance (in standard errors, as ``_shallow`` measures it) of x from ``sol``'s
-    minimum; inf where that covariance is not defined."""
+def _map_starts(problem: Problem, sol: OptimizeResult, lo: NDArray[np.float64],
+                hi: NDArray[np.float64]) -> list[NDArray[np.float64]] | None:
+    """The further starts the OSL table's chi^2 map (``fast.grid_starts``) gives after a shallow first minimum
+    ``sol``, or None where the map does not apply or does not resolve this problem's valleys (the caller then
+    runs the problem's own starts).
+
+    A grid point lies in ``sol``'s valley if it is within GRID_SAME_VALLEY linearised standard errors of it.
+    The map resolves the valleys if one of those points has chi^2 within GRID_CHI2_MARGIN (times the errors'
+    scale: the reduced chi-square where the errors are relative) of the minimum: the grid is then fine
+    enough for a valley of this width (few points or small errors make valleys narrower than a cell, whose
+    nodes then sit far above their floor).  The starts are then the map's local minima off that valley with
+    chi^2 below the minimum's plus that margin: another valley that could be lower."""
+    grid = fast.grid_starts(problem, math.inf, lo, hi)
+    if grid is None:
+        return None
     n, p = problem.m_t.size, sol.x.size
+    chi2_found = 2.0 * sol.cost * n
+    scale = 1.0 if problem.sigma is not None else chi2_found / max(n - p, 1)
+    margin = fast.GRID_CHI2_MARGIN * scale
     jac = np.asarray(sol.jac) * math.sqrt(n)
-    info = jac.T @ jac
-    if problem.sigma is None:
-        if n <= p:
-            return math.inf
-        info = info / max(2.0 * sol.cost * n / (n - p), 1e-300)
-    d2 = float((x - sol.x) @ info @ (x - sol.x))
-    return d2 if math.isfinite(d2) else math.inf
+    info = jac.T @ jac / scale  # the inverse of the linearised covariance (_shallow's)
+    starts = []  # below the minimum: a lower point for sure; above it but within the margin: off its valley only
+    for x, chi2 in grid:
+        d2 = float((x - sol.x) @ info @ (x - sol.x))
+        if chi2 < chi2_found or (chi2 < chi2_found + margin and not (math.isfinite(d2) and d2 <= GRID_SAME_VALLEY**2)):
+            starts.append(x)
+    # the resolution check: every node of the map within the valley (its nodes near the minimum are not
+    # local minima of the map)
+    mapped = fast.grid_chi2(problem)
+    if mapped is None:  # pragma: no cover - grid_starts applied, so the map does
+        return None
+    chi2_map, eta1, eta2 = mapped
+    i1, i2 = problem.free.index("eta1"), problem.free.index("eta2")
+    nodes = np.empty((eta1.size, 2))
+    nodes[:, i1], nodes[:, i2] = eta1, eta2
+    diff = nodes - sol.x
+    near = np.einsum("ij,jk,ik->i", diff, info, diff) <= GRID_SAME_VALLEY**2
+    if not (near.any() and float(chi2_map[near].min()) <= chi2_found + margin):
+        return None
+    return starts
 
 
 def _shallow(problem: Problem, sol: OptimizeResult, others: Sequence[NDArray[np.float64]]) -> bool:

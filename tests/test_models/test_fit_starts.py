@@ -67,15 +67,15 @@ def _grid_minimum(m_e: np.ndarray, err: np.ndarray) -> tuple[np.ndarray, float]:
 def test_a_shallow_minimum_runs_every_start_and_finds_the_lower_valley(tabulated, monkeypatch) -> None:
     # single fills, seed 3: the first start (eta2 = 0.5) ends in a valley at eta2 ~ -2.66 (chi^2 34.5); the
     # lower one (chi^2 27.4) is at eta2 ~ 1.05, near the third start.  The march runs every start; on the
-    # precomputed table the fit starts at the lowest point of the table's chi^2 map, in the lower valley,
-    # and the map shows no other valley that could be lower: one start
+    # precomputed table the further start is the one node of the table's chi^2 map below the first
+    # minimum, in the lower valley: two starts
     m_e, delta, sem = _campaign(1, 3)
     if not tabulated:
         monkeypatch.setattr(table, "ENABLED", False)
     fit = fit_model("osl", MASSES, m_e, delta, sigma_g=sem, **RIG)
     assert fit.derived["osl_table"] == float(tabulated)
     where, chi2_min = _grid_minimum(m_e, sem)
-    assert fit.n_starts == (1 if tabulated else 3)
+    assert fit.n_starts == (2 if tabulated else 3)
     # at a fixed resolution chi^2 is rough on a fine scale (the lattice's row count and surface nodes change
     # with eta), and the optimisers stop in different dimples of one valley: the same minimum within 0.01 of
     # chi^2 and 5 % of a standard error (least_squares from the fit's own point moved by that much)

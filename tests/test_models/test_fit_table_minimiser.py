@@ -90,9 +90,10 @@ def test_the_chi2_map_is_the_marchs_chi2_at_its_points(monkeypatch):
         assert chi2[i] == pytest.approx(march, rel=2e-3, abs=0.05), (eta1[i], eta2[i])
 
 
-def test_where_the_map_shows_one_valley_the_fit_runs_one_start_and_finds_the_marchs_minimum(monkeypatch):
-    # single fills of Table 1 row 1: the problem's first start ends in another, higher valley (eta2 < 0); the
-    # map's lowest point starts in the right one, and no further start is needed
+def test_where_the_map_resolves_the_valleys_it_replaces_the_further_starts(monkeypatch):
+    # single fills of Table 1 row 1: the problem's first start ends in a higher valley (eta2 ~ -2.66, chi^2
+    # 34.5); the march then runs its two other starts, the table the map's one node below that minimum, in
+    # the lower valley (chi^2 27.4): the same minimum
     m_t = np.linspace(5.0, 190.0, 12)
     truth = np.asarray(predict("osl", {"eta1": 0.55, "eta2": 1.03}, mass_total_g=m_t, **RIG).mass_apparent_g)
     delta = 0.05 + 0.04 * truth
@@ -100,6 +101,6 @@ def test_where_the_map_shows_one_valley_the_fit_runs_one_start_and_finds_the_mar
     ours = fit_model("osl", m_t, m_e, delta, **RIG)
     monkeypatch.setattr(table, "ENABLED", False)
     march = fit_model("osl", m_t, m_e, delta, **RIG)
-    assert ours.n_starts == 1 and march.n_starts == 3
+    assert ours.n_starts == 2 and march.n_starts == 3
     for name in ("eta1", "eta2"):
         assert abs(ours.params[name] - march.params[name]) < 0.01 * march.stderr[name]
