@@ -324,8 +324,10 @@ def _map_starts(problem: Problem, sol: OptimizeResult, lo: NDArray[np.float64],
     if grid is None:
         return None
     n, p = problem.m_t.size, sol.x.size
+    if problem.sigma is None and n <= p:  # no scale for relative errors: the problem's own starts
+        return None
     chi2_found = 2.0 * sol.cost * n
-    scale = 1.0 if problem.sigma is not None else chi2_found / max(n - p, 1)
+    scale = 1.0 if problem.sigma is not None else max(chi2_found / (n - p), 1e-300)
     margin = fast.GRID_CHI2_MARGIN * scale
     jac = np.asarray(sol.jac) * math.sqrt(n)
     info = jac.T @ jac / scale  # the inverse of the linearised covariance (_shallow's)
