@@ -45,6 +45,7 @@ from scipy.optimize import OptimizeResult, least_squares
 from .._checks import as_finite_array, require_non_negative
 from ..predict import broadcast_overload
 from ..registry import Column, Evaluation, ModelSpec, Options, get_model
+from . import fast
 from .options import FitOptions
 from .result import FitResult
 
@@ -74,6 +75,9 @@ SHARP_DISTANCE = 10.0
 # is within this (or ten times what the polish gained on the best) of the polished best: from 16 to 64, the
 # chi^2 of a minimum moved by 0.025 at most over 12 minima of 12-point single-fill campaigns.
 POLISH_CHI2_MARGIN = 0.25
+# The OSL table's chi^2 map (``_map_starts``): a node within this many linearised standard errors of a minimum
+# lies in its valley.
+GRID_SAME_VALLEY = 2.0
 
 
 @dataclass(frozen=True)
@@ -207,6 +211,8 @@ def optimise(problem: Problem, starts: Sequence[NDArray[np.float64]], lo: NDArra
     ``two_phase=False`` (a restart from such a point, already next to its minimum) skips the coarse phase.
     """
     coarse = _coarse(problem) if two_phase else None
+    if coarse is None and two_phase and fast.serves(problem):  # the OSL table: no coarse resolution to go to
+        return _table_phases(problem, starts, lo, hi, tolerance, warnings)
     if coarse is None:  # a closed form, or already at the coarse resolution: one phase
         found = _each_start(problem, starts, lo, hi, tolerance, warnings)
         return (min(found, key=lambda sol: sol.cost) if found else None), len(starts)
@@ -237,13 +243,54 @@ def optimise(problem: Problem, starts: Sequence[NDArray[np.float64]], lo: NDArra
     return best, n_run
 
 
+def _table_phases(problem: Problem, starts: Sequence[NDArray[np.float64]], lo: NDArray[np.float64],
+                  hi: NDArray[np.float64], tolerance: float, warnings: list[str]) -> tuple[OptimizeResult | None, int]:
+    """``optimise`` where the OSL table serves the problem: the two phases at one resolution (the table's
+    values cost the same at any).  Each start stops at COARSE_TOLERANCE (the further starts only where the
+    first start's minimum is shallow), then the best minimum is polished at the fit's tolerance, and any
+    other whose chi^2 is within POLISH_CHI2_MARGIN of the polished best: the same choices as the two-phase
+    fit, a third fewer evaluations than every start at the fit's tolerance."""
+    found = _each_start(problem, starts[:1], lo, hi, COARSE_TOLERANCE, warnings)
+    n_run = 1
+    if len(starts) > 1 and (not found or _shallow(problem, found[0], starts[1:])):
+        # where the first minimum is shallow: the problem's own further starts, or the table's chi^2 map's
+        # (``_map_starts``) where the map resolves this problem's valleys
+        extra = _map_starts(problem, found[0], lo, hi) if found else None
+        if extra is None:
+            extra = list(starts[1:])
+        found += _each_start(problem, extra, lo, hi, COARSE_TOLERANCE, warnings)
+        n_run += len(extra)
+    if not found:
+        return None, n_run
+    found.sort(key=lambda sol: sol.cost)
+    polished = _each_start(problem, [found[0].x], lo, hi, tolerance, warnings)
+    if not polished:
+        return None, n_run
+    best = polished[0]
+    n = problem.m_t.size
+    for sol in found[1:]:
+        if np.allclose(sol.x, found[0].x, rtol=1e-4, atol=1e-6):
+            continue
+        if 2.0 * (sol.cost - best.cost) * n < POLISH_CHI2_MARGIN:
+            best = min([best, *_each_start(problem, [sol.x], lo, hi, tolerance, warnings)], key=lambda s: s.cost)
+    return best, n_run
+
+
 def _each_start(problem: Problem, starts: Sequence[NDArray[np.float64]], lo: NDArray[np.float64],
                 hi: NDArray[np.float64], tolerance: float, warnings: list[str]) -> list[OptimizeResult]:
-    """least_squares from each start (a start that raises is noted in ``warnings`` and skipped)."""
+    """least_squares from each start (a start that raises is noted in ``warnings`` and skipped); where the OSL
+    table serves the problem, the table's own minimiser (``fast.minimise``), least_squares where it stops."""
     out = []
+    fun, jac = fast.objective(problem)  # the OSL table's residuals and exact Jacobian where it serves the problem
+    table = fast.applies(problem)
     for x0 in starts:
+        if table:  # the table's own minimiser (two parameters, exact Jacobian); least_squares where it stops
+            sol = fast.minimise(problem, x0, lo, hi, tolerance, max_evaluations=200 * (len(x0) + 1))
+            if sol is not None and sol.success:
+                out.append(sol)
+                continue
         try:
-            out.append(least_squares(problem.residuals, x0, bounds=(lo, hi), x_scale="jac", method="trf",
+            out.append(least_squares(fun, x0, jac=jac, bounds=(lo, hi), x_scale="jac", method="trf",
                                      xtol=tolerance, ftol=tolerance, gtol=tolerance, max_nfev=200 * (len(x0) + 1)))
         except (ValueError, FloatingPointError) as exc:  # pragma: no cover - defensive
             warnings.append(f"start {dict(zip(problem.free, x0))} failed: {exc}")
@@ -254,9 +301,55 @@ def _coarse(problem: Problem) -> Problem | None:
     """The problem at COARSE_RESOLUTION for a model solved at a resolution (None: no coarse phase)."""
     if problem.spec.name not in COARSE_MODELS or problem.options.axis_length_cm > 0.0:
         return None
+    if fast.serves(problem):  # the table answers without marching: nothing for a coarse phase to save
+        return None
     if problem.options.resolution <= COARSE_RESOLUTION:
         return None
     return dataclasses.replace(problem, options=dataclasses.replace(problem.options, resolution=COARSE_RESOLUTION))
+
+
+def _map_starts(problem: Problem, sol: OptimizeResult, lo: NDArray[np.float64],
+                hi: NDArray[np.float64]) -> list[NDArray[np.float64]] | None:
+    """The further starts the OSL table's chi^2 map (``fast.grid_starts``) gives after a shallow first minimum
+    ``sol``, or None where the map does not apply or does not resolve this problem's valleys (the caller then
+    runs the problem's own starts).
+
+    A grid point lies in ``sol``'s valley if it is within GRID_SAME_VALLEY linearised standard errors of it.
+    The map resolves the valleys if one of those points has chi^2 within GRID_CHI2_MARGIN (times the errors'
+    scale: the reduced chi-square where the errors are relative) of the minimum: the grid is then fine
+    enough for a valley of this width (few points or small errors make valleys narrower than a cell, whose
+    nodes then sit far above their floor).  The starts are then the map's local minima off that valley with
+    chi^2 below the minimum's plus that margin: another valley that could be lower."""
+    grid = fast.grid_starts(problem, math.inf, lo, hi)
+    if grid is None:
+        return None
+    n, p = problem.m_t.size, sol.x.size
+    if problem.sigma is None and n <= p:  # no scale for relative errors: the problem's own starts
+        return None
+    chi2_found = 2.0 * sol.cost * n
+    scale = 1.0 if problem.sigma is not None else max(chi2_found / (n - p), 1e-300)
+    margin = fast.GRID_CHI2_MARGIN * scale
+    jac = np.asarray(sol.jac) * math.sqrt(n)
+    info = jac.T @ jac / scale  # the inverse of the linearised covariance (_shallow's)
+    starts = []  # below the minimum: a lower point for sure; above it but within the margin: off its valley only
+    for x, chi2 in grid:
+        d2 = float((x - sol.x) @ info @ (x - sol.x))
+        if chi2 < chi2_found or (chi2 < chi2_found + margin and not (math.isfinite(d2) and d2 <= GRID_SAME_VALLEY**2)):
+            starts.append(x)
+    # the resolution check: every node of the map within the valley (its nodes near the minimum are not
+    # local minima of the map)
+    mapped = fast.grid_chi2(problem)
+    if mapped is None:  # pragma: no cover - grid_starts applied, so the map does
+        return None
+    chi2_map, eta1, eta2 = mapped
+    i1, i2 = problem.free.index("eta1"), problem.free.index("eta2")
+    nodes = np.empty((eta1.size, 2))
+    nodes[:, i1], nodes[:, i2] = eta1, eta2
+    diff = nodes - sol.x
+    near = np.einsum("ij,jk,ik->i", diff, info, diff) <= GRID_SAME_VALLEY**2
+    if not (near.any() and float(chi2_map[near].min()) <= chi2_found + margin):
+        return None
+    return starts
 
 
 def _shallow(problem: Problem, sol: OptimizeResult, others: Sequence[NDArray[np.float64]]) -> bool:

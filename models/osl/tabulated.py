@@ -1,0 +1,275 @@
+"""OSL curves and values answered from the precomputed table (``models.osl.table``), without marching.
+
+``osl_curve`` and ``osl_values`` take the arguments of the solver's functions of those names and return
+None where the table does not answer; the model's evaluator (``models.registry``: predict, fits) asks
+them first and marches otherwise.  ``solver.osl_curve`` itself always marches.
+
+``curve`` rebuilds the three wall traces of a curve from the table and runs on them what
+``models.osl.solver`` runs on the traces of its marches: the Richardson extrapolation, the
+interpolation, the windowed error estimates and the converged-range scan (the same functions; the
+body of ``solver._lattice_curve`` after its marches is mirrored here, without the probes and the
+tension check, which need the field).  Each error estimate then gets the table's interpolation bound
+added.  ``values`` is ``solver.osl_values`` from the table, and ``values_and_gradient`` adds the
+exact derivatives of those values with respect to (eta1, eta2) (the table's Chebyshev series, the
+traces' integral and the interpolation, differentiated by hand), which fits take as their Jacobian.
+
+Each returns None where the table does not answer (``table.refusal``): the caller marches.  This module
+uses the solver's own pieces; the solver does not know of it.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from collections.abc import Sequence
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from models._checks import require_in_range, require_non_negative
+from models.osl import DEFAULT_RESOLUTION, DEFAULT_TOLERANCE, lattice_numpy, solver, table
+
+_C_D = 2.0  # 3D: fQ = 1 - 2 sigma_rz(R, H) / (rho g R)
+
+
+def osl_curve(x: ArrayLike, *, eta1: float, eta2: float, mu_w: float, dimension: int = 3,
+              resolution: int = DEFAULT_RESOLUTION, tolerance: float = DEFAULT_TOLERANCE,
+              overloads_over_m_inf: Sequence[float] | Sequence[tuple[float, float]] = (),
+              diagnostics: bool = True, estimates: bool = True) -> solver.OslCurve | None:
+    """``solver.osl_curve`` (no axis length) from the table, with the same arguments and checks; None where
+    the table does not answer (``table.refusal``): the caller marches."""
+    xs, e1, e2, mu_w, n = solver._checked(x, eta1, eta2, mu_w, dimension, resolution)
+    tol = require_in_range("tolerance", tolerance, 1e-14, 1.0, open_low=True)
+    return curve(xs, e1, e2, mu_w, dimension, n, tol, diagnostics, estimates, tuple(overloads_over_m_inf))
+
+
+def osl_values(x: ArrayLike, *, eta1: float, eta2: float, mu_w: float, dimension: int = 3,
+               resolution: int = DEFAULT_RESOLUTION) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
+    """``solver.osl_values`` from the table, the values of ``osl_curve`` here bit for bit; None where the
+    table does not answer."""
+    xs, e1, e2, mu_w, n = solver._checked(x, eta1, eta2, mu_w, dimension, resolution)
+    return values(xs, e1, e2, mu_w, dimension, n)
+
+
+def _trace(s: NDArray[np.float64], h: float) -> solver._Trace:
+    """A wall trace as ``solver._march`` returns it (M_e by the wall balance, as it integrates it), with the
+    compiled interpolation where this process has loaded it (the same bits as numpy's, faster), else numpy's."""
+    m = np.empty_like(s)
+    m[0] = 0.0
+    np.cumsum(h * (1.0 - 0.5 * _C_D * (s[1:] + s[:-1])), out=m[1:])
+    none = np.zeros(0)
+    kernels = sys.modules.get("models.osl.lattice", lattice_numpy)
+    return solver._Trace(h, s, m, none, np.zeros((0, 1)), np.zeros((0, 1)), np.zeros((3, 0, 2)), kernels)
+
+
+def _prepared(xs: NDArray[np.float64], e1: float, e2: float, mu_w: float, dimension: int, n: int):
+    """(plan, patch of the table) where the table answers these points, else None."""
+    if xs.size == 0 or dimension != 3:
+        return None
+    plan = solver._plan(xs, e1, e2, mu_w, dimension, n)
+    if plan is None:  # the Janssen limit: the solver's closed form
+        return None
+    z_march, ch = plan[6], plan[2]
+    tab = table.find(e1, e2, mu_w, dimension, n, z_march / ch.round_trip_depth)
+    return None if tab is None else (plan, tab)
+
+
+def _marches(tab: table.PatchTable, e1: float, e2: float, n: int, z_trip: float, m_inf: float) -> solver._Marches:
+    tr = tab.traces(e1, e2, n)
+    n_half, n, n_fine = table.resolutions(n)
+    return solver._Marches(_trace(tr.coarsest, z_trip / n_half), _trace(tr.coarse, z_trip / n),
+                           _trace(tr.fine, z_trip / n_fine), n, _C_D, m_inf)
+
+
+def curve(xs: NDArray[np.float64], e1: float, e2: float, mu_w: float, dimension: int, n: int, tol: float,
+          diagnostics: bool = True, estimates: bool = True, overloads: tuple = ()) -> solver.OslCurve | None:
+    """``osl_curve`` without an axis length, from the table (None: not covered).  The values are those of
+    ``values`` bit for bit; the error estimates and the converged range are the march's, from the three
+    traces the table holds, plus the table's bound.  An overload's tension check needs the stress field,
+    which the table does not hold: it is the march's own, from the one fine march it runs for it."""
+    ready = _prepared(xs, e1, e2, mu_w, dimension, n)
+    if ready is None:
+        return None
+    (m_inf, sing, ch, _, z_budget, x_limit, z_march, z_run), tab = ready
+    got = _evaluate(xs, e1, e2, mu_w, dimension, n, False)
+    assert got is not None  # covered: _prepared said so
+    f0, fq = got
+    if not estimates:
+        values_only = solver._values_only(xs, f0, fq, e1, e2, mu_w, dimension, n, tol, m_inf, sing, x_limit)
+        return _tagged(values_only)
+    marches = _marches(tab, e1, e2, n, ch.round_trip_depth, m_inf)
+    z = np.minimum(xs * m_inf, z_march)
+    f0_err, fq_err = marches.windowed(z)
+    if diagnostics:
+        z_scan, e0_scan, eq_scan = marches.scan(z_march)
+    else:
+        z_scan, e0_scan, eq_scan = z, f0_err, fq_err
+    # the table's own interpolation error, on top of the march's estimate (conservative: both added)
+    b0, bq = tab.bounds(z / ch.round_trip_depth, n)
+    f0_err, fq_err = f0_err + b0, fq_err + bq
+    b0, bq = tab.bounds(z_scan / ch.round_trip_depth, n)
+    e0_scan, eq_scan = e0_scan + b0, eq_scan + bq
+    f0_to_x = solver._first_failure_x(z_scan, e0_scan, tol, m_inf, x_limit * m_inf)
+    fq_to_x = min(solver._first_failure_x(z_scan, eq_scan, tol, m_inf, x_limit * m_inf), sing.field_unbounded_from_x)
+    f0_ok = (f0_err <= tol) & (xs <= x_limit)
+    fq_ok = (fq_err <= tol) & (xs < sing.field_unbounded_from_x) & (xs <= x_limit)
+    warnings: list[str] = []
+    beyond = xs > x_limit
+    if beyond.any():  # not reached: a covered point lies above the validity depth (the patch's depth)
+        f0_ok, fq_ok = f0_ok & ~beyond, fq_ok & ~beyond
+        warnings.append(solver._beyond_warning(x_limit, sing, z_budget / m_inf))
+    return solver.OslCurve(
+        x=xs, f0=f0, fq=fq, f0_error=f0_err, fq_error=fq_err, f0_converged=f0_ok, fq_converged=fq_ok,
+        f0_converged_to_x=f0_to_x, fq_converged_to_x=fq_to_x, eta1=e1, eta2=e2, mu_w=mu_w,
+        dimension=dimension, resolution=n, tolerance=tol, m_inf_unit=m_inf, singular=sing,
+        balance_residual=None, solver="table", warnings=tuple(warnings),
+        tension=_tension(xs, e1, e2, mu_w, n, m_inf, sing, ch, z_march, z_run, overloads),
+    )
+
+
+def _tension(xs, e1, e2, mu_w, n, m_inf, sing, ch, z_march, z_run, overloads) -> tuple[solver.TensionCheck, ...]:
+    """The tension check of ``solver._lattice_curve``, from the fine march alone (its tension outputs do not
+    depend on the other marches or on the probes)."""
+    if not overloads:
+        return ()
+    z_req = float(xs.max(initial=0.0)) * m_inf
+    z_field = min(z_march, sing.field_unbounded_from_x * m_inf)
+    z_focus = 1.0 / ch.c_minus_abs
+    pairs = [q if isinstance(q, tuple) else (q, z_req / m_inf) for q in overloads]
+    q_t = np.array([require_non_negative("overload", q) for q, _ in pairs], dtype=np.float64) * m_inf
+    z_t = np.array([min(x_q * m_inf, z_field, z_focus) for _, x_q in pairs], dtype=np.float64)
+    kernels = solver._kernels(solver._lattice_nodes(ch.c_plus, ch.round_trip_depth, 2 * n, z_run))
+    none = np.zeros(0)
+    fine = solver._march(e1, e2, mu_w, 3, 2 * n, z_run, none, q_t, z_t, kernels)
+    return tuple(solver._tension(fine, i, q / m_inf, x_q, z_focus / m_inf, m_inf)
+                 for i, (q, (_, x_q)) in enumerate(zip(q_t, pairs)))
+
+
+def _tagged(c: solver.OslCurve) -> solver.OslCurve:
+    from dataclasses import replace
+
+    return replace(c, solver="table")
+
+
+def values(xs: NDArray[np.float64], e1: float, e2: float, mu_w: float, dimension: int,
+           n: int) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
+    """``osl_values`` from the table (None: not covered)."""
+    got = _evaluate(xs, e1, e2, mu_w, dimension, n, False)
+    return None if got is None else (got[0], got[1])
+
+
+def values_and_gradient(xs: NDArray[np.float64], e1: float, e2: float, mu_w: float, dimension: int, n: int,
+                        with_x: bool = False):
+    """(f0, fQ, d f0 / d (eta1, eta2), d fQ / d (eta1, eta2)) at fixed x from the table, the gradients of shape
+    (2, len(xs)); with ``with_x`` also d f0 / dx and d fQ / dx.  None where the table does not answer.  The
+    values are those of ``values``; the derivatives are exact for them (the table's series differentiated,
+    then the trace integral and the interpolation)."""
+    got = _evaluate(xs, e1, e2, mu_w, dimension, n, True)
+    if got is None:
+        return None
+    return got if with_x else got[:4]
+
+
+def _evaluate(xs: NDArray[np.float64], e1: float, e2: float, mu_w: float, dimension: int, n: int, gradient: bool):
+    """The values (f0, fQ), and with ``gradient`` their derivatives in (eta1, eta2) and x, from the nodes the
+    points need alone: the interpolation of ``lattice_numpy.interpolate`` (cubic Hermite for M_e with the
+    nodal fQ as its slope, a 4-node Lagrange stencil inside the round trip for fQ) on the Richardson trace."""
+    ready = _prepared(xs, e1, e2, mu_w, dimension, n)
+    if ready is None:
+        return None
+    (m_inf, _, ch, _, _, x_limit, z_march, _), tab = ready
+    patch = tab.patch
+    rows_c, k = tab.richardson(n)
+    last = k - 1
+    z_trip = ch.round_trip_depth
+    h = z_trip / n
+    clamped = xs * m_inf > z_march
+    z = np.minimum(xs * m_inf, z_march)
+    u = z / h
+    j = np.minimum(u.astype(np.int64), last - 1)
+    t = u - j
+    lo_seg = (j // n) * n
+    hi_seg = np.minimum(lo_seg + n, last)
+    first = np.maximum(np.minimum(j - 1, hi_seg - 3), lo_seg)
+    first = np.where(first + 3 > last, max(0, last - 3), first)
+    size = xs.size
+    # the rows of the points' nodes: sigma at j, j + 1 and the 4-node stencil, the mass part at j, j + 1
+    wanted = np.concatenate([j, j + 1, first, first + 1, first + 2, first + 3, k + j, k + 1 + j])
+    a, d = patch.coordinates(e1, e2)
+    ta, dta = _basis_and_derivative(a, patch.n_eta1, gradient)
+    td, dtd = _basis_and_derivative(d, patch.n_delta, gradient)
+    ws = [(ta[:, None] * td).ravel()]
+    if gradient:
+        ws += [(dta[:, None] * td).ravel(), (ta[:, None] * dtd).ravel()]
+    # one gather of the points' rows, then one matrix-vector product per basis (value, d/da, d/dd)
+    if wanted.size < rows_c.shape[0] // 2:
+        picked = rows_c[wanted]
+        got = np.stack([picked @ w for w in ws])
+    else:  # many points (a curve): every node once, then the points' ones
+        got = np.stack([rows_c @ w for w in ws])[:, wanted]
+    sig = got[:, : 6 * size].reshape(-1, 6, size)
+    mas = got[:, 6 * size:].reshape(-1, 2, size)
+    # nodal fQ at (j, j+1, stencil) and M_e at (j, j+1), for each row (value, d/da, d/dd at fixed h)
+    big_f = -_C_D * sig
+    big_f[0] += 1.0
+    big_m = h * mas
+    big_m[0] += h * wanted[: 2 * size].reshape(2, size)
+    # cubic Hermite (M_e, slope fQ) and the Lagrange stencil (fQ), as matrices on the powers of t and tt
+    powers_t = t ** _POWERS
+    powers_tt = (u - first) ** _POWERS
+    herm = _HERMITE @ powers_t  # (4, points): the weights of M_j, h F_j, M_j+1, h F_j+1
+    basis = _LAGRANGE @ powers_tt
+    big_h = herm[0] * big_m[:, 0] + herm[2] * big_m[:, 1] + h * (herm[1] * big_f[:, 0] + herm[3] * big_f[:, 1])
+    fq_rows = (basis * big_f[:, 2:]).sum(axis=1)
+    f0, fq = big_h[0] / m_inf, fq_rows[0]
+    if not gradient:
+        if (xs > x_limit).any():
+            f0, fq = np.where(xs > x_limit, 1.0, f0), np.where(xs > x_limit, 0.0, fq)
+        return f0, fq
+    # the chain to (eta1, eta2): the coordinates (a, d), the step h = Z / n (M_e is of degree 1 in h at
+    # fixed sigma: d/dh = M_e / h), the point's lattice coordinate u = x M_inf / h, and M_inf
+    root = math.sqrt(e2 * e2 + 4.0 * e1)
+    la, lb = math.log(patch.eta1_range[0]), math.log(patch.eta1_range[1])
+    da = np.array([[2.0 / ((lb - la) * e1)], [0.0]])
+    dd = np.array([[-2.0 * e2], [4.0 * e1]]) * (2.0 / (root**3 * (patch.delta_range[1] - patch.delta_range[0])))
+    dh = np.array([[2.0 / (root * e1) - root / (e1 * e1)], [e2 / (root * e1)]]) / n
+    dm_inf = np.array([[-m_inf / e1], [-1.0 / (3.0 * e1)]])
+    du = dm_inf * (np.where(clamped, 0.0, xs) / h) - dh * (u / h)  # d(z / h), (2, points)
+    slope = _HERMITE_SLOPE @ powers_t
+    dh_du = slope[0] * big_m[0, 0] + slope[2] * big_m[0, 1] + h * (slope[1] * big_f[0, 0] + slope[3] * big_f[0, 1])
+    fq_u = ((_LAGRANGE_SLOPE @ powers_tt) * big_f[0, 2:]).sum(axis=0)
+    dbig_h = dh_du * du + da * big_h[1] + dd * big_h[2] + dh * (big_h[0] / h)
+    df0 = dbig_h / m_inf - dm_inf * (big_h[0] / (m_inf * m_inf))
+    dfq = fq_u * du + da * fq_rows[1] + dd * fq_rows[2]
+    du_dx = np.where(clamped, 0.0, m_inf / h)
+    f0_x, fq_x = dh_du * du_dx / m_inf, fq_u * du_dx
+    beyond = xs > x_limit
+    if beyond.any():
+        f0, fq = np.where(beyond, 1.0, f0), np.where(beyond, 0.0, fq)
+        df0, dfq = np.where(beyond, 0.0, df0), np.where(beyond, 0.0, dfq)
+        f0_x, fq_x = np.where(beyond, 0.0, f0_x), np.where(beyond, 0.0, fq_x)
+    return f0, fq, df0, dfq, f0_x, fq_x
+
+_POWERS = np.arange(4.0)[:, None]  # t^0 .. t^3 as rows
+# cubic Hermite on [0, 1] (h00, h10, h01, h11) and their t-derivatives, on the powers 1, t, t^2, t^3
+_HERMITE = np.array([[1.0, 0.0, -3.0, 2.0], [0.0, 1.0, -2.0, 1.0], [0.0, 0.0, 3.0, -2.0], [0.0, 0.0, -1.0, 1.0]])
+_HERMITE_SLOPE = np.array([[0.0, -6.0, 6.0, 0.0], [1.0, -4.0, 3.0, 0.0], [0.0, 6.0, -6.0, 0.0], [0.0, -2.0, 3.0, 0.0]])
+# the 4-node Lagrange weights on the nodes 0, 1, 2, 3 and their derivatives, on the same powers
+_LAGRANGE = np.array([[1.0, -11.0 / 6.0, 1.0, -1.0 / 6.0], [0.0, 3.0, -2.5, 0.5],
+                      [0.0, -1.5, 2.0, -0.5], [0.0, 1.0 / 3.0, -0.5, 1.0 / 6.0]])
+_LAGRANGE_SLOPE = np.array([[-11.0 / 6.0, 2.0, -0.5, 0.0], [3.0, -5.0, 1.5, 0.0],
+                            [-1.5, 4.0, -1.5, 0.0], [1.0 / 3.0, -1.0, 0.5, 0.0]])
+
+
+def _basis_and_derivative(t: float, n: int, derivative: bool = True) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """T_0..T_{n-1} at t in [-1, 1] (cos k theta, t = cos theta) and, with ``derivative``, their derivatives
+    k sin(k theta) / sin(theta) (k^2 and (-1)^(k+1) k^2 at the ends)."""
+    theta = math.acos(min(max(t, -1.0), 1.0))
+    k = np.arange(n)
+    val = np.cos(k * theta)
+    if not derivative:
+        return val, val[:0]
+    sin = math.sin(theta)
+    if sin < 1e-6:  # at an end of the interval (a node of the Lobatto grid can sit there)
+        return val, (k * k) * (1.0 if t > 0 else -(-1.0) ** k)
+    return val, k * np.sin(k * theta) / sin
