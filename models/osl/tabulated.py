@@ -20,7 +20,6 @@ uses the solver's own pieces; the solver does not know of it.
 from __future__ import annotations
 
 import math
-import sys
 from collections.abc import Sequence
 
 import numpy as np
@@ -51,17 +50,6 @@ def osl_values(x: ArrayLike, *, eta1: float, eta2: float, mu_w: float, dimension
     return values(xs, e1, e2, mu_w, dimension, n)
 
 
-def _trace(s: NDArray[np.float64], h: float) -> solver._Trace:
-    """A wall trace as ``solver._march`` returns it (M_e by the wall balance, as it integrates it), with the
-    compiled interpolation where this process has loaded it (the same bits as numpy's, faster), else numpy's."""
-    m = np.empty_like(s)
-    m[0] = 0.0
-    np.cumsum(h * (1.0 - 0.5 * _C_D * (s[1:] + s[:-1])), out=m[1:])
-    none = np.zeros(0)
-    kernels = sys.modules.get("models.osl.lattice", lattice_numpy)
-    return solver._Trace(h, s, m, none, np.zeros((0, 1)), np.zeros((0, 1)), np.zeros((3, 0, 2)), kernels)
-
-
 def _prepared(xs: NDArray[np.float64], e1: float, e2: float, mu_w: float, dimension: int, n: int):
     """(plan, patch of the table) where the table answers these points, else None."""
     if xs.size == 0 or dimension != 3:
@@ -74,11 +62,12 @@ def _prepared(xs: NDArray[np.float64], e1: float, e2: float, mu_w: float, dimens
     return None if tab is None else (plan, tab)
 
 
-def _marches(tab: table.PatchTable, e1: float, e2: float, n: int, z_trip: float, m_inf: float) -> solver._Marches:
+def _traces(tab: table.PatchTable, e1: float, e2: float, n: int, z_trip: float) -> list:
+    """The wall traces of the marches N/2, N and 2N, rebuilt from the table, as the error estimates read them."""
     tr = tab.traces(e1, e2, n)
     n_half, n, n_fine = table.resolutions(n)
-    return solver._Marches(_trace(tr.coarsest, z_trip / n_half), _trace(tr.coarse, z_trip / n),
-                           _trace(tr.fine, z_trip / n_fine), n, _C_D, m_inf)
+    return lattice_numpy.wall_traces(((z_trip / n_half, tr.coarsest), (z_trip / n, tr.coarse),
+                                      (z_trip / n_fine, tr.fine)), n, _C_D)
 
 
 def curve(xs: NDArray[np.float64], e1: float, e2: float, mu_w: float, dimension: int, n: int, tol: float,
@@ -97,11 +86,12 @@ def curve(xs: NDArray[np.float64], e1: float, e2: float, mu_w: float, dimension:
     if not estimates:
         values_only = solver._values_only(xs, f0, fq, e1, e2, mu_w, dimension, n, tol, m_inf, sing, x_limit)
         return _tagged(values_only)
-    marches = _marches(tab, e1, e2, n, ch.round_trip_depth, m_inf)
+    traces = _traces(tab, e1, e2, n, ch.round_trip_depth)
     z = np.minimum(xs * m_inf, z_march)
-    f0_err, fq_err = marches.windowed(z)
+    f0_err, fq_err = lattice_numpy.windowed_estimates(traces, m_inf, z)
     if diagnostics:
-        z_scan, e0_scan, eq_scan = marches.scan(z_march)
+        z_scan = lattice_numpy.scan_depths(traces, z_march)
+        e0_scan, eq_scan = lattice_numpy.windowed_estimates(traces, m_inf, z_scan)
     else:
         z_scan, e0_scan, eq_scan = z, f0_err, fq_err
     # the table's own interpolation error, on top of the march's estimate (conservative: both added)
@@ -109,8 +99,9 @@ def curve(xs: NDArray[np.float64], e1: float, e2: float, mu_w: float, dimension:
     f0_err, fq_err = f0_err + b0, fq_err + bq
     b0, bq = tab.bounds(z_scan / ch.round_trip_depth, n)
     e0_scan, eq_scan = e0_scan + b0, eq_scan + bq
-    f0_to_x = solver._first_failure_x(z_scan, e0_scan, tol, m_inf, x_limit * m_inf)
-    fq_to_x = min(solver._first_failure_x(z_scan, eq_scan, tol, m_inf, x_limit * m_inf), sing.field_unbounded_from_x)
+    z_limit = x_limit * m_inf
+    f0_to_x = min(lattice_numpy.first_bad(z_scan, e0_scan, tol), z_limit) / m_inf
+    fq_to_x = min(min(lattice_numpy.first_bad(z_scan, eq_scan, tol), z_limit) / m_inf, sing.field_unbounded_from_x)
     f0_ok = (f0_err <= tol) & (xs <= x_limit)
     fq_ok = (fq_err <= tol) & (xs < sing.field_unbounded_from_x) & (xs <= x_limit)
     warnings: list[str] = []
@@ -141,7 +132,10 @@ def _tension(xs, e1, e2, mu_w, n, m_inf, sing, ch, z_march, z_run, overloads) ->
     kernels = solver._kernels(solver._lattice_nodes(ch.c_plus, ch.round_trip_depth, 2 * n, z_run))
     none = np.zeros(0)
     fine = solver._march(e1, e2, mu_w, 3, 2 * n, z_run, none, q_t, z_t, kernels)
-    return tuple(solver._tension(fine, i, q / m_inf, x_q, z_focus / m_inf, m_inf)
+    t = fine.tension  # (min, r, z) x overload x (axis region, bulk), as the solver's curve reads it
+    return tuple(solver.TensionCheck(q / m_inf, *solver._region_min(t[0, i, 0], t[1, i, 0], t[2, i, 0], m_inf),
+                                     *solver._region_min(t[0, i, 1], t[1, i, 1], t[2, i, 1], m_inf),
+                                     checked_to_x=min(x_q, z_focus / m_inf), past_focus=x_q > z_focus / m_inf)
                  for i, (q, (_, x_q)) in enumerate(zip(q_t, pairs)))
 
 
