@@ -158,13 +158,14 @@ def predict(
     options = Options(axis_length_cm=axis_length_cm,
                       resolution=resolution or 2 * Options.resolution,
                       tolerance=tolerance or Options.tolerance, top=top, bottom=bottom)
-    if spec.evaluate_floats is not None:  # a closed form: floats in and out, numpy is not needed
+    ev = None
+    if spec.evaluate_floats is not None:  # a closed form (or OSL's table): floats in and out, no numpy
         m_t_floats = as_finite_floats("mass_total_g", mass_total_g, "g", non_negative=True)
         q_floats = _broadcast_overload_floats(overload_g, len(m_t_floats))
-        ev = spec.evaluate_floats(canonical, column, m_t_floats, q_floats, options)
+        ev = spec.evaluate_floats(canonical, column, m_t_floats, q_floats, options)  # None: not on floats
         m_t: NDArray[np.float64] | Sequence[float] = m_t_floats
         q: NDArray[np.float64] | Sequence[float] = q_floats
-    else:
+    if ev is None:
         m_t_array = as_finite_array("mass_total_g", mass_total_g, "g", non_negative=True)
         q_array = broadcast_overload(overload_g, len(m_t_array))
         ev = spec.evaluate(canonical, column, m_t_array, q_array, options)

@@ -100,7 +100,8 @@ class ParamSpec:
 
 
 Evaluator = Callable[[dict[str, float], Column, "NDArray[np.float64]", "NDArray[np.float64]", Options], Evaluation]
-FloatEvaluator = Callable[[dict[str, float], Column, Sequence[float], Sequence[float], Options], Evaluation]
+# None: the float path does not hold this request (OSL's table), ``evaluate`` answers it
+FloatEvaluator = Callable[[dict[str, float], Column, Sequence[float], Sequence[float], Options], Evaluation | None]
 Normaliser = Callable[[Mapping[str, float], Column], dict[str, float]]
 
 
@@ -118,7 +119,8 @@ class ModelSpec:
     column_bounds: Callable[[Column], dict[str, tuple[float, float]]] | None = None  # e.g. mu_w eta2 < 1
     # Why the model is not fitted on this column (None: it is), e.g. where each value would take seconds.
     fit_refusal: Callable[[Column], str | None] | None = None
-    evaluate_floats: FloatEvaluator | None = None  # closed forms: ``evaluate`` on floats, no numpy
+    # ``evaluate`` on floats, no numpy: the closed forms, and OSL where its table holds a small request
+    evaluate_floats: FloatEvaluator | None = None
 
     @property
     def param_names(self) -> tuple[str, ...]:
@@ -140,6 +142,7 @@ def _on_arrays(evaluate_floats: FloatEvaluator) -> Evaluator:
         import numpy as np
 
         ev = evaluate_floats(params, column, m_t.tolist(), q.tolist(), options)
+        assert ev is not None  # a closed form answers every request
         return replace(ev, mass_apparent_g=np.array(ev.mass_apparent_g, dtype=np.float64),
                        converged=np.array(ev.converged, dtype=bool))
 
@@ -228,7 +231,8 @@ def _osl_evaluate(params, column, m_t, q, options) -> Evaluation:
     derived = {"m_inf_g": m_inf, "k_eff": eta1 / (1.0 - (2.0 / 3.0 if column.dimension == 3 else 0.5) * mu_w * eta2),
                "tau_deg": tau, "psi_deg": psi, "resolution": float(curve.resolution),
                "axis_length_cm": float(options.axis_length_cm),
-               "osl_table": float(curve.solver == "table")}  # 1: answered by the precomputed table, 0: marched
+               "osl_table": float(curve.solver == "table"),  # 1: answered by the precomputed table, 0: marched
+               "osl_pure_python": 0.0}  # 1: by the table read in plain Python (_osl_floats), 0: with numpy
     if curve.balance_residual is not None:
         derived["balance_residual"] = curve.balance_residual
     error = m_inf * curve.f0_error + q * curve.fq_error
@@ -236,6 +240,57 @@ def _osl_evaluate(params, column, m_t, q, options) -> Evaluation:
     in_range = (x <= curve.singular.undefined_from_x) & (~loaded | (x < curve.singular.field_unbounded_from_x))
     in_range &= x <= osl.X_CAP
     return Evaluation(m_e, converged, m_inf, limit_x * m_inf, derived, tuple(warnings), error, in_range)
+
+
+# When the numpy-free evaluator answers (measured in fresh processes, predict at 22 deg, load 5.6 on 2 cores:
+# 3 masses 166 ms against 525 ms on numpy's path, 1024 masses 291 against 668, 4096 571 against 814, 8192 885
+# against 708): up to OSL_FLOAT_POINTS points, a third of where it stops being cheaper; and OSL_FLOAT_CALLS calls
+# a process (each some tens of ms in plain Python: after about as many as numpy's import and the table's load
+# would have cost, a script that keeps asking is cheaper with numpy, which it then loads once).
+OSL_FLOAT_POINTS = 2000
+OSL_FLOAT_CALLS = 8
+_osl_float_calls = 0
+
+
+def _osl_floats(params, column, m_t, q, options) -> Evaluation | None:
+    """OSL on floats for a one-shot prediction (``daq predict``): the table read in plain Python
+    (``models.osl.table_floats``), the values, estimates and flags of ``_osl_evaluate`` on the table to
+    rounding.  None (``_osl_evaluate`` answers) where it does not hold the request: numpy already loaded
+    (its path is then the cheaper), more than ``OSL_FLOAT_POINTS`` points or ``OSL_FLOAT_CALLS`` calls already,
+    an overload (its tension check needs the march's field), a 2D column, an axis length, values only, or
+    wherever ``table_floats.curve`` refuses (``derived["osl_pure_python"]`` says which path answered)."""
+    import sys
+
+    global _osl_float_calls
+    table = sys.modules.get("models.osl.table")
+    if ("numpy" in sys.modules or not 0 < len(m_t) <= OSL_FLOAT_POINTS or _osl_float_calls >= OSL_FLOAT_CALLS
+            or any(v > 0.0 for v in q) or column.dimension != 3 or options.axis_length_cm != 0.0
+            or not options.estimates or not getattr(table, "ENABLED", True)):
+        return None
+    from models.osl import table_floats
+
+    _osl_float_calls += 1
+
+    eta1, eta2, mu_w = params["eta1"], params["eta2"], column.mu_w
+    unit = osl_params.mass_unit_g(column.density_g_cm3, column.diameter_cm, column.dimension)
+    m_inf = unit * osl_params.m_inf_unit(eta1, eta2, mu_w, column.dimension)
+    xs = [m / m_inf for m in m_t]
+    tol = require_in_range("tolerance", options.tolerance, 1e-14, 1.0, open_low=True)
+    curve = table_floats.curve(xs, eta1, eta2, mu_w, options.resolution, tol)
+    if curve is None:
+        return None
+    warnings: list[str] = []
+    if options.diagnostics and not all(curve.f0_converged):
+        warnings.append(f"{sum(not ok for ok in curve.f0_converged)} of {len(xs)} values not converged to "
+                        f"{options.tolerance:g} (see converged flags)")
+    tau, psi = osl_params.angles_from_eta(eta1, eta2)
+    derived = {"m_inf_g": m_inf, "k_eff": eta1 / (1.0 - 2.0 / 3.0 * mu_w * eta2), "tau_deg": tau, "psi_deg": psi,
+               "resolution": float(options.resolution), "axis_length_cm": 0.0,
+               "osl_table": 1.0, "osl_pure_python": 1.0}  # answered by the table, in plain Python
+    in_range = tuple(x <= curve.undefined_from_x and x <= table_floats.X_CAP for x in xs)
+    return Evaluation(tuple(m_inf * f for f in curve.f0), curve.f0_converged, m_inf,
+                      curve.f0_converged_to_x * m_inf, derived, tuple(warnings),
+                      tuple(m_inf * e for e in curve.f0_error), in_range)  # type: ignore[arg-type]
 
 
 def _osl_values_only(osl, eta1, eta2, column, m_t, q, m_inf, resolution) -> Evaluation:
@@ -427,7 +482,7 @@ MODELS: dict[str, ModelSpec] = {
         (ParamSpec("eta1", "", "closure coefficient of sigma_zz (> 0)", (1e-3, 20.0), 0.6),
          ParamSpec("eta2", "", "closure coefficient of sigma_rz (mu_w eta2 < 1)", (-3.0, 3.0), 0.5)),
         ("eta1", "eta2"), _osl_evaluate, _osl_normalise,
-        lambda column: {"eta2": (-3.0, min(3.0, (1.0 - 1e-3) / column.mu_w))}),
+        lambda column: {"eta2": (-3.0, min(3.0, (1.0 - 1e-3) / column.mu_w))}, evaluate_floats=_osl_floats),
     "ife": ModelSpec(
         "ife", ife.VERSION,
         "IFE (active, incipient failure everywhere), Janssen-slice form with K = K_w(phi, phi_w)",

@@ -54,12 +54,61 @@ def test_closed_form_predict_loads_no_numpy_and_no_solver(model):
     assert not {"models.osl.solver", "models.ife.moc", "models.elastic.model", "models.fitting"} & loaded
 
 
-def test_a_single_osl_predict_is_answered_by_the_table_without_numba():
-    # the rigs' wall friction (22 deg, the default) and the default resolution: the precomputed table
-    loaded = _imported_by("predict", "--model", "osl", "--eta1", "0.55", "--eta2", "1.03", "--density", "1.51",
-                          "--mass", "10g", "50g", "--json")
+OSL_ROW_1 = ("predict", "--model", "osl", "--eta1", "0.55", "--eta2", "1.03", "--density", "1.51", "--mass", "10g",
+             "50g", "120g")
+
+
+def _run_fresh(*argv: str) -> tuple[str, set[str]]:
+    """(stdout of ``daq ARGV``, every module it loaded), in a new interpreter."""
+    code = (
+        "import io, json, sys, contextlib\n"
+        "from daq.cli import main\n"
+        "out = io.StringIO()\n"
+        f"with contextlib.redirect_stdout(out):\n    main({list(argv)!r})\n"
+        "print(json.dumps([out.getvalue(), sorted(sys.modules)]))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    printed, loaded = json.loads(out.splitlines()[-1])
+    return printed, set(loaded)
+
+
+def test_a_single_osl_predict_is_answered_by_the_table_in_plain_python():
+    # the rigs' wall friction (22 deg, the default) and the default resolution: the table, read without numpy
+    printed, loaded = _run_fresh(*OSL_ROW_1, "--json")
+    assert "models.osl.table_floats" in loaded
+    assert not {"numpy", "numba", "scipy", "models.osl.solver", "models.osl.tabulated"} & loaded, sorted(loaded)
+    got = json.loads(printed)
+    assert got["derived"]["osl_pure_python"] == 1.0 and got["derived"]["osl_table"] == 1.0
+    # the reference: the numpy path (with numpy loaded in this process, models.predict takes it)
+    import numpy  # noqa: F401
+
+    import models
+
+    ref = models.predict("osl", {"eta1": 0.55, "eta2": 1.03}, mass_total_g=[10.0, 50.0, 120.0],
+                         density_g_cm3=1.51, diameter_cm=38000.0 * 1e-4, phi_w_deg=22.0)  # as the CLI passes it
+    assert ref.derived["osl_pure_python"] == 0.0
+    assert [p["mass_apparent_g"] for p in got["points"]] == pytest.approx(ref.mass_apparent_g.tolist(), rel=1e-13)
+    assert [p["converged"] for p in got["points"]] == ref.converged.tolist()
+    assert got["valid_up_to_mass_total_g"] == pytest.approx(ref.valid_up_to_mass_total_g, rel=1e-12)
+    assert got["warnings"] == list(ref.warnings) and got["m_inf_g"] == ref.m_inf_g
+
+
+def test_the_printed_table_of_a_plain_python_osl_predict_is_the_numpy_paths():
+    printed, loaded = _run_fresh(*OSL_ROW_1)
+    assert "numpy" not in loaded
+    # the same command where numpy is loaded first (so the numpy path answers)
+    code = ("import io, contextlib, numpy\nfrom daq.cli import main\nout = io.StringIO()\n"
+            f"with contextlib.redirect_stdout(out):\n    main({list(OSL_ROW_1)!r})\nprint(out.getvalue(), end='')\n")
+    ref = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert printed == ref and "converged below" in printed
+
+
+def test_a_single_osl_predict_with_an_overload_uses_numpy_without_numba():
+    # an overload's tension check needs the march's stress field: the numpy path (the table, then one march)
+    printed, loaded = _run_fresh(*OSL_ROW_1, "--overload", "20g", "--json")
     assert "numpy" in loaded and "models.osl.tabulated" in loaded
     assert not {"numba", "scipy", "models.osl.lattice"} & loaded, sorted(loaded)
+    assert json.loads(printed)["derived"]["osl_pure_python"] == 0.0
 
 
 def test_a_single_osl_predict_the_table_does_not_hold_marches_without_numba():
