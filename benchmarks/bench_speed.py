@@ -16,7 +16,9 @@ estimates), the cheapest solve the model's scheme offers.
   where it holds the parameters) against the reference on the same 200 masses up to x = 4, and the
   model's march alone (the table off) beside it; steady state (medians after a warm-up, numba's march
   loaded), and from a fresh process (import + the first 8 calls, at 8 nearby parameter sets as a fit
-  would ask, each side in its own new process).
+  would ask, each side in its own new process); and a one-shot's case, 8 predicts of 3 masses through
+  ``models.predict`` (the table read in plain Python, ``models.osl.table_floats``) against 8 reference
+  solves of the same 3 masses, each side in its own new process.
   Accuracy: the largest error of each against the model's march at N = 512 on the points both flag
   converged.
 * OSL fit of 12 points with single-fill errors against one reference solve of the same 12 points (on the
@@ -68,6 +70,26 @@ for i in range(8):  # the model's evaluation: the table where it holds the reque
     c = tabulated.osl_curve(x, **kw) or osl_curve(x, **kw)
 import sys
 print(time.perf_counter() - t0, 'numba' in sys.modules)
+"""
+FRESH_FLOATS = """
+import time
+t0 = time.perf_counter()
+import models
+for i in range(8):  # a script's first predictions of three masses: the table read in plain Python, no numpy
+    p = models.predict("osl", {{"eta1": {e1} * (1 + 0.01 * i), "eta2": {e2} * (1 - 0.01 * i)}},
+                       mass_total_g=[10.0, 50.0, 120.0], density_g_cm3=1.51, diameter_cm=3.8, phi_w_deg=22.0)
+import sys
+print(time.perf_counter() - t0, p.derived["osl_pure_python"] == 1.0 and "numpy" not in sys.modules)
+"""
+FRESH_REF_3 = """
+import time
+t0 = time.perf_counter()
+import numpy as np
+from benchmarks.osl_reference import reference_curve
+x = np.array([10.0, 50.0, 120.0]) / 52.9
+for i in range(8):
+    reference_curve(x, {e1} * (1 + 0.01 * i), {e2} * (1 - 0.01 * i), {mu})
+print(time.perf_counter() - t0, False)
 """
 FRESH_REF = """
 import time
@@ -142,6 +164,15 @@ def evaluation_rows(repeat: int, fresh_rounds: int) -> list[str]:
     t_o, t_r = statistics.median(ours_s), statistics.median(refs_s)
     rows.append(f"| evaluation, fresh process: import + first 8 calls, row 1 | {t_o * 1e3:.0f} ms (numba loaded: "
                 f"{'yes' if numba else 'no'}) | {t_r * 1e3:.0f} ms | {t_r / t_o:.1f}x |")
+    ours_s, refs_s, plain = [], [], True
+    for _ in range(fresh_rounds):  # a one-shot's case: 3 masses, through models.predict, interleaved
+        t, ok = _fresh(FRESH_FLOATS.format(e1=e1, e2=e2))
+        ours_s.append(t)
+        plain = plain and ok
+        refs_s.append(_fresh(FRESH_REF_3.format(e1=e1, e2=e2, mu=MU_W))[0])
+    t_o, t_r = statistics.median(ours_s), statistics.median(refs_s)
+    rows.append(f"| evaluation, fresh process: import + first 8 predicts of 3 masses, row 1 | {t_o * 1e3:.0f} ms "
+                f"(plain Python, no numpy: {'yes' if plain else 'NO'}) | {t_r * 1e3:.0f} ms | {t_r / t_o:.1f}x |")
     return rows
 
 
