@@ -3,7 +3,8 @@
 Each round runs every command once, in the same order, so that load on the machine hits all of
 them alike; the table gives medians over the rounds and ratios to ``python -c pass`` and to
 ``daq --help`` (ratios within one run are what the targets are about).  A single ``daq predict
---model osl`` marches in numpy and never loads numba (``models.osl.solver``); the "compiled march"
+--model osl`` at 22 deg reads the OSL table in plain Python (``models.osl.table_floats``, no numpy);
+where it must march, it marches in numpy and never loads numba (``models.osl.solver``); the "compiled march"
 row runs the same command in a process that has loaded numba's march first, as a fit or the service
 would.  That march is cached on disk (``cache=True``): the warm rows use a cache filled before the
 first round; the ``cold`` rows start each run with an empty cache directory (the first call after

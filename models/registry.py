@@ -257,7 +257,8 @@ def _osl_floats(params, column, m_t, q, options) -> Evaluation | None:
     (``models.osl.table_floats``), the values, estimates and flags of ``_osl_evaluate`` on the table to
     rounding.  None (``_osl_evaluate`` answers) where it does not hold the request: numpy already loaded
     (its path is then the cheaper), more than ``OSL_FLOAT_POINTS`` points or ``OSL_FLOAT_CALLS`` calls already,
-    an overload (its tension check needs the march's field), a 2D column, an axis length, values only, or
+    an overload (its tension check needs the march's field), a 2D column, an axis length, values only or no
+    diagnostics (a fit's calls), or
     wherever ``table_floats.curve`` refuses (``derived["osl_pure_python"]`` says which path answered)."""
     import sys
 
@@ -265,7 +266,7 @@ def _osl_floats(params, column, m_t, q, options) -> Evaluation | None:
     table = sys.modules.get("models.osl.table")
     if ("numpy" in sys.modules or not 0 < len(m_t) <= OSL_FLOAT_POINTS or _osl_float_calls >= OSL_FLOAT_CALLS
             or any(v > 0.0 for v in q) or column.dimension != 3 or options.axis_length_cm != 0.0
-            or not options.estimates or not getattr(table, "ENABLED", True)):
+            or not options.estimates or not options.diagnostics or not getattr(table, "ENABLED", True)):
         return None
     from models.osl import table_floats
 
