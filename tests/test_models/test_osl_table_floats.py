@@ -127,6 +127,7 @@ def test_the_float_evaluator_steps_aside_for_what_it_does_not_hold(monkeypatch):
     opts = registry.Options(resolution=128)
     params = {"eta1": 0.55, "eta2": 1.03}
     monkeypatch.delitem(sys.modules, "numpy")  # as in a fresh process (restored after the test)
+    monkeypatch.setattr(registry, "_osl_float_calls", 0)  # whatever this process asked before
     ev = spec.evaluate_floats(params, column, [10.0, 50.0], [0.0, 0.0], opts)
     assert ev is not None and ev.derived["osl_pure_python"] == 1.0
     assert spec.evaluate_floats(params, column, [10.0, 50.0], [0.0, 20.0], opts) is None  # an overload
