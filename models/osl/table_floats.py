@@ -9,8 +9,10 @@ about 1e-15 on the values, see the test).
 
 It reads ``osl_table.npz`` itself: an uncompressed zip of ``.npy`` members, so the central directory
 (``struct``) gives each member's byte range, and a ``.npy`` member is a short text header followed by
-the raw little-endian array, which ``array.frombytes`` takes as it is.  Only the members of the patch
-that answers are read (seek + read); one file serves both evaluators.
+the raw little-endian array, which a ``memoryview`` of the memory-mapped file takes as it is (no copy;
+only the pages of the answering patch's traces are read).  One file serves both evaluators.  (The mapping
+lives as long as the process: rebuild the table from a process of its own, not under a long-lived one that
+answered from it, since ``build_table`` rewrites the file in place.)
 
 Only what a prediction without overload needs is computed: f0 (the values, the estimates of
 ``solver._Marches.windowed`` and ``scan`` on its M_e, the table's bound).  ``curve`` returns None where
@@ -28,12 +30,12 @@ from __future__ import annotations
 
 import ast
 import math
+import mmap
 import os
 import struct
 import sys
 from array import array
 from collections.abc import Sequence
-from dataclasses import dataclass
 from functools import lru_cache
 from operator import mul
 
@@ -51,16 +53,20 @@ JANSSEN_LIMIT_RATIO = 0.01
 WINDOW_STEPS = 9  # = solver._WINDOW_STEPS
 
 
-@dataclass(frozen=True)
 class Patch:
-    """``table.Patch`` on floats: one box of the table in (log eta1, delta), its depth and resolutions."""
+    """``table.Patch`` on floats: one box of the table in (log eta1, delta), its depth and resolutions.  (A plain
+    class: a dataclass costs a fresh process some milliseconds to make.)"""
 
-    eta1_range: tuple[float, float]
-    delta_range: tuple[float, float]
-    n_eta1: int
-    n_delta: int
-    s_max: float
-    resolutions: tuple[int, ...]
+    __slots__ = ("eta1_range", "delta_range", "n_eta1", "n_delta", "s_max", "resolutions")
+
+    def __init__(self, eta1_range: tuple[float, float], delta_range: tuple[float, float], n_eta1: int, n_delta: int,
+                 s_max: float, resolutions: tuple[int, ...]) -> None:
+        self.eta1_range, self.delta_range, self.n_eta1, self.n_delta = eta1_range, delta_range, n_eta1, n_delta
+        self.s_max, self.resolutions = s_max, resolutions
+
+    def fields(self) -> tuple:
+        """The fields in ``table.Patch``'s order."""
+        return tuple(getattr(self, name) for name in self.__slots__)
 
     @property
     def trace_resolutions(self) -> tuple[int, ...]:
@@ -117,14 +123,13 @@ _LOCAL = struct.Struct("<4sHHHHHIIIHH")  # local file header, 30 bytes
 _TYPECODES = {"<f4": "f", "<f8": "d"}
 
 
-def _members(f) -> dict[str, tuple[int, int]]:
+def _members(buf: bytes | mmap.mmap) -> dict[str, tuple[int, int]]:
     """{member name: (offset of its data, size)} of an uncompressed zip file (ValueError otherwise)."""
-    f.seek(-_EOCD.size, os.SEEK_END)
-    sig, _, _, _, count, cd_size, cd_offset, _ = _EOCD.unpack(f.read(_EOCD.size))
+    end = len(buf)
+    sig, _, _, _, count, cd_size, cd_offset, _ = _EOCD.unpack(buf[end - _EOCD.size:end])
     if sig != b"PK\x05\x06" or cd_offset == 0xFFFFFFFF:
         raise ValueError("not a plain zip (comment or zip64 directory)")
-    f.seek(cd_offset)
-    cd = f.read(cd_size)
+    cd = buf[cd_offset:cd_offset + cd_size]
     out, pos = {}, 0
     for _ in range(count):
         (sig, _, _, _, method, _, _, _, csize, usize, nlen, elen, clen, _, _, _,
@@ -133,37 +138,36 @@ def _members(f) -> dict[str, tuple[int, int]]:
         if sig != b"PK\x01\x02" or method != 0 or csize != usize or 0xFFFFFFFF in (csize, local):
             raise ValueError(f"member {name}: compressed or zip64")
         pos += _CENTRAL.size + nlen + elen + clen
-        out[name] = (local, usize)
-    for name, (local, usize) in out.items():  # the data starts after the local header and its own extra field
-        f.seek(local)
-        sig, *_, nlen, elen = _LOCAL.unpack(f.read(_LOCAL.size))
+        # the data starts after the local header and its own extra field
+        sig, *_, nlen, elen = _LOCAL.unpack(buf[local:local + _LOCAL.size])
         if sig != b"PK\x03\x04":
             raise ValueError(f"member {name}: bad local header")
         out[name] = (local + _LOCAL.size + nlen + elen, usize)
     return out
 
 
-def _npy(f, span: tuple[int, int]) -> tuple[Sequence[float], tuple[int, ...]]:
+def _npy(buf: bytes | mmap.mmap, span: tuple[int, int]) -> tuple[Sequence[float], tuple[int, ...]]:
     """The array of one ``.npy`` member (float32 or float64, C order), flat, and its shape: a memoryview of the
-    bytes read (no copy; iterating it gives floats) on a little-endian machine, else a byte-swapped ``array``."""
-    f.seek(span[0])
-    raw = f.read(span[1])
-    if raw[:6] != b"\x93NUMPY":
+    file's mapped bytes (no copy; iterating it gives floats) on a little-endian machine, else a byte-swapped
+    ``array``."""
+    lo, hi = span[0], span[0] + span[1]
+    head = buf[lo:min(lo + 12, hi)]
+    if head[:6] != b"\x93NUMPY":
         raise ValueError("not an npy member")
-    if raw[6] == 1:
-        (size,), start = struct.unpack_from("<H", raw, 8), 10
+    if head[6] == 1:
+        (size,), start = struct.unpack_from("<H", head, 8), lo + 10
     else:
-        (size,), start = struct.unpack_from("<I", raw, 8), 12
-    header = ast.literal_eval(raw[start:start + size].decode("latin1"))
+        (size,), start = struct.unpack_from("<I", head, 8), lo + 12
+    header = ast.literal_eval(buf[start:start + size].decode("latin1"))
     if header["fortran_order"] or header["descr"] not in _TYPECODES:
         raise ValueError(f"unexpected npy header {header}")
     code = _TYPECODES[header["descr"]]
     out: Sequence[float]
     if sys.byteorder == "little":
-        out = memoryview(raw)[start + size:].cast(code)  # type: ignore[call-overload]  # 'f' or 'd' (typeshed: literals)
+        out = memoryview(buf)[start + size:hi].cast(code)  # type: ignore[call-overload]  # 'f' or 'd' (typeshed: literals)
     else:
         swapped = array(code)
-        swapped.frombytes(raw[start + size:])
+        swapped.frombytes(buf[start + size:hi])
         swapped.byteswap()
         out = swapped
     shape = tuple(header["shape"])
@@ -211,12 +215,16 @@ def load_patch(index: int) -> PatchData | None:
     """Patch ``index`` of the shipped table (None: not built, another layout, or not readable this way)."""
     try:
         with open(TABLE_PATH, "rb") as f:
-            members = _members(f)
-            layout, _ = _npy(f, members["layout.npy"])
-            if tuple(layout) != LAYOUT:
-                return None
-            coef, shape = _npy(f, members[f"coef_{index}.npy"])
-            bound, _ = _npy(f, members[f"bound_f0_{index}.npy"])
+            try:  # mapped: only the pages the sums touch are read, and nothing is copied
+                buf: bytes | mmap.mmap = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
+            except (OSError, ValueError):
+                buf = f.read()
+        members = _members(buf)
+        layout, _ = _npy(buf, members["layout.npy"])
+        if tuple(layout) != LAYOUT:
+            return None
+        coef, shape = _npy(buf, members[f"coef_{index}.npy"])
+        bound, _ = _npy(buf, members[f"bound_f0_{index}.npy"])
     except (OSError, KeyError, ValueError, SyntaxError, struct.error):
         return None
     try:
@@ -227,16 +235,15 @@ def load_patch(index: int) -> PatchData | None:
 
 # --- the curve ------------------------------------------------------------------------------------
 
-@dataclass(frozen=True)
 class FloatCurve:
     """f0 at the requested x from the table, as ``tabulated.curve`` gives it (without fQ)."""
 
-    f0: tuple[float, ...]
-    f0_error: tuple[float, ...]
-    f0_converged: tuple[bool, ...]
-    f0_converged_to_x: float
-    m_inf_unit: float
-    undefined_from_x: float
+    __slots__ = ("f0", "f0_error", "f0_converged", "f0_converged_to_x", "m_inf_unit", "undefined_from_x")
+
+    def __init__(self, f0: tuple[float, ...], f0_error: tuple[float, ...], f0_converged: tuple[bool, ...],
+                 f0_converged_to_x: float, m_inf_unit: float, undefined_from_x: float) -> None:
+        self.f0, self.f0_error, self.f0_converged = f0, f0_error, f0_converged
+        self.f0_converged_to_x, self.m_inf_unit, self.undefined_from_x = f0_converged_to_x, m_inf_unit, undefined_from_x
 
 
 class _Trace:

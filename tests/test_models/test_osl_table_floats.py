@@ -25,7 +25,7 @@ TOL = 1e-4  # the default tolerance
 
 
 def test_the_copied_layout_and_constants_are_the_tables_and_the_solvers():
-    assert [astuple(p) for p in tf.PATCHES] == [astuple(p) for p in table.PATCHES]
+    assert [p.fields() for p in tf.PATCHES] == [astuple(p) for p in table.PATCHES]
     assert tf.LAYOUT == tuple(float(v) for v in table.LAYOUT)
     assert (tf.MU_W, tf.MARGIN_CELLS, tf.NEAR_CUSP_CELLS) == (table.MU_W, table.MARGIN_CELLS, table.NEAR_CUSP_CELLS)
     assert (tf.X_CAP, tf.NODE_BUDGET, tf.JANSSEN_LIMIT_RATIO, tf.WINDOW_STEPS) == (
