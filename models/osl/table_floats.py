@@ -117,6 +117,7 @@ def depth_class(s: float, n: int, classes: int) -> int:
 
 # --- reading the file ---------------------------------------------------------------------------
 
+_SUMPROD = getattr(math, "sumprod", None)
 _EOCD = struct.Struct("<4sHHHHIIH")  # end of central directory, 22 bytes
 _CENTRAL = struct.Struct("<4sHHHHHHIIIHHHHHII")  # central directory entry, 46 bytes
 _LOCAL = struct.Struct("<4sHHHHHIIIHH")  # local file header, 30 bytes
@@ -202,6 +203,8 @@ class PatchData:
         """The first ``count`` nodes of the wall trace of the march at resolution n (a held trace)."""
         coef, stride, col = self.coef, self.columns, self.start[n]
         # a node's coefficients are a column (every stride-th float): a strided view, summed in C
+        if _SUMPROD is not None:  # Python 3.12+: twice as fast (and rounded once, not per term)
+            return [_SUMPROD(w, coef[col + j::stride]) for j in range(count)]
         return [sum(map(mul, w, coef[col + j::stride])) for j in range(count)]
 
 
