@@ -15,7 +15,7 @@ lives as long as the process: rebuild the table from a process of its own, not u
 answered from it, since ``build_table`` rewrites the file in place.)
 
 Only what a prediction without overload needs is computed: f0 (the values, the estimates of
-``solver._Marches.windowed`` and ``scan`` on its M_e, the table's bound).  ``curve`` returns None where
+``lattice_numpy.windowed_estimates`` and ``scan_depths`` on its M_e, the table's bound).  ``curve`` returns None where
 this path does not hold the request, and the caller takes the numpy path, which marches where the table
 does not hold it either: another wall friction, a 2D column, resolutions the table lacks, parameters in
 no patch or deeper than a patch, the Janssen limit, points beyond the validity depth, no points.
@@ -50,7 +50,7 @@ NEAR_CUSP_CELLS = 4  # = table.NEAR_CUSP_CELLS
 X_CAP = 60.0
 NODE_BUDGET = 4.0e7
 JANSSEN_LIMIT_RATIO = 0.01
-WINDOW_STEPS = 9  # = solver._WINDOW_STEPS
+WINDOW_STEPS = 9  # = lattice_numpy._WINDOW_STEPS
 
 
 class Patch:
@@ -311,7 +311,8 @@ class _Trace:
 
 
 def _estimates(a: list[float], b: list[float], c: list[float], m_inf: float) -> list[float]:
-    """``solver._Marches.estimate`` of f0 from the three marches' M_e (N/2, N, 2N) at the same depths."""
+    """The observed-order estimate of f0 (``lattice_numpy.windowed_estimates``) from the three marches' M_e
+    (N/2, N, 2N) at the same depths."""
     out = []
     log2, isfinite = math.log2, math.isfinite
     for x, y, z in zip(a, b, c):
@@ -371,7 +372,7 @@ def curve(xs: list[float], e1: float, e2: float, mu_w: float, n: int, tol: float
                   [(4.0 * fine.m[2 * i] - coarse.m[i]) / 3.0 for i in range(k)])
     f0 = tuple(rich.mass(z) / m_inf for z in zs)
 
-    # the march's estimates on the fixed grid j h/4 (``solver._Marches.windowed``), made as far as asked
+    # the march's estimates on the fixed grid j h/4 (``lattice_numpy.windowed_estimates``), made as far as asked
     grid: list[float] = []
 
     def grid_to(j_max: int) -> list[float]:
@@ -398,7 +399,7 @@ def curve(xs: list[float], e1: float, e2: float, mu_w: float, n: int, tol: float
     bound = data.bound_f0[n]
     errors = tuple(windowed(z) + bound[depth_class(z / z_trip, n, classes)] for z in zs)
     converged = tuple(e <= tol and x <= x_limit for e, x in zip(errors, xs))
-    # the converged range: ``solver._Marches.scan``, the windowed estimates at the grid's own nodes (there the
+    # the converged range: ``lattice_numpy.scan_depths``, the windowed estimates at the grid's own nodes (there the
     # window is the nodes j - 8 .. j + 8: 8 steps of h / 4 are 2 h exactly), down to the first failure
     last_j = int(z_march / step)
     z_bad = last_j * step

@@ -17,7 +17,7 @@ import pytest
 
 import models
 from models import registry
-from models.osl import solver, table, tabulated
+from models.osl import lattice_numpy, solver, table, tabulated
 from models.osl import table_floats as tf
 from models.osl.params import characteristics, m_inf_unit
 
@@ -29,7 +29,7 @@ def test_the_copied_layout_and_constants_are_the_tables_and_the_solvers():
     assert tf.LAYOUT == tuple(float(v) for v in table.LAYOUT)
     assert (tf.MU_W, tf.MARGIN_CELLS, tf.NEAR_CUSP_CELLS) == (table.MU_W, table.MARGIN_CELLS, table.NEAR_CUSP_CELLS)
     assert (tf.X_CAP, tf.NODE_BUDGET, tf.JANSSEN_LIMIT_RATIO, tf.WINDOW_STEPS) == (
-        solver.X_CAP, solver._NODE_BUDGET, solver._JANSSEN_LIMIT_RATIO, solver._WINDOW_STEPS)
+        solver.X_CAP, solver._NODE_BUDGET, solver._JANSSEN_LIMIT_RATIO, lattice_numpy._WINDOW_STEPS)
 
 
 def test_the_file_read_without_numpy_holds_numpys_arrays():
