@@ -1,7 +1,8 @@
 """Do the fits' intervals cover?  Coverage of the linearised, profile-likelihood and default intervals.
 
 Run:  python -m benchmarks.bench_coverage [--seeds 300] [--fills 1 30] [--models janssen osl elastic osl2d]
-      [--first-seed 0] [--only 'row 4'] [--calibrate B]
+      [--first-seed 0] [--only 'row 4'] [--calibrate B] [--fast] [--dump FILE]
+      python -m benchmarks.bench_coverage --pool FILE [FILE ...]
 
 For each truth and each number of fills per point, ``--seeds`` campaigns are simulated and fitted
 with the truth's own model.  A point is the mean of n fills at one poured mass (10 masses, 10-120 g).
@@ -53,6 +54,12 @@ Every campaign is fitted as /fits fits it by default, with its profiles where th
 optimum of every row is the served one, including where a profile found a lower chi^2 and the fit
 restarted from there (models.fitting.intervals.LowerMinimum).
 
+``--dump FILE`` appends one JSON line per campaign and parameter (seed, estimate, stderr, both pivots, which
+interval the default serves, whether the fit warned); ``--pool FILE ...`` runs nothing and pools such files
+(pieces with disjoint seed ranges, a seed seen twice counted once): the default interval's coverage over all
+their campaigns with its binomial sd, the 68.3 % and 95 % quantiles of 2 ln LR at the truth (z_prof^2;
+chi^2(1) has 1 and 3.84), and the split by the 'neither interval' warning.
+
 Coverage: the share of campaigns whose interval contains the true parameter, for the 68.3 % and 95 %
 intervals; +- is the binomial standard deviation of that share.  Targets: 68 +- 3 % and 95 +- 2 %.
 sd(z) is the standard deviation of the pivot (estimate - truth) / stderr, or z_prof: 1 if the
@@ -63,6 +70,7 @@ interval's width is right.  Each seed's campaign depends on the seed alone, so d
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import sys
 import time
@@ -233,8 +241,10 @@ def valley_fit(truth: Truth, m_e, sem, delta) -> FitResult:
 
 
 def run(seeds: int, fills_list: list[int], models: tuple[str, ...] = ("janssen", "osl", "elastic", "osl2d"),
-        first_seed: int = 0, only: str = "", calibrate: int = 0, fast: bool = False) -> list[dict]:
+        first_seed: int = 0, only: str = "", calibrate: int = 0, fast: bool = False,
+        dump: str = "") -> list[dict]:
     rows = []
+    records: list[dict] = []  # one per campaign and parameter, for --dump
     kinds = ("linearised", "profile", "default") + (("calibrated",) if calibrate else ())
     for truth in (t for t in truths() if t.key in models and only in t.label):
         curve = truth.curve()
@@ -285,6 +295,11 @@ def run(seeds: int, fills_list: list[int], models: tuple[str, ...] = ("janssen",
                     split[name][0] += int(abs(z_default) <= Z[0.6827])
                     split[name][1] += int(abs(z_default) <= Z[0.95])
                     split[name][2] += 1
+                    records.append({"truth": truth.label, "fills": fills, "seed": seed, "param": name,
+                                    "true": true, "estimate": fit.params[name], "stderr": se, "z_lin": z_lin,
+                                    "z_prof": z_prof, "default": "profile" if served_profile else "linearised",
+                                    "neither": neither, "chi2": fit.chi2,
+                                    "params": {k: fit.params[k] for k in fit.free}})
                     if calibrate:  # z_prof^2 is 2 ln LR over the errors' scale, the unit of the calibrated thresholds
                         q = (fit.lr_calibration or {}).get("thresholds", {}).get(name, {})
                         q68, q95 = q.get("68.3", 1.0), q.get("95", Z[0.95] ** 2)
@@ -314,6 +329,9 @@ def run(seeds: int, fills_list: list[int], models: tuple[str, ...] = ("janssen",
                 print(f"# {truth.label}, {fills} fill(s), default {name}: vouched for in {nv}: 68 % {v68}/{nv}, "
                       f"95 % {v95}/{nv}; 'neither interval' warned in {nw}: 68 % {w68}/{nw}, 95 % {w95}/{nw}; "
                       f"silent 95 % misses {nv - v95}", flush=True)
+    if dump:
+        with open(dump, "a", encoding="utf-8") as out:
+            out.writelines(json.dumps(r) + "\n" for r in records)
     return rows
 
 
@@ -329,6 +347,54 @@ def table(rows: list[dict]) -> str:
     out += [f"# {r['truth']}, {r['fills']} fill(s), {r['interval']} {r['param']}: "
             f"68 % {r['k68']}/{r['n']}, 95 % {r['k95']}/{r['n']}, sum z^2 {r['sum_z2']:.3f}, sum z {r['sum_z']:.3f}, "
             f"check failed {r['flagged']}" for r in rows]
+    return "\n".join(out)
+
+
+def _seed_ranges(seeds: list[int]) -> str:
+    """Sorted seeds as ranges, e.g. "0-1499" or "0-299, 500-599"."""
+    out: list[list[int]] = []
+    for s in sorted(seeds):
+        if out and s == out[-1][1] + 1:
+            out[-1][1] = s
+        else:
+            out.append([s, s])
+    return ", ".join(f"{a}-{b}" if b > a else f"{a}" for a, b in out)
+
+
+def pool(paths: list[str]) -> str:
+    """The default interval's coverage pooled over the campaigns that ``--dump`` wrote to ``paths`` (pieces run
+    with disjoint seed ranges; a seed seen twice counts once), with its binomial sd, the law of 2 ln LR at
+    the truth (z_prof^2: its 68.3 % and 95 % quantiles, chi^2(1)'s being 1 and 3.84), and the split by the
+    'neither interval' warning."""
+    records: dict[tuple[str, int, str], dict[int, dict]] = {}
+    for path in paths:
+        with open(path, encoding="utf-8") as lines:
+            for line in lines:
+                r = json.loads(line)
+                records.setdefault((r["truth"], r["fills"], r["param"]), {})[r["seed"]] = r
+    out = ["| truth | fills | parameter | seeds | campaigns | default 68 % | default 95 % | rms z "
+           "| 2 ln LR at the truth: 68.3 %, 95 % quantiles | warned | its 68 %, 95 % | vouched for | its 68 %, 95 % "
+           "| silent 95 % misses |", "|---|---:|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    for (label, fills, name), by_seed in records.items():
+        rs = list(by_seed.values())
+        z = np.array([r["z_prof"] if r["default"] == "profile" else r["z_lin"] for r in rs])
+        warned = np.array([bool(r["neither"]) for r in rs])
+        n = z.size
+
+        def cover(m: np.ndarray, z: np.ndarray = z) -> str:
+            return (f"{100 * np.mean(np.abs(z[m]) <= 1.0):.1f} %, {100 * np.mean(np.abs(z[m]) <= Z[0.95]):.1f} %"
+                    if m.any() else "-")
+
+        c68, c95 = (float(np.mean(np.abs(z) <= Z[lv])) for lv in LEVELS)
+        s68, s95 = (100 * math.sqrt(lv * (1 - lv) / n) for lv in LEVELS)
+        w = np.array([r["z_prof"] ** 2 for r in rs])
+        q68, q95 = np.quantile(w, LEVELS)
+        silent = int(np.sum(~warned & (np.abs(z) > Z[0.95])))
+        rms = math.sqrt(float(np.mean(z * z)))
+        out.append(f"| {label} | {fills} | {name} | {_seed_ranges(list(by_seed))} | {n} "
+                   f"| {100 * c68:.1f} +- {s68:.1f} % | {100 * c95:.1f} +- {s95:.1f} % | {rms:.2f} "
+                   f"| {q68:.2f}, {q95:.2f} "
+                   f"| {int(warned.sum())} | {cover(warned)} | {int((~warned).sum())} | {cover(~warned)} | {silent} |")
     return "\n".join(out)
 
 
@@ -348,9 +414,18 @@ def main() -> None:
                     help="the pivots without the served intervals (no profile limits searched; more starts along "
                          "OSL's valley in place of the profiles' restarts): about 5 times quicker for OSL; the "
                          "'served interval' lines then count value -+ z stderr")
+    ap.add_argument("--dump", default="", metavar="FILE",
+                    help="append one JSON line per campaign and parameter (seed, estimate, stderr, pivots, "
+                         "whether the fit warned) to FILE, for a closer look at the misses")
+    ap.add_argument("--pool", nargs="+", default=[], metavar="FILE",
+                    help="run nothing: pool the campaigns that --dump wrote to these files (pieces with disjoint "
+                         "seed ranges) and print the default interval's coverage over all of them")
     args = ap.parse_args()
+    if args.pool:
+        print(pool(args.pool))
+        return
     print(table(run(args.seeds, args.fills, tuple(args.models), args.first_seed, args.only, args.calibrate,
-                    args.fast)))
+                    args.fast, args.dump)))
 
 
 if __name__ == "__main__":
