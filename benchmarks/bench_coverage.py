@@ -2,7 +2,7 @@
 
 Run:  python -m benchmarks.bench_coverage [--seeds 300] [--fills 1 30] [--models janssen osl elastic osl2d]
       [--first-seed 0] [--only 'row 4'] [--calibrate B] [--fast] [--dump FILE]
-      python -m benchmarks.bench_coverage --pool FILE [FILE ...]
+      python -m benchmarks.bench_coverage --pool FILE [FILE ...] [--split eta2 0 0.99]
 
 For each truth and each number of fills per point, ``--seeds`` campaigns are simulated and fitted
 with the truth's own model.  A point is the mean of n fills at one poured mass (10 masses, 10-120 g).
@@ -361,11 +361,12 @@ def _seed_ranges(seeds: list[int]) -> str:
     return ", ".join(f"{a}-{b}" if b > a else f"{a}" for a, b in out)
 
 
-def pool(paths: list[str]) -> str:
+def pool(paths: list[str], split: list[str] | None = None) -> str:
     """The default interval's coverage pooled over the campaigns that ``--dump`` wrote to ``paths`` (pieces run
     with disjoint seed ranges; a seed seen twice counts once), with its binomial sd, the law of 2 ln LR at
     the truth (z_prof^2: its 68.3 % and 95 % quantiles, chi^2(1)'s being 1 and 3.84), and the split by the
-    'neither interval' warning."""
+    'neither interval' warning.  ``split`` (a parameter's name, then edges): a second table splits the
+    campaigns by where the fit put that parameter (the warned ones apart), e.g. ["eta2", "0", "0.99"]."""
     records: dict[tuple[str, int, str], dict[int, dict]] = {}
     for path in paths:
         with open(path, encoding="utf-8") as lines:
@@ -395,6 +396,24 @@ def pool(paths: list[str]) -> str:
                    f"| {100 * c68:.1f} +- {s68:.1f} % | {100 * c95:.1f} +- {s95:.1f} % | {rms:.2f} "
                    f"| {q68:.2f}, {q95:.2f} "
                    f"| {int(warned.sum())} | {cover(warned)} | {int((~warned).sum())} | {cover(~warned)} | {silent} |")
+    if split:
+        out += ["", f"| truth | fills | parameter | campaigns (fitted {split[0]}) | campaigns | share | default 68 % "
+                f"| default 95 % | mean 2 ln LR at the truth |", "|---|---:|---|---|---:|---:|---:|---:|---:|"]
+        edges = [-math.inf, *(float(e) for e in split[1:]), math.inf]
+        for (label, fills, name), by_seed in records.items():
+            rs = list(by_seed.values())
+            fitted = np.array([r["params"].get(split[0], math.nan) for r in rs])
+            warned = np.array([bool(r["neither"]) for r in rs])
+            z = np.array([r["z_prof"] if r["default"] == "profile" else r["z_lin"] for r in rs])
+            w = np.array([r["z_prof"] ** 2 for r in rs])
+            groups = [("warned 'neither interval'", warned)] + [
+                (f"{lo:g} <= {split[0]} < {hi:g}", ~warned & (fitted >= lo) & (fitted < hi))
+                for lo, hi in zip(edges[:-1], edges[1:])]
+            for what, m in groups:
+                if m.any():
+                    c68, c95 = (100 * float(np.mean(np.abs(z[m]) <= Z[lv])) for lv in LEVELS)
+                    out.append(f"| {label} | {fills} | {name} | {what} | {int(m.sum())} | {100 * m.mean():.1f} % "
+                               f"| {c68:.1f} % | {c95:.1f} % | {float(np.mean(w[m])):.2f} |")
     return "\n".join(out)
 
 
@@ -420,9 +439,12 @@ def main() -> None:
     ap.add_argument("--pool", nargs="+", default=[], metavar="FILE",
                     help="run nothing: pool the campaigns that --dump wrote to these files (pieces with disjoint "
                          "seed ranges) and print the default interval's coverage over all of them")
+    ap.add_argument("--split", nargs="+", default=None, metavar="NAME_OR_EDGE",
+                    help="with --pool: also split the campaigns by where the fit put parameter NAME, at these edges "
+                         "(e.g. --split eta2 0 0.99)")
     args = ap.parse_args()
     if args.pool:
-        print(pool(args.pool))
+        print(pool(args.pool, args.split))
         return
     print(table(run(args.seeds, args.fills, tuple(args.models), args.first_seed, args.only, args.calibrate,
                     args.fast, args.dump)))
