@@ -284,9 +284,11 @@ def run(seeds: int, fills_list: list[int], models: tuple[str, ...] = ("janssen",
                     served_profile = truth.model in PROFILED or fit.linearised_trusted is False
                     # the served interval itself (the fit's own profile limits, or value -+ z stderr): what
                     # /fits returns, as a check on the pivot's ideal profile
+                    limits = {}
                     for k, level in enumerate(("68.3", "95")):
                         low, high = fit.interval(name, level) or (math.nan, math.nan)
                         served[name][k] += int(low <= true <= high)
+                        limits[level] = [low, high]
                     served[name][2] += 1
                     z_default = z_prof if served_profile else z_lin
                     z[("default", name)].append(z_default)
@@ -299,7 +301,8 @@ def run(seeds: int, fills_list: list[int], models: tuple[str, ...] = ("janssen",
                                     "true": true, "estimate": fit.params[name], "stderr": se, "z_lin": z_lin,
                                     "z_prof": z_prof, "default": "profile" if served_profile else "linearised",
                                     "neither": neither, "chi2": fit.chi2,
-                                    "params": {k: fit.params[k] for k in fit.free}})
+                                    "params": {k: fit.params[k] for k in fit.free}, "served": limits,
+                                    "warnings": list(fit.warnings)})
                     if calibrate:  # z_prof^2 is 2 ln LR over the errors' scale, the unit of the calibrated thresholds
                         q = (fit.lr_calibration or {}).get("thresholds", {}).get(name, {})
                         q68, q95 = q.get("68.3", 1.0), q.get("95", Z[0.95] ** 2)

@@ -31,6 +31,13 @@ from .result import FitResult
 from .solve import Problem, misfit_scale, optimise, starts_of, with_values
 
 AT_BOUND_SHARE = 1e-3  # an estimate this many linearised errors from a bound sits at the bound
+# Where the covariance is (nearly) singular, the linearised error can be many times the whole range between
+# a parameter's bounds (the 2D slab with single fills: eta1 2e5, eta2 1.6e6 at an interior optimum).  As
+# the profile's step and tolerance, and as the reach of "at its bound", it then meant nothing: the root
+# search's tolerance (1e-4 of the step) exceeded the interval, which collapsed onto the estimate, and a
+# bound 2.7 away counted as reached.  So the error used as a length scale is capped at this share of the
+# span between the bounds.
+SPAN_SHARE = 0.1
 
 
 class LowerMinimum(Exception):
@@ -114,6 +121,16 @@ def worst_linearity(linearity: Mapping[str, Mapping[str, tuple[float | None, flo
                     worst, where = r, f"{name}, {level} % {side} side"
     return f"{worst:.2g} times ({where})" if where else "1 times"
 
+
+
+def length_scale(stderr: float | None, value: float, low: float, high: float) -> float:
+    """The parameter's linearised error as a length scale for searches (the profile's step and tolerance,
+    the reach of "at its bound"): ``stderr``, or 5 % of the value where there is none, capped at SPAN_SHARE
+    of the span between the bounds ``low``-``high`` (a nearly singular covariance gives errors many times
+    that span)."""
+    step = stderr if stderr is not None and math.isfinite(stderr) and stderr > 0.0 else 0.05 * max(abs(value), 1e-3)
+    span = high - low
+    return min(step, SPAN_SHARE * span) if math.isfinite(span) and span > 0.0 else step
 
 
 def lr_scale(problem: Problem, theta: NDArray[np.float64], chi2: float) -> float:
@@ -267,7 +284,7 @@ def profile(problem: Problem, best: NDArray[np.float64], lo: NDArray[np.float64]
             _watch(theta, memo[side, v], name, restart, scale)
             return memo[side, v]
 
-        step = fit.stderr.get(name) or 0.05 * max(abs(best[i]), 1e-3)
+        step = length_scale(fit.stderr.get(name), float(best[i]), float(lo[i]), float(hi[i]))
         reach = {-1: step, +1: step}  # the distance to the previous level's limit on each side
         q_prev = scale  # the linearised stderr carries the same error scale
         limits: dict[str, tuple[float, float]] = {}
@@ -372,15 +389,17 @@ def neither_notes(problem: Problem, best: NDArray[np.float64], lo: NDArray[np.fl
     its estimate sits at a bound, where the linearised error has no meaning (chi^2 is not a parabola around
     a point where its slope is not zero) and the profile's chi^2(1) threshold does not give the nominal
     level either (at a boundary the likelihood ratio follows a mixture, Self & Liang 1987).  At the bound
-    means within AT_BOUND_SHARE of the parameter's linearised error (or of 1e-9 of the bound's size).  Where
-    another parameter sits at its bound, the profile of this one starts along that bound, and its level is
-    only approximate too (OSL row 4 with single fills: eta2 at -3, where the eta1-eta2 valley runs on past
-    the bound; eta1's 68 % profile interval then held the truth in half such campaigns)."""
+    means within AT_BOUND_SHARE of the parameter's linearised error, capped at SPAN_SHARE of the span between
+    the bounds (``length_scale``; or within 1e-9 of the bound's size).  Where another parameter sits at its
+    bound, the profile of this one starts along that bound, and its level is only approximate too (OSL row 4
+    with single fills: eta2 at -3, where the eta1-eta2 valley runs on past the bound; eta1's 68 % profile
+    interval then held the truth in half such campaigns)."""
     notes = []
     edges: dict[str, float] = {}
     for i, name in enumerate(problem.free):
         se = result.stderr.get(name)
-        reach = AT_BOUND_SHARE * se if se is not None and math.isfinite(se) else 1e-9 * max(abs(lo[i]), abs(hi[i]), 1.0)
+        reach = (AT_BOUND_SHARE * length_scale(se, float(best[i]), float(lo[i]), float(hi[i]))
+                 if se is not None and math.isfinite(se) else 1e-9 * max(abs(lo[i]), abs(hi[i]), 1.0))
         edge = next((b for b in (lo[i], hi[i]) if abs(best[i] - b) <= reach), None)
         if edge is not None:
             edges[name] = float(edge)

@@ -200,3 +200,38 @@ def test_osl_with_eta2_at_its_bound_says_neither_interval_of_eta1_either() -> No
     neither = [w for w in fit.warnings if w.startswith("neither interval")]
     assert [w.split(" can ")[0] for w in neither] == ["neither interval of eta2", "neither interval of eta1"]
     assert "eta2 = -3 sits at its bound" in neither[1]
+
+
+@pytest.mark.slow
+def test_a_nearly_singular_covariance_does_not_collapse_the_profile_interval() -> None:
+    # the coverage benchmark's 2D slab (truth 0.55, 1.03 from its own tracer), single fills, seed 28: the fit
+    # lands far along the eta1-eta2 valley (eta2 ~ -0.27), where the Jacobian is nearly rank-deficient and the
+    # linearised errors exceed the whole span between the bounds.  Used as the profile's step and tolerance
+    # they made eta1's 68 % interval the estimate itself, and "at its bound" reach 0.001 and -3.
+    # Reference: chi^2 re-minimised over eta2 by a scan and a bounded 1D minimiser (no code under test).
+    from scipy.optimize import minimize_scalar
+
+    rig = dict(density_g_cm3=1.51, diameter_cm=3.8, phi_w_deg=22.0, dimension=2)
+    m_e = np.array([9.221846, 17.773854, 23.376618, 29.677978, 28.803981, 37.139501, 39.820702, 37.440713,
+                    37.185191, 40.120728])
+    sem = np.array([0.475948, 0.913568, 1.219576, 1.426812, 1.584941, 1.694471, 1.769552, 1.826663, 1.865834,
+                    1.893076])
+    fit = fit_model("osl", MASSES, m_e, sem, sigma_g=sem, auto_profile_levels=(0.6827, 0.95), **rig)
+    assert fit.stderr["eta1"] > 20.0 and -1.0 < fit.params["eta2"] < 0.5  # the case: errors beyond eta1's span
+    eta2_high = (1.0 - 1e-3) / math.tan(math.radians(22.0))
+
+    def profile_by_scan(eta1: float) -> float:
+        def chi2(eta2: float) -> float:
+            values = predict("osl", {"eta1": eta1, "eta2": eta2}, mass_total_g=MASSES, **rig).mass_apparent_g
+            return float(np.sum(((m_e - values) / sem) ** 2))
+
+        grid = np.linspace(-3.0, eta2_high, 12)
+        k = int(np.argmin([chi2(v) for v in grid]))
+        cell = (grid[max(k - 1, 0)], grid[min(k + 1, grid.size - 1)])
+        return float(minimize_scalar(chi2, bounds=cell, method="bounded", options={"xatol": 1e-5}).fun) - fit.chi2
+
+    low, high = fit.profile["eta1"]["68.3"]
+    assert high - low > 0.1  # it was 0 (both ends at the estimate 0.676)
+    for end, outward in ((low, -1.0), (high, 1.0)):
+        assert profile_by_scan(end - outward * 0.01) < 1.0 < profile_by_scan(end + outward * 0.01)
+    assert not [w for w in fit.warnings if w.startswith("neither interval")]  # no bound is near the estimate
