@@ -25,6 +25,7 @@ from collections.abc import Callable, Mapping, Sequence
 import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import least_squares
+from scipy.stats import chi2 as chi2_dist
 
 from .options import CALIBRATION_SEED, LINEARITY_TOLERANCE, LINEARITY_Z, RESTART_CHI2_DROP
 from .result import FitResult
@@ -345,6 +346,91 @@ def _limit(prof: Callable[[float], float], side: int, centre: float, bound: floa
         return math.nan, False, str(exc)
 
 
+def other_pieces(problem: Problem, best: NDArray[np.float64], lo: NDArray[np.float64], hi: NDArray[np.float64],
+                 fit: FitResult, limits: dict[str, dict[str, tuple[float, float]]],
+                 at_bound: dict[str, dict[str, tuple[bool, bool]]], levels: Sequence[float], restart: bool,
+                 tolerance: float, thresholds: Mapping[str, Mapping[str, float]] | None = None,
+                 ) -> tuple[dict[str, dict[str, tuple[float, float]]], dict[str, dict[str, tuple[bool, bool]]],
+                            list[str]]:
+    """The profile intervals widened to every piece of the likelihood region, where it has more than one.
+
+    A profile follows the valley of its optimum, so where chi^2 has a second valley whose minimum lies
+    within the threshold, the root search stops at the first piece's end and the interval leaves the other
+    piece out: the 2D slab with 30 fills fits eta2 ~ -2 with eta1 ~ 1.07 as well as the truth's (0.55,
+    1.03), and the served intervals held the truth in 1-9 of 100 campaigns where the likelihood-ratio set
+    held it in 80-96.  So each of the model's starts that lies outside the box of the optimum's narrowest
+    intervals is refitted locally.  A valley found there whose rise is below a level's threshold and that
+    lies outside that level's interval is a second piece: the interval becomes the hull of both pieces (the
+    other piece's own profile end, found outward), at least as wide as the region, and a note says so.  A
+    valley below the optimum raises LowerMinimum (with ``restart``).  Costs one local fit per start outside
+    the box, and a profile end per widened side."""
+    n, p = problem.m_t.size, len(problem.free)
+    chi2_min = problem.chi2(best)
+    scale = lr_scale(problem, best, chi2_min)
+    narrowest = f"{100 * min(levels):.3g}"
+    box = [limits.get(name, {}).get(narrowest, (math.nan, math.nan)) for name in problem.free]
+    valleys: list[tuple[NDArray[np.float64], float]] = []
+    for x0 in starts_of(problem, {}, lo, hi):
+        if all(b[0] <= x0[j] <= b[1] for j, b in enumerate(box)):
+            continue  # inside the optimum's region: its valley is the optimum's
+        try:
+            sol = least_squares(problem.residuals, x0, bounds=(lo, hi), x_scale="jac", method="trf", xtol=tolerance,
+                                ftol=tolerance, gtol=tolerance)
+        except ValueError:
+            continue
+        rise = problem.chi2(sol.x) - chi2_min
+        _watch(sol.x, rise, "another valley", restart, scale)
+        if all(abs(sol.x[j] - best[j]) <= AT_BOUND_SHARE * length_scale(fit.stderr.get(name), float(best[j]),
+                                                                       float(lo[j]), float(hi[j]))
+               for j, name in enumerate(problem.free)):
+            continue  # the optimum itself
+        valleys.append((sol.x, max(rise, 0.0)))
+    notes: list[str] = []
+    out = {name: dict(v) for name, v in limits.items()}
+    bounded = {name: dict(v) for name, v in at_bound.items()}
+    for x, rise in valleys:
+        where = ", ".join(f"{k} = {v:.4g}" for k, v in zip(problem.free, x))
+        for i, name in enumerate(problem.free):
+            others = [j for j in range(p) if j != i]
+            step = length_scale(fit.stderr.get(name), float(x[i]), float(lo[i]), float(hi[i]))
+            for level in sorted(levels):
+                key = f"{100 * level:.3g}"
+                calibrated = (thresholds or {}).get(name, {}).get(key)
+                q = (float(chi2_dist.ppf(level, 1)) if calibrated is None else calibrated) * scale
+                low, high = out.get(name, {}).get(key, (math.nan, math.nan))
+                if not (rise < q and math.isfinite(low) and math.isfinite(high)) or low <= x[i] <= high:
+                    continue
+                side = 1 if x[i] > high else -1
+                warm = x[others].copy()
+
+                def prof(v: float, i: int = i, others: list[int] = others, warm: NDArray[np.float64] = warm,
+                         x: NDArray[np.float64] = x, name: str = name) -> float:
+                    theta = x.copy()
+                    theta[i] = float(v)
+                    if others:
+                        sol = least_squares(lambda t: problem.residuals(with_values(theta, others, t)), warm,
+                                            bounds=(lo[others], hi[others]), x_scale="jac", method="trf",
+                                            xtol=1e-10, ftol=1e-10, gtol=1e-10)
+                        warm[:] = sol.x
+                        theta = with_values(theta, others, sol.x)
+                    r = float(n * np.sum(problem.residuals(theta) ** 2)) - chi2_min
+                    _watch(theta, r, name, restart, scale)
+                    return r
+
+                end, hit, failure = _limit(prof, side, float(x[i]), float(lo[i] if side < 0 else hi[i]),
+                                           float(x[i]) + side * 1.1 * step, q, step)
+                if not math.isfinite(end):
+                    end = float(x[i])  # the piece's own end not found: the hull reaches its valley at least
+                out[name][key] = (min(low, end), high) if side < 0 else (low, max(high, end))
+                flags = bounded.get(name, {}).get(key, (False, False))
+                bounded.setdefault(name, {})[key] = (hit, flags[1]) if side < 0 else (flags[0], hit)
+                notes.append(f"{name}: the {key} % likelihood region has a second piece, around another valley "
+                             f"({where}; chi^2 {rise / scale:.2g} above the minimum): the interval given, "
+                             f"{out[name][key][0]:.4g} to {out[name][key][1]:.4g}, is the hull of both pieces"
+                             + (f" (the other piece's end was not found: {failure})" if failure else ""))
+    return out, bounded, notes
+
+
 def choose_intervals(problem: Problem, best: NDArray[np.float64], lo: NDArray[np.float64], hi: NDArray[np.float64],
                      result: FitResult, profile_levels: Sequence[float], auto_profile_levels: Sequence[float],
                      restart: bool = True, calibration: int = 0, seed: int | None = None,
@@ -365,6 +451,9 @@ def choose_intervals(problem: Problem, best: NDArray[np.float64], lo: NDArray[np
         limits, at_bound, notes = profile(problem, best, lo, hi, result, levels, restart,
                                           cal["thresholds"] if cal else None)
         if result.linearised_trusted is False:
+            limits, at_bound, more = other_pieces(problem, best, lo, hi, result, limits, at_bound, levels, restart,
+                                                  tolerance, cal["thresholds"] if cal else None)
+            notes += more
             notes += neither_notes(problem, best, lo, hi, result, limits)
         if cal is not None and cal["used"] < cal["replicates"]:
             notes.append(f"likelihood-ratio calibration: {cal['replicates'] - cal['used']} of {cal['replicates']} "

@@ -235,3 +235,31 @@ def test_a_nearly_singular_covariance_does_not_collapse_the_profile_interval() -
     for end, outward in ((low, -1.0), (high, 1.0)):
         assert profile_by_scan(end - outward * 0.01) < 1.0 < profile_by_scan(end + outward * 0.01)
     assert not [w for w in fit.warnings if w.startswith("neither interval")]  # no bound is near the estimate
+
+
+@pytest.mark.slow
+def test_a_second_valley_inside_the_threshold_widens_the_interval_to_both_pieces() -> None:
+    # the coverage benchmark's 2D slab (truth 0.55, 1.03), means of 30 fills, seed 2: the fit lands at eta2 ~ -2.7
+    # with eta1 ~ 1.07, and a second valley near the truth fits as well.  The profile follows its own valley, so
+    # the served interval used to leave the truth's piece out (the served intervals held the truth in 1 of 100
+    # such campaigns at 68 %).  Reference: least_squares on predict's residuals from the truth (no code under
+    # test) finds the other valley; its chi^2 is within 1 of the fit's, so both 68 % intervals must reach it.
+    rig = dict(density_g_cm3=1.51, diameter_cm=3.8, phi_w_deg=22.0, dimension=2)
+    m_e = np.array([9.050929, 18.079761, 23.684440, 28.522891, 31.667332, 33.645990, 35.327062, 35.744330,
+                    37.196043, 37.717515])
+    sem = np.array([0.078584, 0.164467, 0.219407, 0.267560, 0.299157, 0.319150, 0.336198, 0.340438, 0.355216,
+                    0.360534])
+    fit = fit_model("osl", MASSES, m_e, sem * math.sqrt(30.0), sigma_g=sem, auto_profile_levels=(0.6827, 0.95),
+                    **rig)
+
+    def residuals(theta: np.ndarray) -> np.ndarray:
+        values = predict("osl", {"eta1": theta[0], "eta2": theta[1]}, mass_total_g=MASSES, **rig).mass_apparent_g
+        return (m_e - values) / sem
+
+    other = least_squares(residuals, [0.55, 1.03], bounds=([1e-3, -3.0], [20.0, 2.4])).x
+    assert fit.params["eta2"] < -1.0 and other[1] > 0.5  # two valleys, far apart
+    assert float(np.sum(residuals(other) ** 2)) < fit.chi2 + 1.0  # the other one inside the 68 % threshold
+    for name, value in zip(("eta1", "eta2"), other):
+        low, high = fit.interval(name, "68.3")
+        assert low <= value <= high, (name, value, low, high)
+        assert any(w.startswith(f"{name}: the 68.3 % likelihood region has a second piece") for w in fit.warnings)
