@@ -212,7 +212,7 @@ def fit_rows(repeat: int) -> list[str]:
         fit = partial(fit_model, "osl", m_t, m_e, delta, **RIG)
         t_fit = median_time_s(fit, repeat)
         r = fit()
-        path = "table" if r.derived.get("osl_table") == 1.0 else "march"
+        path = "table" if r.derived.get("osl_table_fit") == 1.0 else "march"
         rows.append(f"| fit, 12 points, {label} | {t_fit * 1e3:.1f} ms ({r.n_starts} starts, optimum from the "
                     f"{path}) | {t_ref * 1e3:.2f} ms (one solve) | {t_ref / t_fit:.2f}x |")
         with _march_only():

@@ -214,7 +214,7 @@ def _osl_evaluate(params, column, m_t, q, options) -> Evaluation:
                   diagnostics=options.diagnostics, estimates=options.estimates)
     from models.osl import tabulated  # the precomputed march first (None where it does not hold the request)
 
-    curve = tabulated.osl_curve(m_t / m_inf, **kwargs) if ell_r == 0.0 else None
+    curve = tabulated.osl_curve(m_t / m_inf, **kwargs) if ell_r == 0.0 and tabulated.answers() else None
     if curve is None:
         curve = osl.osl_curve(m_t / m_inf, axis_length_r=ell_r, **kwargs)
     m_e = m_inf * curve.f0 + q * curve.fq
@@ -303,7 +303,7 @@ def _osl_values_only(osl, eta1, eta2, column, m_t, q, m_inf, resolution) -> Eval
     from models.osl import tabulated  # the precomputed march first (None where it does not hold the request)
 
     kwargs = dict(eta1=eta1, eta2=eta2, mu_w=column.mu_w, dimension=column.dimension, resolution=resolution)
-    got = tabulated.osl_values(m_t / m_inf, **kwargs)
+    got = tabulated.osl_values(m_t / m_inf, **kwargs) if tabulated.answers() else None  # as a curve would be
     f0, fq = got if got is not None else osl.osl_values(m_t / m_inf, **kwargs)
     none = np.zeros(m_t.size, dtype=bool)
     return Evaluation(m_inf * f0 + q * fq, none, m_inf, 0.0, {"m_inf_g": m_inf, "resolution": float(resolution)},

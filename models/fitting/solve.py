@@ -609,6 +609,17 @@ def failed(problem: Problem, theta: NDArray[np.float64], message: str, n_starts:
                      axis_length_cm=problem.options.axis_length_cm)
 
 
+def _derived(problem: Problem, derived: dict[str, float]) -> dict[str, float]:
+    """The model's derived figures at the optimum, and for OSL which path the minimum was found on
+    (``osl_table_fit``: 1 the table's path, its values from the table wherever it covers the parameters, 0
+    the march; ``osl_table`` says who answered the curve at the optimum, the march in a process that has
+    loaded the compiled march, ``models.osl.tabulated.CURVES``)."""
+    out = dict(derived)
+    if "osl_table" in out:
+        out["osl_table_fit"] = float(fast.serves(problem))
+    return out
+
+
 def result_at(problem: Problem, theta, jac, success, message, n_starts, floor, warnings, boot) -> FitResult:
     """The FitResult at ``theta``: curve, E, convergence, errors from ``jac`` (Birge-scaled where the model
     does not fit) and the likelihood figures, with every warning so far."""
@@ -649,7 +660,7 @@ def result_at(problem: Problem, theta, jac, success, message, n_starts, floor, w
         model=problem.spec.name, version=problem.spec.version, params=canonical, stderr=stderr,
         bootstrap_stderr=boot, fixed=tuple(sorted(problem.fixed)), e=e, n=n,
         residuals=tuple(float(r) for r in residuals), model_values_g=tuple(float(v) for v in ev.mass_apparent_g),
-        success=success, message=message, m_inf_g=float(ev.m_inf_g), derived=dict(ev.derived),
+        success=success, message=message, m_inf_g=float(ev.m_inf_g), derived=_derived(problem, ev.derived),
         converged=bool(converged.all()), warnings=tuple(warnings) + tuple(ev.warnings), delta_floor_g=floor,
         n_starts=n_starts, axis_length_cm=problem.options.axis_length_cm,
         error_model="sigma" if problem.sigma is not None else "scaled",

@@ -20,6 +20,7 @@ uses the solver's own pieces; the solver does not know of it.
 from __future__ import annotations
 
 import math
+import sys
 from collections.abc import Sequence
 
 import numpy as np
@@ -29,6 +30,23 @@ from models._checks import require_in_range, require_non_negative
 from models.osl import DEFAULT_RESOLUTION, DEFAULT_TOLERANCE, lattice_numpy, solver, table
 
 _C_D = 2.0  # 3D: fQ = 1 - 2 sigma_rz(R, H) / (rho g R)
+
+# Who answers the model's evaluations (``models.registry``: curves, and values alone as fits' differences
+# ask for them): "auto" (the table while this process has not loaded the compiled march, then the march),
+# "always" (the table wherever it holds the request; tests) or "never".  The table spares a fresh process
+# the numpy march (0.2-0.5 s a curve), but its estimates are made in numpy (2-10 ms for 200 points), where
+# the compiled march does all of it in under a millisecond, with the balance check.  The two are within
+# their error estimates of each other; a curve's ``solver`` (the evaluation's ``derived["osl_table"]``)
+# says which answered.  A fit's own minimiser takes the table's values and derivatives wherever it holds
+# them (``models.fitting.fast``), whoever answers here.
+CURVES = "auto"
+
+
+def answers() -> bool:
+    """Whether the table answers the model's evaluations in this process now (``CURVES``)."""
+    if CURVES == "auto":
+        return "models.osl.lattice" not in sys.modules
+    return CURVES == "always"
 
 
 def osl_curve(x: ArrayLike, *, eta1: float, eta2: float, mu_w: float, dimension: int = 3,

@@ -72,17 +72,21 @@ def _run_fresh(*argv: str) -> tuple[str, set[str]]:
     return printed, set(loaded)
 
 
-def test_a_single_osl_predict_is_answered_by_the_table_in_plain_python():
+def test_a_single_osl_predict_is_answered_by_the_table_in_plain_python(monkeypatch):
     # the rigs' wall friction (22 deg, the default) and the default resolution: the table, read without numpy
     printed, loaded = _run_fresh(*OSL_ROW_1, "--json")
     assert "models.osl.table_floats" in loaded
     assert not {"numpy", "numba", "scipy", "models.osl.solver", "models.osl.tabulated"} & loaded, sorted(loaded)
     got = json.loads(printed)
     assert got["derived"]["osl_pure_python"] == 1.0 and got["derived"]["osl_table"] == 1.0
-    # the reference: the numpy path (with numpy loaded in this process, models.predict takes it)
+    # the reference: the numpy path (with numpy loaded in this process, models.predict takes it), the table's
+    # (this process may have loaded the compiled march, which would answer curves by default)
     import numpy  # noqa: F401
 
     import models
+    from models.osl import tabulated
+
+    monkeypatch.setattr(tabulated, "CURVES", "always")
 
     ref = models.predict("osl", {"eta1": 0.55, "eta2": 1.03}, mass_total_g=[10.0, 50.0, 120.0],
                          density_g_cm3=1.51, diameter_cm=38000.0 * 1e-4, phi_w_deg=22.0)  # as the CLI passes it

@@ -73,7 +73,7 @@ def test_a_shallow_minimum_runs_every_start_and_finds_the_lower_valley(tabulated
     if not tabulated:
         monkeypatch.setattr(table, "ENABLED", False)
     fit = fit_model("osl", MASSES, m_e, delta, sigma_g=sem, **RIG)
-    assert fit.derived["osl_table"] == float(tabulated)
+    assert fit.derived["osl_table_fit"] == float(tabulated)
     where, chi2_min = _grid_minimum(m_e, sem)
     assert fit.n_starts == (2 if tabulated else 3)
     # at a fixed resolution chi^2 is rough on a fine scale (the lattice's row count and surface nodes change

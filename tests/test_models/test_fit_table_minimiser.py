@@ -16,9 +16,17 @@ from scipy.optimize import least_squares
 
 from models.fitting import fast, fit_model, solve
 from models.fitting.options import FitOptions
-from models.osl import table
+from models.osl import table, tabulated
 from models.predict import predict
 from models.registry import Column, get_model
+
+
+@pytest.fixture(autouse=True)
+def _the_table_answers_the_residuals(monkeypatch):
+    """least_squares here runs on the model's evaluations, which the table must answer as it answers the
+    minimiser (by default the compiled march answers them once loaded: ``tabulated.CURVES``)."""
+    monkeypatch.setattr(tabulated, "CURVES", "always")
+
 
 RIG = dict(density_g_cm3=1.51, diameter_cm=3.8, phi_w_deg=22.0)
 

@@ -24,6 +24,13 @@ MU_W = table.MU_W
 RIG = dict(density_g_cm3=1.51, diameter_cm=3.8, phi_w_deg=22.0)
 
 
+@pytest.fixture(autouse=True)
+def _the_table_answers_curves(monkeypatch):
+    """These tests set the table against the march: the table answers every curve it holds, whatever this
+    process has loaded (by default the compiled march answers curves once loaded: ``tabulated.CURVES``)."""
+    monkeypatch.setattr(tabulated, "CURVES", "always")
+
+
 def _points(patch: table.Patch, count: int, seed: int) -> list[tuple[float, float]]:
     """Admissible random (eta1, eta2) inside the patch (answered by it), none a build node."""
     rng = np.random.default_rng(seed)
@@ -221,3 +228,24 @@ def test_the_builds_check_reproduces_the_shipped_bounds_on_a_sample():
         got = build_table.compare(patch, _points(patch, 2, seed=500 + i), seed=500 + i, n=64, depths=40)
         assert (got["f0"] <= tab.patches[i].bound_f0[64]).all() and (got["fq"] <= tab.patches[i].bound_fq[64]).all()
         assert got["values"] == 80 and got["flags"] <= 2
+
+
+def test_by_default_the_table_answers_until_the_compiled_march_is_loaded(monkeypatch):
+    # a fresh process (numpy, no numba): the table; this one, with the compiled march loaded: the march,
+    # within the error estimates of the table's answer
+    evaluate = ("get_model('osl').evaluate({'eta1': 0.55, 'eta2': 1.03}, Column(1.51, 3.8, 22.0, 3),"
+                " np.array([10.0, 50.0, 120.0]), np.zeros(3), Options())")
+    code = ("import sys\nimport numpy as np\nfrom models.registry import Column, Options, get_model\n"
+            f"ev = {evaluate}\n"
+            "print(ev.derived['osl_table'], 'numba' in sys.modules, *ev.mass_apparent_g, *ev.error_g)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
+    assert out[:2] == ["1.0", "False"]
+    fresh, fresh_err = np.array(out[2:5], dtype=float), np.array(out[5:8], dtype=float)
+    from models.osl import lattice  # noqa: F401 - loaded, as in a long-lived process
+
+    monkeypatch.setattr(tabulated, "CURVES", "auto")
+    here = get_model("osl").evaluate({"eta1": 0.55, "eta2": 1.03}, Column(1.51, 3.8, 22.0, 3),
+                                     np.array([10.0, 50.0, 120.0]), np.zeros(3), Options())  # the same call
+    assert here.derived["osl_table"] == 0.0
+    assert np.all(np.abs(here.mass_apparent_g - fresh) <= np.maximum(fresh_err, here.error_g))
+    assert not np.array_equal(here.mass_apparent_g, fresh)  # two answers, not one path twice

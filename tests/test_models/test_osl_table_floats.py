@@ -21,6 +21,14 @@ from models.osl import lattice_numpy, solver, table, tabulated
 from models.osl import table_floats as tf
 from models.osl.params import characteristics, m_inf_unit
 
+
+@pytest.fixture(autouse=True)
+def _the_table_answers_curves(monkeypatch):
+    """These tests set the table against the march: the table answers every curve it holds, whatever this
+    process has loaded (by default the compiled march answers curves once loaded: ``tabulated.CURVES``)."""
+    monkeypatch.setattr(tabulated, "CURVES", "always")
+
+
 TOL = 1e-4  # the default tolerance
 
 
