@@ -35,13 +35,14 @@ column changed under the fill (a second pour, grains added, a knocked tube) or t
 
 from __future__ import annotations
 
+import bisect
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 __all__ = ["BARE_DRIFT_SIGMAS", "DRIFT_REPORT_G_PER_H", "HEIGHT_RISE_TOLERANCE_MM", "RISE_FLOOR_G",
-           "RISE_NOISE_SIGMAS", "DriftReport", "StepTail", "balance_drift", "bare_plate_drift", "height_rise_problem",
-           "late_slope_g_per_s", "mass_rise_problem"]
+           "RISE_NOISE_SIGMAS", "DriftReport", "MassRiseWatch", "StepTail", "balance_drift", "bare_plate_drift",
+           "height_rise_problem", "late_slope_g_per_s", "mass_rise_problem"]
 
 HEIGHT_RISE_TOLERANCE_MM = 0.2
 RISE_FLOOR_G = 0.1  # 100 readability steps of a 1 mg balance; the M_e error bars of a light fill are larger
@@ -62,9 +63,18 @@ def height_rise_problem(previous_mm: float | None, height_mm: float,
             "grains were added or the column was poured again")
 
 
+def _second_difference_g(a: float, b: float, c: float) -> float:
+    return abs(c - 2.0 * b + a)
+
+
 def _noise_sd_g(masses_g: Sequence[float]) -> float:
     """Reading noise (g) from second differences, median |d2| / (0.6745 sqrt 6): blind to a smooth decay."""
-    d2 = sorted(abs(c - 2.0 * b + a) for a, b, c in zip(masses_g, masses_g[1:], masses_g[2:], strict=False))
+    d2 = sorted(_second_difference_g(a, b, c) for a, b, c in zip(masses_g, masses_g[1:], masses_g[2:], strict=False))
+    return _noise_from_sorted(d2)
+
+
+def _noise_from_sorted(d2: Sequence[float]) -> float:
+    """``_noise_sd_g`` from the sorted |second differences|."""
     if not d2:
         return 0.0
     mid = len(d2) // 2
@@ -82,14 +92,42 @@ def mass_rise_problem(masses_g: Sequence[float]) -> str | None:
     """
     if len(masses_g) < 3:  # no trend yet: the first step after a lowering may still carry the taps' creep
         return None
+    return _rise_verdict(masses_g, _noise_sd_g(masses_g[:-1]))
+
+
+def _rise_verdict(masses_g: Sequence[float], noise_sd_g: float) -> str | None:
     step = masses_g[-1] - masses_g[-2]
     trend = max(masses_g[-2] - masses_g[-3], 0.0)
-    allowed = max(RISE_FLOOR_G, RISE_NOISE_SIGMAS * _noise_sd_g(masses_g[:-1]))
+    allowed = max(RISE_FLOOR_G, RISE_NOISE_SIGMAS * noise_sd_g)
     if step - trend <= allowed:
         return None
     return (f"M_e jumped from {masses_g[-2]:.3f} to {masses_g[-1]:.3f} g between two readings while relaxing "
             f"after the lowering (+{step:.3f} g, {step - trend:.3f} g beyond the trend before it; allowed "
             f"{allowed:.3f} g of noise): load was put on the plate, e.g. grains poured a second time")
+
+
+class MassRiseWatch:
+    """``mass_rise_problem`` fed one reading at a time, as a relaxation reads them.
+
+    Each ``add`` returns what ``mass_rise_problem`` returns for the readings so far, but keeps
+    the sorted |second differences| from one reading to the next (one insertion per reading)
+    instead of sorting them all again: a relaxation of n readings costs O(n) comparisons per
+    reading, not O(n log n) work with every list rebuilt.
+    """
+
+    def __init__(self) -> None:
+        self.masses_g: list[float] = []
+        self._d2: list[float] = []  # sorted |second differences| of the readings before the newest
+
+    def add(self, mass_g: float) -> str | None:
+        """Take the next reading; return why the readings show load put on the plate, or None."""
+        m = self.masses_g
+        m.append(mass_g)
+        if len(m) < 3:
+            return None
+        why = _rise_verdict(m, _noise_from_sorted(self._d2))
+        bisect.insort(self._d2, _second_difference_g(m[-3], m[-2], m[-1]))  # for judging the next reading
+        return why
 
 
 def late_slope_g_per_s(times_s: Sequence[float], masses_g: Sequence[float],

@@ -39,8 +39,7 @@ import json
 import logging
 import math
 import traceback
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -56,12 +55,12 @@ from daq.errors import (
 from daq.interfaces import Clock, Operator, RunRecorder
 from daq.procedure.column_checks import (
     DriftReport,
+    MassRiseWatch,
     StepTail,
     balance_drift,
     bare_plate_drift,
     height_rise_problem,
     late_slope_g_per_s,
-    mass_rise_problem,
 )
 from daq.procedure.devices import Devices
 from daq.procedure.plan import FillPlan, RelaxCriterion
@@ -137,21 +136,28 @@ class StopToken:
             raise KeyboardInterrupt
 
 
-@contextmanager
-def interruptible(stop: StopToken, allowed: bool = True) -> Iterator[None]:
+class interruptible:  # noqa: N801 (used as a function: ``with interruptible(stop, False):``)
     """Mark a stretch where a second Ctrl-C may (``allowed``) or may not raise ``KeyboardInterrupt``.
 
     Leaving a stretch where it may not, back into one where it may, delivers a Ctrl-C noted
     meanwhile: a store write is never cut in half, yet the stop is only as late as the write.
+    (A class, not a ``contextmanager`` generator: it wraps every reading, and a generator's
+    set-up costs several times the work.)
     """
-    was = stop.interruptible
-    stop.interruptible = allowed
-    try:
-        yield
-    finally:
-        stop.interruptible = was
-    if was and not allowed:
-        stop.deliver()
+
+    __slots__ = ("stop", "allowed", "was")
+
+    def __init__(self, stop: StopToken, allowed: bool = True) -> None:
+        self.stop, self.allowed = stop, allowed
+
+    def __enter__(self) -> None:
+        self.was = self.stop.interruptible
+        self.stop.interruptible = self.allowed
+
+    def __exit__(self, exc_type: object, exc: object, tb: object) -> None:
+        self.stop.interruptible = self.was
+        if exc_type is None and self.was and not self.allowed:
+            self.stop.deliver()
 
 
 @dataclass(frozen=True)
@@ -237,7 +243,7 @@ def run_fill(plan: FillPlan, devices: Devices, writer: RunRecorder, *, clock: Cl
     header = _header(plan, devices, campaign, {**(config or {}), "plan": plan.to_dict()}, software_version)
     ack = [(PLATE_CHECKED, acknowledged.acknowledgement())] if acknowledged is not None else []
     run_id = writer.start_run(header, ack)
-    fill = _Fill(plan, devices, writer, clock, stop or StopToken(), progress or (lambda _p: None))
+    fill = _Fill(plan, devices, writer, clock, stop or StopToken(), progress)
     result = FillResult(run_id=run_id, status=RunStatus.FAILED, reason="")
     unexpected: BaseException | None = None
     try:
@@ -288,9 +294,13 @@ class _Fill:
     """The state of one fill while it is acquired (steps done, travel used, taps given)."""
 
     def __init__(self, plan: FillPlan, devices: Devices, writer: RunRecorder, clock: Clock, stop: StopToken,
-                 report: Callable[[Progress], None]) -> None:
+                 report: Callable[[Progress], None] | None) -> None:
         self.plan, self.dev, self.writer, self.clock = plan, devices, writer, clock
-        self.stop, self.report = stop, report
+        self.stop = stop
+        # Progress is only built for someone who listens: a campaign without a display reads thousands
+        # of times a minute, and each Progress (with its note) costs more than the rest of the bookkeeping.
+        self.listening = report is not None
+        self.report: Callable[[Progress], None] = report or (lambda _p: None)
         self.t0 = clock.monotonic()
         self.steps: list[StepRecord] = []
         self.readings = 0
@@ -449,7 +459,8 @@ class _Fill:
 
         Raise ``ReturnFailed`` if it does not get there."""
         self.phase = "home"  # not _phase: a stop request must not stop the plate going back
-        self.report(Progress("home", -1, self.plan.steps, self.taps_total, None, None, self.position_um))
+        if self.listening:
+            self.report(Progress("home", -1, self.plan.steps, self.taps_total, None, None, self.position_um))
         self.moved = True
         try:
             self.dev.stage.move_to_um(self.start_um)
@@ -504,8 +515,9 @@ class _Fill:
                           relaxed=relaxed, relax_time_s=round(relax_s, 6), t_start_s=t_start, t_end_s=self._t())
         with interruptible(self.stop, False):  # the step and its readings, committed whole
             self.writer.add_step(step)
-        self.report(Progress("step", k, self.plan.steps, self.taps_total, density, mass_g, self.position_um,
-                             relaxed, relax_s))
+        if self.listening:
+            self.report(Progress("step", k, self.plan.steps, self.taps_total, density, mass_g, self.position_um,
+                                 relaxed, relax_s))
         return step
 
     def _measure_bare_drift(self) -> None:
@@ -526,17 +538,19 @@ class _Fill:
         criterion = self.plan.relax
         t_moved = self._t()
         tracker = RelaxTracker(criterion, t_moved)
+        rise = MassRiseWatch()
         times: list[float] = []
-        masses: list[float] = []
+        masses = rise.masses_g  # the readings, in order
         while True:
             reading = self._read("relax", k)
-            times.append(self._t())
-            masses.append(reading.mass_g)
-            self._column_check(k, "mass_rise", mass_rise_problem(masses), changed=True)
-            state = tracker.add(times[-1], reading.mass_g)
-            waited = self._t() - t_moved
-            self.report(Progress("relax", k, self.plan.steps, self.taps_total, density, reading.mass_g,
-                                 self.position_um, note=_waiting_note(state, criterion, waited)))
+            t_s = self._t()
+            times.append(t_s)
+            self._column_check(k, "mass_rise", rise.add(reading.mass_g), changed=True)
+            state = tracker.add(t_s, reading.mass_g)
+            waited = t_s - t_moved
+            if self.listening:
+                self.report(Progress("relax", k, self.plan.steps, self.taps_total, density, reading.mass_g,
+                                     self.position_um, note=_waiting_note(state, criterion, waited)))
             if state.relaxed or waited >= criterion.timeout_s:
                 slope = late_slope_g_per_s(times, masses)
                 if slope is not None:
@@ -601,7 +615,8 @@ class _Fill:
     def _phase(self, phase: str, k: int, density: float | None = None) -> None:
         self.phase = phase
         self._check_stop()
-        self.report(Progress(phase, k, self.plan.steps, self.taps_total, density, None, self.position_um))
+        if self.listening:
+            self.report(Progress(phase, k, self.plan.steps, self.taps_total, density, None, self.position_um))
 
     def _t(self) -> float:
         return round(self.clock.monotonic() - self.t0, 6)

@@ -52,11 +52,17 @@ def format_weight(value_g: float, readability_g: float) -> str:
 
     Sign immediately before the first digit, one leading zero before the point, no ``-0``.
     """
-    decimals = max(0, round(-math.log10(readability_g)))
+    decimals = _decimals(readability_g)
     text = f"{value_g:.{decimals}f}"
     if text.lstrip("-").strip("0.") == "":
         text = text.lstrip("-")
     return text.rjust(10)
+
+
+@functools.lru_cache(maxsize=64)
+def _decimals(readability_g: float) -> int:
+    """Decimals a readability shows (0.001 g -> 3); cached, since every reading is formatted with it."""
+    return max(0, round(-math.log10(readability_g)))
 
 
 class BalanceDevice(Device):
@@ -161,7 +167,11 @@ class BalanceDevice(Device):
         """True if readings k-window+1 .. k span at most the stability band (cached per reading)."""
         stable = self._stable.get(k)
         if stable is None:
-            values = [self.gross_g(i) for i in range(k - self._window + 1, k + 1)]
+            ticks = range(k - self._window + 1, k + 1)
+            known = self._readings.get
+            cached = [known(i) for i in ticks]  # most of the window was read for earlier readings
+            values: list[float] = ([self.gross_g(i) if v is None else v for i, v in zip(ticks, cached, strict=True)]
+                                   if None in cached else cached)  # type: ignore[assignment]
             stable = self._stable[k] = max(values) - min(values) <= self.spec.stability_band_g
             if len(self._stable) > _READINGS_KEPT:
                 self._stable.clear()

@@ -79,12 +79,19 @@ class Serial(SerialBase):
         """Bytes that have arrived and not been read."""
         rig, link = self._live()
         with rig.lock:
-            rig.sim_clock.catch_up()
+            if rig.sim_clock.realtime:
+                rig.sim_clock.catch_up()
             return len(link.rx)
 
     def read(self, size: int = 1) -> bytes:
         """Read up to ``size`` bytes, waiting at most ``timeout`` simulated seconds."""
         rig, link = self._live()
+        with rig.lock:  # bytes already there (the rest of a line after its first byte): no waiting
+            if rig.sim_clock.realtime:
+                rig.sim_clock.catch_up()
+            self._check(link)
+            if len(link.rx) >= size or self._timeout == 0:
+                return link.take(size)
         self._wait_for(lambda: len(link.rx) >= size, rig, link)
         with rig.lock:
             return link.take(size)
@@ -112,7 +119,8 @@ class Serial(SerialBase):
         rig, link = self._live()
         data = to_bytes(data)
         with rig.lock:
-            rig.sim_clock.catch_up()
+            if rig.sim_clock.realtime:
+                rig.sim_clock.catch_up()
             try:
                 link.host_write(data)
             except LinkDead as exc:
@@ -154,26 +162,32 @@ class Serial(SerialBase):
             with rig.lock:
                 nxt = clock.next_event_s()
                 target = deadline if nxt is None or nxt > deadline else nxt
-                if not clock.realtime:
+                if not clock.realtime:  # simulated time: advance and look in one hold of the lock
                     clock.advance_to(target)
-            if clock.realtime:
-                clock.wait_until(target)  # outside the lock
+                    if self._arrived(ready, link, target >= deadline):
+                        return
+                    continue
+            clock.wait_until(target)  # realtime: outside the lock
             with rig.lock:
                 clock.catch_up()
-                self._check(link)
-                if ready():
-                    return
-                if target >= deadline:
-                    if self._timeout is None:
-                        raise SerialException(f"{self._port}: nothing arrived in {FOREVER_S:g} s of simulated "
-                                              "time (timeout=None would wait forever)")
+                if self._arrived(ready, link, target >= deadline):
                     return
 
+    def _arrived(self, ready: Callable[[], bool], link: Link, at_deadline: bool) -> bool:
+        """Whether a wait is over: ``ready()``, or the deadline reached (``timeout=None`` then raises)."""
+        self._check(link)
+        if ready():
+            return True
+        if at_deadline:
+            if self._timeout is None:
+                raise SerialException(f"{self._port}: nothing arrived in {FOREVER_S:g} s of simulated "
+                                      "time (timeout=None would wait forever)")
+            return True
+        return False
+
     def _check(self, link: Link) -> None:
-        try:
-            link.check_alive()
-        except LinkDead as exc:
-            raise SerialException(str(exc)) from None
+        if link.dead_reason is not None:  # (Link.check_alive, without raising and converting LinkDead)
+            raise SerialException(link.dead_reason)
 
     def _live(self) -> tuple[Rig, Link]:
         if not self.is_open or self._rig is None or self._link is None:

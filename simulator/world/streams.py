@@ -39,7 +39,7 @@ class RandomStreams:
         self.used: set[str] = set()
         self._generators: dict[str, np.random.Generator] = {}
         self._keys: dict[str, np.ndarray] = {}
-        self._blocks: dict[str, dict[int, np.ndarray]] = {}
+        self._blocks: dict[str, dict[int, list[float]]] = {}
 
     def generator(self, name: str) -> np.random.Generator:
         """Return the sequential Generator of stream ``name`` (created on first use)."""
@@ -53,13 +53,16 @@ class RandomStreams:
     def normal_at(self, name: str, index: int) -> float:
         """Return the standard normal number ``index`` (>= 0) of counter stream ``name``."""
         block, offset = divmod(index, _BLOCK)
-        cache = self._blocks.setdefault(name, {})
+        cache = self._blocks.get(name)
+        if cache is None:
+            cache = self._blocks[name] = {}
         values = cache.get(block)
         if values is None:
             if len(cache) >= _CACHED_BLOCKS:
                 del cache[next(iter(cache))]  # oldest first: dicts keep insertion order
-            values = cache[block] = self._block(name, block)
-        return float(values[offset])
+            # kept as Python floats (exactly the float64 values): indexing a list costs a tenth of numpy's
+            values = cache[block] = self._block(name, block).tolist()
+        return values[offset]
 
     def _block(self, name: str, block: int) -> np.ndarray:
         key = self._keys.get(name)

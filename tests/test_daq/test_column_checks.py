@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from daq.procedure.column_checks import (
+    MassRiseWatch,
     StepTail,
     _noise_sd_g,
     balance_drift,
@@ -97,3 +98,21 @@ def test_the_bare_plate_drift_is_the_slope_in_g_per_h_when_it_stands_out_of_the_
     slow = 1.0 / 3600.0 * t  # 1 g/h, exactly: below the 2 g/h worth a warning
     assert bare_plate_drift(list(t), list(slow)) is None
     assert bare_plate_drift(list(t[:3]), list(drifting[:3])) is None  # too few readings to tell
+
+
+def test_the_rise_watch_fed_one_reading_at_a_time_says_what_the_whole_list_says():
+    # the procedure keeps the sorted second differences from one reading to the next instead of
+    # judging the whole list again: the verdicts, and their sentences, must be the same
+    rng = np.random.default_rng(11)
+    t = np.arange(80) * 0.5
+    relaxing = list(30.0 + 4.0 * np.exp(-t / 5.0) + rng.normal(0.0, 0.003, t.size))
+    poured = [*relaxing[:30], relaxing[29] + 2.0, *(m + 2.0 for m in relaxing[31:])]  # 2 g on the plate at 15 s
+    creeping = list(33.0 + 2.0 * -np.expm1(-t / 5.0))  # smooth, rising: never a jump
+    steps = list(np.repeat([40.0, 40.5, 41.0, 41.5], 6))  # flat, then jumps of 0.5 g: ties among |d2|
+    for masses in (relaxing, poured, creeping, steps, [5.0], [5.0, 5.2]):
+        watch = MassRiseWatch()
+        verdicts = [watch.add(m) for m in masses]
+        assert verdicts == [mass_rise_problem(masses[: i + 1]) for i in range(len(masses))]
+        assert watch.masses_g == masses
+    watch = MassRiseWatch()
+    assert [watch.add(m) for m in poured][30] is not None  # (the pour is seen, at the reading it shows in)

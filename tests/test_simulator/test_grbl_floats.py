@@ -37,3 +37,27 @@ def test_f32_gives_numpys_float32_bit_for_bit():
     wrong = [v for v in values if _bits(f32(v)) != _bits(_numpy_f32(v))]
     assert not wrong, wrong[:5]
     assert math.isnan(f32(math.nan))
+
+
+def test_the_cached_status_report_coordinates_print_as_the_firmware_routines_do():
+    # coordinate_text, rate_text and position_text are cached (a campaign prints the same positions
+    # millions of times); the uncached print_float chain is the reference, for every sign of zero
+    from simulator.devices.grbl.floats import print_float, steps_to_mm
+    from simulator.devices.grbl.units import INCH_PER_MM, coordinate_text, position_text, rate_text
+
+    rng = np.random.default_rng(5)
+    spm = (250.0, 250.0, 3200.0)
+    for steps in [(0, 0, 0), (0, 0, -1), (7, -3, 12345)] + [tuple(int(s) for s in rng.integers(-40000, 40000, 3))
+                                                             for _ in range(300)]:
+        for inches in (False, True):
+            expected = []
+            for s, k in zip(steps, spm, strict=True):
+                mm = steps_to_mm(s, k)
+                expected.append(print_float(f32(mm * INCH_PER_MM), 4) if inches else print_float(mm, 3))
+            assert position_text(steps, spm, inches) == ",".join(expected)  # twice: the second from the cache
+            assert position_text(steps, spm, inches) == ",".join(expected)
+    assert coordinate_text(-0.0, False) == coordinate_text(0.0, False) == "0.000" == print_float(-0.0, 3)
+    assert coordinate_text(-1e-9, False) == print_float(-1e-9, 3) == "-0.000"
+    for feed in (0.0, 6.0, 1.7, 99.5, 100.0):
+        assert rate_text(feed, False) == print_float(feed, 0)
+        assert rate_text(feed, True) == print_float(f32(feed * INCH_PER_MM), 1)

@@ -52,7 +52,7 @@ from .floats import f32, lround_i32, read_float, steps_to_mm, trunc_u8
 from .motion import Profile
 from .planner import block_delta_mm, block_profile, target_steps
 from .settings import ORDER, default_settings, format_setting, store_setting
-from .units import coordinate_text, rate_text
+from .units import coordinate_text, position_text, rate_text
 
 WELCOME = "Grbl 1.1h ['$' for help]"
 BUILD_INFO = ("[VER:1.1h.20190830:]", "[OPT:V,15,128]")
@@ -759,9 +759,9 @@ class StepperDevice(Device):
         state = self.state
         if state == "Hold":
             state = "Hold:0" if self.hold_done else "Hold:1"
-        pos = [steps_to_mm(s, self._spm(i)) for i, s in enumerate(steps)]
+        spm = (self.settings[100], self.settings[101], self.settings[102])
         mask = int(self.settings[10])  # $10 is a bit mask, stored with the other settings as a float
-        fields = [state, f"{'MPos' if mask & 1 else 'WPos'}:" + self._coordinates(pos)]
+        fields = [state, f"{'MPos' if mask & 1 else 'WPos'}:" + position_text(tuple(steps), spm, self._inches)]
         if mask & 2:
             queued = len(self._planner) + (active is not None)
             fields.append(f"Bf:{PLANNER_BLOCKS - queued},128")
