@@ -206,9 +206,12 @@ class LineChannel:
         return buf[:match.start()]
 
     def _fill(self, timeout_s: float, waiting_for: str) -> None:
-        chunk = self._read(max(1, self._in_waiting()))
+        waiting = self._in_waiting()
+        chunk = self._read(max(1, waiting))
         if not chunk:
             raise DeviceTimeout(self.device, waiting_for, timeout_s, partial=self._buf)
+        if not waiting:  # the wait ended with a first byte: what arrived with it is taken now, not after a pass
+            chunk += self._read_available()
         self._buf += chunk
         if len(self._buf) > self.max_line_bytes:
             raw, self._buf = self._buf[:80], b""

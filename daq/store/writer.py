@@ -131,7 +131,8 @@ class RunWriter:
         """Buffer one raw balance reading; commit the buffer if it is due."""
         reading = {"step_index": step_index, "t_s": t_s, "mass_g": mass_g, "stable": stable, "phase": phase}
         self._pending.append({"run_id": self._open_run(), **reading})
-        self._note("reading", **reading)
+        if self.journal is not None:
+            self._note("reading", **reading)
         if len(self._pending) >= self.max_batch or self._wall() - self._last_flush >= self.flush_interval_s:
             self.flush()
 
