@@ -128,13 +128,15 @@ class LineChannel:
         The bytes go out first and are logged after: a log that cannot be written (a full disk
         under the raw log) must never hold back a stop or jog-cancel byte (see ``_record``).
         """
-        log.debug("%s > %r", self.device, data)
+        if log.isEnabledFor(logging.DEBUG):  # (checked here: every exchange passes, and debug is rarely on)
+            log.debug("%s > %r", self.device, data)
         try:
             self.port.write(data)
         except (serial.SerialException, OSError) as exc:
             self._record(">", data)
             raise PortError(f"{self.device}: write failed: {exc}") from exc
-        self._record(">", data)
+        if self._traffic is not None:
+            self._record(">", data)
 
     def read_line(self, timeout_s: float, waiting_for: str) -> bytes:
         """Return the next non-empty line, without its terminator.
@@ -146,8 +148,10 @@ class LineChannel:
         while True:
             line = self._pop_line()
             if line is not None:
-                self._record("<", line)
-                log.debug("%s < %r", self.device, line)
+                if self._traffic is not None:
+                    self._record("<", line)
+                if log.isEnabledFor(logging.DEBUG):
+                    log.debug("%s < %r", self.device, line)
                 return line
             self._fill(timeout_s, waiting_for)
 

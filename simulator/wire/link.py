@@ -95,7 +95,7 @@ class Link:
     def host_write(self, data: bytes) -> None:
         """Bytes from the host; they reach the device after their transmission time."""
         self.check_alive()
-        errors, dies = self._command_faults(data)
+        errors, dies = ((), False) if self._faults is None else self._command_faults(data)
         if self.host_baud == self.device.baudrate:  # else its UART sees only framing errors
             delay = len(data) * BITS_PER_BYTE / self.host_baud
             self.clock.call_later(delay, lambda: self.device.receive(data, errors))
@@ -122,7 +122,7 @@ class Link:
     # -- device side ------------------------------------------------------------------------
     def send(self, data: bytes, delay_s: float = 0.0) -> None:
         """Transmit ``data`` (one line) to the host ``delay_s`` from now, after earlier lines."""
-        drop, late_s, garble_at = self._reply_faults(len(data))
+        drop, late_s, garble_at = (False, 0.0, None) if self._faults is None else self._reply_faults(len(data))
         start = max(self.clock.now_s + delay_s + late_s, self._tx_free_s)
         self._tx_free_s = start + len(data) * BITS_PER_BYTE / self.device.baudrate
         if drop:

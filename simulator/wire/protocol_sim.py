@@ -77,7 +77,9 @@ class Serial(SerialBase):
     @property
     def in_waiting(self) -> int:
         """Bytes that have arrived and not been read."""
-        rig, link = self._live()
+        rig, link = self._rig, self._link  # (_live, inline: this and read run several times per reply)
+        if not self.is_open or rig is None or link is None:
+            raise PortNotOpenError()
         with rig.lock:
             if rig.sim_clock.realtime:
                 rig.sim_clock.catch_up()
@@ -85,14 +87,19 @@ class Serial(SerialBase):
 
     def read(self, size: int = 1) -> bytes:
         """Read up to ``size`` bytes, waiting at most ``timeout`` simulated seconds."""
-        rig, link = self._live()
+        rig, link = self._rig, self._link
+        if not self.is_open or rig is None or link is None:
+            raise PortNotOpenError()
+        clock = rig.sim_clock
         with rig.lock:  # bytes already there (the rest of a line after its first byte): no waiting
-            if rig.sim_clock.realtime:
-                rig.sim_clock.catch_up()
+            if clock.realtime:
+                clock.catch_up()
             self._check(link)
-            if len(link.rx) >= size or self._timeout == 0:
+            rx = link.rx
+            if len(rx) >= size or self._timeout == 0:
                 return link.take(size)
-        self._wait_for(lambda: len(link.rx) >= size, rig, link)
+            deadline = clock.now_s + (FOREVER_S if self._timeout is None else self._timeout)
+        self._advance(lambda: len(rx) >= size, rig, link, deadline)
         with rig.lock:
             return link.take(size)
 
@@ -158,6 +165,11 @@ class Serial(SerialBase):
             if ready() or self._timeout == 0:
                 return
             deadline = clock.now_s + (FOREVER_S if self._timeout is None else self._timeout)
+        self._advance(ready, rig, link, deadline)
+
+    def _advance(self, ready: Callable[[], bool], rig: Rig, link: Link, deadline: float) -> None:
+        """The waiting part of ``_wait_for``: event by event up to ``deadline`` (simulated s)."""
+        clock = rig.sim_clock
         while True:
             with rig.lock:
                 nxt = clock.next_event_s()
