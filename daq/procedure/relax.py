@@ -95,7 +95,8 @@ def _slope(x: list[float], y: list[float]) -> float:
     """Return the least-squares slope of ``y`` against ``x`` (0 for a degenerate ``x``)."""
     n = len(x)
     mx, my = sum(x) / n, sum(y) / n
-    sxx = sum((xi - mx) ** 2 for xi in x)
+    # lists, not generators, summed in the same order (the same floats): called at every reading
+    sxx = sum([(xi - mx) ** 2 for xi in x])
     if sxx == 0.0:
         return 0.0
-    return sum((xi - mx) * (yi - my) for xi, yi in zip(x, y, strict=True)) / sxx
+    return sum([(xi - mx) * (yi - my) for xi, yi in zip(x, y, strict=True)]) / sxx

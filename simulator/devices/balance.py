@@ -154,7 +154,7 @@ class BalanceDevice(Device):
             t = k * self._dt
             value = self.world.plate_load_g(t)
             if self._noise is not None:
-                value += self._noise.sd_g * self.ctx.streams.normal_at("reading_noise", max(k, 0))
+                value += self._noise.sd_g * self.ctx.streams.normal_at("reading_noise", k if k > 0 else 0)
             if self._drift is not None:
                 value += self._drift_g(t)
             if len(self._readings) >= _READINGS_KEPT:
