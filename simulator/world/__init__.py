@@ -123,6 +123,10 @@ class World:
         self._shakes: list[tuple[float, float]] = []  # (t, amplitude) for tap vibration
         self._listeners: list[Callable[[float], None]] = []
         self._fx = {name: scene.effect(name) for name in scene.effect_names}
+        # how long a jump rings and a tap shakes the plate: older ones add nothing (see plate_load_g)
+        settling, shake = self._fx.get("settling"), self._fx.get("tap_vibration")
+        self._ring_span_s = 12.0 * settling.tau_s if settling is not None else math.inf
+        self._shake_span_s = 12.0 * shake.decay_s if shake is not None else math.inf
         self._second_pour_armed = False
 
     # -- queries ---------------------------------------------------------------------
@@ -157,9 +161,12 @@ class World:
             load = self._segments[-1].value(t_s)
         else:
             load = self._segments[max(bisect.bisect_right(starts, t_s) - 1, 0)].value(t_s)
-        if self._jumps:
+        # Events are in time order: when the newest is older than its span, _sum_recent would add
+        # nothing (0.0), so it is not called; the balance asks this for every internal reading.
+        jumps, shakes = self._jumps, self._shakes
+        if jumps and jumps[-1][0] >= t_s - self._ring_span_s:
             load += self._ringing(t_s)
-        if self._shakes:
+        if shakes and shakes[-1][0] >= t_s - self._shake_span_s:
             load += self._shaking(t_s)
         return load
 
@@ -332,11 +339,11 @@ class World:
 
     def _ringing(self, t_s: float) -> float:
         fx = self._fx["settling"]
-        return _sum_recent(self._jumps, t_s, 12.0 * fx.tau_s, lambda jump, dt: settling_g(jump, dt, fx))
+        return _sum_recent(self._jumps, t_s, self._ring_span_s, lambda jump, dt: settling_g(jump, dt, fx))
 
     def _shaking(self, t_s: float) -> float:
         fx = self._fx["tap_vibration"]
-        return _sum_recent(self._shakes, t_s, 12.0 * fx.decay_s, lambda a, dt: vibration_g(a, dt, fx))
+        return _sum_recent(self._shakes, t_s, self._shake_span_s, lambda a, dt: vibration_g(a, dt, fx))
 
 
 def _sum_recent(events: list[tuple[float, float]], t_s: float, span_s: float, term) -> float:
