@@ -128,13 +128,15 @@ class LineChannel:
         The bytes go out first and are logged after: a log that cannot be written (a full disk
         under the raw log) must never hold back a stop or jog-cancel byte (see ``_record``).
         """
-        log.debug("%s > %r", self.device, data)
+        if log.isEnabledFor(logging.DEBUG):  # (checked here: every exchange passes, and debug is rarely on)
+            log.debug("%s > %r", self.device, data)
         try:
             self.port.write(data)
         except (serial.SerialException, OSError) as exc:
             self._record(">", data)
             raise PortError(f"{self.device}: write failed: {exc}") from exc
-        self._record(">", data)
+        if self._traffic is not None:
+            self._record(">", data)
 
     def read_line(self, timeout_s: float, waiting_for: str) -> bytes:
         """Return the next non-empty line, without its terminator.
@@ -146,8 +148,10 @@ class LineChannel:
         while True:
             line = self._pop_line()
             if line is not None:
-                self._record("<", line)
-                log.debug("%s < %r", self.device, line)
+                if self._traffic is not None:
+                    self._record("<", line)
+                if log.isEnabledFor(logging.DEBUG):
+                    log.debug("%s < %r", self.device, line)
                 return line
             self._fill(timeout_s, waiting_for)
 
@@ -206,9 +210,12 @@ class LineChannel:
         return buf[:match.start()]
 
     def _fill(self, timeout_s: float, waiting_for: str) -> None:
-        chunk = self._read(max(1, self._in_waiting()))
+        waiting = self._in_waiting()
+        chunk = self._read(max(1, waiting))
         if not chunk:
             raise DeviceTimeout(self.device, waiting_for, timeout_s, partial=self._buf)
+        if not waiting:  # the wait ended with a first byte: what arrived with it is taken now, not after a pass
+            chunk += self._read_available()
         self._buf += chunk
         if len(self._buf) > self.max_line_bytes:
             raw, self._buf = self._buf[:80], b""
