@@ -12,14 +12,14 @@ equations (semi-Lagrangian characteristics, N = 128), sharing no code with ``mod
 also gives one bare march of the model's own lattice at N = 128 (numba, no Richardson, no
 estimates), the cheapest solve the model's scheme offers.
 
-* OSL evaluation: ``osl_curve`` (default settings: answered by the precomputed table, ``models.osl.table``,
-  where it holds the parameters) against the reference on the same 200 masses up to x = 4, and the
-  model's march alone (the table off) beside it; steady state (medians after a warm-up, numba's march
-  loaded), and from a fresh process (import + the first 8 calls, at 8 nearby parameter sets as a fit
-  would ask, each side in its own new process); and a one-shot's case, 8 predicts of 3 masses through
-  ``models.predict`` (the table read in plain Python, ``models.osl.table_floats``) against 8 reference
-  solves of the same 3 masses, each side in its own new process.
-  Accuracy: the largest error of each against the model's march at N = 512 on the points both flag
+* OSL evaluation: ``osl_curve`` as the model's evaluator makes it (the precomputed table,
+  ``models.osl.table``, where it holds the parameters while the compiled march is not loaded, else the march)
+  against the reference on the same 200 masses up to x = 4, and the table's curve beside it; steady state
+  (medians after a warm-up, numba's march loaded: the march answers), and from a fresh process (import + the
+  first 8 calls, at 8 nearby parameter sets as a fit would ask, each side in its own new process); and a
+  one-shot's case, 8 predicts of 3 masses through ``models.predict`` (the table read in plain Python,
+  ``models.osl.table_floats``) against 8 reference solves of the same 3 masses, each side in its own new
+  process. Accuracy: the largest error of each against the model's march at N = 512 on the points both flag
   converged.
 * OSL fit of 12 points with single-fill errors against one reference solve of the same 12 points (on the
   table's fast path, and with the table off: the march alone);
@@ -135,13 +135,14 @@ def evaluation_rows(repeat: int, fresh_rounds: int) -> list[str]:
 
     rows = []
     for label, (e1, e2) in SETS.items():
-        # the model's evaluation: the table where it holds the request, else the march (models.registry)
-        ours = partial(lambda *a, **k: tabulated.osl_curve(*a, **k) or osl_curve(*a, **k), X, eta1=e1, eta2=e2,
-                       mu_w=MU_W)
+        # the model's evaluation as models.registry makes it: the table where it holds the request while the
+        # compiled march is not loaded (tabulated.CURVES), else the march: here, loaded, the march
+        ours = partial(lambda *a, **k: (tabulated.osl_curve(*a, **k) if tabulated.answers() else None)
+                       or osl_curve(*a, **k), X, eta1=e1, eta2=e2, mu_w=MU_W)
         ref = partial(reference_curve, X, e1, e2, MU_W)
         t_ref, t_ours = median_time_s(ref, repeat), median_time_s(ours, repeat)
         t_bare = median_time_s(partial(_model_march, X, e1, e2), repeat)
-        t_march = median_time_s(partial(osl_curve, X, eta1=e1, eta2=e2, mu_w=MU_W), repeat)
+        t_table = median_time_s(partial(tabulated.osl_curve, X, eta1=e1, eta2=e2, mu_w=MU_W), repeat)
         c = ours()
         truth = osl_curve(X, eta1=e1, eta2=e2, mu_w=MU_W, resolution=512, diagnostics=False)
         f0_r, fq_r = ref()
@@ -149,7 +150,7 @@ def evaluation_rows(repeat: int, fresh_rounds: int) -> list[str]:
         err_ours = (np.abs(c.f0 - truth.f0)[ok0].max(initial=0), np.abs(c.fq - truth.fq)[okq].max(initial=0))
         err_ref = (np.abs(f0_r - truth.f0)[ok0].max(initial=0), np.abs(fq_r - truth.fq)[okq].max(initial=0))
         rows.append(f"| evaluation, steady: 200 masses to x = 4, {label} | {t_ours * 1e3:.2f} ms "
-                    f"(answered by: {c.solver}; the march: {t_march * 1e3:.2f} ms; "
+                    f"(answered by: {c.solver}; the table's curve: {t_table * 1e3:.2f} ms; "
                     f"{ok0.sum()}/{okq.sum()} points converged in f0/fQ; max error there {err_ours[0]:.1e} / "
                     f"{err_ours[1]:.1e}) | {t_ref * 1e3:.2f} ms (max error there {err_ref[0]:.1e} / "
                     f"{err_ref[1]:.1e}) | {t_ref / t_ours:.1f}x |")
