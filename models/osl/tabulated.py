@@ -2,7 +2,7 @@
 
 ``osl_curve`` and ``osl_values`` take the arguments of the solver's functions of those names and return
 None where the table does not answer; the model's evaluator (``models.registry``: predict, fits) asks
-them first and marches otherwise.  ``solver.osl_curve`` itself always marches.
+them first while ``answers()`` (below) and marches otherwise.  ``solver.osl_curve`` itself always marches.
 
 ``curve`` rebuilds the three wall traces of a curve from the table and runs on them what
 ``models.osl.solver`` runs on the traces of its marches: the Richardson extrapolation, the
