@@ -20,7 +20,9 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -110,7 +112,16 @@ def _save(coefs: list[np.ndarray], bounds: list[dict[int, tuple[np.ndarray, np.n
         arrays[f"coef_{i}"] = coef
         arrays[f"bound_f0_{i}"] = np.stack([bound[n][0] for n in patch.resolutions])
         arrays[f"bound_fq_{i}"] = np.stack([bound[n][1] for n in patch.resolutions])
-    np.savez(table.TABLE_PATH, **arrays)
+    # a new file renamed over the old one, never the old one rewritten: a process that has the table
+    # memory-mapped (``table_floats``) keeps reading the file it mapped, and a failed build leaves no half
+    # table behind
+    path = Path(table.TABLE_PATH)
+    partial = path.with_name(f".{path.name}.{os.getpid()}.partial.npz")
+    try:
+        np.savez(partial, **arrays)
+        os.replace(partial, path)
+    finally:
+        partial.unlink(missing_ok=True)
     table.load.cache_clear()
 
 
