@@ -129,7 +129,7 @@ def build(check: int = 200, seed: int = 23) -> list[dict[int, dict[str, Any]]]:
     """Build the table, check each patch at each of its resolutions, write it; returns the check's figures."""
     coefs = []
     for patch in table.PATCHES:
-        values = np.stack([node_traces(patch, e1, e2) for e1, e2 in patch.node_parameters()])
+        values = np.stack([node_traces(patch, e1, e2) for e1, e2 in table.node_parameters(patch)])
         coefs.append(coefficients(patch, values).astype(np.float32))  # 1e-7 relative: far below the bounds
     # the check runs on the coefficients as shipped, with zero bounds
     _save(coefs, [{n: (np.zeros(p.depth_classes),) * 2 for n in p.resolutions} for p in table.PATCHES])

@@ -32,80 +32,37 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-TABLE_PATH = Path(__file__).with_name("osl_table.npz")
+from models.osl import table_layout as _layout
+from models.osl.table_layout import (  # the layout both evaluators read; re-exported, as build and tests use it
+    LAYOUT,
+    MARGIN_CELLS,  # noqa: F401 - re-exported
+    MU_W,
+    NEAR_CUSP_CELLS,
+    PATCHES,
+    PHI_W_DEG,
+    RESOLUTIONS,
+    Patch,
+    delta_of,
+    eta2_of,
+    resolutions,
+)
+
+TABLE_PATH = Path(_layout.TABLE_PATH)
 # True: the model's evaluations (models.registry: predict, fits) ask the table first; False: they always march
 # (tests and benchmarks set it to compare the two)
 ENABLED = True
-PHI_W_DEG = 22.0
-MU_W = math.tan(math.radians(PHI_W_DEG))  # = models.janssen.wall_friction(22.0), bit for bit
-# cells (at N = 64) past a patch's depth: the error window reaches 2 cells past a point, its stencil 2 more
-MARGIN_CELLS = 8
-NEAR_CUSP_CELLS = 4  # within this many cells of a front return, a point is in the return's own bound class
 
 
-@dataclass(frozen=True)
-class Patch:
-    """One box of the table: (eta1, delta) ranges, its Chebyshev nodes, its depth, its resolutions.
-
-    Every trace of the box is valid down to ``s_max`` round trips (M_e is undefined from
-    k2 - (1 - delta)/2, k2 = ceil(2/delta)), and the whole box is admissible (mu_w eta2 < 1 at its
-    corner): a node in tension would make the march's trace grow with depth and spoil the series."""
-
-    eta1_range: tuple[float, float]
-    delta_range: tuple[float, float]
-    n_eta1: int
-    n_delta: int
-    s_max: float
-    resolutions: tuple[int, ...]  # curves the patch answers; it holds the traces at n/2, n and 2n of each
-
-    @property
-    def trace_resolutions(self) -> tuple[int, ...]:
-        """The marches whose wall traces the patch holds."""
-        return tuple(sorted({v for n in self.resolutions for v in resolutions(n)}))
-
-    def trace_nodes(self, n: int) -> int:
-        """Nodes of the tabulated wall trace of the march at resolution n (down to s_max plus the margin)."""
-        return int(round(self.s_max * n)) + MARGIN_CELLS * n // 64 + 1
-
-    @property
-    def depth_classes(self) -> int:
-        """Bound classes (``depth_class``)."""
-        return 2 * int(math.ceil(self.s_max))
-
-    def coordinates(self, eta1: float, eta2: float) -> tuple[float, float]:
-        """The patch's Chebyshev coordinates (a, d), in [-1, 1] inside it."""
-        la, lb = math.log(self.eta1_range[0]), math.log(self.eta1_range[1])
-        lo, hi = self.delta_range
-        return (2.0 * math.log(eta1) - la - lb) / (lb - la), (2.0 * delta_of(eta1, eta2) - lo - hi) / (hi - lo)
-
-    def holds(self, eta1: float, eta2: float) -> bool:
-        """True if (eta1, eta2) lies in the patch."""
-        a, d = self.coordinates(eta1, eta2)
-        return -1.0 <= a <= 1.0 and -1.0 <= d <= 1.0
-
-    def node_parameters(self) -> list[tuple[float, float]]:
-        """The (eta1, eta2) of every build node, in the coefficients' (a, d) order."""
-        la, lb = math.log(self.eta1_range[0]), math.log(self.eta1_range[1])
-        out = []
-        for a in chebyshev_nodes(self.n_eta1):
-            eta1 = math.exp(la + (lb - la) * (a + 1.0) / 2.0)
-            for d in chebyshev_nodes(self.n_delta):
-                out.append((eta1, eta2_of(eta1, self.delta_range[0] + (self.delta_range[1] - self.delta_range[0])
-                                              * (d + 1.0) / 2.0)))
-        return out
-
-
-# The main patch holds the defaults (64) and the fits' covariance resolution (128) down to 3.5 round trips
-# (delta <= 0.64: M_e defined down to 3.82); the second holds the steeper closures fits pass through on
-# their way (delta up to 0.8, where M_e is undefined from 2.9 round trips) at 64, down to 2.5.
-PATCHES = (
-    Patch((0.15, 2.2), (-0.9, 0.64), 12, 24, 3.5, (64, 128)),  # corner: mu_w eta2 = 0.98
-    Patch((0.15, 0.85), (0.6, 0.8), 10, 10, 2.5, (64,)),  # corner: mu_w eta2 = 0.994
-)
-RESOLUTIONS = (64, 128)  # every resolution some patch answers
-# what a table file must have been built with to be read
-LAYOUT = tuple(v for p in PATCHES for v in (*p.eta1_range, *p.delta_range, p.n_eta1, p.n_delta, p.s_max,
-                                              *p.resolutions)) + (MARGIN_CELLS, NEAR_CUSP_CELLS, MU_W)
+def node_parameters(patch: Patch) -> list[tuple[float, float]]:
+    """The (eta1, eta2) of every build node of the patch, in the coefficients' (a, d) order."""
+    la, lb = math.log(patch.eta1_range[0]), math.log(patch.eta1_range[1])
+    out = []
+    for a in chebyshev_nodes(patch.n_eta1):
+        eta1 = math.exp(la + (lb - la) * (a + 1.0) / 2.0)
+        for d in chebyshev_nodes(patch.n_delta):
+            out.append((eta1, eta2_of(eta1, patch.delta_range[0] + (patch.delta_range[1] - patch.delta_range[0])
+                                          * (d + 1.0) / 2.0)))
+    return out
 
 
 def depth_class(s: NDArray[np.float64], n: int, classes: int) -> NDArray[np.int64]:
@@ -117,21 +74,6 @@ def depth_class(s: NDArray[np.float64], n: int, classes: int) -> NDArray[np.int6
     near = (k >= 1) & (np.abs(s - k) <= NEAR_CUSP_CELLS / n)
     trip = np.where(near, k, np.floor(s))
     return np.clip(2 * trip + near, 0, classes - 1).astype(np.int64)
-
-
-def resolutions(n: int) -> tuple[int, int, int]:
-    """The three marches of a curve at resolution n: n/2 (estimates only), n, 2n (Richardson)."""
-    return n // 2, n, 2 * n
-
-
-def delta_of(eta1: float, eta2: float) -> float:
-    """delta = eta2 / sqrt(eta2^2 + 4 eta1), the loss of Hoelder exponent per axis passage."""
-    return eta2 / math.sqrt(eta2 * eta2 + 4.0 * eta1)
-
-
-def eta2_of(eta1: float, delta: float) -> float:
-    """The eta2 with this delta at this eta1 (the inverse of ``delta_of``, |delta| < 1)."""
-    return delta * math.sqrt(4.0 * eta1 / (1.0 - delta * delta))
 
 
 def chebyshev_nodes(n: int) -> NDArray[np.float64]:

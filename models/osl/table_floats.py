@@ -22,8 +22,8 @@ no patch or deeper than a patch, the Janssen limit, points beyond the validity d
 Overloads (their tension check needs the march's stress field) and too many points are the caller's
 refusals (``models.registry``).
 
-The patches' layout is copied here (``table`` imports numpy): the file's own layout record must match
-it or nothing is read, and a test checks the copy against ``table``.
+The patches' layout is ``models.osl.table_layout``'s, as for the numpy evaluator: the file's own layout
+record must match it or nothing is read.
 """
 
 from __future__ import annotations
@@ -31,7 +31,6 @@ from __future__ import annotations
 import ast
 import math
 import mmap
-import os
 import struct
 import sys
 from array import array
@@ -40,71 +39,20 @@ from functools import lru_cache
 from operator import mul
 
 from models.osl.params import characteristics, m_inf_unit, singular_depths
+from models.osl.table_layout import (  # the layout both evaluators read (plain Python)
+    LAYOUT,
+    MU_W,
+    NEAR_CUSP_CELLS,
+    PATCHES,
+    TABLE_PATH,
+    Patch,
+)
 
-TABLE_PATH = os.path.join(os.path.dirname(os.path.abspath(__file__)), "osl_table.npz")
-PHI_W_DEG = 22.0
-MU_W = math.tan(math.radians(PHI_W_DEG))  # = table.MU_W, bit for bit
-MARGIN_CELLS = 8  # = table.MARGIN_CELLS
-NEAR_CUSP_CELLS = 4  # = table.NEAR_CUSP_CELLS
 # the solver's constants that decide a request's extent (= solver.X_CAP, _NODE_BUDGET, _JANSSEN_LIMIT_RATIO)
 X_CAP = 60.0
 NODE_BUDGET = 4.0e7
 JANSSEN_LIMIT_RATIO = 0.01
 WINDOW_STEPS = 9  # = lattice_numpy._WINDOW_STEPS
-
-
-class Patch:
-    """``table.Patch`` on floats: one box of the table in (log eta1, delta), its depth and resolutions.  (A plain
-    class: a dataclass costs a fresh process some milliseconds to make.)"""
-
-    __slots__ = ("eta1_range", "delta_range", "n_eta1", "n_delta", "s_max", "resolutions")
-
-    def __init__(self, eta1_range: tuple[float, float], delta_range: tuple[float, float], n_eta1: int, n_delta: int,
-                 s_max: float, resolutions: tuple[int, ...]) -> None:
-        self.eta1_range, self.delta_range, self.n_eta1, self.n_delta = eta1_range, delta_range, n_eta1, n_delta
-        self.s_max, self.resolutions = s_max, resolutions
-
-    def fields(self) -> tuple:
-        """The fields in ``table.Patch``'s order."""
-        return tuple(getattr(self, name) for name in self.__slots__)
-
-    @property
-    def trace_resolutions(self) -> tuple[int, ...]:
-        """The marches whose wall traces the patch holds (n/2, n, 2n of each resolution)."""
-        return tuple(sorted({v for n in self.resolutions for v in (n // 2, n, 2 * n)}))
-
-    def trace_nodes(self, n: int) -> int:
-        """Nodes of the tabulated wall trace of the march at resolution n."""
-        return int(round(self.s_max * n)) + MARGIN_CELLS * n // 64 + 1
-
-    @property
-    def depth_classes(self) -> int:
-        """Bound classes (``depth_class``)."""
-        return 2 * int(math.ceil(self.s_max))
-
-    def coordinates(self, eta1: float, eta2: float) -> tuple[float, float]:
-        """The patch's Chebyshev coordinates (a, d), in [-1, 1] inside it."""
-        la, lb = math.log(self.eta1_range[0]), math.log(self.eta1_range[1])
-        lo, hi = self.delta_range
-        return (2.0 * math.log(eta1) - la - lb) / (lb - la), (2.0 * delta_of(eta1, eta2) - lo - hi) / (hi - lo)
-
-    def holds(self, eta1: float, eta2: float) -> bool:
-        """True if (eta1, eta2) lies in the patch."""
-        a, d = self.coordinates(eta1, eta2)
-        return -1.0 <= a <= 1.0 and -1.0 <= d <= 1.0
-
-
-PATCHES = (  # = table.PATCHES
-    Patch((0.15, 2.2), (-0.9, 0.64), 12, 24, 3.5, (64, 128)),
-    Patch((0.15, 0.85), (0.6, 0.8), 10, 10, 2.5, (64,)),
-)
-LAYOUT = tuple(float(v) for p in PATCHES for v in (*p.eta1_range, *p.delta_range, p.n_eta1, p.n_delta, p.s_max,
-                                                     *p.resolutions)) + (MARGIN_CELLS, NEAR_CUSP_CELLS, MU_W)
-
-
-def delta_of(eta1: float, eta2: float) -> float:
-    """delta = eta2 / sqrt(eta2^2 + 4 eta1) (``table.delta_of``)."""
-    return eta2 / math.sqrt(eta2 * eta2 + 4.0 * eta1)
 
 
 def depth_class(s: float, n: int, classes: int) -> int:

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import math
 import random
-from dataclasses import astuple
 
 import numpy as np
 import pytest
@@ -32,10 +31,8 @@ def _the_table_answers_curves(monkeypatch):
 TOL = 1e-4  # the default tolerance
 
 
-def test_the_copied_layout_and_constants_are_the_tables_and_the_solvers():
-    assert [p.fields() for p in tf.PATCHES] == [astuple(p) for p in table.PATCHES]
-    assert tf.LAYOUT == tuple(float(v) for v in table.LAYOUT)
-    assert (tf.MU_W, tf.MARGIN_CELLS, tf.NEAR_CUSP_CELLS) == (table.MU_W, table.MARGIN_CELLS, table.NEAR_CUSP_CELLS)
+def test_the_copied_constants_are_the_solvers():
+    # the solver imports numpy, so its constants that decide a request's extent are copied
     assert (tf.X_CAP, tf.NODE_BUDGET, tf.JANSSEN_LIMIT_RATIO, tf.WINDOW_STEPS) == (
         solver.X_CAP, solver._NODE_BUDGET, solver._JANSSEN_LIMIT_RATIO, lattice_numpy._WINDOW_STEPS)
 
