@@ -4,9 +4,10 @@ The models' compiled kernels (the OSL lattice march, its values-only call for fi
 regularised grid, the IFE march by characteristics) are cached next to their sources
 (``numba.njit(cache=True)``). A fresh clone has no cache, and each pytest-xdist worker that
 reaches one of these kernels first compiles it itself: measured on this 2-core machine, about
-22 s of CPU for the IFE march, 5 s for OSL's and 7 s for its values-only call, paid once per
-worker. ``.ci/run`` runs this on the second core while docs, ruff and mypy keep the first one
-busy, so the workers load the kernels from the cache instead::
+22 s of CPU for the IFE march, 5 s for OSL's march, about 6 s more for its one-call curve
+(``lattice.curve``) and 7 s for its values-only call, paid once per worker. ``.ci/run`` runs
+this on the second core while docs, ruff and mypy keep the first one busy, so the workers load the
+kernels from the cache instead::
 
     python -m scripts.warm_compiled     # prints what it compiled and how long each took
 
