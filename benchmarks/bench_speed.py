@@ -13,7 +13,7 @@ also gives one bare march of the model's own lattice at N = 128 (numba, no Richa
 estimates), the cheapest solve the model's scheme offers.
 
 * OSL evaluation: ``osl_curve`` as the model's evaluator makes it (the precomputed table,
-  ``models.osl.table``, where it holds the parameters while the compiled march is not loaded, else the march)
+  ``models.osl.table``, where it holds the parameters unless the compiled march was loaded first, else the march)
   against the reference on the same 200 masses up to x = 4, and the table's curve beside it; steady state
   (medians after a warm-up, numba's march loaded: the march answers), and from a fresh process (import + the
   first 8 calls, at 8 nearby parameter sets as a fit would ask, each side in its own new process); and a
@@ -135,8 +135,8 @@ def evaluation_rows(repeat: int, fresh_rounds: int) -> list[str]:
 
     rows = []
     for label, (e1, e2) in SETS.items():
-        # the model's evaluation as models.registry makes it: the table where it holds the request while the
-        # compiled march is not loaded (tabulated.CURVES), else the march: here, loaded, the march
+        # the model's evaluation as models.registry makes it: the table where it holds the request, unless the
+        # compiled march was loaded before the first evaluation (tabulated.CURVES); here it was: the march
         ours = partial(lambda *a, **k: (tabulated.osl_curve(*a, **k) if tabulated.answers() else None)
                        or osl_curve(*a, **k), X, eta1=e1, eta2=e2, mu_w=MU_W)
         ref = partial(reference_curve, X, e1, e2, MU_W)

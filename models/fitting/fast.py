@@ -3,8 +3,9 @@
 Where the table (``models.osl.table``) holds the problem's column and resolution, every model value a
 fit asks for (the optimiser's residuals, the covariance's differences, the linearisation check and the
 profiles) is answered from it by the model's evaluator itself (``models.registry`` asks
-``models.osl.tabulated`` first while the process has not loaded the compiled march; then the march's
-compiled values answer those, and this module's minimiser still runs on the table), so the fit needs
+``models.osl.tabulated`` first, unless the process had loaded the compiled march by its first
+evaluation; then the march's compiled values answer those, and this module's minimiser still runs on
+the table), so the fit needs
 no march, no numba and no coarse phase (``serves``;
 the coarse phase exists to make marches cheap).  ``objective`` gives least_squares the table's residuals
 and their exact Jacobian, from one evaluation, instead of its own differences.  ``minimise`` is the fits' own

@@ -25,7 +25,6 @@ from collections.abc import Callable, Mapping, Sequence
 import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import least_squares
-from scipy.stats import chi2 as chi2_dist
 
 from .options import CALIBRATION_SEED, LINEARITY_TOLERANCE, LINEARITY_Z, RESTART_CHI2_DROP
 from .result import FitResult
@@ -364,6 +363,8 @@ def other_pieces(problem: Problem, best: NDArray[np.float64], lo: NDArray[np.flo
     other piece's own profile end, found outward), at least as wide as the region, and a note says so.  A
     valley below the optimum raises LowerMinimum (with ``restart``).  Costs one local fit per start outside
     the box, and a profile end per widened side."""
+    from scipy.stats import chi2 as chi2_dist  # here, not at import: scipy.stats is slow to load
+
     n, p = problem.m_t.size, len(problem.free)
     chi2_min = problem.chi2(best)
     scale = lr_scale(problem, best, chi2_min)

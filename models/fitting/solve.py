@@ -289,6 +289,8 @@ def _each_start(problem: Problem, starts: Sequence[NDArray[np.float64]], lo: NDA
             if sol is not None and sol.success:
                 out.append(sol)
                 continue
+            if sol is not None:  # out of evaluations: least_squares goes on from where it stopped
+                x0 = np.clip(sol.x, lo, hi)
         try:
             out.append(least_squares(fun, x0, jac=jac, bounds=(lo, hi), x_scale="jac", method="trf",
                                      xtol=tolerance, ftol=tolerance, gtol=tolerance, max_nfev=200 * (len(x0) + 1)))

@@ -32,21 +32,27 @@ from models.osl import DEFAULT_RESOLUTION, DEFAULT_TOLERANCE, lattice_numpy, sol
 _C_D = 2.0  # 3D: fQ = 1 - 2 sigma_rz(R, H) / (rho g R)
 
 # Who answers the model's evaluations (``models.registry``: curves, and values alone as fits' differences
-# ask for them): "auto" (the table while this process has not loaded the compiled march, then the march),
-# "always" (the table wherever it holds the request; tests) or "never".  The table spares a fresh process
-# the numpy march (0.2-0.5 s a curve), but its estimates are made in numpy (2-10 ms for 200 points), where
-# the compiled march does all of it in under a millisecond, with the balance check.  The two are within
-# their error estimates of each other; a curve's ``solver`` (the evaluation's ``derived["osl_table"]``)
-# says which answered.  A fit's own minimiser takes the table's values and derivatives wherever it holds
-# them (``models.fitting.fast``), whoever answers here.
+# ask for them): "auto" (decided once, at this process's first evaluation: the table unless the compiled
+# march is loaded by then), "always" (the table wherever it holds the request; tests) or "never" (the march).
+# The table spares a fresh process the numpy march (0.2-0.5 s a curve), but its estimates are made in numpy
+# (2-10 ms for 200 points), where the compiled march does all of it in under a millisecond, with the
+# balance check: a process that has loaded the march (a benchmark, a server that warmed it) keeps marching.
+# Decided once, so that a process never changes its answers halfway (a server's cached replies and their
+# ETags stay true); the two are within their error estimates of each other, and a curve's ``solver`` (the
+# evaluation's ``derived["osl_table"]``) says which answered.  A fit's own minimiser takes the table's values
+# and derivatives wherever it holds them (``models.fitting.fast``), whoever answers here.
 CURVES = "auto"
+_auto_answer: bool | None = None  # "auto"'s decision in this process, once made
 
 
 def answers() -> bool:
-    """Whether the table answers the model's evaluations in this process now (``CURVES``)."""
-    if CURVES == "auto":
-        return "models.osl.lattice" not in sys.modules
-    return CURVES == "always"
+    """Whether the table answers the model's evaluations in this process (``CURVES``)."""
+    global _auto_answer
+    if CURVES != "auto":
+        return CURVES == "always"
+    if _auto_answer is None:
+        _auto_answer = "models.osl.lattice" not in sys.modules
+    return _auto_answer
 
 
 def osl_curve(x: ArrayLike, *, eta1: float, eta2: float, mu_w: float, dimension: int = 3,

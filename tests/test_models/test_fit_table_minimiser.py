@@ -50,11 +50,12 @@ def _problem(e1: float, e2: float, fills: int, seed: int = 3, phi_w_deg: float =
 def test_the_minimiser_stops_where_least_squares_does(e1, e2, fills):
     problem, lo, hi, stderr = _problem(e1, e2, fills)
     assert fast.applies(problem)
-    fun, jac = fast.objective(problem)
+    fun, _ = fast.objective(problem)
     x0 = np.array([e1 * 0.9, e2 * 1.1])  # in the truth's valley: both methods go to the same minimum
     ours = fast.minimise(problem, x0, lo, hi, 1e-8)
-    ref = least_squares(fun, x0, jac=jac, bounds=(lo, hi), x_scale="jac", method="trf", xtol=1e-12, ftol=1e-12,
-                        gtol=1e-12)
+    # the reference differences the residuals itself, so that a wrong exact Jacobian cannot mislead both
+    ref = least_squares(fun, x0, jac="3-point", bounds=(lo, hi), x_scale="jac", method="trf", xtol=1e-12,
+                        ftol=1e-12, gtol=1e-12)
     assert ours is not None and ours.success and ref.success
     assert np.all(np.abs(ours.x - ref.x) < 1e-3 * stderr), (ours.x, ref.x, stderr)
     assert ours.cost == pytest.approx(ref.cost, rel=1e-8, abs=0.0)  # the tolerance: 1e-8 of the cost

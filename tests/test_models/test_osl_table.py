@@ -230,20 +230,22 @@ def test_the_builds_check_reproduces_the_shipped_bounds_on_a_sample():
         assert got["values"] == 80 and got["flags"] <= 2
 
 
-def test_by_default_the_table_answers_until_the_compiled_march_is_loaded(monkeypatch):
-    # a fresh process (numpy, no numba): the table; this one, with the compiled march loaded: the march,
-    # within the error estimates of the table's answer
+def test_by_default_a_process_answers_as_its_first_evaluation_decided(monkeypatch):
+    # a fresh process (numpy, no numba): the table, and still the table after it loads the compiled march (a
+    # process never changes its answers halfway); this one, with the march loaded before its first
+    # evaluation: the march, within the error estimates of the table's answer
     evaluate = ("get_model('osl').evaluate({'eta1': 0.55, 'eta2': 1.03}, Column(1.51, 3.8, 22.0, 3),"
                 " np.array([10.0, 50.0, 120.0]), np.zeros(3), Options())")
     code = ("import sys\nimport numpy as np\nfrom models.registry import Column, Options, get_model\n"
-            f"ev = {evaluate}\n"
-            "print(ev.derived['osl_table'], 'numba' in sys.modules, *ev.mass_apparent_g, *ev.error_g)")
+            f"ev = {evaluate}\nnumba = 'numba' in sys.modules\nimport models.osl.lattice\nlater = {evaluate}\n"
+            "print(ev.derived['osl_table'], numba, later.derived['osl_table'], *ev.mass_apparent_g, *ev.error_g)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
-    assert out[:2] == ["1.0", "False"]
-    fresh, fresh_err = np.array(out[2:5], dtype=float), np.array(out[5:8], dtype=float)
+    assert out[:3] == ["1.0", "False", "1.0"]
+    fresh, fresh_err = np.array(out[3:6], dtype=float), np.array(out[6:9], dtype=float)
     from models.osl import lattice  # noqa: F401 - loaded, as in a long-lived process
 
     monkeypatch.setattr(tabulated, "CURVES", "auto")
+    monkeypatch.setattr(tabulated, "_auto_answer", None)  # as in a process whose first evaluation is this one
     here = get_model("osl").evaluate({"eta1": 0.55, "eta2": 1.03}, Column(1.51, 3.8, 22.0, 3),
                                      np.array([10.0, 50.0, 120.0]), np.zeros(3), Options())  # the same call
     assert here.derived["osl_table"] == 0.0

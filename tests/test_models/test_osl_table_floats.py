@@ -106,7 +106,7 @@ def test_one_request_matches_the_numpy_evaluator():
     ("a resolution the table lacks", dict(n=256)),
     ("the second patch at 128", dict(e1=0.5, e2=table.eta2_of(0.5, 0.75), n=128)),
     ("eta1 outside every patch", dict(e1=3.0, e2=0.5)),
-    ("deeper than the patch", dict(xs=[0.5, 30.0])),
+    ("deeper than the patch", dict(xs=[0.5, 7.3])),  # row 1: the main patch ends at x 7.07, validity at 7.64
     ("no points", dict(xs=[])),
 ])
 def test_it_refuses_where_the_table_does_not_hold_the_request_and_so_does_numpys(why, args):
