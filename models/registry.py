@@ -263,10 +263,10 @@ def _osl_floats(params, column, m_t, q, options) -> Evaluation | None:
     import sys
 
     global _osl_float_calls
-    table = sys.modules.get("models.osl.table")
+    # (table.ENABLED needs no test here: models.osl.table imports numpy, so a process that set it has numpy)
     if ("numpy" in sys.modules or not 0 < len(m_t) <= OSL_FLOAT_POINTS or _osl_float_calls >= OSL_FLOAT_CALLS
             or any(v > 0.0 for v in q) or column.dimension != 3 or options.axis_length_cm != 0.0
-            or not options.estimates or not options.diagnostics or not getattr(table, "ENABLED", True)):
+            or not options.estimates or not options.diagnostics):
         return None
     from models.osl import table_floats
 
@@ -281,7 +281,7 @@ def _osl_floats(params, column, m_t, q, options) -> Evaluation | None:
     if curve is None:
         return None
     warnings: list[str] = []
-    if options.diagnostics and not all(curve.f0_converged):
+    if not all(curve.f0_converged):  # (diagnostics are on: the calls without them took the numpy path)
         warnings.append(f"{sum(not ok for ok in curve.f0_converged)} of {len(xs)} values not converged to "
                         f"{options.tolerance:g} (see converged flags)")
     tau, psi = osl_params.angles_from_eta(eta1, eta2)
