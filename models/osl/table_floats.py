@@ -11,8 +11,8 @@ It reads ``osl_table.npz`` itself: an uncompressed zip of ``.npy`` members, so t
 (``struct``) gives each member's byte range, and a ``.npy`` member is a short text header followed by
 the raw little-endian array, which a ``memoryview`` of the memory-mapped file takes as it is (no copy;
 only the pages of the answering patch's traces are read).  One file serves both evaluators.  (The mapping
-lives as long as the process: rebuild the table from a process of its own, not under a long-lived one that
-answered from it, since ``build_table`` rewrites the file in place.)
+lives as long as the process; ``build_table`` writes a new file and renames it over the old one, so a
+process that mapped the old file keeps reading it whole.)
 
 Only what a prediction without overload needs is computed: f0 (the values, the estimates of
 ``lattice_numpy.windowed_estimates`` and ``scan_depths`` on its M_e, the table's bound).  ``curve`` returns None where
@@ -352,8 +352,11 @@ def curve(xs: list[float], e1: float, e2: float, mu_w: float, n: int, tol: float
     last_j = int(z_march / step)
     z_bad = last_j * step
     half = WINDOW_STEPS - 1  # 8 steps of h / 4 are within 2 h, the 9th is not
-    for j in range(last_j + 1):
-        g = grid_to(j + half)
+    # No window fails before it reaches a grid estimate above tol - (the largest bound): the scan starts there
+    g = grid_to(last_j + half)
+    threshold = tol - max(bound)
+    first = next((i for i, e in enumerate(g[:last_j + half + 1]) if e > threshold), last_j + half + 1)
+    for j in range(max(first - half, 0), last_j + 1):
         z = j * step
         if max(g[max(j - half, 0):j + half + 1]) + bound[depth_class(z / z_trip, n, classes)] > tol:
             z_bad = z
