@@ -82,7 +82,7 @@ from scipy.stats import chi2 as chi2_dist
 
 from models.dispersion import fit_dispersion, point_errors
 from models.fitting import MISFIT_P, FitResult, fit_model
-from models.predict import predict
+from models.prediction import predict
 from service.analysis.fits import PROFILE_LEVELS, PROFILED
 
 MASSES_G = np.linspace(10.0, 120.0, 10)

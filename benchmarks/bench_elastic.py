@@ -20,7 +20,7 @@ import numpy as np
 from models.elastic import column, coulomb, fem, table
 from models.fitting import fit_model
 from models.overload import overshoot
-from models.predict import predict
+from models.prediction import predict
 from models.table1 import TABLE1
 
 PHI_W = 22.0

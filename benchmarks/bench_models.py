@@ -24,7 +24,7 @@ from models.fitting import fit_model
 from models.osl.params import characteristics, m_inf_unit
 from models.osl.solver import osl_curve
 from models.osl.validity import osl_validity
-from models.predict import predict
+from models.prediction import predict
 from models.table1 import TABLE1
 
 MU_W = math.tan(math.radians(22.0))

@@ -191,7 +191,7 @@ def _march_only() -> Iterator[None]:
 
 def _ensemble(e1: float, e2: float, n: int = 12, seed: int = 3,
               fills: int = 1) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    from models.predict import predict
+    from models.prediction import predict
 
     m_t = np.linspace(5.0, 190.0, n)
     truth = np.asarray(predict("osl", {"eta1": e1, "eta2": e2}, mass_total_g=m_t, **RIG).mass_apparent_g)

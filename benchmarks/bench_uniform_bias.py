@@ -26,7 +26,7 @@ import numpy as np
 import simulator
 from daq.cli.demo import _smallest_gaugeable_mass_g
 from models.fitting import fit_model
-from models.predict import predict
+from models.prediction import predict
 from models.spacing import sqrt_spaced_masses_g
 
 RHO = 1.56

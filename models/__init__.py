@@ -36,10 +36,9 @@ def _declared(stub: Path) -> dict[str, str]:
 
 _WHERE = _declared(Path(__file__).with_name("__init__.pyi"))
 __all__ = sorted(_WHERE)
-
-# ``predict`` names both a submodule and its function: bound here, once, so that importing the
-# submodule from elsewhere (``from models.predict import ...``) cannot leave ``models.predict`` a module.
-from models.predict import Prediction, predict  # noqa: E402, F401  (cheap: loads no compiled solver; exported via __all__)
+# No public name is also a submodule's (``predict`` lives in ``models.prediction``), so that nothing here
+# is imported before it is asked for: ``import models.osl.tabulated`` loads neither the registry nor the
+# other models, and a submodule's import can never rebind a public name to the module.
 
 
 def __getattr__(name: str) -> Any:

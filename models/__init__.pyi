@@ -46,8 +46,8 @@ from .osl.validity import osl_validity as osl_validity
 from .overload import Overshoot as Overshoot
 from .overload import collapse as collapse
 from .overload import overshoot as overshoot
-from .predict import Prediction as Prediction
-from .predict import predict as predict
+from .prediction import Prediction as Prediction
+from .prediction import predict as predict
 from .registry import MODELS as MODELS
 from .registry import Column as Column
 from .registry import ModelSpec as ModelSpec

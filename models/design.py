@@ -44,7 +44,7 @@ from scipy.optimize import nnls
 
 from ._checks import require_positive
 from .fitting import model_jacobian_g
-from .predict import predict
+from .prediction import predict
 
 MIN_FILLS_FOR_OWN_SPREAD = 5  # below this a point's sample std is too noisy (its rel. error > ~35 %)
 DELTA_MIN_G = 1e-3  # the balance's readability

@@ -17,7 +17,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ._checks import as_finite_array, require_non_negative, require_positive
-from .predict import predict
+from .prediction import predict
 
 _GRID_POINTS = 801
 

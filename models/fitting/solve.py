@@ -43,7 +43,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import OptimizeResult, least_squares
 
 from .._checks import as_finite_array, require_non_negative
-from ..predict import broadcast_overload
+from ..prediction import broadcast_overload
 from ..registry import Column, Evaluation, ModelSpec, Options, get_model
 from . import fast
 from .options import FitOptions

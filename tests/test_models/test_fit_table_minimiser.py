@@ -17,7 +17,7 @@ from scipy.optimize import least_squares
 from models.fitting import fast, fit_model, solve
 from models.fitting.options import FitOptions
 from models.osl import table, tabulated
-from models.predict import predict
+from models.prediction import predict
 from models.registry import Column, get_model
 
 

@@ -17,7 +17,7 @@ import pytest
 from models.fitting import fit_model
 from models.osl import solver, table, tabulated
 from models.osl.params import characteristics, m_inf_unit
-from models.predict import predict
+from models.prediction import predict
 from models.registry import Column, Options, get_model
 
 MU_W = table.MU_W
@@ -203,7 +203,7 @@ def test_a_fit_the_table_does_not_hold_is_todays_fit():
 def test_a_fresh_process_evaluates_and_fits_osl_without_numba():
     code = (
         "import sys, numpy as np\n"
-        "from models.predict import predict\n"
+        "from models.prediction import predict\n"
         "from models.fitting import fit_model\n"
         "c = predict('osl', {'eta1': 0.55, 'eta2': 1.03}, mass_total_g=np.linspace(1, 200, 200), density_g_cm3=1.51,"
         " diameter_cm=3.8, phi_w_deg=22.0)\n"
