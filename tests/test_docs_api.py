@@ -1,8 +1,8 @@
 """The API page of ``models`` lists every name the package exports (``models.__all__``).
 
 mkdocstrings renders what griffe finds by reading the source, and two things hide an export from it:
-a name that is also a submodule (``models.predict``: griffe sees the module) and a constant with no
-docstring.  Each export must be a documented non-module member of ``models``, or have its own
+a name that is also a submodule (griffe sees the module: why ``predict`` lives in ``models.prediction``)
+and a constant with no docstring.  Each export must be a documented non-module member of ``models``, or have its own
 ``:::`` directive on the page.
 """
 
