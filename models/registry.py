@@ -73,7 +73,7 @@ class Options:
     bottom: str = "frictionless"  # elastic models: the rigid plate, 'frictionless' or 'rough'
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # holds arrays: == would compare them elementwise and fail
 class Evaluation:
     """A model's apparent masses for given poured masses and overloads, with validity (arrays, or
     tuples from an ``evaluate_floats``)."""

@@ -142,7 +142,7 @@ class TensionCheck:
         return self.axis_min_sigma_zz is not None and self.axis_min_sigma_zz < 0.0
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # holds arrays: == would compare them elementwise and fail
 class OslCurve:
     """f0 and fQ at the requested x, with error estimates, flags and diagnostics."""
 
@@ -170,7 +170,7 @@ class OslCurve:
     warnings: tuple[str, ...] = field(default_factory=tuple)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # holds arrays: == would compare them elementwise and fail
 class _Trace:
     """Wall trace of one march: nodes at depth k h (units of R)."""
 
@@ -434,7 +434,7 @@ def _region_min(t_min: float, t_r: float, t_z: float, m_inf: float) -> tuple[flo
     return (float(t_min), float(t_r), float(t_z) / m_inf) if math.isfinite(t_min) else (None, 0.0, 0.0)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # holds arrays: == would compare them elementwise and fail
 class OslField:
     """Stresses on the grid r_j = j/N (units of R) x requested depths (units of R).
 
