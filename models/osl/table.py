@@ -32,9 +32,10 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
+from models.osl import table_floats
 from models.osl import table_layout as _layout
 from models.osl.table_layout import (  # the layout both evaluators read; re-exported, as build and tests use it
-    LAYOUT,
+    LAYOUT,  # noqa: F401 - re-exported
     MARGIN_CELLS,  # noqa: F401 - re-exported
     MU_W,
     NEAR_CUSP_CELLS,
@@ -184,14 +185,19 @@ class Table:
 
 @lru_cache(maxsize=1)
 def load() -> Table | None:
-    """The shipped table, or None if it has not been built (or was built for another layout)."""
-    if not TABLE_PATH.exists():
+    """The shipped table, or None if it has not been built (or was built for another layout).
+
+    Read as ``table_floats`` reads it (the one reader of the file's layout): the npz is an uncompressed zip,
+    so each array is a view of the memory-mapped file (``numpy.frombuffer``, no copy).  ``numpy.load`` took
+    some 20 ms of a fresh process's first evaluation (importing ``zipfile`` and ``shutil``, reading and
+    copying every member); the mapping costs well under a millisecond, and only the pages of the
+    coefficients a curve uses are read."""
+    names = [f"{kind}_{i}" for i in range(len(PATCHES)) for kind in ("coef", "bound_f0", "bound_fq")]
+    got = table_floats.read_arrays(names, str(TABLE_PATH))
+    if got is None:
         return None
-    with np.load(TABLE_PATH) as npz:
-        data = {k: npz[k] for k in npz.files}
-    if "layout" not in data or not np.array_equal(data["layout"], np.array(LAYOUT, dtype=np.float64)):
-        return None
-    return Table(data)
+    # the buffer's own format ('f' or 'd') gives the dtype; read-only views of the mapping
+    return Table({name: np.asarray(flat).reshape(shape) for name, (flat, shape) in got.items()})
 
 
 def find(eta1: float, eta2: float, mu_w: float, dimension: int, resolution: int,

@@ -10,7 +10,8 @@ about 1e-15 on the values, see the test).
 It reads ``osl_table.npz`` itself: an uncompressed zip of ``.npy`` members, so the central directory
 (``struct``) gives each member's byte range, and a ``.npy`` member is a short text header followed by
 the raw little-endian array, which a ``memoryview`` of the memory-mapped file takes as it is (no copy;
-only the pages of the answering patch's traces are read).  One file serves both evaluators.  (The mapping
+only the pages of the answering patch's traces are read).  One file and one reader of it serve both
+evaluators: ``read_arrays`` is also how ``models.osl.table`` loads it, wrapping the views in numpy arrays.  (The mapping
 lives as long as the process: rebuild the table from a process of its own, not under a long-lived one that
 answered from it, since ``build_table`` rewrites the file in place.)
 
@@ -161,12 +162,17 @@ def _basis(t: float, n: int) -> list[float]:
     return [math.cos(k * theta) for k in range(n)]
 
 
-@lru_cache(maxsize=len(PATCHES))
-def load_patch(index: int) -> PatchData | None:
-    """Patch ``index`` of the shipped table (None: not built, another layout, or not readable this way)."""
+def read_arrays(names: Sequence[str],
+                path: str = TABLE_PATH) -> dict[str, tuple[Sequence[float], tuple[int, ...]]] | None:
+    """The named arrays of the table file (member ``name + ".npy"``), each flat (``_npy``: a view of the file's
+    mapped bytes) with its shape; None where the file is absent, not readable this way, lacks a member, or
+    records another layout than ``LAYOUT``.  The one reader of the file's zip layout: ``models.osl.table``
+    wraps these views in numpy arrays (``numpy.frombuffer``), no copy and no ``zipfile``.  Each call maps the
+    file anew (a mapping costs some tens of microseconds): a table rebuilt since (``build_table`` renames a
+    new file over the old one) is read as it now is, and an older mapping keeps the file it mapped."""
     try:
-        with open(TABLE_PATH, "rb") as f:
-            try:  # mapped: only the pages the sums touch are read, and nothing is copied
+        with open(path, "rb") as f:
+            try:  # mapped: only the pages that are read are loaded, and nothing is copied
                 buf: bytes | mmap.mmap = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
             except (OSError, ValueError):
                 buf = f.read()
@@ -174,10 +180,18 @@ def load_patch(index: int) -> PatchData | None:
         layout, _ = _npy(buf, members["layout.npy"])
         if tuple(layout) != LAYOUT:
             return None
-        coef, shape = _npy(buf, members[f"coef_{index}.npy"])
-        bound, _ = _npy(buf, members[f"bound_f0_{index}.npy"])
+        return {name: _npy(buf, members[f"{name}.npy"]) for name in names}
     except (OSError, KeyError, ValueError, SyntaxError, struct.error):
         return None
+
+
+@lru_cache(maxsize=len(PATCHES))
+def load_patch(index: int) -> PatchData | None:
+    """Patch ``index`` of the shipped table (None: not built, another layout, or not readable this way)."""
+    got = read_arrays((f"coef_{index}", f"bound_f0_{index}"))
+    if got is None:
+        return None
+    (coef, shape), (bound, _) = got[f"coef_{index}"], got[f"bound_f0_{index}"]
     try:
         return PatchData(PATCHES[index], coef, shape, bound)
     except ValueError:

@@ -56,6 +56,33 @@ def test_the_table_is_shipped_and_read():
     assert table.TABLE_PATH.stat().st_size < 3e6
 
 
+def test_the_mapped_table_holds_numpy_loads_arrays(tmp_path):
+    # the table is read from the mapped file (no zipfile): numpy's own npz reader is the reference
+    tab = table.load()
+    assert tab is not None
+    with np.load(table.TABLE_PATH) as npz:
+        for i, p in enumerate(tab.patches):
+            assert p.coef.raw.dtype == npz[f"coef_{i}"].dtype
+            assert np.array_equal(p.coef.raw, npz[f"coef_{i}"])
+            for row, n in enumerate(p.patch.resolutions):
+                assert np.array_equal(p.bound_f0[n], npz[f"bound_f0_{i}"][row])
+                assert np.array_equal(p.bound_fq[n], npz[f"bound_fq_{i}"][row])
+        # a compressed npz (not readable as views of the file) and another layout are refused, not misread
+        arrays = {k: npz[k] for k in npz.files}
+    packed = tmp_path / "packed.npz"
+    np.savez_compressed(packed, **arrays)
+    from models.osl import table_floats
+
+    assert table_floats.read_arrays(["coef_0"], str(packed)) is None
+    other = tmp_path / "other.npz"
+    np.savez(other, **{**arrays, "layout": arrays["layout"] + 1.0})
+    assert table_floats.read_arrays(["coef_0"], str(other)) is None
+    plain = tmp_path / "plain.npz"
+    np.savez(plain, **arrays)
+    got = table_floats.read_arrays(["coef_1"], str(plain))
+    assert got is not None and np.array_equal(np.asarray(got["coef_1"][0]).reshape(got["coef_1"][1]), arrays["coef_1"])
+
+
 @pytest.mark.parametrize("patch_index", range(len(table.PATCHES)))
 @pytest.mark.parametrize("resolution", [64, 128])
 def test_table_values_are_the_march_within_the_bound_off_the_build_grid(patch_index, resolution):
