@@ -115,37 +115,61 @@ class PatchTable:
         a, d = self.patch.coordinates(eta1, eta2)
         return _basis(a, self.patch.n_eta1), _basis(d, self.patch.n_delta)
 
-    def trace(self, eta1: float, eta2: float, n: int) -> NDArray[np.float64]:
-        """The wall trace of the march at resolution n (a held trace) at covered (eta1, eta2)."""
+    def trace(self, eta1: float, eta2: float, n: int, count: int | None = None) -> NDArray[np.float64]:
+        """The wall trace of the march at resolution n (a held trace) at covered (eta1, eta2): its first
+        ``count`` nodes (None: all)."""
         ta, td = self.weights(eta1, eta2)
-        # a matrix-vector product (a threaded BLAS's matrix product takes milliseconds on a loaded machine)
-        return np.outer(ta, td).ravel() @ self.coef[n]
+        return self.trace_of(np.outer(ta, td).ravel(), n, count)
+
+    def trace_of(self, w: NDArray[np.float64], n: int, count: int | None = None) -> NDArray[np.float64]:
+        """``trace`` from the products ``w`` of the two bases (in the coefficients' row order): a curve makes
+        them once for its three traces and its values."""
+        # a matrix-vector product on the first count nodes (a threaded BLAS's matrix product takes
+        # milliseconds on a loaded machine)
+        return self.coef[n][:count] @ w
 
     def traces(self, eta1: float, eta2: float, n: int) -> Traces:
         """The three wall traces of a curve at resolution n (one the patch answers) at covered (eta1, eta2)."""
         return Traces(*(self.trace(eta1, eta2, v) for v in resolutions(n)))
 
-    def richardson(self, n: int) -> tuple[NDArray[np.float64], int]:
+    def richardson(self, n: int, nodes: int | None = None) -> tuple[NDArray[np.float64], int]:
         """The coefficients of the Richardson-extrapolated wall trace of the curve at resolution n, node by node,
-        and its node count k: rows 0..k-1 give sigma_rz(R, j h), rows k..2k-1 the part of M_e(j h) / h that
-        depends on the parameters, from the trace integral M_e(j h) = h sum_i<j (1 - sigma_i - sigma_i+1) (3D),
-        so that M_e / h = j + (that row) . w.  Linear in the traces' coefficients, so a value needs only the
-        rows of its own nodes.  Made once per resolution."""
-        if n in self._richardson:
-            return self._richardson[n]
-        coarse, fine = self.coef[n], self.coef[2 * n]
-        k = coarse.shape[1]
-        sigma = (4.0 * fine[:, : 2 * k : 2] - coarse) / 3.0
+        and the node count p they hold: rows 0..p-1 give sigma_rz(R, j h), rows p..2p-1 the part of M_e(j h) / h
+        that depends on the parameters, from the trace integral M_e(j h) = h sum_i<j (1 - sigma_i - sigma_i+1)
+        (3D), so that M_e / h = j + (that row) . w.  Linear in the traces' coefficients, so a value needs only
+        the rows of its own nodes.  At least the first ``nodes`` nodes (None: all of the trace's,
+        ``patch.trace_nodes(n)``): made as deep as first asked and half a round trip more (a curve to x = 4 reads
+        about half of them), and
+        once more, whole, if a deeper request comes; the integral is a running sum, so a node's row is the
+        same bits however deep the rows were made."""
+        full = self.patch.trace_nodes(n)
+        want = full if nodes is None else min(max(nodes, 4), full)
+        got = self._richardson.get(n)
+        if got is not None and got[1] >= want:
+            return got
+        # with half a round trip to spare (the next request of a fit or a scan is a little deeper)
+        p = min(want + n // 2, full) if got is None else full
+        coarse, fine = self.coef[n][:p], self.coef[2 * n][: 2 * p - 1]
+        out = np.empty((2 * p, coarse.shape[1]))
+        sigma, mass = out[:p], out[p:]
+        np.multiply(fine[::2], 4.0, out=sigma)  # (4 sigma(2N) - sigma(N)) / 3 at the coarse nodes
+        sigma -= coarse
+        sigma /= 3.0
 
-        def integral(c: NDArray[np.float64]) -> NDArray[np.float64]:
-            out = np.zeros_like(c)
-            np.cumsum(c[:, 1:] + c[:, :-1], axis=1, out=out[:, 1:])
-            return -out
+        def running(c: NDArray[np.float64]) -> NDArray[np.float64]:
+            # sum_i<j (c_i + c_i+1): the trace integral over h, without its sign
+            acc = np.empty_like(c)
+            acc[0] = 0.0
+            np.add(c[1:], c[:-1], out=acc[1:])
+            np.cumsum(acc[1:], axis=0, out=acc[1:])
+            return acc
 
-        # M_e(2N) at its node 2j over h_fine = h/2 is twice M_e/h; (4 M_f - M_c)/3 over h is (2 F - C)/3
-        mass = (2.0 * integral(fine)[:, : 2 * k : 2] - integral(coarse)) / 3.0
-        # node-major, sigma's nodes then the mass part's: a point's nodes are a gather of whole rows
-        self._richardson[n] = (np.ascontiguousarray(np.concatenate([sigma, mass], axis=1).T), k)
+        # M_e(2N) at its node 2j over h_fine = h/2 is twice M_e/h; (4 M_f - M_c)/3 over h is (2 F - C)/3 with
+        # F, C the integrals (minus the running sums)
+        np.multiply(running(fine)[::2], -2.0, out=mass)
+        mass += running(coarse)
+        mass /= 3.0
+        self._richardson[n] = (out, p)
         return self._richardson[n]
 
     def bounds(self, s: NDArray[np.float64], n: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -155,7 +179,8 @@ class PatchTable:
 
 
 class _Blocks:
-    """The coefficients of each trace, by resolution, as contiguous float64 blocks made on first use."""
+    """The coefficients of each trace, by resolution, as contiguous node-major float64 blocks (nodes, terms),
+    made on first use: a trace's first nodes are then its first rows, and its integral runs along rows."""
 
     def __init__(self, raw: NDArray, spans: dict[int, tuple[int, int]]) -> None:
         self.raw, self.spans = raw, spans
@@ -164,7 +189,7 @@ class _Blocks:
     def __getitem__(self, n: int) -> NDArray[np.float64]:
         if n not in self.made:
             lo, hi = self.spans[n]
-            self.made[n] = np.ascontiguousarray(self.raw[:, lo:hi], dtype=np.float64)
+            self.made[n] = np.ascontiguousarray(self.raw[:, lo:hi].T, dtype=np.float64)
         return self.made[n]
 
 

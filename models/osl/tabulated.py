@@ -4,12 +4,14 @@
 None where the table does not answer; the model's evaluator (``models.registry``: predict, fits) asks
 them first while ``answers()`` (below) and marches otherwise.  ``solver.osl_curve`` itself always marches.
 
-``curve`` rebuilds the three wall traces of a curve from the table and runs on them what
-``models.osl.solver`` runs on the traces of its marches: the Richardson extrapolation, the
-interpolation, the windowed error estimates and the converged-range scan (the same functions; the
-body of ``solver._lattice_curve`` after its marches is mirrored here, without the probes and the
-tension check, which need the field).  Each error estimate then gets the table's interpolation bound
-added.  ``values`` is ``solver.osl_values`` from the table, and ``values_and_gradient`` adds the
+``curve`` rebuilds the three wall traces of a curve from the table, each only as deep as the request
+reads, and runs on them what ``models.osl.solver`` runs on the traces of its marches: the Richardson
+extrapolation, the interpolation, the windowed error estimates and the converged-range scan (the body
+of ``solver._lattice_curve`` after its marches is mirrored here, without the probes and the tension
+check, which need the field).  The estimates are ``lattice_numpy.windowed_estimates`` and
+``scan_depths``' numbers to rounding, made in one pass over the three traces (``_estimates``: some
+0.8 ms for 200 points where those functions took 2.5 ms).  Each error estimate then gets the table's
+interpolation bound added.  ``values`` is ``solver.osl_values`` from the table, and ``values_and_gradient`` adds the
 exact derivatives of those values with respect to (eta1, eta2) (the table's Chebyshev series, the
 traces' integral and the interpolation, differentiated by hand), which fits take as their Jacobian.
 
@@ -34,9 +36,9 @@ _C_D = 2.0  # 3D: fQ = 1 - 2 sigma_rz(R, H) / (rho g R)
 # Who answers the model's evaluations (``models.registry``: curves, and values alone as fits' differences
 # ask for them): "auto" (decided once, at this process's first evaluation: the table unless the compiled
 # march is loaded by then), "always" (the table wherever it holds the request; tests) or "never" (the march).
-# The table spares a fresh process the numpy march (0.2-0.5 s a curve), but its estimates are made in numpy
-# (2-10 ms for 200 points), where the compiled march does all of it in under a millisecond, with the
-# balance check: a process that has loaded the march (a benchmark, a server that warmed it) keeps marching.
+# The table spares a fresh process the numpy march (0.2-0.5 s a curve); its curve of 200 points costs about
+# 0.8 ms in numpy, where the compiled march does all of it in about 0.5 ms, with the balance check: a process
+# that has loaded the march (a benchmark, a server that warmed it) keeps marching.
 # Decided once, so that a process never changes its answers halfway (a server's cached replies and their
 # ETags stay true); the two are within their error estimates of each other, and a curve's ``solver`` (the
 # evaluation's ``derived["osl_table"]``) says which answered.  A fit's own minimiser takes the table's values
@@ -86,12 +88,138 @@ def _prepared(xs: NDArray[np.float64], e1: float, e2: float, mu_w: float, dimens
     return None if tab is None else (plan, tab)
 
 
-def _traces(tab: table.PatchTable, e1: float, e2: float, n: int, z_trip: float) -> list:
-    """The wall traces of the marches N/2, N and 2N, rebuilt from the table, as the error estimates read them."""
-    tr = tab.traces(e1, e2, n)
-    n_half, n, n_fine = table.resolutions(n)
-    return lattice_numpy.wall_traces(((z_trip / n_half, tr.coarsest), (z_trip / n, tr.coarse),
-                                      (z_trip / n_fine, tr.fine)), n, _C_D)
+def _weights(patch: table.Patch, e1: float, e2: float, gradient: bool) -> list[NDArray[np.float64]]:
+    """The products of the two Chebyshev bases at (e1, e2), in the coefficients' row order, and with
+    ``gradient`` those with either basis differentiated (d/da, d/dd): made once per call, for every trace and
+    value it needs."""
+    a, d = patch.coordinates(e1, e2)
+    ta, dta = _basis_and_derivative(a, patch.n_eta1, gradient)
+    td, dtd = _basis_and_derivative(d, patch.n_delta, gradient)
+    ws = [(ta[:, None] * td).ravel()]
+    if gradient:
+        ws += [(dta[:, None] * td).ravel(), (ta[:, None] * dtd).ravel()]
+    return ws
+
+
+def _interpolate(u: NDArray[np.float64], h: NDArray[np.float64] | float, m: NDArray[np.float64],
+                 fq: NDArray[np.float64], seg: NDArray[np.int64] | int, last: NDArray[np.int64] | int,
+                 base: NDArray[np.int64] | int = 0) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """``lattice_numpy.interpolate`` of a wall trace at lattice coordinates u (depth / h): M_e (cubic Hermite, the
+    nodal fQ as its slope) and fQ (the 4-node Lagrange stencil inside the round trip), the same stencils and
+    clamps to rounding, in fewer array operations.  ``last``: the index of the full trace's last node (m and fq
+    may hold only its first nodes, as many as u reaches: k + 3 at most).  Several traces at once: m and fq end
+    to end, each point's trace starting at ``base``, with its own step h, segment and last node (arrays)."""
+    k: NDArray[np.int64] = np.minimum(u.astype(np.int64), last - 1)
+    t = u - k
+    r = 1.0 - t
+    tt = t * t
+    at: NDArray[np.int64] = k + base
+    hf_k, hf_k1 = h * fq[at], h * fq[at + 1]
+    out_m = ((1.0 + 2.0 * t) * r * r) * m[at] + (t * r * r) * hf_k + (tt * (3.0 - 2.0 * t)) * m[at + 1] \
+        + (tt * (t - 1.0)) * hf_k1
+    lo_seg = (k // seg) * seg
+    start: NDArray[np.int64] = np.maximum(np.minimum(k - 1, np.minimum(lo_seg + seg, last) - 3), lo_seg)
+    start = np.where(start + 3 > last, np.maximum(0, last - 3), start)
+    x0 = u - start
+    x1, x2, x3 = x0 - 1.0, x0 - 2.0, x0 - 3.0
+    p01, p23 = x0 * x1, x2 * x3
+    f = fq[(start + base)[:, None] + _STENCIL]
+    out_q = ((x1 * p23) * f[:, 0] * (-1.0 / 6.0) + (x0 * p23) * f[:, 1] * 0.5 - (p01 * x3) * f[:, 2] * 0.5
+             + (p01 * x2) * f[:, 3] * (1.0 / 6.0))
+    return out_m, out_q
+
+
+_STENCIL = np.arange(4)
+
+
+def _grid_reach(z: NDArray[np.float64], step: float, z_march: float, scan: bool) -> tuple[NDArray[np.int64], int, int]:
+    """The grid of the estimates (nodes j h / 4): each point's nearest node, the scan's deepest node
+    (``scan_depths`` down to z_march) and the deepest node any window reaches."""
+    centre = np.rint(z / step).astype(np.int64)
+    last_j = int(z_march / step)
+    return centre, last_j, max(int(centre.max()), last_j if scan else 0) + _WINDOW
+
+
+def _traces(tab: table.PatchTable, w: NDArray[np.float64], n: int, j_max: int) -> list:
+    """The wall traces sigma_rz(R, j h_v) of the marches v = N/2, N, 2N from the table, each only as deep as the
+    estimates' grid reaches (to node ``j_max`` of h / 4; an interpolation reads up to 3 nodes past its cell)."""
+    return [tab.trace_of(w, v, min(tab.patch.trace_nodes(v), j_max // per + 5))
+            for v, per in ((n // 2, 8), (n, 4), (2 * n, 2))]
+
+
+def _estimates(tab: table.PatchTable, traces: list, n: int, z_trip: float, m_inf: float,
+               z: NDArray[np.float64], reach_of: tuple[NDArray[np.int64], int, int], scan: bool):
+    """The march's error estimates of f0 and fQ at the depths z from the table's three ``traces`` (N/2, N, 2N:
+    ``_traces``), as ``lattice_numpy.windowed_estimates`` makes them, and with ``scan`` those of the
+    converged-range scan (``lattice_numpy.scan_depths`` down to z_march): (e0, eq, z_scan, e0_scan, eq_scan),
+    without the table's bound; e0_scan None without ``scan``.  ``reach_of``: ``_grid_reach``'s.
+
+    The same numbers to rounding, from one interpolation per trace: a point's estimate is the larger of the
+    observed-order estimate at it and at the grid nodes j h / 4 within 2 h of it; the grid's estimates are made
+    once, at each node the points' windows or the scan reach (a node's lattice coordinate j / 8, j / 4, j / 2 in
+    the three traces, exactly), and a scan depth is a grid node, whose window is the nodes j - 8 .. j + 8 (8
+    steps of h / 4 are 2 h; the 9th is beyond): a running maximum of the grid's estimates, as a point's window is
+    (its centre's running maximum over 15 nodes, and the 8th node on either side where it is within 2 h)."""
+    h = z_trip / n
+    step = h / 4.0
+    centre, last_j, j_max = reach_of
+    grid = np.arange(j_max + 1, dtype=np.float64)
+    size = z.size
+    # the three traces end to end, interpolated in one pass: each at the points (z / h_v) and at the grid
+    # nodes (j / 8, j / 4, j / 2)
+    vs = (n // 2, n, 2 * n)
+    hv = [z_trip / v for v in vs]
+    masses = []
+    for s, h_v in zip(traces, hv):
+        mass = np.empty_like(s)
+        mass[0] = 0.0
+        np.cumsum(h_v * (1.0 - 0.5 * _C_D * (s[1:] + s[:-1])), out=mass[1:])  # ``lattice_numpy._wall_mass``
+        masses.append(mass)
+    every = size + grid.size
+    sizes = [s.size for s in traces]
+    u = np.concatenate([part for h_v, per in zip(hv, (8.0, 4.0, 2.0)) for part in (z / h_v, grid / per)])
+    steps = np.repeat(np.array(hv), every)
+    segs = np.repeat(np.array(vs), every)
+    lasts = np.repeat(np.array([tab.patch.trace_nodes(v) - 1 for v in vs]), every)
+    bases = np.repeat(np.array([0, sizes[0], sizes[0] + sizes[1]]), every)
+    out_m, out_q = _interpolate(u, steps, np.concatenate(masses), 1.0 - _C_D * np.concatenate(traces), segs, lasts,
+                                bases)
+    both = np.stack([out_m.reshape(3, every), out_q.reshape(3, every)])  # (f0 | fQ, trace, depth)
+    e_all = lattice_numpy._bound(both[:, 0] - both[:, 1], both[:, 1] - both[:, 2])  # (2, depths)
+    e_all[0] /= m_inf
+    # a point's window: the nodes within 2 h of it, i.e. those of centre -+ 8 (9 steps are 2.25 h) where the 8th
+    # on either side is within reach (the point sits up to half a step off its centre), and the 7 on either
+    # side always (a node below 0 counts as node 0, which is then within reach: windowed_estimates' clamp)
+    reach = 2.0 * h + 1e-12
+    g = e_all[:, size:]
+    half = _WINDOW - 1
+    core = _running_max(g, half - 1, int(centre.max()) + 1)[:, centre]
+    low, high = np.maximum(centre - half, 0), centre + half
+    e0, eq = np.maximum(np.maximum(e_all[:, :size], core),
+                        np.maximum(np.where(np.abs(low * step - z) <= reach, g[:, low], 0.0),
+                                   np.where(np.abs(high * step - z) <= reach, g[:, high], 0.0)))
+    if not scan:
+        return e0, eq, z, None, None
+    z_scan = np.arange(0, last_j + 1, dtype=np.float64) * step
+    e0_scan, eq_scan = _running_max(g, half, last_j + 1)
+    return e0, eq, z_scan, e0_scan, eq_scan
+
+
+_WINDOW = lattice_numpy._WINDOW_STEPS
+
+
+def _running_max(g: NDArray[np.float64], half: int, count: int) -> NDArray[np.float64]:
+    """max(g[:, max(j - half, 0)], ..., g[:, j + half]) for j = 0 .. count - 1, row by row (a row holds
+    count + half values at least): maxima over 1, 2, 4, ... values, doubled until the window is covered."""
+    width = 2 * half + 1
+    acc = np.concatenate([np.repeat(g[:, :1], half, axis=1), g[:, : count + half]], axis=1)
+    span = 1
+    while 2 * span <= width:
+        acc = np.maximum(acc[:, :-span], acc[:, span:])  # acc[:, i]: the max over 2 span values from i
+        span *= 2
+    if span < width:  # the rest of the window: the max over [i, i + span) and over [i + width - span, i + width)
+        acc = np.maximum(acc[:, : acc.shape[1] - (width - span)], acc[:, width - span:])
+    return acc[:, :count]
 
 
 def curve(xs: NDArray[np.float64], e1: float, e2: float, mu_w: float, dimension: int, n: int, tol: float,
@@ -104,19 +232,19 @@ def curve(xs: NDArray[np.float64], e1: float, e2: float, mu_w: float, dimension:
     if ready is None:
         return None
     (m_inf, sing, ch, _, z_budget, x_limit, z_march, z_run), tab = ready
-    got = _evaluate(xs, e1, e2, mu_w, dimension, n, False)
-    assert got is not None  # covered: _prepared said so
-    f0, fq = got
+    w = _weights(tab.patch, e1, e2, False)[0]
     if not estimates:
+        f0, fq = _evaluate_at(ready, [w], xs, e1, e2, n, False)
         values_only = solver._values_only(xs, f0, fq, e1, e2, mu_w, dimension, n, tol, m_inf, sing, x_limit)
         return _tagged(values_only)
-    traces = _traces(tab, e1, e2, n, ch.round_trip_depth)
+    # the three traces once, as deep as the points and the scan need
     z = np.minimum(xs * m_inf, z_march)
-    f0_err, fq_err = lattice_numpy.windowed_estimates(traces, m_inf, z)
-    if diagnostics:
-        z_scan = lattice_numpy.scan_depths(traces, z_march)
-        e0_scan, eq_scan = lattice_numpy.windowed_estimates(traces, m_inf, z_scan)
-    else:
+    reach_of = _grid_reach(z, ch.round_trip_depth / n / 4.0, z_march, diagnostics)
+    traces = _traces(tab, w, n, reach_of[2])
+    f0, fq = _evaluate_at(ready, [w], xs, e1, e2, n, False)
+    f0_err, fq_err, z_scan, e0_scan, eq_scan = _estimates(tab, traces, n, ch.round_trip_depth, m_inf, z, reach_of,
+                                                          diagnostics)
+    if e0_scan is None:
         z_scan, e0_scan, eq_scan = z, f0_err, fq_err
     # the table's own interpolation error, on top of the march's estimate (conservative: both added)
     b0, bq = tab.bounds(z / ch.round_trip_depth, n)
@@ -195,9 +323,15 @@ def _evaluate(xs: NDArray[np.float64], e1: float, e2: float, mu_w: float, dimens
     ready = _prepared(xs, e1, e2, mu_w, dimension, n)
     if ready is None:
         return None
+    return _evaluate_at(ready, _weights(ready[1].patch, e1, e2, gradient), xs, e1, e2, n, gradient)
+
+
+def _evaluate_at(ready, ws: list[NDArray[np.float64]], xs: NDArray[np.float64], e1: float, e2: float, n: int,
+                 gradient: bool):
+    """``_evaluate`` where the table answers (``ready``: ``_prepared``'s), with the bases' products ``ws``."""
     (m_inf, _, ch, _, _, x_limit, z_march, _), tab = ready
     patch = tab.patch
-    rows_c, k = tab.richardson(n)
+    k = patch.trace_nodes(n)
     last = k - 1
     z_trip = ch.round_trip_depth
     h = z_trip / n
@@ -213,17 +347,14 @@ def _evaluate(xs: NDArray[np.float64], e1: float, e2: float, mu_w: float, dimens
     size = xs.size
     # the rows of the points' nodes: sigma at j, j + 1 and the 4-node stencil, the mass part at j, j + 1
     wanted = np.concatenate([j, j + 1, first, first + 1, first + 2, first + 3, k + j, k + 1 + j])
-    a, d = patch.coordinates(e1, e2)
-    ta, dta = _basis_and_derivative(a, patch.n_eta1, gradient)
-    td, dtd = _basis_and_derivative(d, patch.n_delta, gradient)
-    ws = [(ta[:, None] * td).ravel()]
-    if gradient:
-        ws += [(dta[:, None] * td).ravel(), (ta[:, None] * dtd).ravel()]
     # one gather of the points' rows, then one matrix-vector product per basis (value, d/da, d/dd)
-    if wanted.size < rows_c.shape[0] // 2:
+    # the rows as deep as these points read, sigma's then the mass part's (from row p)
+    rows_c, p = tab.richardson(n, int(max(j.max(), first.max())) + 4)
+    wanted[6 * size:] += p - k
+    if wanted.size < p:
         picked = rows_c[wanted]
         got = np.stack([picked @ w for w in ws])
-    else:  # many points (a curve): every node once, then the points' ones
+    else:  # many points: every node once, then the points' ones
         got = np.stack([rows_c @ w for w in ws])[:, wanted]
     sig = got[:, : 6 * size].reshape(-1, 6, size)
     mas = got[:, 6 * size:].reshape(-1, 2, size)
