@@ -278,3 +278,41 @@ def test_by_default_a_process_answers_as_its_first_evaluation_decided(monkeypatc
     assert here.derived["osl_table"] == 0.0
     assert np.all(np.abs(here.mass_apparent_g - fresh) <= np.maximum(fresh_err, here.error_g))
     assert not np.array_equal(here.mass_apparent_g, fresh)  # two answers, not one path twice
+
+
+@pytest.mark.parametrize("diagnostics", [True, False])
+def test_the_curves_estimates_are_the_march_functions_on_the_tables_traces(diagnostics):
+    # the table's curve makes its estimates in one pass of its own; the reference is lattice_numpy's
+    # windowed_estimates and scan_depths (the march's functions) run on the table's whole traces
+    from models.osl import lattice_numpy
+
+    rng = np.random.default_rng(41)
+    for patch in table.PATCHES:
+        for eta1, eta2 in _points(patch, 3, seed=17):
+            for n in patch.resolutions:
+                ch = characteristics(eta1, eta2)
+                m_inf = m_inf_unit(eta1, eta2, MU_W, 3)
+                x = np.sort(rng.uniform(0.0, patch.s_max * 0.99, 150)) * ch.round_trip_depth / m_inf
+                c = tabulated.osl_curve(x, eta1=eta1, eta2=eta2, mu_w=MU_W, resolution=n, diagnostics=diagnostics)
+                assert c is not None and c.solver == "table"
+                tab = table.find(eta1, eta2, MU_W, 3, n, float(x.max()) * m_inf / ch.round_trip_depth)
+                tr = tab.traces(eta1, eta2, n)
+                traces = lattice_numpy.wall_traces(((ch.round_trip_depth / (n // 2), tr.coarsest),
+                                                    (ch.round_trip_depth / n, tr.coarse),
+                                                    (ch.round_trip_depth / (2 * n), tr.fine)), n, 2.0)
+                z = x * m_inf
+                e0, eq = lattice_numpy.windowed_estimates(traces, m_inf, z)
+                b0, bq = tab.bounds(z / ch.round_trip_depth, n)
+                # rounding: the traces' nodes to 1e-16, their differences (the estimates) to some 1e-13
+                assert np.allclose(c.f0_error, e0 + b0, rtol=1e-9, atol=1e-12)
+                assert np.allclose(c.fq_error, eq + bq, rtol=1e-9, atol=1e-12)
+                if diagnostics:
+                    z_scan = lattice_numpy.scan_depths(traces, float(z.max()))
+                    s0, sq = lattice_numpy.windowed_estimates(traces, m_inf, z_scan)
+                    b0, bq = tab.bounds(z_scan / ch.round_trip_depth, n)
+                    # (the points lie above the validity depth, so the scan's first failure is the range)
+                    assert c.f0_converged_to_x == pytest.approx(
+                        lattice_numpy.first_bad(z_scan, s0 + b0, c.tolerance) / m_inf, abs=1e-12)
+                    assert c.fq_converged_to_x == pytest.approx(min(
+                        lattice_numpy.first_bad(z_scan, sq + bq, c.tolerance) / m_inf,
+                        c.singular.field_unbounded_from_x), abs=1e-12)
