@@ -66,6 +66,8 @@ class Problem(Protocol):
 
     def residuals(self, theta: NDArray[np.float64]) -> NDArray[np.float64]: ...  # noqa: D102
 
+    def model(self, theta: NDArray[np.float64], idx: Any = None, estimates: bool = True) -> Any: ...  # noqa: D102
+
 
 def serves(problem: Problem) -> bool:
     """True if the table holds this problem's model and options (OSL, 3D, the rigs' phi_w, no axis length,
@@ -113,6 +115,84 @@ class _Objective:
             return self.jac
         got = _residuals_and_jacobian(self.problem, theta)
         return _differenced(self.problem, theta) if got is None else got[1]
+
+
+def residuals_of(problem: Problem) -> Callable[[NDArray[np.float64]], NDArray[np.float64]]:
+    """``problem.residuals``, from the table wherever it answers (values only; those of ``problem.residuals``
+    bit for bit where the model's evaluator asks the table too), else ``problem.residuals`` itself (the march).
+
+    What the fits evaluate away from the minimiser (the linearisation check, the covariance's differences, the
+    profiles) takes it, as the minimiser takes the table: the chi^2 they compare with the minimum is then the
+    minimum's own, and it costs some 0.1 ms where the compiled march's values cost 0.5 ms (a process that has
+    loaded the march answers the model's curves with it: ``models.osl.tabulated.CURVES``)."""
+    if not applies(problem):
+        return problem.residuals
+
+    def table_first(theta: NDArray[np.float64]) -> NDArray[np.float64]:
+        got = _table_values(problem, theta)
+        if got is None:
+            return problem.residuals(theta)
+        return (problem.m_e - got) / problem.weight_error / math.sqrt(problem.m_t.size)
+
+    return table_first
+
+
+def chi2_of(problem: Problem) -> Callable[[NDArray[np.float64]], float]:
+    """chi^2 = N sum r_i^2 of ``residuals_of(problem)`` (the residuals carry 1/sqrt(N))."""
+    fun, n = residuals_of(problem), problem.m_t.size
+
+    def chi2(theta: NDArray[np.float64]) -> float:
+        r = fun(theta)
+        return float(n * (r @ r))
+
+    return chi2
+
+
+def _table_values(problem: Problem, theta: NDArray[np.float64]) -> NDArray[np.float64] | None:
+    """The model's values M_inf f0 + Q fQ at theta from the table (None where it does not answer), as
+    ``models.registry`` makes them from the table's values."""
+    from models.osl import params as osl_params
+    from models.osl import tabulated
+
+    try:
+        canonical = problem.spec.normalise(problem.params(theta), problem.column)
+    except ValueError:  # outside the admissible domain: ``problem.residuals`` says so (1e6)
+        return None
+    e1, e2 = canonical["eta1"], canonical["eta2"]
+    column = problem.column
+    m_inf = osl_params.mass_unit_g(column.density_g_cm3, column.diameter_cm, 3) * osl_params.m_inf_unit(
+        e1, e2, column.mu_w, 3)
+    got = tabulated.values(problem.m_t / m_inf, e1, e2, column.mu_w, 3, problem.options.resolution)
+    return None if got is None else m_inf * got[0] + problem.q * got[1]
+
+
+def values_of(problem: Problem) -> Callable[[NDArray[np.float64]], NDArray[np.float64]]:
+    """The model's values (g) at theta, values only, from the table wherever it answers (as ``residuals_of``),
+    else ``problem.model``'s."""
+    def values(theta: NDArray[np.float64]) -> NDArray[np.float64]:
+        got = _table_values(problem, theta) if applies(problem) else None
+        return np.asarray(problem.model(theta, estimates=False).mass_apparent_g) if got is None else got
+
+    return values
+
+
+def covers(problem: Problem, theta: NDArray[np.float64]) -> bool:
+    """True if the table answers the problem's model at theta (served, the parameters in a patch that holds
+    every point): where it does not, the fit marches there."""
+    if not applies(problem):
+        return False
+    from models.osl import params as osl_params
+    from models.osl import tabulated
+
+    try:
+        canonical = problem.spec.normalise(problem.params(theta), problem.column)
+    except ValueError:
+        return False
+    e1, e2 = canonical["eta1"], canonical["eta2"]
+    column = problem.column
+    m_inf = osl_params.mass_unit_g(column.density_g_cm3, column.diameter_cm, 3) * osl_params.m_inf_unit(
+        e1, e2, column.mu_w, 3)
+    return tabulated._prepared(problem.m_t / m_inf, e1, e2, column.mu_w, 3, problem.options.resolution) is not None
 
 
 def applies(problem: Problem) -> bool:
@@ -268,14 +348,14 @@ def _grid(n: int):
             e1.append(eta1)
             e2.append(table.eta2_of(eta1, lo_d + (hi_d - lo_d) * (d + 1.0) / 2.0))
             weights.append((ta[:, None] * np.cos(np.arange(patch.n_delta) * math.acos(d))).ravel())
-    traces = rows @ np.array(weights).T  # (2k, points): once per process
+    traces = rows.reshape(2 * k, -1) @ np.array(weights).T  # (2k, points), node by node: once per process
     eta1_a, eta2_a = np.array(e1), np.array(e2)
     m_inf_u = np.array([osl_params.m_inf_unit(u, v, table.MU_W, 3) for u, v in zip(e1, e2)])
     z_trip = np.sqrt(eta2_a * eta2_a + 4.0 * eta1_a) / eta1_a
     # the validity depth of each grid point (x; past it the model's value is M_inf, as the evaluations say)
     x_limit = np.array([_validity_x(u, v, n) for u, v in zip(e1, e2)])
-    return eta1_a, eta2_a, m_inf_u, z_trip, np.ascontiguousarray(traces[:k].T), np.ascontiguousarray(traces[k:].T), \
-        k, patch.s_max, x_limit
+    sig, mas = np.ascontiguousarray(traces[0::2].T), np.ascontiguousarray(traces[1::2].T)
+    return eta1_a, eta2_a, m_inf_u, z_trip, sig, mas, k, patch.s_max, x_limit
 
 
 def _validity_x(eta1: float, eta2: float, n: int) -> float:

@@ -26,6 +26,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import least_squares
 
+from . import fast
 from .options import CALIBRATION_SEED, LINEARITY_TOLERANCE, LINEARITY_Z, RESTART_CHI2_DROP
 from .result import FitResult
 from .solve import Problem, misfit_scale, optimise, starts_of, with_values
@@ -56,6 +57,35 @@ def _watch(theta: NDArray[np.float64], rise: float, name: str, restart: bool, sc
         raise LowerMinimum(theta.copy(), name, -rise)
 
 
+def _held(problem: Problem, i: int, value: float) -> Problem:
+    """``problem`` with its free parameter ``i`` held at ``value`` (a profile's problem)."""
+    name = problem.free[i]
+    return dataclasses.replace(problem, free=tuple(f for f in problem.free if f != name),
+                               fixed={**problem.fixed, name: float(value)})
+
+
+def _minimum(problem: Problem, x0: NDArray[np.float64], lo: NDArray[np.float64], hi: NDArray[np.float64],
+             tolerance: float) -> NDArray[np.float64]:
+    """The minimum of chi^2 from x0 within the bounds: the OSL table's own minimiser where it serves the problem
+    (``fast.minimise``: a profile point's fit of one parameter in a few table evaluations), least_squares on
+    ``problem.residuals`` where it does not, or where the table stops answering on the way."""
+    if fast.applies(problem):
+        sol = fast.minimise(problem, x0, lo, hi, tolerance)
+        if sol is not None and sol.success:
+            return np.asarray(sol.x)
+        if sol is not None:  # out of evaluations: least_squares goes on from there
+            x0 = np.clip(sol.x, lo, hi)
+    return least_squares(problem.residuals, x0, bounds=(lo, hi), x_scale="jac", method="trf", xtol=tolerance,
+                         ftol=tolerance, gtol=tolerance).x
+
+
+def _held_minimum(problem: Problem, theta: NDArray[np.float64], i: int, others: list[int], warm: NDArray[np.float64],
+                  lo: NDArray[np.float64], hi: NDArray[np.float64], tolerance: float) -> NDArray[np.float64]:
+    """``theta`` with the parameters ``others`` re-minimised (from ``warm``) and parameter ``i`` held."""
+    sub = _held(problem, i, float(theta[i]))
+    return with_values(theta, others, _minimum(sub, warm, lo[others], hi[others], tolerance))
+
+
 def linearity(problem: Problem, theta: NDArray[np.float64], cov: NDArray[np.float64], lo: NDArray[np.float64],
               hi: NDArray[np.float64], restart: bool = True,
               ) -> tuple[dict[str, dict[str, tuple[float | None, float | None]]], bool]:
@@ -72,10 +102,7 @@ def linearity(problem: Problem, theta: NDArray[np.float64], cov: NDArray[np.floa
     (ratios, trusted): None where the path leaves the bounds or the model cannot be evaluated there.  With
     ``restart``, a point below the minimum raises LowerMinimum."""
     n, p = problem.m_t.size, len(problem.free)
-
-    def chi2_of(t: NDArray[np.float64]) -> float:
-        return float(n * np.sum(problem.residuals(t) ** 2))
-
+    chi2_of = fast.chi2_of(problem)  # the table's where it serves the problem, as the minimum's was found
     chi2_min = chi2_of(theta)
     if problem.sigma is not None:
         birge, _ = misfit_scale(problem, problem.model(theta).mass_apparent_g)
@@ -247,11 +274,8 @@ def profile(problem: Problem, best: NDArray[np.float64], lo: NDArray[np.float64]
     raises LowerMinimum."""
     from scipy.stats import chi2 as chi2_dist
 
-    n, p = problem.m_t.size, len(problem.free)
-
-    def chi2_of(theta: NDArray[np.float64]) -> float:
-        return float(n * np.sum(problem.residuals(theta) ** 2))
-
+    p = len(problem.free)
+    chi2_of = fast.chi2_of(problem)  # the table's where it serves the problem, as the minimum's was found
     chi2_min = chi2_of(best)
     scale = lr_scale(problem, best, chi2_min)
     out: dict[str, dict[str, tuple[float, float]]] = {}
@@ -274,12 +298,9 @@ def profile(problem: Problem, best: NDArray[np.float64], lo: NDArray[np.float64]
                 return memo[side, v]
             theta = best.copy()
             theta[i] = v
-            if others:
-                sol = least_squares(lambda t: problem.residuals(with_values(theta, others, t)), warm[side],
-                                    bounds=(lo[others], hi[others]), x_scale="jac", method="trf",
-                                    xtol=1e-10, ftol=1e-10, gtol=1e-10)
-                warm[side] = sol.x
-                theta = with_values(theta, others, sol.x)
+            if others:  # the others re-minimised with theta_i held (on the table: its own minimiser)
+                theta = _held_minimum(problem, theta, i, others, warm[side], lo, hi, 1e-10)
+                warm[side] = theta[others]
             memo[side, v] = chi2_of(theta) - chi2_min
             _watch(theta, memo[side, v], name, restart, scale)
             return memo[side, v]
@@ -365,8 +386,9 @@ def other_pieces(problem: Problem, best: NDArray[np.float64], lo: NDArray[np.flo
     the box, and a profile end per widened side."""
     from scipy.stats import chi2 as chi2_dist  # here, not at import: scipy.stats is slow to load
 
-    n, p = problem.m_t.size, len(problem.free)
-    chi2_min = problem.chi2(best)
+    p = len(problem.free)
+    chi2_of = fast.chi2_of(problem)  # the table's where it serves the problem, as the minimum's was found
+    chi2_min = chi2_of(best)
     scale = lr_scale(problem, best, chi2_min)
     narrowest = f"{100 * min(levels):.3g}"
     box = [limits.get(name, {}).get(narrowest, (math.nan, math.nan)) for name in problem.free]
@@ -375,17 +397,16 @@ def other_pieces(problem: Problem, best: NDArray[np.float64], lo: NDArray[np.flo
         if all(b[0] <= x0[j] <= b[1] for j, b in enumerate(box)):
             continue  # inside the optimum's region: its valley is the optimum's
         try:
-            sol = least_squares(problem.residuals, x0, bounds=(lo, hi), x_scale="jac", method="trf", xtol=tolerance,
-                                ftol=tolerance, gtol=tolerance)
+            found = _minimum(problem, x0, lo, hi, tolerance)
         except ValueError:
             continue
-        rise = problem.chi2(sol.x) - chi2_min
-        _watch(sol.x, rise, "another valley", restart, scale)
-        if all(abs(sol.x[j] - best[j]) <= AT_BOUND_SHARE * length_scale(fit.stderr.get(name), float(best[j]),
+        rise = chi2_of(found) - chi2_min
+        _watch(found, rise, "another valley", restart, scale)
+        if all(abs(found[j] - best[j]) <= AT_BOUND_SHARE * length_scale(fit.stderr.get(name), float(best[j]),
                                                                        float(lo[j]), float(hi[j]))
                for j, name in enumerate(problem.free)):
             continue  # the optimum itself
-        valleys.append((sol.x, max(rise, 0.0)))
+        valleys.append((found, max(rise, 0.0)))
     notes: list[str] = []
     out = {name: dict(v) for name, v in limits.items()}
     bounded = {name: dict(v) for name, v in at_bound.items()}
@@ -409,12 +430,9 @@ def other_pieces(problem: Problem, best: NDArray[np.float64], lo: NDArray[np.flo
                     theta = x.copy()
                     theta[i] = float(v)
                     if others:
-                        sol = least_squares(lambda t: problem.residuals(with_values(theta, others, t)), warm,
-                                            bounds=(lo[others], hi[others]), x_scale="jac", method="trf",
-                                            xtol=1e-10, ftol=1e-10, gtol=1e-10)
-                        warm[:] = sol.x
-                        theta = with_values(theta, others, sol.x)
-                    r = float(n * np.sum(problem.residuals(theta) ** 2)) - chi2_min
+                        theta = _held_minimum(problem, theta, i, others, warm, lo, hi, 1e-10)
+                        warm[:] = theta[others]
+                    r = chi2_of(theta) - chi2_min
                     _watch(theta, r, name, restart, scale)
                     return r
 

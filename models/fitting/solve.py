@@ -210,8 +210,8 @@ def optimise(problem: Problem, starts: Sequence[NDArray[np.float64]], lo: NDArra
     likelihood-ratio checks after the fit (intervals.py) still restart it from any lower point they meet.
     ``two_phase=False`` (a restart from such a point, already next to its minimum) skips the coarse phase.
     """
-    coarse = _coarse(problem) if two_phase else None
-    if coarse is None and two_phase and fast.serves(problem):  # the OSL table: no coarse resolution to go to
+    coarse = _coarse(problem, starts[0]) if two_phase else None
+    if coarse is None and two_phase and fast.covers(problem, starts[0]):  # the OSL table: nothing to coarsen
         return _table_phases(problem, starts, lo, hi, tolerance, warnings)
     if coarse is None:  # a closed form, or already at the coarse resolution: one phase
         found = _each_start(problem, starts, lo, hi, tolerance, warnings)
@@ -299,11 +299,14 @@ def _each_start(problem: Problem, starts: Sequence[NDArray[np.float64]], lo: NDA
     return out
 
 
-def _coarse(problem: Problem) -> Problem | None:
-    """The problem at COARSE_RESOLUTION for a model solved at a resolution (None: no coarse phase)."""
+def _coarse(problem: Problem, start: NDArray[np.float64]) -> Problem | None:
+    """The problem at COARSE_RESOLUTION for a model solved at a resolution (None: no coarse phase).  None too
+    where the OSL table answers at the first start (``fast.covers``): the table's values cost the same at any
+    resolution, so a coarse phase saves nothing there; where the start lies outside the table's patches (or
+    deeper than they hold) the fit marches, and the coarse phase runs as for any other column."""
     if problem.spec.name not in COARSE_MODELS or problem.options.axis_length_cm > 0.0:
         return None
-    if fast.serves(problem):  # the table answers without marching: nothing for a coarse phase to save
+    if fast.covers(problem, start):  # the table answers without marching: nothing for a coarse phase to save
         return None
     if problem.options.resolution <= COARSE_RESOLUTION:
         return None
@@ -526,6 +529,7 @@ def _solver_jacobian(problem: Problem, theta: NDArray[np.float64], ls_jac: NDArr
             worst = share(ev)
     n = problem.m_t.size
     w = problem.weight_error * math.sqrt(n)  # the residuals carry 1/sqrt(N)
+    values_at = fast.values_of(problem)  # values only, the OSL table's where it serves the problem (at this resolution)
     cols, steps = [], {}
     for j, name in enumerate(problem.free):
         # relative to the value; near zero, to a hundredth of the bounds' span (at most 1: a span like
@@ -536,16 +540,16 @@ def _solver_jacobian(problem: Problem, theta: NDArray[np.float64], ls_jac: NDArr
             t = theta.copy()
             t[j] = v
             # the values alone (the same bits as with estimates): the differences read nothing else
-            return np.asarray(problem.model(t, estimates=False).mass_apparent_g)
+            return values_at(t)
 
         x = float(theta[j])
         try:
             if x - h >= lo[j] and x + h <= hi[j]:
                 d = (at(x + h) - at(x - h)) / (2.0 * h)
             elif x + 2.0 * h <= hi[j]:  # at the lower bound: forward, second order
-                d = (-3.0 * ev.mass_apparent_g + 4.0 * at(x + h) - at(x + 2.0 * h)) / (2.0 * h)
+                d = (-3.0 * at(x) + 4.0 * at(x + h) - at(x + 2.0 * h)) / (2.0 * h)
             else:  # at the upper bound: backward, second order
-                d = (3.0 * ev.mass_apparent_g - 4.0 * at(x - h) + at(x - 2.0 * h)) / (2.0 * h)
+                d = (3.0 * at(x) - 4.0 * at(x - h) + at(x - 2.0 * h)) / (2.0 * h)
         except ValueError as exc:  # a step left the admissible domain
             return ls_jac, None, f"standard errors from the optimiser's Jacobian ({name}: {exc})"
         cols.append(-d / w)  # residual = (M_e - model) / w
@@ -611,14 +615,14 @@ def failed(problem: Problem, theta: NDArray[np.float64], message: str, n_starts:
                      axis_length_cm=problem.options.axis_length_cm)
 
 
-def _derived(problem: Problem, derived: dict[str, float]) -> dict[str, float]:
+def _derived(problem: Problem, derived: dict[str, float], theta: NDArray[np.float64]) -> dict[str, float]:
     """The model's derived figures at the optimum, and for OSL which path the minimum was found on
-    (``osl_table_fit``: 1 the table's path, its values from the table wherever it covers the parameters, 0
-    the march; ``osl_table`` says who answered the curve at the optimum, the march in a process that has
-    loaded the compiled march, ``models.osl.tabulated.CURVES``)."""
+    (``osl_table_fit``: 1 the table's, which answers at the optimum ``theta``, 0 the march; ``osl_table`` says
+    who answered the curve at the optimum, the march in a process that has loaded the compiled march,
+    ``models.osl.tabulated.CURVES``)."""
     out = dict(derived)
     if "osl_table" in out:
-        out["osl_table_fit"] = float(fast.serves(problem))
+        out["osl_table_fit"] = float(fast.covers(problem, theta))
     return out
 
 
@@ -662,7 +666,7 @@ def result_at(problem: Problem, theta, jac, success, message, n_starts, floor, w
         model=problem.spec.name, version=problem.spec.version, params=canonical, stderr=stderr,
         bootstrap_stderr=boot, fixed=tuple(sorted(problem.fixed)), e=e, n=n,
         residuals=tuple(float(r) for r in residuals), model_values_g=tuple(float(v) for v in ev.mass_apparent_g),
-        success=success, message=message, m_inf_g=float(ev.m_inf_g), derived=_derived(problem, ev.derived),
+        success=success, message=message, m_inf_g=float(ev.m_inf_g), derived=_derived(problem, ev.derived, np.asarray(theta, float)),  # noqa: E501
         converged=bool(converged.all()), warnings=tuple(warnings) + tuple(ev.warnings), delta_floor_g=floor,
         n_starts=n_starts, axis_length_cm=problem.options.axis_length_cm,
         error_model="sigma" if problem.sigma is not None else "scaled",

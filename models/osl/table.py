@@ -134,14 +134,14 @@ class PatchTable:
 
     def richardson(self, n: int, nodes: int | None = None) -> tuple[NDArray[np.float64], int]:
         """The coefficients of the Richardson-extrapolated wall trace of the curve at resolution n, node by node,
-        and the node count p they hold: rows 0..p-1 give sigma_rz(R, j h), rows p..2p-1 the part of M_e(j h) / h
-        that depends on the parameters, from the trace integral M_e(j h) = h sum_i<j (1 - sigma_i - sigma_i+1)
-        (3D), so that M_e / h = j + (that row) . w.  Linear in the traces' coefficients, so a value needs only
-        the rows of its own nodes.  At least the first ``nodes`` nodes (None: all of the trace's,
-        ``patch.trace_nodes(n)``): made as deep as first asked and half a round trip more (a curve to x = 4 reads
-        about half of them), and
-        once more, whole, if a deeper request comes; the integral is a running sum, so a node's row is the
-        same bits however deep the rows were made."""
+        and the node count p they hold: (p, 2, terms), [j, 0] giving sigma_rz(R, j h), [j, 1] the part of
+        M_e(j h) / h that depends on the parameters, from the trace integral M_e(j h) = h sum_i<j (1 - sigma_i -
+        sigma_i+1) (3D), so that M_e / h = j + ([j, 1]) . w.  Linear in the traces' coefficients, so values need
+        only the rows of their nodes: the first nodes' rows are one contiguous block.  At least the first
+        ``nodes`` nodes (None: all of the trace's, ``patch.trace_nodes(n)``): made as deep as first asked and
+        half a round trip more (a curve to x = 4 reads about half of them), and once more, whole, if a deeper
+        request comes; the integral is a running sum, so a node's row is the same bits however deep the rows
+        were made."""
         full = self.patch.trace_nodes(n)
         want = full if nodes is None else min(max(nodes, 4), full)
         got = self._richardson.get(n)
@@ -150,8 +150,8 @@ class PatchTable:
         # with half a round trip to spare (the next request of a fit or a scan is a little deeper)
         p = min(want + n // 2, full) if got is None else full
         coarse, fine = self.coef[n][:p], self.coef[2 * n][: 2 * p - 1]
-        out = np.empty((2 * p, coarse.shape[1]))
-        sigma, mass = out[:p], out[p:]
+        out = np.empty((p, 2, coarse.shape[1]))
+        sigma, mass = out[:, 0], out[:, 1]
         np.multiply(fine[::2], 4.0, out=sigma)  # (4 sigma(2N) - sigma(N)) / 3 at the coarse nodes
         sigma -= coarse
         sigma /= 3.0

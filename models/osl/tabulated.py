@@ -331,8 +331,7 @@ def _evaluate_at(ready, ws: list[NDArray[np.float64]], xs: NDArray[np.float64], 
     """``_evaluate`` where the table answers (``ready``: ``_prepared``'s), with the bases' products ``ws``."""
     (m_inf, _, ch, _, _, x_limit, z_march, _), tab = ready
     patch = tab.patch
-    k = patch.trace_nodes(n)
-    last = k - 1
+    last = patch.trace_nodes(n) - 1
     z_trip = ch.round_trip_depth
     h = z_trip / n
     clamped = xs * m_inf > z_march
@@ -345,24 +344,21 @@ def _evaluate_at(ready, ws: list[NDArray[np.float64]], xs: NDArray[np.float64], 
     first = np.maximum(np.minimum(j - 1, hi_seg - 3), lo_seg)
     first = np.where(first + 3 > last, max(0, last - 3), first)
     size = xs.size
-    # the rows of the points' nodes: sigma at j, j + 1 and the 4-node stencil, the mass part at j, j + 1
-    wanted = np.concatenate([j, j + 1, first, first + 1, first + 2, first + 3, k + j, k + 1 + j])
-    # one gather of the points' rows, then one matrix-vector product per basis (value, d/da, d/dd)
-    # the rows as deep as these points read, sigma's then the mass part's (from row p)
-    rows_c, p = tab.richardson(n, int(max(j.max(), first.max())) + 4)
-    wanted[6 * size:] += p - k
-    if wanted.size < p:
-        picked = rows_c[wanted]
-        got = np.stack([picked @ w for w in ws])
-    else:  # many points: every node once, then the points' ones
-        got = np.stack([rows_c @ w for w in ws])[:, wanted]
-    sig = got[:, : 6 * size].reshape(-1, 6, size)
-    mas = got[:, 6 * size:].reshape(-1, 2, size)
+    # the rows of the points' nodes: sigma at j, j + 1 and the 4-node stencil, the mass part at j, j + 1: every
+    # node down to the deepest once (one contiguous block of rows, a matrix-vector product per basis: value,
+    # d/da, d/dd), then the points' ones
+    top = min(int(max(j.max(), first.max())) + 4, last + 1)  # j + 1 and first + 3 at most
+    rows_c, _ = tab.richardson(n, top)
+    block = rows_c[:top].reshape(2 * top, -1)
+    nodal = np.stack([block @ w for w in ws])  # (bases, 2 top): node by node, sigma then the mass part
+    wanted = np.concatenate([j, j + 1, first, first + 1, first + 2, first + 3])
+    sig = nodal[:, 2 * wanted].reshape(-1, 6, size)
+    mas = nodal[:, 2 * np.concatenate([j, j + 1]) + 1].reshape(-1, 2, size)
     # nodal fQ at (j, j+1, stencil) and M_e at (j, j+1), for each row (value, d/da, d/dd at fixed h)
     big_f = -_C_D * sig
     big_f[0] += 1.0
     big_m = h * mas
-    big_m[0] += h * wanted[: 2 * size].reshape(2, size)
+    big_m[0] += h * wanted[: 2 * size].reshape(2, size)  # M_e / h = j + the mass part
     # cubic Hermite (M_e, slope fQ) and the Lagrange stencil (fQ), as matrices on the powers of t and tt
     powers_t = t ** _POWERS
     powers_tt = (u - first) ** _POWERS

@@ -113,3 +113,76 @@ def test_where_the_map_resolves_the_valleys_it_replaces_the_further_starts(monke
     assert ours.n_starts == 2 and march.n_starts == 3
     for name in ("eta1", "eta2"):
         assert abs(ours.params[name] - march.params[name]) < 0.01 * march.stderr[name]
+
+
+def test_profile_limits_on_the_table_are_where_the_marchs_profile_rises_by_the_threshold(monkeypatch):
+    # the profile runs the table's minimiser with one parameter held; the reference re-minimises the other
+    # parameter by least_squares on the march (the table off) at each reported limit, and takes the march's
+    # own minimum: chi^2 must have risen there by the 68 % threshold (chi2(1)'s 0.989, known errors, times the
+    # Birge ratio squared where the model does not follow the points, p < 0.01: here it does not, chi^2 27.4
+    # for 10 dof)
+    from scipy.stats import chi2 as chi2_dist
+
+    problem, lo, hi, _ = _problem(0.55, 1.03, 30, errors=False)
+    fit = fit_model("osl", problem.m_t, problem.m_e, problem.delta, sigma_g=problem.sigma, profile_levels=(0.68,),
+                    **RIG)
+    assert fit.interval_kind == "profile" and fit.derived["osl_table_fit"] == 1.0
+    monkeypatch.setattr(table, "ENABLED", False)
+    best = least_squares(problem.residuals, np.array([fit.params["eta1"], fit.params["eta2"]]), bounds=(lo, hi),
+                         x_scale="jac", method="trf", xtol=1e-12, ftol=1e-12, gtol=1e-12)
+    chi2_min = problem.chi2(best.x)
+    dof = problem.m_t.size - 2
+    q = chi2_dist.ppf(0.68, 1) * (chi2_min / dof if chi2_dist.sf(chi2_min, dof) < 0.01 else 1.0)
+    for i, name in enumerate(problem.free):
+        j = 1 - i
+        for v in fit.profile[name]["68"]:
+            def held(t, v=v, i=i, j=j):
+                theta = np.empty(2)
+                theta[i], theta[j] = v, t[0]
+                return problem.residuals(theta)
+
+            other = least_squares(held, best.x[j:j + 1], bounds=(lo[j:j + 1], hi[j:j + 1]), x_scale="jac",
+                                  method="trf", xtol=1e-12, ftol=1e-12, gtol=1e-12)
+            rise = 2.0 * other.cost * problem.m_t.size - chi2_min
+            assert rise == pytest.approx(q, abs=2e-3), (name, v, rise, q)
+
+
+def test_the_linearisation_check_on_the_table_is_the_marchs(monkeypatch):
+    # the check's nine chi^2 come from the table where it serves the fit; the march's chi^2 at the same
+    # points (the table off) give the same ratios to the table's accuracy
+    from models.fitting import intervals
+
+    problem, lo, hi, _ = _problem(0.55, 1.03, 1, errors=False)
+    fit = fit_model("osl", problem.m_t, problem.m_e, problem.delta, **RIG)
+    theta, cov = np.array([fit.params["eta1"], fit.params["eta2"]]), np.array(fit.covariance)
+    ours, _ = intervals.linearity(problem, theta, cov, lo, hi, restart=False)
+    assert ours == fit.linearity
+    monkeypatch.setattr(table, "ENABLED", False)
+    march, _ = intervals.linearity(problem, theta, cov, lo, hi, restart=False)
+    for name, levels in march.items():
+        for level, pair in levels.items():
+            assert ours[name][level] == pytest.approx(pair, rel=1e-4), (name, level)
+
+
+def test_a_fit_outside_the_tables_patches_runs_the_coarse_phase(monkeypatch):
+    # phi_w 22 deg (the table's column), but eta1 = 3 lies in no patch: the fit marches, so it runs its coarse
+    # phase (resolution 16) before the polish, and finds the minimum least_squares finds on the march
+    m_t = np.linspace(5.0, 120.0, 10)
+    truth = np.asarray(predict("osl", {"eta1": 3.0, "eta2": 0.4}, mass_total_g=m_t, **RIG).mass_apparent_g)
+    delta = 0.02 + 0.01 * truth
+    m_e = truth + np.random.default_rng(5).normal(0.0, 1.0, m_t.size) * delta / math.sqrt(30)
+    column = Column(1.51, 3.8, 22.0, 3)
+    problem, _, _ = solve.prepare(get_model("osl"), column, m_t, m_e, delta, 0.0, delta / math.sqrt(30),
+                                  FitOptions())
+    lo, hi = solve.bounds_of(problem.spec, column, problem.free, {})
+    start = solve.starts_of(problem, {}, lo, hi)[0]
+    assert fast.serves(problem) and not fast.covers(problem, start)
+    coarse = solve._coarse(problem, start)
+    assert coarse is not None and coarse.options.resolution == solve.COARSE_RESOLUTION
+    fit = fit_model("osl", m_t, m_e, delta, sigma_g=delta / math.sqrt(30), **RIG)
+    assert fit.success and fit.derived["osl_table_fit"] == 0.0
+    monkeypatch.setattr(table, "ENABLED", False)
+    ref = least_squares(problem.residuals, np.array([3.0, 0.4]), bounds=(lo, hi), x_scale="jac", method="trf",
+                        xtol=1e-12, ftol=1e-12, gtol=1e-12)
+    for i, name in enumerate(problem.free):
+        assert abs(fit.params[name] - ref.x[i]) < 0.01 * fit.stderr[name], (name, fit.params[name], ref.x[i])
