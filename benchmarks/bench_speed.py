@@ -16,7 +16,9 @@ estimates), the cheapest solve the model's scheme offers.
   ``models.osl.table``, where it holds the parameters unless the compiled march was loaded first, else the march)
   against the reference on the same 200 masses up to x = 4, and the table's curve beside it; steady state
   (medians after a warm-up, numba's march loaded: the march answers), and from a fresh process (import + the
-  first 8 calls, at 8 nearby parameter sets as a fit would ask, each side in its own new process); and a
+  first 8 calls, at 8 nearby parameter sets as a fit would ask, each side in its own new process, timed from
+  the process's first line, numpy's import included, and again from just after ``import numpy``, which both
+  sides share: our module's import and the 8 calls against the reference's); and a
   one-shot's case, 8 predicts of 3 masses through ``models.predict`` (the table read in plain Python,
   ``models.osl.table_floats``) against 8 reference solves of the same 3 masses, each side in its own new
   process. Accuracy: the largest error of each against the model's march at N = 512 on the points both flag
@@ -62,6 +64,7 @@ FRESH_OURS = """
 import time
 t0 = time.perf_counter()
 import numpy as np
+t1 = time.perf_counter()
 from models.osl import tabulated
 from models.osl.solver import osl_curve
 x = np.linspace(0.0, 4.0, 200)
@@ -69,7 +72,7 @@ for i in range(8):  # the model's evaluation: the table where it holds the reque
     kw = dict(eta1={e1} * (1 + 0.01 * i), eta2={e2} * (1 - 0.01 * i), mu_w={mu})
     c = tabulated.osl_curve(x, **kw) or osl_curve(x, **kw)
 import sys
-print(time.perf_counter() - t0, 'numba' in sys.modules)
+print(time.perf_counter() - t0, 'numba' in sys.modules, time.perf_counter() - t1)
 """
 FRESH_FLOATS = """
 import time
@@ -95,11 +98,12 @@ FRESH_REF = """
 import time
 t0 = time.perf_counter()
 import numpy as np
+t1 = time.perf_counter()
 from benchmarks.osl_reference import reference_curve
 x = np.linspace(0.0, 4.0, 200)
 for i in range(8):
     reference_curve(x, {e1} * (1 + 0.01 * i), {e2} * (1 - 0.01 * i), {mu})
-print(time.perf_counter() - t0, False)
+print(time.perf_counter() - t0, False, time.perf_counter() - t1)
 """
 
 
@@ -110,8 +114,15 @@ def load() -> str:
 
 
 def _fresh(code: str) -> tuple[float, bool]:
+    """(seconds from the process's first line, the flag it prints) of a fresh-process script."""
     out = subprocess.run([PY, "-c", code], capture_output=True, text=True, check=True).stdout.split()
     return float(out[0]), out[1] == "True"
+
+
+def _fresh_after_numpy(code: str) -> tuple[float, bool, float]:
+    """``_fresh``'s figures and the seconds after ``import numpy`` (the script prints them third)."""
+    out = subprocess.run([PY, "-c", code], capture_output=True, text=True, check=True).stdout.split()
+    return float(out[0]), out[1] == "True", float(out[2])
 
 
 def _model_march(x: np.ndarray, e1: float, e2: float, n: int = REFERENCE_N) -> None:
@@ -157,14 +168,23 @@ def evaluation_rows(repeat: int, fresh_rounds: int) -> list[str]:
         rows.append(f"| one bare march of the model's lattice at N = {REFERENCE_N} (numba), {label} | "
                     f"{t_bare * 1e3:.2f} ms | {t_ref * 1e3:.2f} ms | {t_ref / t_bare:.1f}x |")
     e1, e2 = SETS["Table 1 row 1 (0.55, 1.03)"]
-    ours_s, refs_s, numba = [], [], False
+    ours_s, refs_s, ours_after, refs_after, numba = [], [], [], [], False
     for _ in range(fresh_rounds):  # interleaved, each in a new process
-        t, numba = _fresh(FRESH_OURS.format(e1=e1, e2=e2, mu=MU_W))
+        t, numba, after = _fresh_after_numpy(FRESH_OURS.format(e1=e1, e2=e2, mu=MU_W))
         ours_s.append(t)
-        refs_s.append(_fresh(FRESH_REF.format(e1=e1, e2=e2, mu=MU_W))[0])
+        ours_after.append(after)
+        t, _, after = _fresh_after_numpy(FRESH_REF.format(e1=e1, e2=e2, mu=MU_W))
+        refs_s.append(t)
+        refs_after.append(after)
     t_o, t_r = statistics.median(ours_s), statistics.median(refs_s)
-    rows.append(f"| evaluation, fresh process: import + first 8 calls, row 1 | {t_o * 1e3:.0f} ms (numba loaded: "
-                f"{'yes' if numba else 'no'}) | {t_r * 1e3:.0f} ms | {t_r / t_o:.1f}x |")
+    # the same processes timed twice: from their first line (numpy's import, common to both, included), and
+    # from just after ``import numpy`` (our modules' import and the reference's, and the 8 calls: the issue's
+    # own figures leave numpy's import out)
+    rows.append(f"| evaluation, fresh process: import (numpy's included) + first 8 calls, row 1 | {t_o * 1e3:.0f} "
+                f"ms (numba loaded: {'yes' if numba else 'no'}) | {t_r * 1e3:.0f} ms | {t_r / t_o:.1f}x |")
+    t_o, t_r = statistics.median(ours_after), statistics.median(refs_after)
+    rows.append(f"| evaluation, fresh process after `import numpy`: our import + first 8 calls, row 1 | "
+                f"{t_o * 1e3:.0f} ms | {t_r * 1e3:.0f} ms | {t_r / t_o:.1f}x |")
     ours_s, refs_s, plain = [], [], True
     for _ in range(fresh_rounds):  # a one-shot's case: 3 masses, through models.predict, interleaved
         t, ok = _fresh(FRESH_FLOATS.format(e1=e1, e2=e2))

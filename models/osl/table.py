@@ -126,7 +126,7 @@ class PatchTable:
         them once for its three traces and its values."""
         # a matrix-vector product on the first count nodes (a threaded BLAS's matrix product takes
         # milliseconds on a loaded machine)
-        return self.coef[n][:count] @ w
+        return self.coef.rows(n, count) @ w
 
     def traces(self, eta1: float, eta2: float, n: int) -> Traces:
         """The three wall traces of a curve at resolution n (one the patch answers) at covered (eta1, eta2)."""
@@ -149,7 +149,7 @@ class PatchTable:
             return got
         # with half a round trip to spare (the next request of a fit or a scan is a little deeper)
         p = min(want + n // 2, full) if got is None else full
-        coarse, fine = self.coef[n][:p], self.coef[2 * n][: 2 * p - 1]
+        coarse, fine = self.coef.rows(n, p), self.coef.rows(2 * n, 2 * p - 1)
         out = np.empty((p, 2, coarse.shape[1]))
         sigma, mass = out[:, 0], out[:, 1]
         np.multiply(fine[::2], 4.0, out=sigma)  # (4 sigma(2N) - sigma(N)) / 3 at the coarse nodes
@@ -180,17 +180,27 @@ class PatchTable:
 
 class _Blocks:
     """The coefficients of each trace, by resolution, as contiguous node-major float64 blocks (nodes, terms),
-    made on first use: a trace's first nodes are then its first rows, and its integral runs along rows."""
+    made on first use: a trace's first nodes are then its first rows, and its integral runs along rows.  ``rows``
+    converts only the first nodes a request reads (and half a round trip more), the whole block on a deeper one:
+    a fresh process's first curve reads about half of them."""
 
     def __init__(self, raw: NDArray, spans: dict[int, tuple[int, int]]) -> None:
         self.raw, self.spans = raw, spans
         self.made: dict[int, NDArray[np.float64]] = {}
 
+    def rows(self, n: int, count: int | None) -> NDArray[np.float64]:
+        """The first ``count`` nodes' rows of trace n (None: all)."""
+        lo, hi = self.spans[n]
+        full = int(hi - lo)
+        want = full if count is None else min(count, full)
+        got = self.made.get(n)
+        if got is None or got.shape[0] < want:
+            upto = full if got is not None else min(want + n // 2, full)
+            got = self.made[n] = np.ascontiguousarray(self.raw[:, lo:lo + upto].T, dtype=np.float64)
+        return got[:want]
+
     def __getitem__(self, n: int) -> NDArray[np.float64]:
-        if n not in self.made:
-            lo, hi = self.spans[n]
-            self.made[n] = np.ascontiguousarray(self.raw[:, lo:hi].T, dtype=np.float64)
-        return self.made[n]
+        return self.rows(n, None)
 
 
 class Table:
