@@ -242,14 +242,14 @@ def minimise(problem: Problem, x0: NDArray[np.float64], lo: NDArray[np.float64],
             status = 1
             break
         hess = a + s_hess
-        try:  # the secant term only where the model stays convex
-            np.linalg.cholesky(hess[np.ix_(free, free)])
-        except np.linalg.LinAlgError:
-            hess = a
-        h_free = hess[np.ix_(free, free)]
+        every = bool(free.all())
+        if not _positive_definite(hess if every else hess[np.ix_(free, free)]):  # the secant term only where
+            hess = a  # the model stays convex
+        h_free = hess if every else hess[np.ix_(free, free)]
+        g_free = g if every else g[free]
         try:  # the decrease the undamped step promises (its "decrement"): small at the minimum only, where a
             # damped step's small decrease can also mean a long flat valley still to go
-            promised = 0.5 * float(g[free] @ np.linalg.solve(h_free, g[free]))
+            promised = 0.5 * float(g_free @ _solve(h_free, g_free))
         except np.linalg.LinAlgError:
             promised = math.inf
         if 0.0 <= promised <= tolerance * cost:
@@ -258,7 +258,11 @@ def minimise(problem: Problem, x0: NDArray[np.float64], lo: NDArray[np.float64],
         while status == 0:
             step = np.zeros_like(x)
             try:
-                step[free] = np.linalg.solve(h_free + mu * np.diag(d[free]), -g[free])
+                damped = h_free + mu * np.diag(d if every else d[free])
+                if every:
+                    step = _solve(damped, -g_free)
+                else:
+                    step[free] = _solve(damped, -g_free)
             except np.linalg.LinAlgError:
                 return None
             x_new = np.clip(x + step, lo, hi)
@@ -292,6 +296,39 @@ def minimise(problem: Problem, x0: NDArray[np.float64], lo: NDArray[np.float64],
                           success=status > 0, optimality=float(np.max(np.abs(jac.T @ r))),
                           message={1: "the gradient is below the tolerance", 2: "the cost changes by less than "
                                    "the tolerance", -1: "the evaluation budget is spent"}[status])
+
+
+def _positive_definite(a: NDArray[np.float64]) -> bool:
+    """True if the symmetric ``a`` is positive definite (numpy's Cholesky succeeds).  One or two parameters (the
+    table's fits) in plain floats: numpy's linear algebra costs some 25 microseconds a call on a 2 x 2, more than
+    the rest of an iteration."""
+    if a.shape[0] == 1:
+        return bool(a[0, 0] > 0.0)
+    if a.shape[0] == 2:
+        a00, a01, a11 = float(a[0, 0]), float(a[0, 1]), float(a[1, 1])
+        return a00 > 0.0 and a11 - a01 * a01 / a00 > 0.0
+    try:
+        np.linalg.cholesky(a)
+    except np.linalg.LinAlgError:
+        return False
+    return True
+
+
+def _solve(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The solution of a x = b (LinAlgError where a is singular): one or two unknowns in plain floats (Cramer's
+    rule), more by numpy."""
+    if a.shape[0] == 1:
+        if a[0, 0] == 0.0:
+            raise np.linalg.LinAlgError("singular 1 x 1")
+        return b / float(a[0, 0])
+    if a.shape[0] == 2:
+        a00, a01, a10, a11 = float(a[0, 0]), float(a[0, 1]), float(a[1, 0]), float(a[1, 1])
+        det = a00 * a11 - a01 * a10
+        if det == 0.0 or not math.isfinite(det):
+            raise np.linalg.LinAlgError("singular 2 x 2")
+        b0, b1 = float(b[0]), float(b[1])
+        return np.array([(a11 * b0 - a01 * b1) / det, (a00 * b1 - a10 * b0) / det])
+    return np.asarray(np.linalg.solve(a, b), dtype=np.float64)
 
 
 def _secant(s_hess: NDArray[np.float64], step: NDArray[np.float64], jac: NDArray[np.float64],

@@ -65,25 +65,42 @@ def _held(problem: Problem, i: int, value: float) -> Problem:
 
 
 def _minimum(problem: Problem, x0: NDArray[np.float64], lo: NDArray[np.float64], hi: NDArray[np.float64],
-             tolerance: float) -> NDArray[np.float64]:
-    """The minimum of chi^2 from x0 within the bounds: the OSL table's own minimiser where it serves the problem
-    (``fast.minimise``: a profile point's fit of one parameter in a few table evaluations), least_squares on
+             tolerance: float) -> tuple[NDArray[np.float64], float | None]:
+    """The minimum of chi^2 from x0 within the bounds and its chi^2 where the minimiser gives it (else None): the
+    OSL table's own minimiser where it serves the problem (``fast.minimise``: a profile point's fit of one
+    parameter in a few table evaluations, its chi^2 the minimiser's own last one), least_squares on
     ``problem.residuals`` where it does not, or where the table stops answering on the way."""
     if fast.applies(problem):
         sol = fast.minimise(problem, x0, lo, hi, tolerance)
         if sol is not None and sol.success:
-            return np.asarray(sol.x)
+            return np.asarray(sol.x), 2.0 * float(sol.cost) * problem.m_t.size
         if sol is not None:  # out of evaluations: least_squares goes on from there
             x0 = np.clip(sol.x, lo, hi)
     return least_squares(problem.residuals, x0, bounds=(lo, hi), x_scale="jac", method="trf", xtol=tolerance,
-                         ftol=tolerance, gtol=tolerance).x
+                         ftol=tolerance, gtol=tolerance).x, None
 
 
 def _held_minimum(problem: Problem, theta: NDArray[np.float64], i: int, others: list[int], warm: NDArray[np.float64],
-                  lo: NDArray[np.float64], hi: NDArray[np.float64], tolerance: float) -> NDArray[np.float64]:
-    """``theta`` with the parameters ``others`` re-minimised (from ``warm``) and parameter ``i`` held."""
+                  lo: NDArray[np.float64], hi: NDArray[np.float64],
+                  tolerance: float) -> tuple[NDArray[np.float64], float | None]:
+    """``theta`` with the parameters ``others`` re-minimised (from ``warm``) and parameter ``i`` held, and its
+    chi^2 where the minimiser gives it (``_minimum``)."""
     sub = _held(problem, i, float(theta[i]))
-    return with_values(theta, others, _minimum(sub, warm, lo[others], hi[others], tolerance))
+    x, chi2 = _minimum(sub, warm, lo[others], hi[others], tolerance)
+    return with_values(theta, others, x), chi2
+
+
+def _predicted(path: list[tuple[float, NDArray[np.float64]]], v: float, lo: NDArray[np.float64],
+               hi: NDArray[np.float64]) -> NDArray[np.float64] | None:
+    """The others' minimum at theta_i = v, linear in theta_i through the two profile points nearest to v
+    (``path``: theta_i and the others' minimum there), within the bounds; None with fewer than two.  The profile
+    path is smooth, so the held minimisation starts a step or two from its end instead of at the last point."""
+    if len(path) < 2:
+        return None
+    (v1, x1), (v2, x2) = sorted(path, key=lambda e: abs(e[0] - v))[:2]
+    if v1 == v2:
+        return None
+    return np.clip(x1 + (x2 - x1) * ((v - v1) / (v2 - v1)), lo, hi)
 
 
 def linearity(problem: Problem, theta: NDArray[np.float64], cov: NDArray[np.float64], lo: NDArray[np.float64],
@@ -290,18 +307,24 @@ def profile(problem: Problem, best: NDArray[np.float64], lo: NDArray[np.float64]
         # either side of M_t = m_b) that can end in another valley, above the threshold, and the bracket
         # then shows no sign change.
         memo: dict[tuple[int, float], float] = {(-1, float(best[i])): 0.0, (+1, float(best[i])): 0.0}
+        paths: dict[int, list[tuple[float, NDArray[np.float64]]]] = {
+            -1: [(float(best[i]), best[others].copy())], +1: [(float(best[i]), best[others].copy())]}
 
         def prof(v: float, side: int, i: int = i, others: list[int] = others, warm: dict = warm,
-                 memo: dict = memo, name: str = name) -> float:
+                 memo: dict = memo, name: str = name, paths: dict = paths) -> float:
             v = float(v)
             if (side, v) in memo:  # brentq starts from the bracket the search just evaluated
                 return memo[side, v]
             theta = best.copy()
             theta[i] = v
+            chi2: float | None = None
             if others:  # the others re-minimised with theta_i held (on the table: its own minimiser)
-                theta = _held_minimum(problem, theta, i, others, warm[side], lo, hi, 1e-10)
+                start = _predicted(paths[side], v, lo[others], hi[others])
+                theta, chi2 = _held_minimum(problem, theta, i, others, warm[side] if start is None else start, lo, hi,
+                                            1e-10)
                 warm[side] = theta[others]
-            memo[side, v] = chi2_of(theta) - chi2_min
+                paths[side].append((v, theta[others].copy()))
+            memo[side, v] = (chi2_of(theta) if chi2 is None else chi2) - chi2_min
             _watch(theta, memo[side, v], name, restart, scale)
             return memo[side, v]
 
@@ -397,10 +420,10 @@ def other_pieces(problem: Problem, best: NDArray[np.float64], lo: NDArray[np.flo
         if all(b[0] <= x0[j] <= b[1] for j, b in enumerate(box)):
             continue  # inside the optimum's region: its valley is the optimum's
         try:
-            found = _minimum(problem, x0, lo, hi, tolerance)
+            found, chi2 = _minimum(problem, x0, lo, hi, tolerance)
         except ValueError:
             continue
-        rise = chi2_of(found) - chi2_min
+        rise = (chi2_of(found) if chi2 is None else chi2) - chi2_min
         _watch(found, rise, "another valley", restart, scale)
         if all(abs(found[j] - best[j]) <= AT_BOUND_SHARE * length_scale(fit.stderr.get(name), float(best[j]),
                                                                        float(lo[j]), float(hi[j]))
@@ -429,10 +452,11 @@ def other_pieces(problem: Problem, best: NDArray[np.float64], lo: NDArray[np.flo
                          x: NDArray[np.float64] = x, name: str = name) -> float:
                     theta = x.copy()
                     theta[i] = float(v)
+                    chi2: float | None = None
                     if others:
-                        theta = _held_minimum(problem, theta, i, others, warm, lo, hi, 1e-10)
+                        theta, chi2 = _held_minimum(problem, theta, i, others, warm, lo, hi, 1e-10)
                         warm[:] = theta[others]
-                    r = chi2_of(theta) - chi2_min
+                    r = (chi2_of(theta) if chi2 is None else chi2) - chi2_min
                     _watch(theta, r, name, restart, scale)
                     return r
 
