@@ -202,7 +202,7 @@ def applies(problem: Problem) -> bool:
 
 
 def minimise(problem: Problem, x0: NDArray[np.float64], lo: NDArray[np.float64], hi: NDArray[np.float64],
-             tolerance: float, max_evaluations: int = 200) -> OptimizeResult | None:
+             tolerance: float, max_evaluations: int = 200, warm: OptimizeResult | None = None) -> OptimizeResult | None:
     """The minimum of the table's residuals from ``x0`` within the bounds, by Levenberg-Marquardt on their
     exact Jacobian (with NL2SOL's secant term for the residuals' own curvature): at most two parameters, so
     each iteration is a 2 x 2 solve (least_squares' trust-region machinery costs more per iteration than the
@@ -215,19 +215,28 @@ def minimise(problem: Problem, x0: NDArray[np.float64], lo: NDArray[np.float64],
     column of the Jacobian to ``tolerance``, or where no damped step lowers the cost (at the minimum to
     rounding).  Not on a small decrease of an accepted step: in a long flat valley (the eta1-eta2 valley
     of single fills) a damped step gains little while the minimum is still far along it.  Returns
-    least_squares' fields (x, cost, fun, jac, grad, nfev, njev, status, success, message)."""
+    least_squares' fields (x, cost, fun, jac, grad, nfev, njev, status, success, message).  ``warm``: an earlier
+    result of this minimiser on this problem that ends at x0 (a polish at a finer tolerance of a minimum found at
+    a coarse one): its residuals and Jacobian there spare the first evaluation.  (Going on with its secant term
+    and damping too stopped the polish after one step, short of the minimum by 1e-4 standard errors: the
+    secant term built far from the minimum overstates the curvature there.)"""
     x = np.clip(np.asarray(x0, dtype=np.float64), lo, hi)
-    got = _residuals_and_jacobian(problem, x)
-    if got is None:
-        return None
-    r, jac = got
+    state = warm if warm is not None and getattr(warm, "table_minimiser", False) and np.array_equal(warm.x, x) \
+        else None
+    if state is not None:
+        r, jac = state.fun, state.jac
+    else:
+        got = _residuals_and_jacobian(problem, x)
+        if got is None:
+            return None
+        r, jac = got
     cost = 0.5 * float(r @ r)
     # the damping mu on More's scaling D (the largest diagonal of J^T J met so far), updated by the ratio of
     # the actual to the predicted decrease (Nielsen's rule: no step is wasted on a fixed schedule).  The model
     # Hessian is J^T J plus S, a secant estimate of sum_i r_i Hess(r_i) (Dennis, Gay and Welsch's NL2SOL
     # update, sized down where it overstates the curvature along a step): single-fill residuals are not
     # small, and Gauss-Newton alone overshoots along the curved valley and converges only linearly
-    nfev, mu, nu, status = 1, 1e-3, 2.0, 0
+    nfev, mu, nu, status = 0 if state is not None else 1, 1e-3, 2.0, 0
     d = np.zeros_like(x)
     s_hess = np.zeros((x.size, x.size))
     while status == 0:
@@ -293,7 +302,7 @@ def minimise(problem: Problem, x0: NDArray[np.float64], lo: NDArray[np.float64],
             mu *= nu
             nu *= 2.0
     return OptimizeResult(x=x, cost=cost, fun=r, jac=jac, grad=jac.T @ r, nfev=nfev, njev=nfev, status=status,
-                          success=status > 0, optimality=float(np.max(np.abs(jac.T @ r))),
+                          success=status > 0, optimality=float(np.max(np.abs(jac.T @ r))), table_minimiser=True,
                           message={1: "the gradient is below the tolerance", 2: "the cost changes by less than "
                                    "the tolerance", -1: "the evaluation budget is spent"}[status])
 

@@ -263,7 +263,8 @@ def _table_phases(problem: Problem, starts: Sequence[NDArray[np.float64]], lo: N
     if not found:
         return None, n_run
     found.sort(key=lambda sol: sol.cost)
-    polished = _each_start(problem, [found[0].x], lo, hi, tolerance, warnings)
+    # the polish goes on from the best minimum's own state (residuals, Jacobian, secant term)
+    polished = _each_start(problem, [found[0].x], lo, hi, tolerance, warnings, warm=found[0])
     if not polished:
         return None, n_run
     best = polished[0]
@@ -277,15 +278,17 @@ def _table_phases(problem: Problem, starts: Sequence[NDArray[np.float64]], lo: N
 
 
 def _each_start(problem: Problem, starts: Sequence[NDArray[np.float64]], lo: NDArray[np.float64],
-                hi: NDArray[np.float64], tolerance: float, warnings: list[str]) -> list[OptimizeResult]:
+                hi: NDArray[np.float64], tolerance: float, warnings: list[str],
+                warm: OptimizeResult | None = None) -> list[OptimizeResult]:
     """least_squares from each start (a start that raises is noted in ``warnings`` and skipped); where the OSL
-    table serves the problem, the table's own minimiser (``fast.minimise``), least_squares where it stops."""
+    table serves the problem, the table's own minimiser (``fast.minimise``, going on from ``warm``, a result of
+    its own that ends at the start), least_squares where it stops."""
     out = []
     fun, jac = fast.objective(problem)  # the OSL table's residuals and exact Jacobian where it serves the problem
     table = fast.applies(problem)
     for x0 in starts:
         if table:  # the table's own minimiser (two parameters, exact Jacobian); least_squares where it stops
-            sol = fast.minimise(problem, x0, lo, hi, tolerance, max_evaluations=200 * (len(x0) + 1))
+            sol = fast.minimise(problem, x0, lo, hi, tolerance, max_evaluations=200 * (len(x0) + 1), warm=warm)
             if sol is not None and sol.success:
                 out.append(sol)
                 continue
