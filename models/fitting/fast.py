@@ -503,9 +503,11 @@ def _residuals_and_jacobian(problem: Problem,
     dm_inf = unit * np.array([-m_inf_u / e1, -1.0 / (3.0 * e1)])  # d M_inf / d (eta1, eta2), g
     dx = -np.outer(dm_inf, x) / m_inf  # d x / d (eta1, eta2) at fixed M_t
     d_model = np.outer(dm_inf, f0) + m_inf * (df0 + f0_x * dx) + problem.q * (dfq + fq_x * dx)  # (2, n)
-    names = ("eta1", "eta2")
-    jac = np.column_stack([-d_model[names.index(name)] for name in problem.free]) / w[:, None]
-    return residuals, jac
+    rows = [_NAMES.index(name) for name in problem.free]
+    return residuals, (-d_model[rows] / w).T
+
+
+_NAMES = ("eta1", "eta2")
 
 
 def _differenced(problem: Problem, theta: NDArray[np.float64]) -> NDArray[np.float64]:

@@ -95,10 +95,10 @@ def _weights(patch: table.Patch, e1: float, e2: float, gradient: bool) -> list[N
     a, d = patch.coordinates(e1, e2)
     ta, dta = _basis_and_derivative(a, patch.n_eta1, gradient)
     td, dtd = _basis_and_derivative(d, patch.n_delta, gradient)
-    ws = [(ta[:, None] * td).ravel()]
-    if gradient:
-        ws += [(dta[:, None] * td).ravel(), (ta[:, None] * dtd).ravel()]
-    return ws
+    if not gradient:
+        return [(ta[:, None] * td).ravel()]
+    # the three products in one: (T_a, T_d), (T_a', T_d), (T_a, T_d')
+    return list((np.stack([ta, dta, ta])[:, :, None] * np.stack([td, td, dtd])[:, None, :]).reshape(3, -1))
 
 
 def _interpolate(u: NDArray[np.float64], h: NDArray[np.float64] | float, m: NDArray[np.float64],
@@ -334,15 +334,16 @@ def _evaluate_at(ready, ws: list[NDArray[np.float64]], xs: NDArray[np.float64], 
     last = patch.trace_nodes(n) - 1
     z_trip = ch.round_trip_depth
     h = z_trip / n
-    clamped = xs * m_inf > z_march
-    z = np.minimum(xs * m_inf, z_march)
+    zx = xs * m_inf
+    clamped = zx > z_march
+    z = np.minimum(zx, z_march)
     u = z / h
     j = np.minimum(u.astype(np.int64), last - 1)
     t = u - j
     lo_seg = (j // n) * n
-    hi_seg = np.minimum(lo_seg + n, last)
-    first = np.maximum(np.minimum(j - 1, hi_seg - 3), lo_seg)
-    first = np.where(first + 3 > last, max(0, last - 3), first)
+    first = np.maximum(np.minimum(j - 1, np.minimum(lo_seg + n, last) - 3), lo_seg)
+    if int(first.max()) + 3 > last:  # the trace's last nodes: the stencil ends there
+        first = np.where(first + 3 > last, max(0, last - 3), first)
     size = xs.size
     # the rows of the points' nodes: sigma at j, j + 1 and the 4-node stencil, the mass part at j, j + 1: every
     # node down to the deepest once (one contiguous block of rows, a matrix-vector product per basis: value,
@@ -351,19 +352,25 @@ def _evaluate_at(ready, ws: list[NDArray[np.float64]], xs: NDArray[np.float64], 
     rows_c, _ = tab.richardson(n, top)
     block = rows_c[:top].reshape(2 * top, -1)
     nodal = np.stack([block @ w for w in ws])  # (bases, 2 top): node by node, sigma then the mass part
-    wanted = np.concatenate([j, j + 1, first, first + 1, first + 2, first + 3])
+    at_j = np.stack([j, j + 1])
+    wanted = np.concatenate([at_j, first + _STENCIL[:, None]]).ravel()  # j, j + 1, the stencil's 4
     sig = nodal[:, 2 * wanted].reshape(-1, 6, size)
-    mas = nodal[:, 2 * np.concatenate([j, j + 1]) + 1].reshape(-1, 2, size)
+    mas = nodal[:, 2 * at_j.ravel() + 1].reshape(-1, 2, size)
     # nodal fQ at (j, j+1, stencil) and M_e at (j, j+1), for each row (value, d/da, d/dd at fixed h)
     big_f = -_C_D * sig
     big_f[0] += 1.0
     big_m = h * mas
-    big_m[0] += h * wanted[: 2 * size].reshape(2, size)  # M_e / h = j + the mass part
-    # cubic Hermite (M_e, slope fQ) and the Lagrange stencil (fQ), as matrices on the powers of t and tt
+    big_m[0] += h * at_j  # M_e / h = j + the mass part
+    # cubic Hermite (M_e, slope fQ) and the Lagrange stencil (fQ), as matrices on the powers of t and tt (with
+    # the gradient, their t-derivatives in the same products)
     powers_t = t ** _POWERS
     powers_tt = (u - first) ** _POWERS
-    herm = _HERMITE @ powers_t  # (4, points): the weights of M_j, h F_j, M_j+1, h F_j+1
-    basis = _LAGRANGE @ powers_tt
+    if gradient:
+        herm, slope = np.split(_HERMITE_BOTH @ powers_t, 2)  # (4, points): the weights of M_j, h F_j, M_j+1, h F_j+1
+        basis, basis_slope = np.split(_LAGRANGE_BOTH @ powers_tt, 2)
+    else:
+        herm = _HERMITE @ powers_t
+        basis = _LAGRANGE @ powers_tt
     big_h = herm[0] * big_m[:, 0] + herm[2] * big_m[:, 1] + h * (herm[1] * big_f[:, 0] + herm[3] * big_f[:, 1])
     fq_rows = (basis * big_f[:, 2:]).sum(axis=1)
     f0, fq = big_h[0] / m_inf, fq_rows[0]
@@ -375,14 +382,14 @@ def _evaluate_at(ready, ws: list[NDArray[np.float64]], xs: NDArray[np.float64], 
     # fixed sigma: d/dh = M_e / h), the point's lattice coordinate u = x M_inf / h, and M_inf
     root = math.sqrt(e2 * e2 + 4.0 * e1)
     la, lb = math.log(patch.eta1_range[0]), math.log(patch.eta1_range[1])
-    da = np.array([[2.0 / ((lb - la) * e1)], [0.0]])
-    dd = np.array([[-2.0 * e2], [4.0 * e1]]) * (2.0 / (root**3 * (patch.delta_range[1] - patch.delta_range[0])))
-    dh = np.array([[2.0 / (root * e1) - root / (e1 * e1)], [e2 / (root * e1)]]) / n
-    dm_inf = np.array([[-m_inf / e1], [-1.0 / (3.0 * e1)]])
+    scale_d = 2.0 / (root**3 * (patch.delta_range[1] - patch.delta_range[0]))
+    # d/d(eta1, eta2) of a, d, h and M_inf, as (2, 1) columns
+    da, dd, dh, dm_inf = np.array([[2.0 / ((lb - la) * e1), -2.0 * e2 * scale_d,
+                                    (2.0 / (root * e1) - root / (e1 * e1)) / n, -m_inf / e1],
+                                   [0.0, 4.0 * e1 * scale_d, e2 / (root * e1) / n, -1.0 / (3.0 * e1)]]).T[:, :, None]
     du = dm_inf * (np.where(clamped, 0.0, xs) / h) - dh * (u / h)  # d(z / h), (2, points)
-    slope = _HERMITE_SLOPE @ powers_t
     dh_du = slope[0] * big_m[0, 0] + slope[2] * big_m[0, 1] + h * (slope[1] * big_f[0, 0] + slope[3] * big_f[0, 1])
-    fq_u = ((_LAGRANGE_SLOPE @ powers_tt) * big_f[0, 2:]).sum(axis=0)
+    fq_u = (basis_slope * big_f[0, 2:]).sum(axis=0)
     dbig_h = dh_du * du + da * big_h[1] + dd * big_h[2] + dh * (big_h[0] / h)
     df0 = dbig_h / m_inf - dm_inf * (big_h[0] / (m_inf * m_inf))
     dfq = fq_u * du + da * fq_rows[1] + dd * fq_rows[2]
@@ -404,6 +411,7 @@ _LAGRANGE = np.array([[1.0, -11.0 / 6.0, 1.0, -1.0 / 6.0], [0.0, 3.0, -2.5, 0.5]
                       [0.0, -1.5, 2.0, -0.5], [0.0, 1.0 / 3.0, -0.5, 1.0 / 6.0]])
 _LAGRANGE_SLOPE = np.array([[-11.0 / 6.0, 2.0, -0.5, 0.0], [3.0, -5.0, 1.5, 0.0],
                             [-1.5, 4.0, -1.5, 0.0], [1.0 / 3.0, -1.0, 0.5, 0.0]])
+_HERMITE_BOTH, _LAGRANGE_BOTH = np.vstack([_HERMITE, _HERMITE_SLOPE]), np.vstack([_LAGRANGE, _LAGRANGE_SLOPE])
 
 
 def _basis_and_derivative(t: float, n: int, derivative: bool = True) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
