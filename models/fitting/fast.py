@@ -1,20 +1,21 @@
 """The fits' fast path for OSL: the precomputed table's values and exact derivatives, no march.
 
-Where the table (``models.osl.table``) holds the problem's column and resolution, every model value a
-fit asks for (the optimiser's residuals, the covariance's differences, the linearisation check and the
-profiles) is answered from it by the model's evaluator itself (``models.registry`` asks
-``models.osl.tabulated`` first, unless the process had loaded the compiled march by its first
-evaluation; then the march's compiled values answer those, and this module's minimiser still runs on
-the table), so the fit needs
-no march, no numba and no coarse phase (``serves``;
-the coarse phase exists to make marches cheap).  ``objective`` gives least_squares the table's residuals
-and their exact Jacobian, from one evaluation, instead of its own differences.  ``minimise`` is the fits' own
-minimiser there: Levenberg-Marquardt on those residuals and that Jacobian, a 2 x 2 solve per iteration
-(least_squares' trust-region machinery costs more per iteration than the table's evaluation); where the
-table stops answering on its path, the fit runs least_squares instead.  At a parameter point
-the table does not cover (outside its patches, or a point deeper than it holds) the evaluator marches
-and the Jacobian is differenced: the fit is then today's, point by point, and its result says which
-path its optimum took (``derived["osl_table"]``: 1 the table, 0 the march).
+Where the table (``models.osl.table``) holds the problem's column and resolution (``serves``) and the
+parameters (``covers``), every model value a fit asks for on its way is the table's: the minimiser's
+residuals and Jacobian, and (``residuals_of``, ``values_of``) the linearisation check's chi^2, the
+covariance's differences, the profiles (this module's minimiser with one parameter held) and the search
+for other valleys, whoever answers the model's curves in this process (``models.registry`` asks
+``models.osl.tabulated`` first unless the process had loaded the compiled march by its first
+evaluation).  Such a fit needs no march, no numba and no coarse phase (which exists to make marches
+cheap); where the first start lies outside the table, the fit marches and runs its coarse phase.
+``objective`` gives least_squares the table's residuals and their exact Jacobian, from one evaluation,
+instead of its own differences.  ``minimise`` is the fits' own minimiser there: Levenberg-Marquardt on
+those residuals and that Jacobian, a 2 x 2 solve per iteration in plain floats (least_squares'
+trust-region machinery, and numpy's linear algebra on a 2 x 2, cost more per iteration than the table's
+evaluation); where the table stops answering on its path, the fit runs least_squares instead.  At a
+parameter point the table does not cover (outside its patches, or a point deeper than it holds) the
+evaluator marches and the Jacobian is differenced: the fit is then today's, point by point, and its
+result says which path its optimum took (``derived["osl_table_fit"]``: 1 the table, 0 the march).
 
 The accuracy contract is the table's: its values are the march's at the same resolution within the
 bound its build verified off the build grid (about 1e-8 of M_inf in f0 away from the front returns),
