@@ -262,10 +262,8 @@ def _replicate_ratios(draw: Problem, truth: NDArray[np.float64], lo: NDArray[np.
         if not others:
             held.append(at_truth)
             continue
-        part = least_squares(lambda t, others=others: draw.residuals(with_values(truth, others, t)), truth[others],
-                             bounds=(lo[others], hi[others]), x_scale="jac", method="trf", xtol=tolerance,
-                             ftol=tolerance, gtol=tolerance)
-        held.append(draw.chi2(with_values(truth, others, part.x)))
+        theta, _ = _held_minimum(draw, truth, i, others, truth[others], lo, hi, tolerance)
+        held.append(draw.chi2(theta))
     lowest = min(draw.chi2(sol.x), at_truth, *held)  # a held point below the refit's optimum: it stopped short
     scale = lr_scale(draw, sol.x, lowest) if scale is None else scale
     return [(c - lowest) / scale for c in (*held, at_truth)]
