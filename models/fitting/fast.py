@@ -149,21 +149,32 @@ def chi2_of(problem: Problem) -> Callable[[NDArray[np.float64]], float]:
     return chi2
 
 
-def _table_values(problem: Problem, theta: NDArray[np.float64]) -> NDArray[np.float64] | None:
-    """The model's values M_inf f0 + Q fQ at theta from the table (None where it does not answer), as
-    ``models.registry`` makes them from the table's values."""
+def _point(problem: Problem, theta: NDArray[np.float64]) -> tuple[float, float, float, float] | None:
+    """(eta1, eta2, the mass unit in g, M_inf over it) of the problem's parameters theta; None outside the
+    admissible domain (where ``problem.residuals`` says so: 1e6)."""
     from models.osl import params as osl_params
-    from models.osl import tabulated
 
     try:
         canonical = problem.spec.normalise(problem.params(theta), problem.column)
-    except ValueError:  # outside the admissible domain: ``problem.residuals`` says so (1e6)
+    except ValueError:
         return None
     e1, e2 = canonical["eta1"], canonical["eta2"]
     column = problem.column
-    m_inf = osl_params.mass_unit_g(column.density_g_cm3, column.diameter_cm, 3) * osl_params.m_inf_unit(
-        e1, e2, column.mu_w, 3)
-    got = tabulated.values(problem.m_t / m_inf, e1, e2, column.mu_w, 3, problem.options.resolution)
+    return (e1, e2, osl_params.mass_unit_g(column.density_g_cm3, column.diameter_cm, 3),
+            osl_params.m_inf_unit(e1, e2, column.mu_w, 3))
+
+
+def _table_values(problem: Problem, theta: NDArray[np.float64]) -> NDArray[np.float64] | None:
+    """The model's values M_inf f0 + Q fQ at theta from the table (None where it does not answer), as
+    ``models.registry`` makes them from the table's values."""
+    from models.osl import tabulated
+
+    point = _point(problem, theta)
+    if point is None:
+        return None
+    e1, e2, unit, m_inf_u = point
+    m_inf = unit * m_inf_u
+    got = tabulated.values(problem.m_t / m_inf, e1, e2, problem.column.mu_w, 3, problem.options.resolution)
     return None if got is None else m_inf * got[0] + problem.q * got[1]
 
 
@@ -182,18 +193,14 @@ def covers(problem: Problem, theta: NDArray[np.float64]) -> bool:
     every point): where it does not, the fit marches there."""
     if not applies(problem):
         return False
-    from models.osl import params as osl_params
     from models.osl import tabulated
 
-    try:
-        canonical = problem.spec.normalise(problem.params(theta), problem.column)
-    except ValueError:
+    point = _point(problem, theta)
+    if point is None:
         return False
-    e1, e2 = canonical["eta1"], canonical["eta2"]
-    column = problem.column
-    m_inf = osl_params.mass_unit_g(column.density_g_cm3, column.diameter_cm, 3) * osl_params.m_inf_unit(
-        e1, e2, column.mu_w, 3)
-    return tabulated._prepared(problem.m_t / m_inf, e1, e2, column.mu_w, 3, problem.options.resolution) is not None
+    e1, e2, unit, m_inf_u = point
+    return tabulated._prepared(problem.m_t / (unit * m_inf_u), e1, e2, problem.column.mu_w, 3,
+                               problem.options.resolution) is not None
 
 
 def applies(problem: Problem) -> bool:
@@ -481,18 +488,13 @@ def _residuals_and_jacobian(problem: Problem,
     """(residuals, d residual_i / d theta_j) from the table; None where it does not answer.
 
     residual = (M_e - model) / w / sqrt(N), model = M_inf f0(x) + Q fQ(x), x = M_t / M_inf."""
-    from models.osl import params as osl_params
     from models.osl import tabulated
 
-    try:
-        canonical = problem.spec.normalise(problem.params(theta), problem.column)
-    except ValueError:  # outside the admissible domain: ``problem.residuals`` says so (1e6)
+    point = _point(problem, theta)
+    if point is None:
         return None
-    e1, e2 = canonical["eta1"], canonical["eta2"]
-    column = problem.column
-    mu_w = column.mu_w
-    unit = osl_params.mass_unit_g(column.density_g_cm3, column.diameter_cm, 3)
-    m_inf_u = osl_params.m_inf_unit(e1, e2, mu_w, 3)
+    e1, e2, unit, m_inf_u = point
+    mu_w = problem.column.mu_w
     m_inf = unit * m_inf_u
     x = problem.m_t / m_inf
     got = tabulated.values_and_gradient(x, e1, e2, mu_w, 3, problem.options.resolution, with_x=True)
