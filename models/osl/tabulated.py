@@ -97,8 +97,7 @@ def _weights(patch: table.Patch, e1: float, e2: float, gradient: bool) -> list[N
     td, dtd = _basis_and_derivative(d, patch.n_delta, gradient)
     if not gradient:
         return [(ta[:, None] * td).ravel()]
-    # the three products in one: (T_a, T_d), (T_a', T_d), (T_a, T_d')
-    return list((np.stack([ta, dta, ta])[:, :, None] * np.stack([td, td, dtd])[:, None, :]).reshape(3, -1))
+    return [(ta[:, None] * td).ravel(), (dta[:, None] * td).ravel(), (ta[:, None] * dtd).ravel()]
 
 
 def _interpolate(u: NDArray[np.float64], h: NDArray[np.float64] | float, m: NDArray[np.float64],
@@ -130,6 +129,7 @@ def _interpolate(u: NDArray[np.float64], h: NDArray[np.float64] | float, m: NDAr
 
 
 _STENCIL = np.arange(4)
+_PAIR = np.arange(2)[:, None]  # the nodes j and j + 1, as rows
 
 
 def _grid_reach(z: NDArray[np.float64], step: float, z_march: float, scan: bool) -> tuple[NDArray[np.int64], int, int]:
@@ -342,20 +342,28 @@ def _evaluate_at(ready, ws: list[NDArray[np.float64]], xs: NDArray[np.float64], 
     t = u - j
     lo_seg = (j // n) * n
     first = np.maximum(np.minimum(j - 1, np.minimum(lo_seg + n, last) - 3), lo_seg)
-    if int(first.max()) + 3 > last:  # the trace's last nodes: the stencil ends there
+    deepest = int(z_march / h)  # the deepest point's node (z_march: the deepest depth asked, within the limit)
+    if deepest + 3 > last:  # the trace's last nodes: the stencil ends there
         first = np.where(first + 3 > last, max(0, last - 3), first)
     size = xs.size
-    # the rows of the points' nodes: sigma at j, j + 1 and the 4-node stencil, the mass part at j, j + 1: every
-    # node down to the deepest once (one contiguous block of rows, a matrix-vector product per basis: value,
-    # d/da, d/dd), then the points' ones
-    top = min(int(max(j.max(), first.max())) + 4, last + 1)  # j + 1 and first + 3 at most
+    # the rows of the points' nodes: sigma at j, j + 1 and the 4-node stencil, the mass part at j, j + 1, and a
+    # matrix-vector product per basis (value, d/da, d/dd): for many points every node down to the deepest once
+    # (one contiguous block of rows), then the points' ones
+    top = min(deepest + 4, last + 1)  # j + 1 and first + 3 at most (first <= j <= deepest)
     rows_c, _ = tab.richardson(n, top)
-    block = rows_c[:top].reshape(2 * top, -1)
-    nodal = np.stack([block @ w for w in ws])  # (bases, 2 top): node by node, sigma then the mass part
-    at_j = np.stack([j, j + 1])
+    at_j = j + _PAIR
     wanted = np.concatenate([at_j, first + _STENCIL[:, None]]).ravel()  # j, j + 1, the stencil's 4
-    sig = nodal[:, 2 * wanted].reshape(-1, 6, size)
-    mas = nodal[:, 2 * at_j.ravel() + 1].reshape(-1, 2, size)
+    if 8 * size < 2 * top:  # few points (a fit's): their 8 rows each, gathered (a row's product is the same bits)
+        block = np.concatenate([rows_c[wanted, 0], rows_c[at_j.ravel(), 1]])
+        where_sig, where_mas = slice(0, 6 * size), slice(6 * size, 8 * size)
+    else:
+        block = rows_c[:top].reshape(2 * top, -1)
+        where_sig, where_mas = 2 * wanted, 2 * at_j.ravel() + 1
+    nodal = np.empty((len(ws), block.shape[0]))  # (bases, rows)
+    for i, w in enumerate(ws):
+        np.matmul(block, w, out=nodal[i])
+    sig = nodal[:, where_sig].reshape(-1, 6, size)
+    mas = nodal[:, where_mas].reshape(-1, 2, size)
     # nodal fQ at (j, j+1, stencil) and M_e at (j, j+1), for each row (value, d/da, d/dd at fixed h)
     big_f = -_C_D * sig
     big_f[0] += 1.0
@@ -366,8 +374,10 @@ def _evaluate_at(ready, ws: list[NDArray[np.float64]], xs: NDArray[np.float64], 
     powers_t = t ** _POWERS
     powers_tt = (u - first) ** _POWERS
     if gradient:
-        herm, slope = np.split(_HERMITE_BOTH @ powers_t, 2)  # (4, points): the weights of M_j, h F_j, M_j+1, h F_j+1
-        basis, basis_slope = np.split(_LAGRANGE_BOTH @ powers_tt, 2)
+        both = _HERMITE_BOTH @ powers_t
+        herm, slope = both[:4], both[4:]  # (4, points): the weights of M_j, h F_j, M_j+1, h F_j+1
+        both = _LAGRANGE_BOTH @ powers_tt
+        basis, basis_slope = both[:4], both[4:]
     else:
         herm = _HERMITE @ powers_t
         basis = _LAGRANGE @ powers_tt
