@@ -454,14 +454,15 @@ def grid_chi2(problem: Problem) -> tuple[NDArray[np.float64], NDArray[np.float64
     return np.where(deep, np.inf, chi2), eta1, eta2
 
 
-def grid_starts(problem: Problem, chi2_found: float, lo: NDArray[np.float64],
-                hi: NDArray[np.float64]) -> list[tuple[NDArray[np.float64], float]] | None:
+def grid_starts(problem: Problem, chi2_found: float, lo: NDArray[np.float64], hi: NDArray[np.float64],
+                mapped: tuple | None = None) -> list[tuple[NDArray[np.float64], float]] | None:
     """The grid's local minima (of its 4-neighbourhood) below chi2_found + GRID_CHI2_MARGIN (``chi2_found``: the
     chi^2 of a minimum found so far, or inf for all of them), within the bounds, lowest first, as starts (in
     ``problem.free``'s order) with their chi^2; an empty list where the grid shows no valley that might be lower;
     None where the grid does not apply (not both eta1 and eta2 free, the problem not served, a resolution the
-    main patch does not hold): the caller runs its own starts."""
-    got = grid_chi2(problem)
+    main patch does not hold): the caller runs its own starts.  ``mapped``: ``grid_chi2(problem)``, where the
+    caller has it already."""
+    got = grid_chi2(problem) if mapped is None else mapped
     if got is None:
         return None
     chi2, eta1, eta2 = got

@@ -328,8 +328,9 @@ def _map_starts(problem: Problem, sol: OptimizeResult, lo: NDArray[np.float64],
     enough for a valley of this width (few points or small errors make valleys narrower than a cell, whose
     nodes then sit far above their floor).  The starts are then the map's local minima off that valley with
     chi^2 below the minimum's plus that margin: another valley that could be lower."""
-    grid = fast.grid_starts(problem, math.inf, lo, hi)
-    if grid is None:
+    mapped = fast.grid_chi2(problem)  # once: the starts and the resolution check below both read it
+    grid = fast.grid_starts(problem, math.inf, lo, hi, mapped)
+    if grid is None or mapped is None:
         return None
     n, p = problem.m_t.size, sol.x.size
     if problem.sigma is None and n <= p:  # no scale for relative errors: the problem's own starts
@@ -346,9 +347,6 @@ def _map_starts(problem: Problem, sol: OptimizeResult, lo: NDArray[np.float64],
             starts.append(x)
     # the resolution check: every node of the map within the valley (its nodes near the minimum are not
     # local minima of the map)
-    mapped = fast.grid_chi2(problem)
-    if mapped is None:  # pragma: no cover - grid_starts applied, so the map does
-        return None
     chi2_map, eta1, eta2 = mapped
     i1, i2 = problem.free.index("eta1"), problem.free.index("eta2")
     nodes = np.empty((eta1.size, 2))
