@@ -170,18 +170,21 @@ class OslCurve:
     warnings: tuple[str, ...] = field(default_factory=tuple)
 
 
-@dataclass(frozen=True)
 class _Trace:
-    """Wall trace of one march: nodes at depth k h (units of R)."""
+    """Wall trace of one march: nodes at depth k h (units of R).  (A plain class: a dataclass costs a fresh
+    process's import about a millisecond to make.)"""
 
-    h: float
-    s: NDArray[np.float64]  # sigma_rz at the wall / (rho g R)
-    m: NDArray[np.float64]  # M_e / mass unit, by the wall balance
-    probe_z: NDArray[np.float64]
-    probe_p: NDArray[np.float64]
-    probe_s: NDArray[np.float64]
-    tension: NDArray[np.float64]  # (min, r, z) x overload x (axis region, bulk)
-    kernels: ModuleType  # the march that made it (``lattice_numpy`` or ``lattice``), for its interpolation
+    __slots__ = ("h", "s", "m", "probe_z", "probe_p", "probe_s", "tension", "kernels")
+
+    def __init__(self, h: float, s: NDArray[np.float64], m: NDArray[np.float64], probe_z: NDArray[np.float64],
+                 probe_p: NDArray[np.float64], probe_s: NDArray[np.float64], tension: NDArray[np.float64],
+                 kernels: ModuleType) -> None:
+        self.h = h
+        self.s = s  # sigma_rz at the wall / (rho g R)
+        self.m = m  # M_e / mass unit, by the wall balance
+        self.probe_z, self.probe_p, self.probe_s = probe_z, probe_p, probe_s
+        self.tension = tension  # (min, r, z) x overload x (axis region, bulk)
+        self.kernels = kernels  # the march that made it (``lattice_numpy`` or ``lattice``), for its interpolation
 
 
 def _march(

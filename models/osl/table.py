@@ -25,7 +25,6 @@ friction or resolution, a 2D column, parameters in no patch, a point deeper than
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
 
@@ -87,13 +86,14 @@ def _basis(t: float, n: int) -> NDArray[np.float64]:
     return np.cos(np.arange(n) * math.acos(min(max(t, -1.0), 1.0)))
 
 
-@dataclass(frozen=True)
 class Traces:
-    """The wall shear sigma_rz(R, j h_n) / (rho g R) of the three marches at one parameter set."""
+    """The wall shear sigma_rz(R, j h_n) / (rho g R) of the three marches at one parameter set.  (A plain
+    class: a dataclass costs a fresh process's import about a millisecond to make.)"""
 
-    coarsest: NDArray[np.float64]
-    coarse: NDArray[np.float64]
-    fine: NDArray[np.float64]
+    __slots__ = ("coarsest", "coarse", "fine")
+
+    def __init__(self, coarsest: NDArray[np.float64], coarse: NDArray[np.float64], fine: NDArray[np.float64]) -> None:
+        self.coarsest, self.coarse, self.fine = coarsest, coarse, fine
 
 
 class PatchTable:
