@@ -263,7 +263,7 @@ def _table_phases(problem: Problem, starts: Sequence[NDArray[np.float64]], lo: N
     if not found:
         return None, n_run
     found.sort(key=lambda sol: sol.cost)
-    # the polish goes on from the best minimum's own state (residuals, Jacobian, secant term)
+    # the polish goes on from the best minimum's residuals and Jacobian (one table evaluation fewer)
     polished = _each_start(problem, [found[0].x], lo, hi, tolerance, warnings, warm=found[0])
     if not polished:
         return None, n_run

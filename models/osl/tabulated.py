@@ -9,11 +9,12 @@ reads, and runs on them what ``models.osl.solver`` runs on the traces of its mar
 extrapolation, the interpolation, the windowed error estimates and the converged-range scan (the body
 of ``solver._lattice_curve`` after its marches is mirrored here, without the probes and the tension
 check, which need the field).  The estimates are ``lattice_numpy.windowed_estimates`` and
-``scan_depths``' numbers to rounding, made in one pass over the three traces (``_estimates``: some
-0.8 ms for 200 points where those functions took 2.5 ms).  Each error estimate then gets the table's
-interpolation bound added.  ``values`` is ``solver.osl_values`` from the table, and ``values_and_gradient`` adds the
-exact derivatives of those values with respect to (eta1, eta2) (the table's Chebyshev series, the
-traces' integral and the interpolation, differentiated by hand), which fits take as their Jacobian.
+``scan_depths``' numbers to rounding, made in one pass over the three traces (``_estimates``; the
+whole curve of 200 points takes some 0.8-1 ms where it took 2.5-2.9 ms with those functions).  Each
+error estimate then gets the table's interpolation bound added.  ``values`` is ``solver.osl_values``
+from the table, and ``values_and_gradient`` adds the exact derivatives of those values with respect
+to (eta1, eta2) (the table's Chebyshev series, the traces' integral and the interpolation,
+differentiated by hand), which fits take as their Jacobian.
 
 Each returns None where the table does not answer (``table.refusal``): the caller marches.  This module
 uses the solver's own pieces; the solver does not know of it.
