@@ -1,20 +1,21 @@
 """The fits' fast path for OSL: the precomputed table's values and exact derivatives, no march.
 
-Where the table (``models.osl.table``) holds the problem's column and resolution, every model value a
-fit asks for (the optimiser's residuals, the covariance's differences, the linearisation check and the
-profiles) is answered from it by the model's evaluator itself (``models.registry`` asks
-``models.osl.tabulated`` first, unless the process had loaded the compiled march by its first
-evaluation; then the march's compiled values answer those, and this module's minimiser still runs on
-the table), so the fit needs
-no march, no numba and no coarse phase (``serves``;
-the coarse phase exists to make marches cheap).  ``objective`` gives least_squares the table's residuals
-and their exact Jacobian, from one evaluation, instead of its own differences.  ``minimise`` is the fits' own
-minimiser there: Levenberg-Marquardt on those residuals and that Jacobian, a 2 x 2 solve per iteration
-(least_squares' trust-region machinery costs more per iteration than the table's evaluation); where the
-table stops answering on its path, the fit runs least_squares instead.  At a parameter point
-the table does not cover (outside its patches, or a point deeper than it holds) the evaluator marches
-and the Jacobian is differenced: the fit is then today's, point by point, and its result says which
-path its optimum took (``derived["osl_table"]``: 1 the table, 0 the march).
+Where the table (``models.osl.table``) holds the problem's column and resolution (``serves``) and the
+parameters (``covers``), every model value a fit asks for on its way is the table's: the minimiser's
+residuals and Jacobian, and (``residuals_of``, ``values_of``) the linearisation check's chi^2, the
+covariance's differences, the profiles (this module's minimiser with one parameter held) and the search
+for other valleys, whoever answers the model's curves in this process (``models.registry`` asks
+``models.osl.tabulated`` first unless the process had loaded the compiled march by its first
+evaluation).  Such a fit needs no march, no numba and no coarse phase (which exists to make marches
+cheap); where the first start lies outside the table, the fit marches and runs its coarse phase.
+``objective`` gives least_squares the table's residuals and their exact Jacobian, from one evaluation,
+instead of its own differences.  ``minimise`` is the fits' own minimiser there: Levenberg-Marquardt on
+those residuals and that Jacobian, a 2 x 2 solve per iteration in plain floats (least_squares'
+trust-region machinery, and numpy's linear algebra on a 2 x 2, cost more per iteration than the table's
+evaluation); where the table stops answering on its path, the fit runs least_squares instead.  At a
+parameter point the table does not cover (outside its patches, or a point deeper than it holds) the
+evaluator marches and the Jacobian is differenced: the fit is then today's, point by point, and its
+result says which path its optimum took (``derived["osl_table_fit"]``: 1 the table, 0 the march).
 
 The accuracy contract is the table's: its values are the march's at the same resolution within the
 bound its build verified off the build grid (about 1e-8 of M_inf in f0 away from the front returns),
@@ -66,6 +67,8 @@ class Problem(Protocol):
 
     def residuals(self, theta: NDArray[np.float64]) -> NDArray[np.float64]: ...  # noqa: D102
 
+    def model(self, theta: NDArray[np.float64], idx: Any = None, estimates: bool = True) -> Any: ...  # noqa: D102
+
 
 def serves(problem: Problem) -> bool:
     """True if the table holds this problem's model and options (OSL, 3D, the rigs' phi_w, no axis length,
@@ -115,6 +118,91 @@ class _Objective:
         return _differenced(self.problem, theta) if got is None else got[1]
 
 
+def residuals_of(problem: Problem) -> Callable[[NDArray[np.float64]], NDArray[np.float64]]:
+    """``problem.residuals``, from the table wherever it answers (values only; those of ``problem.residuals``
+    bit for bit where the model's evaluator asks the table too), else ``problem.residuals`` itself (the march).
+
+    What the fits evaluate away from the minimiser (the linearisation check, the covariance's differences, the
+    profiles) takes it, as the minimiser takes the table: the chi^2 they compare with the minimum is then the
+    minimum's own, and it costs some 0.1 ms where the compiled march's values cost 0.5 ms (a process that has
+    loaded the march answers the model's curves with it: ``models.osl.tabulated.CURVES``)."""
+    if not applies(problem):
+        return problem.residuals
+
+    def table_first(theta: NDArray[np.float64]) -> NDArray[np.float64]:
+        got = _table_values(problem, theta)
+        if got is None:
+            return problem.residuals(theta)
+        return (problem.m_e - got) / problem.weight_error / math.sqrt(problem.m_t.size)
+
+    return table_first
+
+
+def chi2_of(problem: Problem) -> Callable[[NDArray[np.float64]], float]:
+    """chi^2 = N sum r_i^2 of ``residuals_of(problem)`` (the residuals carry 1/sqrt(N))."""
+    fun, n = residuals_of(problem), problem.m_t.size
+
+    def chi2(theta: NDArray[np.float64]) -> float:
+        r = fun(theta)
+        return float(n * (r @ r))
+
+    return chi2
+
+
+def _point(problem: Problem, theta: NDArray[np.float64]) -> tuple[float, float, float, float] | None:
+    """(eta1, eta2, the mass unit in g, M_inf over it) of the problem's parameters theta; None outside the
+    admissible domain (where ``problem.residuals`` says so: 1e6)."""
+    from models.osl import params as osl_params
+
+    try:
+        canonical = problem.spec.normalise(problem.params(theta), problem.column)
+    except ValueError:
+        return None
+    e1, e2 = canonical["eta1"], canonical["eta2"]
+    column = problem.column
+    return (e1, e2, osl_params.mass_unit_g(column.density_g_cm3, column.diameter_cm, 3),
+            osl_params.m_inf_unit(e1, e2, column.mu_w, 3))
+
+
+def _table_values(problem: Problem, theta: NDArray[np.float64]) -> NDArray[np.float64] | None:
+    """The model's values M_inf f0 + Q fQ at theta from the table (None where it does not answer), as
+    ``models.registry`` makes them from the table's values."""
+    from models.osl import tabulated
+
+    point = _point(problem, theta)
+    if point is None:
+        return None
+    e1, e2, unit, m_inf_u = point
+    m_inf = unit * m_inf_u
+    got = tabulated.values(problem.m_t / m_inf, e1, e2, problem.column.mu_w, 3, problem.options.resolution)
+    return None if got is None else m_inf * got[0] + problem.q * got[1]
+
+
+def values_of(problem: Problem) -> Callable[[NDArray[np.float64]], NDArray[np.float64]]:
+    """The model's values (g) at theta, values only, from the table wherever it answers (as ``residuals_of``),
+    else ``problem.model``'s."""
+    def values(theta: NDArray[np.float64]) -> NDArray[np.float64]:
+        got = _table_values(problem, theta) if applies(problem) else None
+        return np.asarray(problem.model(theta, estimates=False).mass_apparent_g) if got is None else got
+
+    return values
+
+
+def covers(problem: Problem, theta: NDArray[np.float64]) -> bool:
+    """True if the table answers the problem's model at theta (served, the parameters in a patch that holds
+    every point): where it does not, the fit marches there."""
+    if not applies(problem):
+        return False
+    from models.osl import tabulated
+
+    point = _point(problem, theta)
+    if point is None:
+        return False
+    e1, e2, unit, m_inf_u = point
+    return tabulated._prepared(problem.m_t / (unit * m_inf_u), e1, e2, problem.column.mu_w, 3,
+                               problem.options.resolution) is not None
+
+
 def applies(problem: Problem) -> bool:
     """True where ``objective`` gives the table's exact Jacobian (served, and only eta1 / eta2 free): the
     fits then minimise with ``minimise``."""
@@ -122,7 +210,7 @@ def applies(problem: Problem) -> bool:
 
 
 def minimise(problem: Problem, x0: NDArray[np.float64], lo: NDArray[np.float64], hi: NDArray[np.float64],
-             tolerance: float, max_evaluations: int = 200) -> OptimizeResult | None:
+             tolerance: float, max_evaluations: int = 200, warm: OptimizeResult | None = None) -> OptimizeResult | None:
     """The minimum of the table's residuals from ``x0`` within the bounds, by Levenberg-Marquardt on their
     exact Jacobian (with NL2SOL's secant term for the residuals' own curvature): at most two parameters, so
     each iteration is a 2 x 2 solve (least_squares' trust-region machinery costs more per iteration than the
@@ -135,19 +223,28 @@ def minimise(problem: Problem, x0: NDArray[np.float64], lo: NDArray[np.float64],
     column of the Jacobian to ``tolerance``, or where no damped step lowers the cost (at the minimum to
     rounding).  Not on a small decrease of an accepted step: in a long flat valley (the eta1-eta2 valley
     of single fills) a damped step gains little while the minimum is still far along it.  Returns
-    least_squares' fields (x, cost, fun, jac, grad, nfev, njev, status, success, message)."""
+    least_squares' fields (x, cost, fun, jac, grad, nfev, njev, status, success, message).  ``warm``: an earlier
+    result of this minimiser on this problem that ends at x0 (a polish at a finer tolerance of a minimum found at
+    a coarse one): its residuals and Jacobian there spare the first evaluation.  (Going on with its secant term
+    and damping too stopped the polish after one step, short of the minimum by 1e-4 standard errors: the
+    secant term built far from the minimum overstates the curvature there.)"""
     x = np.clip(np.asarray(x0, dtype=np.float64), lo, hi)
-    got = _residuals_and_jacobian(problem, x)
-    if got is None:
-        return None
-    r, jac = got
+    state = warm if warm is not None and getattr(warm, "table_minimiser", False) and np.array_equal(warm.x, x) \
+        else None
+    if state is not None:
+        r, jac = state.fun, state.jac
+    else:
+        got = _residuals_and_jacobian(problem, x)
+        if got is None:
+            return None
+        r, jac = got
     cost = 0.5 * float(r @ r)
     # the damping mu on More's scaling D (the largest diagonal of J^T J met so far), updated by the ratio of
     # the actual to the predicted decrease (Nielsen's rule: no step is wasted on a fixed schedule).  The model
     # Hessian is J^T J plus S, a secant estimate of sum_i r_i Hess(r_i) (Dennis, Gay and Welsch's NL2SOL
     # update, sized down where it overstates the curvature along a step): single-fill residuals are not
     # small, and Gauss-Newton alone overshoots along the curved valley and converges only linearly
-    nfev, mu, nu, status = 1, 1e-3, 2.0, 0
+    nfev, mu, nu, status = 0 if state is not None else 1, 1e-3, 2.0, 0
     d = np.zeros_like(x)
     s_hess = np.zeros((x.size, x.size))
     while status == 0:
@@ -162,14 +259,14 @@ def minimise(problem: Problem, x0: NDArray[np.float64], lo: NDArray[np.float64],
             status = 1
             break
         hess = a + s_hess
-        try:  # the secant term only where the model stays convex
-            np.linalg.cholesky(hess[np.ix_(free, free)])
-        except np.linalg.LinAlgError:
-            hess = a
-        h_free = hess[np.ix_(free, free)]
+        every = bool(free.all())
+        if not _positive_definite(hess if every else hess[np.ix_(free, free)]):  # the secant term only where
+            hess = a  # the model stays convex
+        h_free = hess if every else hess[np.ix_(free, free)]
+        g_free = g if every else g[free]
         try:  # the decrease the undamped step promises (its "decrement"): small at the minimum only, where a
             # damped step's small decrease can also mean a long flat valley still to go
-            promised = 0.5 * float(g[free] @ np.linalg.solve(h_free, g[free]))
+            promised = 0.5 * float(g_free @ _solve(h_free, g_free))
         except np.linalg.LinAlgError:
             promised = math.inf
         if 0.0 <= promised <= tolerance * cost:
@@ -178,7 +275,11 @@ def minimise(problem: Problem, x0: NDArray[np.float64], lo: NDArray[np.float64],
         while status == 0:
             step = np.zeros_like(x)
             try:
-                step[free] = np.linalg.solve(h_free + mu * np.diag(d[free]), -g[free])
+                damped = h_free + mu * np.diag(d if every else d[free])
+                if every:
+                    step = _solve(damped, -g_free)
+                else:
+                    step[free] = _solve(damped, -g_free)
             except np.linalg.LinAlgError:
                 return None
             x_new = np.clip(x + step, lo, hi)
@@ -209,9 +310,42 @@ def minimise(problem: Problem, x0: NDArray[np.float64], lo: NDArray[np.float64],
             mu *= nu
             nu *= 2.0
     return OptimizeResult(x=x, cost=cost, fun=r, jac=jac, grad=jac.T @ r, nfev=nfev, njev=nfev, status=status,
-                          success=status > 0, optimality=float(np.max(np.abs(jac.T @ r))),
+                          success=status > 0, optimality=float(np.max(np.abs(jac.T @ r))), table_minimiser=True,
                           message={1: "the gradient is below the tolerance", 2: "the cost changes by less than "
                                    "the tolerance", -1: "the evaluation budget is spent"}[status])
+
+
+def _positive_definite(a: NDArray[np.float64]) -> bool:
+    """True if the symmetric ``a`` is positive definite (numpy's Cholesky succeeds).  One or two parameters (the
+    table's fits) in plain floats: numpy's linear algebra costs some 25 microseconds a call on a 2 x 2, more than
+    the rest of an iteration."""
+    if a.shape[0] == 1:
+        return bool(a[0, 0] > 0.0)
+    if a.shape[0] == 2:
+        a00, a01, a11 = float(a[0, 0]), float(a[0, 1]), float(a[1, 1])
+        return a00 > 0.0 and a11 - a01 * a01 / a00 > 0.0
+    try:
+        np.linalg.cholesky(a)
+    except np.linalg.LinAlgError:
+        return False
+    return True
+
+
+def _solve(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The solution of a x = b (LinAlgError where a is singular): one or two unknowns in plain floats (Cramer's
+    rule), more by numpy."""
+    if a.shape[0] == 1:
+        if a[0, 0] == 0.0:
+            raise np.linalg.LinAlgError("singular 1 x 1")
+        return b / float(a[0, 0])
+    if a.shape[0] == 2:
+        a00, a01, a10, a11 = float(a[0, 0]), float(a[0, 1]), float(a[1, 0]), float(a[1, 1])
+        det = a00 * a11 - a01 * a10
+        if det == 0.0 or not math.isfinite(det):
+            raise np.linalg.LinAlgError("singular 2 x 2")
+        b0, b1 = float(b[0]), float(b[1])
+        return np.array([(a11 * b0 - a01 * b1) / det, (a00 * b1 - a10 * b0) / det])
+    return np.asarray(np.linalg.solve(a, b), dtype=np.float64)
 
 
 def _secant(s_hess: NDArray[np.float64], step: NDArray[np.float64], jac: NDArray[np.float64],
@@ -268,14 +402,14 @@ def _grid(n: int):
             e1.append(eta1)
             e2.append(table.eta2_of(eta1, lo_d + (hi_d - lo_d) * (d + 1.0) / 2.0))
             weights.append((ta[:, None] * np.cos(np.arange(patch.n_delta) * math.acos(d))).ravel())
-    traces = rows @ np.array(weights).T  # (2k, points): once per process
+    traces = rows.reshape(2 * k, -1) @ np.array(weights).T  # (2k, points), node by node: once per process
     eta1_a, eta2_a = np.array(e1), np.array(e2)
     m_inf_u = np.array([osl_params.m_inf_unit(u, v, table.MU_W, 3) for u, v in zip(e1, e2)])
     z_trip = np.sqrt(eta2_a * eta2_a + 4.0 * eta1_a) / eta1_a
     # the validity depth of each grid point (x; past it the model's value is M_inf, as the evaluations say)
     x_limit = np.array([_validity_x(u, v, n) for u, v in zip(e1, e2)])
-    return eta1_a, eta2_a, m_inf_u, z_trip, np.ascontiguousarray(traces[:k].T), np.ascontiguousarray(traces[k:].T), \
-        k, patch.s_max, x_limit
+    sig, mas = np.ascontiguousarray(traces[0::2].T), np.ascontiguousarray(traces[1::2].T)
+    return eta1_a, eta2_a, m_inf_u, z_trip, sig, mas, k, patch.s_max, x_limit
 
 
 def _validity_x(eta1: float, eta2: float, n: int) -> float:
@@ -320,14 +454,15 @@ def grid_chi2(problem: Problem) -> tuple[NDArray[np.float64], NDArray[np.float64
     return np.where(deep, np.inf, chi2), eta1, eta2
 
 
-def grid_starts(problem: Problem, chi2_found: float, lo: NDArray[np.float64],
-                hi: NDArray[np.float64]) -> list[tuple[NDArray[np.float64], float]] | None:
+def grid_starts(problem: Problem, chi2_found: float, lo: NDArray[np.float64], hi: NDArray[np.float64],
+                mapped: tuple | None = None) -> list[tuple[NDArray[np.float64], float]] | None:
     """The grid's local minima (of its 4-neighbourhood) below chi2_found + GRID_CHI2_MARGIN (``chi2_found``: the
     chi^2 of a minimum found so far, or inf for all of them), within the bounds, lowest first, as starts (in
     ``problem.free``'s order) with their chi^2; an empty list where the grid shows no valley that might be lower;
     None where the grid does not apply (not both eta1 and eta2 free, the problem not served, a resolution the
-    main patch does not hold): the caller runs its own starts."""
-    got = grid_chi2(problem)
+    main patch does not hold): the caller runs its own starts.  ``mapped``: ``grid_chi2(problem)``, where the
+    caller has it already."""
+    got = grid_chi2(problem) if mapped is None else mapped
     if got is None:
         return None
     chi2, eta1, eta2 = got
@@ -354,18 +489,13 @@ def _residuals_and_jacobian(problem: Problem,
     """(residuals, d residual_i / d theta_j) from the table; None where it does not answer.
 
     residual = (M_e - model) / w / sqrt(N), model = M_inf f0(x) + Q fQ(x), x = M_t / M_inf."""
-    from models.osl import params as osl_params
     from models.osl import tabulated
 
-    try:
-        canonical = problem.spec.normalise(problem.params(theta), problem.column)
-    except ValueError:  # outside the admissible domain: ``problem.residuals`` says so (1e6)
+    point = _point(problem, theta)
+    if point is None:
         return None
-    e1, e2 = canonical["eta1"], canonical["eta2"]
-    column = problem.column
-    mu_w = column.mu_w
-    unit = osl_params.mass_unit_g(column.density_g_cm3, column.diameter_cm, 3)
-    m_inf_u = osl_params.m_inf_unit(e1, e2, mu_w, 3)
+    e1, e2, unit, m_inf_u = point
+    mu_w = problem.column.mu_w
     m_inf = unit * m_inf_u
     x = problem.m_t / m_inf
     got = tabulated.values_and_gradient(x, e1, e2, mu_w, 3, problem.options.resolution, with_x=True)
@@ -377,9 +507,11 @@ def _residuals_and_jacobian(problem: Problem,
     dm_inf = unit * np.array([-m_inf_u / e1, -1.0 / (3.0 * e1)])  # d M_inf / d (eta1, eta2), g
     dx = -np.outer(dm_inf, x) / m_inf  # d x / d (eta1, eta2) at fixed M_t
     d_model = np.outer(dm_inf, f0) + m_inf * (df0 + f0_x * dx) + problem.q * (dfq + fq_x * dx)  # (2, n)
-    names = ("eta1", "eta2")
-    jac = np.column_stack([-d_model[names.index(name)] for name in problem.free]) / w[:, None]
-    return residuals, jac
+    rows = [_NAMES.index(name) for name in problem.free]
+    return residuals, (-d_model[rows] / w).T
+
+
+_NAMES = ("eta1", "eta2")
 
 
 def _differenced(problem: Problem, theta: NDArray[np.float64]) -> NDArray[np.float64]:

@@ -25,16 +25,16 @@ friction or resolution, a 2D column, parameters in no patch, a point deeper than
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
 
+from models.osl import table_floats
 from models.osl import table_layout as _layout
 from models.osl.table_layout import (  # the layout both evaluators read; re-exported, as build and tests use it
-    LAYOUT,
+    LAYOUT,  # noqa: F401 - re-exported
     MARGIN_CELLS,  # noqa: F401 - re-exported
     MU_W,
     NEAR_CUSP_CELLS,
@@ -86,13 +86,14 @@ def _basis(t: float, n: int) -> NDArray[np.float64]:
     return np.cos(np.arange(n) * math.acos(min(max(t, -1.0), 1.0)))
 
 
-@dataclass(frozen=True)
 class Traces:
-    """The wall shear sigma_rz(R, j h_n) / (rho g R) of the three marches at one parameter set."""
+    """The wall shear sigma_rz(R, j h_n) / (rho g R) of the three marches at one parameter set.  (A plain
+    class: a dataclass costs a fresh process's import about a millisecond to make.)"""
 
-    coarsest: NDArray[np.float64]
-    coarse: NDArray[np.float64]
-    fine: NDArray[np.float64]
+    __slots__ = ("coarsest", "coarse", "fine")
+
+    def __init__(self, coarsest: NDArray[np.float64], coarse: NDArray[np.float64], fine: NDArray[np.float64]) -> None:
+        self.coarsest, self.coarse, self.fine = coarsest, coarse, fine
 
 
 class PatchTable:
@@ -114,37 +115,61 @@ class PatchTable:
         a, d = self.patch.coordinates(eta1, eta2)
         return _basis(a, self.patch.n_eta1), _basis(d, self.patch.n_delta)
 
-    def trace(self, eta1: float, eta2: float, n: int) -> NDArray[np.float64]:
-        """The wall trace of the march at resolution n (a held trace) at covered (eta1, eta2)."""
+    def trace(self, eta1: float, eta2: float, n: int, count: int | None = None) -> NDArray[np.float64]:
+        """The wall trace of the march at resolution n (a held trace) at covered (eta1, eta2): its first
+        ``count`` nodes (None: all)."""
         ta, td = self.weights(eta1, eta2)
-        # a matrix-vector product (a threaded BLAS's matrix product takes milliseconds on a loaded machine)
-        return np.outer(ta, td).ravel() @ self.coef[n]
+        return self.trace_of(np.outer(ta, td).ravel(), n, count)
+
+    def trace_of(self, w: NDArray[np.float64], n: int, count: int | None = None) -> NDArray[np.float64]:
+        """``trace`` from the products ``w`` of the two bases (in the coefficients' row order): a curve makes
+        them once for its three traces and its values."""
+        # a matrix-vector product on the first count nodes (a threaded BLAS's matrix product takes
+        # milliseconds on a loaded machine)
+        return self.coef.rows(n, count) @ w
 
     def traces(self, eta1: float, eta2: float, n: int) -> Traces:
         """The three wall traces of a curve at resolution n (one the patch answers) at covered (eta1, eta2)."""
         return Traces(*(self.trace(eta1, eta2, v) for v in resolutions(n)))
 
-    def richardson(self, n: int) -> tuple[NDArray[np.float64], int]:
+    def richardson(self, n: int, nodes: int | None = None) -> tuple[NDArray[np.float64], int]:
         """The coefficients of the Richardson-extrapolated wall trace of the curve at resolution n, node by node,
-        and its node count k: rows 0..k-1 give sigma_rz(R, j h), rows k..2k-1 the part of M_e(j h) / h that
-        depends on the parameters, from the trace integral M_e(j h) = h sum_i<j (1 - sigma_i - sigma_i+1) (3D),
-        so that M_e / h = j + (that row) . w.  Linear in the traces' coefficients, so a value needs only the
-        rows of its own nodes.  Made once per resolution."""
-        if n in self._richardson:
-            return self._richardson[n]
-        coarse, fine = self.coef[n], self.coef[2 * n]
-        k = coarse.shape[1]
-        sigma = (4.0 * fine[:, : 2 * k : 2] - coarse) / 3.0
+        and the node count p they hold: (p, 2, terms), [j, 0] giving sigma_rz(R, j h), [j, 1] the part of
+        M_e(j h) / h that depends on the parameters, from the trace integral M_e(j h) = h sum_i<j (1 - sigma_i -
+        sigma_i+1) (3D), so that M_e / h = j + ([j, 1]) . w.  Linear in the traces' coefficients, so values need
+        only the rows of their nodes: the first nodes' rows are one contiguous block.  At least the first
+        ``nodes`` nodes (None: all of the trace's, ``patch.trace_nodes(n)``): made as deep as first asked and
+        half a round trip more (a curve to x = 4 reads about half of them), and once more, whole, if a deeper
+        request comes; the integral is a running sum, so a node's row is the same bits however deep the rows
+        were made."""
+        full = self.patch.trace_nodes(n)
+        want = full if nodes is None else min(max(nodes, 4), full)
+        got = self._richardson.get(n)
+        if got is not None and got[1] >= want:
+            return got
+        # with half a round trip to spare (the next request of a fit or a scan is a little deeper)
+        p = min(want + n // 2, full) if got is None else full
+        coarse, fine = self.coef.rows(n, p), self.coef.rows(2 * n, 2 * p - 1)
+        out = np.empty((p, 2, coarse.shape[1]))
+        sigma, mass = out[:, 0], out[:, 1]
+        np.multiply(fine[::2], 4.0, out=sigma)  # (4 sigma(2N) - sigma(N)) / 3 at the coarse nodes
+        sigma -= coarse
+        sigma /= 3.0
 
-        def integral(c: NDArray[np.float64]) -> NDArray[np.float64]:
-            out = np.zeros_like(c)
-            np.cumsum(c[:, 1:] + c[:, :-1], axis=1, out=out[:, 1:])
-            return -out
+        def running(c: NDArray[np.float64]) -> NDArray[np.float64]:
+            # sum_i<j (c_i + c_i+1): the trace integral over h, without its sign
+            acc = np.empty_like(c)
+            acc[0] = 0.0
+            np.add(c[1:], c[:-1], out=acc[1:])
+            np.cumsum(acc[1:], axis=0, out=acc[1:])
+            return acc
 
-        # M_e(2N) at its node 2j over h_fine = h/2 is twice M_e/h; (4 M_f - M_c)/3 over h is (2 F - C)/3
-        mass = (2.0 * integral(fine)[:, : 2 * k : 2] - integral(coarse)) / 3.0
-        # node-major, sigma's nodes then the mass part's: a point's nodes are a gather of whole rows
-        self._richardson[n] = (np.ascontiguousarray(np.concatenate([sigma, mass], axis=1).T), k)
+        # M_e(2N) at its node 2j over h_fine = h/2 is twice M_e/h; (4 M_f - M_c)/3 over h is (2 F - C)/3 with
+        # F, C the integrals (minus the running sums)
+        np.multiply(running(fine)[::2], -2.0, out=mass)
+        mass += running(coarse)
+        mass /= 3.0
+        self._richardson[n] = (out, p)
         return self._richardson[n]
 
     def bounds(self, s: NDArray[np.float64], n: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -154,17 +179,28 @@ class PatchTable:
 
 
 class _Blocks:
-    """The coefficients of each trace, by resolution, as contiguous float64 blocks made on first use."""
+    """The coefficients of each trace, by resolution, as contiguous node-major float64 blocks (nodes, terms),
+    made on first use: a trace's first nodes are then its first rows, and its integral runs along rows.  ``rows``
+    converts only the first nodes a request reads (and half a round trip more), the whole block on a deeper one:
+    a fresh process's first curve reads about half of them."""
 
     def __init__(self, raw: NDArray, spans: dict[int, tuple[int, int]]) -> None:
         self.raw, self.spans = raw, spans
         self.made: dict[int, NDArray[np.float64]] = {}
 
+    def rows(self, n: int, count: int | None) -> NDArray[np.float64]:
+        """The first ``count`` nodes' rows of trace n (None: all)."""
+        lo, hi = self.spans[n]
+        full = int(hi - lo)
+        want = full if count is None else min(count, full)
+        got = self.made.get(n)
+        if got is None or got.shape[0] < want:
+            upto = full if got is not None else min(want + n // 2, full)
+            got = self.made[n] = np.ascontiguousarray(self.raw[:, lo:lo + upto].T, dtype=np.float64)
+        return got[:want]
+
     def __getitem__(self, n: int) -> NDArray[np.float64]:
-        if n not in self.made:
-            lo, hi = self.spans[n]
-            self.made[n] = np.ascontiguousarray(self.raw[:, lo:hi], dtype=np.float64)
-        return self.made[n]
+        return self.rows(n, None)
 
 
 class Table:
@@ -184,14 +220,19 @@ class Table:
 
 @lru_cache(maxsize=1)
 def load() -> Table | None:
-    """The shipped table, or None if it has not been built (or was built for another layout)."""
-    if not TABLE_PATH.exists():
+    """The shipped table, or None if it has not been built (or was built for another layout).
+
+    Read as ``table_floats`` reads it (the one reader of the file's layout): the npz is an uncompressed zip,
+    so each array is a view of the memory-mapped file (``numpy.frombuffer``, no copy).  ``numpy.load`` took
+    some 20 ms of a fresh process's first evaluation (importing ``zipfile`` and ``shutil``, reading and
+    copying every member); the mapping costs well under a millisecond, and only the pages of the
+    coefficients a curve uses are read."""
+    names = [f"{kind}_{i}" for i in range(len(PATCHES)) for kind in ("coef", "bound_f0", "bound_fq")]
+    got = table_floats.read_arrays(names, str(TABLE_PATH))
+    if got is None:
         return None
-    with np.load(TABLE_PATH) as npz:
-        data = {k: npz[k] for k in npz.files}
-    if "layout" not in data or not np.array_equal(data["layout"], np.array(LAYOUT, dtype=np.float64)):
-        return None
-    return Table(data)
+    # the buffer's own format ('f' or 'd') gives the dtype; read-only views of the mapping
+    return Table({name: np.asarray(flat).reshape(shape) for name, (flat, shape) in got.items()})
 
 
 def find(eta1: float, eta2: float, mu_w: float, dimension: int, resolution: int,
