@@ -30,15 +30,15 @@ k delta > 1 would: conservative, a value there is flagged rather than trusted.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from typing import NamedTuple
 
 from models._checks import InadmissibleParameters, require_finite, require_in_range, require_positive
 from models.janssen import wall_friction
 
 
-@dataclass(frozen=True)
-class Characteristics:
-    """Slopes c+ > 0 > c- (as c_plus, minus_c_minus = |c-|) and derived lattice constants."""
+class Characteristics(NamedTuple):
+    """Slopes c+ > 0 > c- (as c_plus, minus_c_minus = |c-|) and derived lattice constants.  (Value types here
+    are named tuples: a dataclass costs a fresh process's import several times as much to make.)"""
 
     c_plus: float
     c_minus_abs: float
@@ -143,8 +143,7 @@ def osl_m_inf_g(
     return mass_unit_g(density_g_cm3, diameter_cm, dimension) * m_inf_unit(e1, e2, mu_w, dimension)
 
 
-@dataclass(frozen=True)
-class SingularDepths:
+class SingularDepths(NamedTuple):
     """Closed-form singular depths of 3D OSL with eta2 > 0, in x = M_t / M_inf (inf if none)."""
 
     delta: float

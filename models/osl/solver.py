@@ -49,9 +49,9 @@ import sys
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from types import ModuleType
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
 
 from models._checks import as_finite_array, require_in_range, require_non_negative
 from models.osl import DEFAULT_RESOLUTION, DEFAULT_TOLERANCE  # defined there, used and re-exported here
@@ -62,6 +62,9 @@ from models.osl.params import (
     require_admissible,
     singular_depths,
 )
+
+if TYPE_CHECKING:  # annotations only (numpy.typing costs a fresh process's import about a millisecond)
+    from numpy.typing import ArrayLike, NDArray
 
 X_CAP = 60.0  # deepest x ever marched; beyond it the deep asymptote is returned
 _N_PROBES = 6
@@ -106,9 +109,9 @@ def _lattice_nodes(c_plus: float, round_trip_depth: float, n: int, z_max: float)
     return (math.ceil((z_max + 1.0 / c_plus) / h) + 2) * (n + 1.0)
 
 
-@dataclass(frozen=True)
-class TensionCheck:
-    """Minimum sigma_zz of the combined (gravity + overload) field, in units of rho g R.
+class TensionCheck(NamedTuple):
+    """Minimum sigma_zz of the combined (gravity + overload) field, in units of rho g R (a named tuple, as
+    ``params``' value types).
 
     The check covers depths down to the first focus of the corner front on the axis (R/|c-|):
     from there on the overload field is unbounded near the reflected fronts in the continuum limit,

@@ -27,9 +27,9 @@ from __future__ import annotations
 import math
 from functools import lru_cache
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-from numpy.typing import NDArray
 
 from models.osl import table_floats
 from models.osl import table_layout as _layout
@@ -46,6 +46,9 @@ from models.osl.table_layout import (  # the layout both evaluators read; re-exp
     eta2_of,
     resolutions,
 )
+
+if TYPE_CHECKING:  # annotations only (numpy.typing costs a fresh process's import about a millisecond)
+    from numpy.typing import NDArray
 
 TABLE_PATH = Path(_layout.TABLE_PATH)
 # True: the model's evaluations (models.registry: predict, fits) ask the table first; False: they always march

@@ -25,12 +25,15 @@ from __future__ import annotations
 import math
 import sys
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
 
 from models._checks import require_in_range, require_non_negative
 from models.osl import DEFAULT_RESOLUTION, DEFAULT_TOLERANCE, lattice_numpy, solver, table
+
+if TYPE_CHECKING:  # annotations only (numpy.typing costs a fresh process's import about a millisecond)
+    from numpy.typing import ArrayLike, NDArray
 
 _C_D = 2.0  # 3D: fQ = 1 - 2 sigma_rz(R, H) / (rho g R)
 
