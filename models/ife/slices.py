@@ -49,8 +49,7 @@ The full IFE stress field (method of characteristics) is in ``models.ife.moc``.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NamedTuple
 
 from models._checks import require_in_range, require_positive
 from models.janssen import janssen_apparent_mass_g
@@ -63,9 +62,8 @@ VERSION = "ife-slice/1"
 FORMS = ("slice", "deep")
 
 
-@dataclass(frozen=True)
-class IfeWallRatio:
-    """Coulomb state at the wall for given (phi, phi_w).
+class IfeWallRatio(NamedTuple):
+    """Coulomb state at the wall for given (phi, phi_w) (a named tuple: cheaper to make at import than a dataclass).
 
     Attributes
     ----------
