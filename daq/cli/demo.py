@@ -21,8 +21,9 @@ from typing import TYPE_CHECKING, Any
 from daq.cli.common import EXIT_FAILURE, EXIT_OK, UsageError, integer, open_store
 
 if TYPE_CHECKING:  # the procedure and the store are imported by the handler, not to parse arguments
+    from daq.cli.benches import FillDone
     from daq.procedure.campaign import CampaignResult, FillSpec
-    from daq.procedure.fill import FillResult
+    from daq.procedure.plan import FillPlan
 
 # Compaction follows a logarithmic law, so taps growing by ~sqrt(2) a step sweep the density in
 # steps of 0.003-0.011 g/cm3 (paper scene: 1.517 after 1 tap, 1.600 after 128).  Steps that close
@@ -60,6 +61,9 @@ def add_parsers(sub) -> None:
                         "TOML file (default paper)")
     p.add_argument("--db", metavar="URL", help="SQLAlchemy URL (default $SILOLAB_DB or sqlite:///silolab.db)")
     p.add_argument("--out", default="silolab-demo", metavar="DIR", help="where the figures go (default ./silolab-demo)")
+    p.add_argument("--benches", type=integer("--benches", 1, 16, "benches"), default=None, metavar="N",
+                   help="simulated benches acquiring the campaign at once, one process each (default: one per "
+                        "core, at most 2; 1 = in this process)")
     p.add_argument("--realtime", action="store_true",
                    help="run the rig at bench speed (use with small --masses/--fills)")
     p.add_argument("--no-serve", action="store_true", help="end after the summary instead of serving")
@@ -84,14 +88,18 @@ def run(args: argparse.Namespace) -> int:
     except ValueError as exc:  # unknown scene, bad TOML (the simulator names the problem)
         raise UsageError(f"--scene {args.scene!r}: {exc}") from None
     try:
-        fills, overloads = _plan_campaign(rig, args)
-        result = _acquire(rig, fills, engine, args)
+        fills, overloads = plan_campaign(rig, args)
+        result, dead = _acquire(rig, fills, engine, args)
     finally:
         simulator.close_rig("demo")
     if not result.completed:
         print("daq demo: no fill completed; nothing to summarise", file=sys.stderr)
         return EXIT_FAILURE
     _report(engine, result, rig, overloads, Path(args.out))
+    if dead:  # the summary is of what was stored, not of the whole campaign: say so last, and do not serve it
+        print(f"daq demo: {dead} bench(es) died: the summary above is of the fills stored, not of the whole "
+              "campaign", file=sys.stderr)
+        return EXIT_FAILURE
     if args.no_serve:
         return EXIT_OK
     from daq.cli import serve as serve_cmd
@@ -99,7 +107,9 @@ def run(args: argparse.Namespace) -> int:
     return serve_cmd.run(argparse.Namespace(host=args.host, port=args.port, db=args.db, log_level="warning"))
 
 
-def _plan_campaign(rig: Any, args: argparse.Namespace) -> tuple[list[FillSpec], tuple[float, ...]]:
+def plan_campaign(rig: Any, args: argparse.Namespace) -> tuple[list[FillSpec], tuple[float, ...]]:
+    """The campaign's fills in the order a lab makes them (``args.masses`` x ``args.fills``, then the
+    overload series), and its overloads."""
     from daq.procedure.campaign import series
     from models.spacing import sqrt_spaced_masses_g
 
@@ -119,33 +129,75 @@ def _smallest_gaugeable_mass_g(scene: Any) -> float:
     return math.ceil(1.1 * scene.tapper.gauge_min_mm / 10.0 * area_cm2 * scene.compaction.max_density_g_cm3)
 
 
-def _acquire(rig: Any, fills: list[FillSpec], engine: Any, args: argparse.Namespace) -> CampaignResult:
-    from daq.cli.signals import stop_on_signals
-    from daq.procedure.campaign import run_campaign
-    from daq.procedure.fill import StopToken
+def fill_template(rig: Any) -> FillPlan:
+    """The procedure of every fill of the demo on ``rig`` (its mass and overload are set per fill)."""
     from daq.procedure.plan import FillPlan, RelaxCriterion
-    from daq.rig.bench import open_sim_bench, sim_fill_metadata
+    from daq.rig.bench import sim_fill_metadata
+
+    return FillPlan(mass_total_g=1.0, tap_schedule=TAP_SCHEDULE, lower_um=LOWER_UM, relax=RelaxCriterion(**RELAX),
+                    diameter_cm=float(rig.scene.rig.diameter_cm), metadata=sim_fill_metadata(rig))
+
+
+def _acquire(rig: Any, fills: list[FillSpec], engine: Any, args: argparse.Namespace) -> tuple[CampaignResult, int]:
+    """Acquire the campaign on ``args.benches`` benches; return what was acquired and how many benches died."""
+    from daq.cli import benches as benches_mod
+    from daq.cli.signals import stop_on_signals
+    from daq.procedure.fill import StopToken
     from daq.store import resolve_db_url
     from daq.store.engine import redact_url
-    from daq.store.writer import RunWriter
 
-    bench = open_sim_bench(rig)
-    template = FillPlan(mass_total_g=1.0, tap_schedule=TAP_SCHEDULE, lower_um=LOWER_UM, relax=RelaxCriterion(**RELAX),
-                        diameter_cm=float(rig.scene.rig.diameter_cm), metadata=sim_fill_metadata(rig))
+    template = fill_template(rig)
     campaign = f"demo-{args.scene}-seed{args.seed}-{time.strftime('%Y%m%dT%H%M%S')}"
-    print(f"daq demo: campaign {campaign}: {len(fills)} fills on scene {args.scene!r} (seed {args.seed}) "
+    n = max(1, min(args.benches or benches_mod.default_benches(), len(fills)))
+    jobs = benches_mod.plan_jobs(fills, n, seed=args.seed, scene=args.scene, realtime=args.realtime,
+                                 db_url=resolve_db_url(args.db), campaign=campaign, template=template)
+    on = f" on {n} benches" if n > 1 else ""
+    print(f"daq demo: campaign {campaign}: {len(fills)} fills{on} on scene {args.scene!r} (seed {args.seed}) "
           f"into {redact_url(resolve_db_url(args.db))}", file=sys.stderr)
     progress = _FillProgress(len(fills), sys.stderr)
     token = StopToken()
-    config = {"sim": {"scene": args.scene, "seed": args.seed, "realtime": args.realtime}, "demo": True}
-    try:
+    if n == 1:  # in this process, on the rig the caller opened, as the demo always ran
         with stop_on_signals(token):
-            result = run_campaign(fills, template, bench, RunWriter(engine), campaign=campaign, stop=token,
-                                  on_fill=progress, config=config)
-    finally:
-        bench.devices.close()
+            result = benches_mod.run_bench(jobs[0], engine, token, progress)
+        progress.done(result)
+        return result, 0
+    received: list[int] = []
+    done: list[benches_mod.FillDone] = []
+
+    def on_fill(fill: benches_mod.FillDone) -> None:
+        done.append(fill)
+        progress(fill)
+
+    def on_start(job: benches_mod.BenchJob, pid: int) -> None:
+        progress.say(f"daq demo: bench {job.index + 1} of {n} (rig {job.rig_name!r}, seed {job.seed}, pid {pid}): "
+                     f"{len(job.fills)} fills")
+
+    with stop_on_signals(token, on_signal=received.append):
+        failures = benches_mod.run_parallel(jobs, received=received, on_fill=on_fill, on_start=on_start)
+    result = benches_mod.merge(done, stopped_early=token.requested or bool(failures))
     progress.done(result)
-    return result
+    if failures:
+        _report_failures(failures, engine)
+    return result, len(failures)
+
+
+def _report_failures(failures: list[Any], engine: Any) -> None:
+    """Say which benches died, what they did not acquire, and mark the runs they left open."""
+    from daq.store.recovery import mark_interrupted_runs
+
+    for f in failures:
+        print(f"daq demo: bench {f.bench + 1} (pid {f.pid}) died ({f.why}) after {f.fills_done} of its "
+              f"{f.fills_planned} fills; the other {f.fills_planned - f.fills_done} were not acquired", file=sys.stderr)
+        if f.trace:
+            sys.stderr.write(f.trace)
+    try:
+        marked = mark_interrupted_runs(engine)
+    except Exception as exc:  # noqa: BLE001 (the next `daq runs` marks them as well)
+        print(f"daq demo: could not mark the runs left open: {exc}", file=sys.stderr)
+        return
+    if marked:
+        print(f"daq demo: run(s) {', '.join(map(str, marked))} left open by a dead bench marked interrupted",
+              file=sys.stderr)
 
 
 class _FillProgress:
@@ -154,23 +206,31 @@ class _FillProgress:
     def __init__(self, total: int, stream: Any) -> None:
         self.total, self.stream, self.live = total, stream, stream.isatty()
         self.started = time.monotonic()
+        self.count = 0
 
-    def __call__(self, i: int, spec: FillSpec, fill: FillResult) -> None:
+    def __call__(self, fill: FillDone) -> None:
         from daq.store import RunStatus
 
-        done = i + 1
+        self.count += 1
+        done = self.count
         elapsed = time.monotonic() - self.started
         left = elapsed / done * (self.total - done)
-        rho = (f"rho {fill.steps[0].density_g_cm3:.3f}->{fill.steps[-1].density_g_cm3:.3f}"
-               if fill.steps else "no steps")
+        spec = fill.spec
+        rho = (f"rho {fill.density_range_g_cm3[0]:.3f}->{fill.density_range_g_cm3[1]:.3f}"
+               if fill.density_range_g_cm3 else "no steps")
         line = (f"fill {done}/{self.total}: M_t {spec.mass_total_g:g} g, Q {spec.overload_g:g} g, "
-                f"{len(fill.steps)} steps, {rho}, {fill.status.value}   [{elapsed:.0f} s, ~{left:.0f} s left]")
+                f"{fill.n_steps} steps, {rho}, {fill.status.value}   [{elapsed:.0f} s, ~{left:.0f} s left]")
         if fill.status is not RunStatus.COMPLETED:
             self.stream.write(("\r\x1b[K" if self.live else "") + f"{line}: {fill.reason.splitlines()[0]}\n")
         elif self.live:
             self.stream.write("\r\x1b[K" + line)
         elif done % 25 == 0 or done == self.total:
             self.stream.write(line + "\n")
+        self.stream.flush()
+
+    def say(self, line: str) -> None:
+        """Write a line of its own (clearing a status line being redrawn)."""
+        self.stream.write(("\r\x1b[K" if self.live else "") + line + "\n")
         self.stream.flush()
 
     def done(self, result: CampaignResult) -> None:
@@ -228,6 +288,10 @@ def _report(engine: Any, result: CampaignResult, rig: Any, overloads: tuple[floa
     _clear_earlier_figures(out_dir, keep=written)
     print("Figures: " + ", ".join(str(p) for p in written))
     print(f"\n## What accuracy costs in lab time (rho* = {middle:.2f} g/cm3, bootstrap over fills)\n")
-    print(report.lab_time_table(unloaded, middle, result.mean_fill_time_s))
+    try:
+        print(report.lab_time_table(unloaded, middle, result.mean_fill_time_s))
+    except ValueError as exc:  # a campaign stopped early: too few masses to bootstrap
+        print(f"(not computed: {exc})")
+        return
     print(f"\n(one fill = {result.mean_fill_time_s / 60:.1f} min of bench time in this scene: taps, lowering and "
           f"relaxation; pouring not included)")

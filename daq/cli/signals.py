@@ -16,7 +16,7 @@ from __future__ import annotations
 import os
 import signal
 import sys
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 
 from daq.procedure.fill import StopRequested, StopToken
@@ -25,27 +25,33 @@ SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
 @contextmanager
-def stop_on_signals(token: StopToken, *, keep_ignoring: bool = False) -> Iterator[None]:
+def stop_on_signals(token: StopToken, *, keep_ignoring: bool = False, quiet: bool = False,
+                    on_signal: Callable[[int], None] | None = None) -> Iterator[None]:
     """First SIGINT/SIGTERM: ask the procedure to stop; second: stop now; any later one: ignored.
 
     On leaving, the previous handlers come back, except with ``keep_ignoring`` once a signal was
     received: both then stay ignored until the process exits (a late second Ctrl-C must not turn
-    a recorded run into a traceback, a second JSON object or exit code -2).
+    a recorded run into a traceback, a second JSON object or exit code -2).  ``quiet`` says
+    nothing on stderr (a bench worker of ``daq demo``: its parent says it once for all);
+    ``on_signal`` is called with every signal received, first (the parent notes it for them).
     """
     received = 0
+    say = (lambda _line: None) if quiet else _say
 
     def handler(signum: int, _frame: object) -> None:
         nonlocal received
         received += 1
+        if on_signal is not None:
+            on_signal(signum)
         name = signal.Signals(signum).name
         if received == 1:
             token.request(f"stopped by operator ({name})")
             if token.waiting_for_operator:  # blocked on a prompt: nothing to finish first
                 raise StopRequested(f"{token.reason} while waiting for the fill")
-            _say("\ndaq: stopping after the current reading (Ctrl-C again to stop now)")
+            say("\ndaq: stopping after the current reading (Ctrl-C again to stop now)")
         elif received == 2:
             token.stop_now = True
-            _say(f"daq: stopping now ({name} again); further signals are ignored until the run is recorded")
+            say(f"daq: stopping now ({name} again); further signals are ignored until the run is recorded")
             if token.interruptible:
                 token.interrupted = True  # delivered, once
                 raise KeyboardInterrupt
