@@ -218,7 +218,7 @@ class BenchFailure:
 
 
 @contextmanager
-def _signals_held() -> Iterator[None]:
+def signals_held() -> Iterator[None]:
     """While starting workers: SIGINT/SIGTERM blocked (kept pending, not lost) and ignored, so that the
     children start with them ignored (an ignored signal stays ignored across exec; a handled one would
     be the default again, and kill a worker before it listens)."""
@@ -248,7 +248,7 @@ def run_parallel(jobs: Sequence[BenchJob], *, received: list[int], on_fill: Call
     ctx = multiprocessing.get_context("spawn")
     workers: list[_Worker] = []
     try:
-        with _signals_held():
+        with signals_held():
             for job in jobs:
                 events_in, events_out = ctx.Pipe(duplex=False)
                 watch_in, watch_out = ctx.Pipe(duplex=False)

@@ -22,6 +22,7 @@ from daq.cli.common import EXIT_FAILURE, EXIT_OK, UsageError, integer, open_stor
 
 if TYPE_CHECKING:  # the procedure and the store are imported by the handler, not to parse arguments
     from daq.cli.benches import FillDone
+    from daq.cli.report_worker import LabTimeWorker
     from daq.procedure.campaign import CampaignResult, FillSpec
     from daq.procedure.plan import FillPlan
 
@@ -74,6 +75,7 @@ def add_parsers(sub) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Acquire the campaign, summarise and plot it, then serve it (``daq demo``)."""
+    from daq.cli.benches import default_benches
     from daq.cli.serve import check_port_free
 
     if not args.no_serve:  # before the campaign, not after it: a busy port would waste the whole run
@@ -87,15 +89,23 @@ def run(args: argparse.Namespace) -> int:
         rig = simulator.open_rig("demo", scene=args.scene, seed=args.seed, realtime=args.realtime)
     except ValueError as exc:  # unknown scene, bad TOML (the simulator names the problem)
         raise UsageError(f"--scene {args.scene!r}: {exc}") from None
+    helper = None
     try:
         fills, overloads = plan_campaign(rig, args)
-        result, dead = _acquire(rig, fills, engine, args)
+        benches = max(1, min(args.benches or default_benches(), len(fills)))
+        if benches > 1:  # a core for each bench: the report's lab-time table gets one of its own too
+            from daq.cli.report_worker import LabTimeWorker
+
+            helper = LabTimeWorker()
+        result, dead = _acquire(rig, fills, engine, args, benches)
+        if not result.completed:
+            print("daq demo: no fill completed; nothing to summarise", file=sys.stderr)
+            return EXIT_FAILURE
+        _report(engine, result, rig, overloads, Path(args.out), helper)
     finally:
         simulator.close_rig("demo")
-    if not result.completed:
-        print("daq demo: no fill completed; nothing to summarise", file=sys.stderr)
-        return EXIT_FAILURE
-    _report(engine, result, rig, overloads, Path(args.out))
+        if helper is not None:
+            helper.close()
     if dead:  # the summary is of what was stored, not of the whole campaign: say so last, and do not serve it
         print(f"daq demo: {dead} bench(es) died: the summary above is of the fills stored, not of the whole "
               "campaign", file=sys.stderr)
@@ -138,8 +148,9 @@ def fill_template(rig: Any) -> FillPlan:
                     diameter_cm=float(rig.scene.rig.diameter_cm), metadata=sim_fill_metadata(rig))
 
 
-def _acquire(rig: Any, fills: list[FillSpec], engine: Any, args: argparse.Namespace) -> tuple[CampaignResult, int]:
-    """Acquire the campaign on ``args.benches`` benches; return what was acquired and how many benches died."""
+def _acquire(rig: Any, fills: list[FillSpec], engine: Any, args: argparse.Namespace,
+             n: int) -> tuple[CampaignResult, int]:
+    """Acquire the campaign on ``n`` benches; return what was acquired and how many benches died."""
     from daq.cli import benches as benches_mod
     from daq.cli.signals import stop_on_signals
     from daq.procedure.fill import StopToken
@@ -148,7 +159,6 @@ def _acquire(rig: Any, fills: list[FillSpec], engine: Any, args: argparse.Namesp
 
     template = fill_template(rig)
     campaign = f"demo-{args.scene}-seed{args.seed}-{time.strftime('%Y%m%dT%H%M%S')}"
-    n = max(1, min(args.benches or benches_mod.default_benches(), len(fills)))
     jobs = benches_mod.plan_jobs(fills, n, seed=args.seed, scene=args.scene, realtime=args.realtime,
                                  db_url=resolve_db_url(args.db), campaign=campaign, template=template)
     on = f" on {n} benches" if n > 1 else ""
@@ -262,17 +272,23 @@ def _clear_earlier_figures(out_dir: Path, keep: list[Path]) -> None:
               + ", ".join(p.name for p in stale), file=sys.stderr)
 
 
-def _report(engine: Any, result: CampaignResult, rig: Any, overloads: tuple[float, ...], out_dir: Path) -> None:
+def _report(engine: Any, result: CampaignResult, rig: Any, overloads: tuple[float, ...], out_dir: Path,
+            helper: LabTimeWorker | None = None) -> None:
     from sqlalchemy.orm import Session
 
     from service import report
     from service.repository import load_runs
 
-    mine = set(result.run_ids)
+    # in the campaign's order, not the store's: benches acquiring at once interleave their run ids as
+    # they happen to, and the bootstrap's draws (and the last bits of every mean) follow the order
+    order = {run_id: i for i, run_id in enumerate(result.run_ids)}
     with Session(engine) as session:
-        runs = [r for r in load_runs(session) if r.run_id in mine and r.status == "completed"]
+        runs = sorted((r for r in load_runs(session) if r.run_id in order and r.status == "completed"),
+                      key=lambda r: order[r.run_id])
     unloaded = [r for r in runs if r.overload_g == 0.0]
     densities, notes = report.choose_densities(unloaded)
+    if densities and helper is not None:  # computed there while this process fits the summary
+        helper.submit(unloaded, densities[len(densities) // 2], result.mean_fill_time_s)
     print("\n## Summary (Table 1 of the paper, on this campaign)\n")
     for note in notes:
         print(f"  ({note})")
@@ -289,7 +305,8 @@ def _report(engine: Any, result: CampaignResult, rig: Any, overloads: tuple[floa
     print("Figures: " + ", ".join(str(p) for p in written))
     print(f"\n## What accuracy costs in lab time (rho* = {middle:.2f} g/cm3, bootstrap over fills)\n")
     try:
-        print(report.lab_time_table(unloaded, middle, result.mean_fill_time_s))
+        print(helper.table() if helper is not None else report.lab_time_table(unloaded, middle,
+                                                                                result.mean_fill_time_s))
     except ValueError as exc:  # a campaign stopped early: too few masses to bootstrap
         print(f"(not computed: {exc})")
         return

@@ -21,13 +21,13 @@ from pathlib import Path
 import pytest
 
 from daq.cli import benches, main
-from daq.cli.demo import fill_template, plan_campaign
+from daq.cli.demo import _report, fill_template, plan_campaign
 from daq.procedure.campaign import FillSpec
 from daq.procedure.fill import StopToken
 from daq.store import make_engine
 from tests.helpers.orphans import dies_with_parent
 
-SMALL = ["--masses", "3", "--fills", "2", "--overload-fills", "0", "--seed", "7"]
+SMALL = ["--masses", "3", "--fills", "3", "--overload-fills", "0", "--seed", "7"]
 
 
 def acquired(db: Path) -> dict[str, list[tuple]]:
@@ -58,37 +58,41 @@ def test_seeds_and_shares_are_fixed_before_any_bench_starts() -> None:
 
 
 @pytest.mark.slow
-def test_two_benches_store_what_each_bench_acquires_alone_in_any_order(tmp_path, capsys) -> None:
+def test_two_benches_store_and_report_what_each_bench_acquires_alone_in_any_order(tmp_path, capsys) -> None:
     db = tmp_path / "parallel.db"
     code = main(["demo", *SMALL, "--benches", "2", "--no-serve", "--db", f"sqlite:///{db}",
                  "--out", str(tmp_path / "figs")])
-    _, err = capsys.readouterr()
+    out, err = capsys.readouterr()
     assert code == 0, err
-    assert "6 fills completed, 0 failed, 0 aborted" in err
+    assert "9 fills completed, 0 failed, 0 aborted" in err
     assert "bench 1 of 2 (rig 'demo-bench1', seed 7," in err and "bench 2 of 2 (rig 'demo-bench2'" in err
     parallel = acquired(db)
     assert sorted(parallel) == ["sim:demo-bench1", "sim:demo-bench2"]
-    assert [len(runs) for runs in parallel.values()] == [3, 3]
+    assert [len(runs) for runs in parallel.values()] == [5, 4]
     assert parallel["sim:demo-bench1"] != parallel["sim:demo-bench2"]  # two rigs, two seeds: other packings
+    assert "| 3 | " in out  # the lab-time table has its row
 
-    # the same shares, acquired here one bench after the other, the second bench first
+    # the same shares, acquired here one bench after the other, the second bench first (so that its
+    # runs have the smaller ids): the same readings, and the same report
     import simulator
 
     rig = simulator.open_rig("plan-only", scene="paper", seed=7)
     try:
-        args = argparse.Namespace(masses=3, fills=2, overload_fills=0)
-        fills, _ = plan_campaign(rig, args)
+        fills, overloads = plan_campaign(rig, argparse.Namespace(masses=3, fills=3, overload_fills=0))
         template = fill_template(rig)
+        alone = tmp_path / "alone.db"
+        engine = make_engine(f"sqlite:///{alone}")
+        jobs = benches.plan_jobs(fills, 2, seed=7, scene="paper", realtime=False, db_url=f"sqlite:///{alone}",
+                                 campaign="alone", template=template)
+        done: list[benches.FillDone] = []
+        for job in reversed(jobs):
+            benches.run_bench(job, engine, StopToken(), done.append)
+        assert acquired(alone) == parallel
+        _report(engine, benches.merge(done, False), rig, overloads, tmp_path / "figs")
     finally:
         simulator.close_rig("plan-only")
-    alone = tmp_path / "alone.db"
-    engine = make_engine(f"sqlite:///{alone}")
-    jobs = benches.plan_jobs(fills, 2, seed=7, scene="paper", realtime=False, db_url=f"sqlite:///{alone}",
-                             campaign="alone", template=template)
-    for job in reversed(jobs):
-        benches.run_bench(job, engine, StopToken(), lambda _fill: None)
-    engine.dispose()
-    assert acquired(alone) == parallel
+        engine.dispose()
+    assert capsys.readouterr().out == out
 
 
 def start_demo(tmp_path: Path, *extra: str, ignore_sigint: bool = False, **popen) -> tuple[subprocess.Popen, Path]:
