@@ -34,7 +34,7 @@ from dataclasses import asdict
 from datetime import datetime
 from typing import Any, Protocol
 
-from sqlalchemy import Connection, Engine, insert, select, update
+from sqlalchemy import Connection, Engine, bindparam, insert, select, update
 from sqlalchemy.exc import IntegrityError, SQLAlchemyError
 from sqlalchemy.orm import Session
 
@@ -47,6 +47,13 @@ from .schema import Campaign, Reading, Rig, Run, RunEvent, Step
 log = logging.getLogger(__name__)
 
 JOURNAL_VERSION = 1
+
+# The statements of every step's commit, built once: building and hashing them again at each of a
+# campaign's thousands of steps cost more than executing them (SQLAlchemy caches the compiled SQL by
+# the statement's structure, but the structure has to be built to be looked up).
+_INSERT_READINGS = insert(Reading)
+_INSERT_STEP = insert(Step)
+_HEARTBEAT = update(Run).where(Run.id == bindparam("_run_id")).values(heartbeat_at_utc=bindparam("_at"))
 
 
 class Journal(Protocol):
@@ -145,7 +152,7 @@ class RunWriter:
         # fsync for these append-only rows.
         with self.engine.begin() as conn:
             self._write_pending(conn)
-            conn.execute(insert(Step), [{"run_id": run_id, **row}])
+            conn.execute(_INSERT_STEP, [{"run_id": run_id, **row}])
 
     def flush(self) -> None:
         """Commit the buffered readings (and refresh the heartbeat) now."""
@@ -182,9 +189,9 @@ class RunWriter:
 
     def _write_pending(self, conn: Connection) -> None:
         if self._pending:
-            conn.execute(insert(Reading), self._pending)
+            conn.execute(_INSERT_READINGS, self._pending)
             self.readings_written += len(self._pending)
-        conn.execute(update(Run).where(Run.id == self.run_id).values(heartbeat_at_utc=utc_now()))
+        conn.execute(_HEARTBEAT, {"_run_id": self.run_id, "_at": utc_now()})
         self._pending, self._last_flush = [], self._wall()
 
     def _open_run(self) -> int:
