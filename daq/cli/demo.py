@@ -6,7 +6,9 @@ Table-1-like summary per target density (IFE, Janssen, OSL, empirical, elastic: 
 with their errors, against the simulator's truth, and which model the BIC prefers; ``--scene elastic``
 runs the same campaign on an elastic world), writes Fig. 1 and Fig. 2 as SVG and PNG, prints what
 accuracy costs in lab time (fills per mass -> bench time -> parameter spread), and serves the result
-as ``daq serve`` does until Ctrl-C.  ``simulator`` and ``service`` are imported lazily.
+as ``daq serve`` does until Ctrl-C.  The fills are shared among ``--benches`` simulated benches
+acquiring at once, one worker process each (``daq/cli/benches.py``; one bench: in this process).
+``simulator`` and ``service`` are imported lazily.
 """
 
 from __future__ import annotations
@@ -46,7 +48,8 @@ def add_parsers(sub) -> None:
     p = sub.add_parser(
         "demo",
         help="the paper's whole campaign on the simulated rig: acquire, summarise, plot, serve",
-        description="Acquire a simulated campaign through the real drivers (scene 'paper' by default), print "
+        description="Acquire a simulated campaign through the real drivers (scene 'paper' by default; on "
+                    "several simulated benches at once, see --benches), print "
                     "a Table-1-like summary and the lab-time table, write Fig. 1 and Fig. 2, then serve the "
                     "results (as `daq serve`) until Ctrl-C.",
     )

@@ -52,6 +52,7 @@ def test_small_demo_acquires_summarises_and_plots(tmp_path, capsys) -> None:
     (["--fills", "x"], "--fills='x' is not a whole number"),
     (["--scene", "no-such-scene"], "--scene 'no-such-scene'"),
     (["--port", "70000"], "--port 70000 is outside 1..65535"),
+    (["--benches", "0"], "--benches=0 is outside [1, 16] benches"),
 ])
 def test_bad_demo_input_is_one_line_exit_2(tmp_path, capsys, argv, message) -> None:
     code = main(["demo", "--no-serve", "--db", f"sqlite:///{tmp_path / 'x.db'}", *argv])
