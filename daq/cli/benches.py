@@ -160,6 +160,9 @@ def _worker(job: BenchJob, events: Any, parent: Any) -> None:
     send = _sender(events)
     try:
         with stop_on_signals(token, quiet=True):
+            # started with them blocked (signals_held: the mask is inherited): one sent before the
+            # handler was in place is delivered to it now
+            signal.pthread_sigmask(signal.SIG_UNBLOCK, FORWARDED)
             send(("ready", job.index, os.getpid()))
             run_bench(job, make_engine(job.db_url), token, lambda done: send(("fill", done)))
     except BaseException as exc:  # noqa: BLE001 (reported to the parent, whatever it was)
@@ -221,7 +224,8 @@ class BenchFailure:
 def signals_held() -> Iterator[None]:
     """While starting workers: SIGINT/SIGTERM blocked (kept pending, not lost) and ignored, so that the
     children start with them ignored (an ignored signal stays ignored across exec; a handled one would
-    be the default again, and kill a worker before it listens)."""
+    be the default again, and kill a worker before it listens).  The children inherit the mask too:
+    each unblocks them once its own handlers (or its SIG_IGN) are in place."""
     blocked = signal.pthread_sigmask(signal.SIG_BLOCK, FORWARDED)
     handlers = {sig: signal.signal(sig, signal.SIG_IGN) for sig in FORWARDED}
     try:
@@ -233,12 +237,14 @@ def signals_held() -> Iterator[None]:
 
 
 def run_parallel(jobs: Sequence[BenchJob], *, received: list[int], on_fill: Callable[[FillDone], None],
-                 on_start: Callable[[BenchJob, int], None] | None = None) -> list[BenchFailure]:
+                 on_start: Callable[[BenchJob, int], None] | None = None,
+                 meanwhile: Callable[[], None] | None = None) -> list[BenchFailure]:
     """Run each job in its own worker process; return the benches that failed (none: all finished).
 
     ``received`` is the list of signals this process has received (appended by its handler); each
     is passed on to every worker once it listens.  ``on_fill`` sees every fill as it ends, in this
-    process; ``on_start`` each worker's pid as it starts listening.
+    process; ``on_start`` each worker's pid as it starts listening; ``meanwhile`` is called once
+    the workers are started (work of this process's own, while it waits for them).
     """
     import multiprocessing
     from multiprocessing.connection import wait
@@ -258,6 +264,8 @@ def run_parallel(jobs: Sequence[BenchJob], *, received: list[int], on_fill: Call
                 events_out.close()
                 watch_in.close()
                 workers.append(_Worker(job, process, events_in, watch_out))
+        if meanwhile is not None:
+            meanwhile()
         active = list(workers)
         while active:
             _forward(received, active)

@@ -186,12 +186,29 @@ def _acquire(rig: Any, fills: list[FillSpec], engine: Any, args: argparse.Namesp
                      f"{len(job.fills)} fills")
 
     with stop_on_signals(token, on_signal=received.append):
-        failures = benches_mod.run_parallel(jobs, received=received, on_fill=on_fill, on_start=on_start)
+        failures = benches_mod.run_parallel(jobs, received=received, on_fill=on_fill, on_start=on_start,
+                                            meanwhile=_import_the_report)
     result = benches_mod.merge(done, stopped_early=token.requested or bool(failures))
     progress.done(result)
     if failures:
         _report_failures(failures, engine)
     return result, len(failures)
+
+
+def _import_the_report() -> None:
+    """Import the report's modules (the service, the models, matplotlib: seconds) in a thread, while
+    this process only waits for its benches; ``_report`` then finds them imported."""
+    import importlib
+    import threading
+
+    def load() -> None:
+        try:
+            importlib.import_module("service.report")
+            importlib.import_module("service.repository")
+        except Exception:  # noqa: BLE001 (the report imports them again, and says what fails)
+            pass
+
+    threading.Thread(target=load, name="import-report", daemon=True).start()
 
 
 def _report_failures(failures: list[Any], engine: Any) -> None:

@@ -66,6 +66,11 @@ class LabTimeWorker:
 
 
 def _serve(conn: Any) -> None:
+    import signal
+
+    for sig in (signal.SIGINT, signal.SIGTERM):  # the parent's to handle; it closes the pipe to stop this
+        signal.signal(sig, signal.SIG_IGN)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, (signal.SIGINT, signal.SIGTERM))  # (blocked while it started)
     from service import report  # now, while the campaign is acquired
 
     try:

@@ -68,7 +68,7 @@ def test_two_benches_store_and_report_what_each_bench_acquires_alone_in_any_orde
     assert "bench 1 of 2 (rig 'demo-bench1', seed 7," in err and "bench 2 of 2 (rig 'demo-bench2'" in err
     parallel = acquired(db)
     assert sorted(parallel) == ["sim:demo-bench1", "sim:demo-bench2"]
-    assert [len(runs) for runs in parallel.values()] == [5, 4]
+    assert [len(parallel[rig]) for rig in sorted(parallel)] == [5, 4]  # fills 1, 3, 5, 7, 9 and 2, 4, 6, 8
     assert parallel["sim:demo-bench1"] != parallel["sim:demo-bench2"]  # two rigs, two seeds: other packings
     assert "| 3 | " in out  # the lab-time table has its row
 
