@@ -57,6 +57,18 @@ def test_seeds_and_shares_are_fixed_before_any_bench_starts() -> None:
     assert benches.bench_seed(5, 1) == benches.bench_seed(5, 1) != benches.bench_seed(6, 1)
 
 
+def test_one_bench_is_the_demo_as_it_was_and_more_record_their_bench() -> None:
+    fills = [FillSpec(10.0), FillSpec(20.0), FillSpec(30.0)]
+    kw = dict(seed=4, scene="paper", realtime=False, db_url="sqlite:///x.db", campaign="c", template=None)
+    [one] = benches.plan_jobs(fills, 1, **kw)
+    assert (one.rig_name, one.seed, one.fills) == ("demo", 4, tuple(enumerate(fills)))
+    assert one.config == {"sim": {"scene": "paper", "seed": 4, "realtime": False}, "demo": True}  # as before
+    first, second = benches.plan_jobs(fills, 2, **kw)
+    assert (first.rig_name, second.rig_name) == ("demo-bench1", "demo-bench2")
+    assert second.config["sim"] == {"scene": "paper", "seed": benches.bench_seed(4, 1), "realtime": False,
+                                    "bench": 2, "benches": 2, "campaign_seed": 4}
+
+
 @pytest.mark.slow
 def test_two_benches_store_and_report_what_each_bench_acquires_alone_in_any_order(tmp_path, capsys) -> None:
     db = tmp_path / "parallel.db"
