@@ -14,7 +14,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NamedTuple
 
 from models import empirical, janssen
 from models.elastic import COULOMB_VERSION as ELASTIC_COULOMB_VERSION
@@ -88,9 +88,9 @@ class Evaluation:
     in_range: NDArray[np.bool_] | None = None  # inside the model's trustworthy range (None: everywhere)
 
 
-@dataclass(frozen=True)
-class ParamSpec:
-    """One parameter: name (with unit suffix where it has one), unit, meaning, fit bounds, start."""
+class ParamSpec(NamedTuple):
+    """One parameter: name (with unit suffix where it has one), unit, meaning, fit bounds, start.  (The specs are
+    named tuples, made once at import: a dataclass costs every process that predicts about a millisecond to make.)"""
 
     name: str
     unit: str
@@ -105,8 +105,7 @@ FloatEvaluator = Callable[[dict[str, float], Column, Sequence[float], Sequence[f
 Normaliser = Callable[[Mapping[str, float], Column], dict[str, float]]
 
 
-@dataclass(frozen=True)
-class ModelSpec:
+class ModelSpec(NamedTuple):
     """A model: its parameters, which are fitted by default, and how to evaluate it."""
 
     name: str
