@@ -41,8 +41,10 @@ POLL_S = 0.1  # how often the parent passes signals on and looks for dead worker
 
 
 def default_benches() -> int:
-    """Benches run by default: one per core, at most 2."""
-    return max(1, min(2, os.cpu_count() or 1))
+    """Benches run by default: one per core this process may run on, at most 2.  (The readings depend on
+    the bench count, since each bench has its own seed: ``--benches`` fixes it across machines.)"""
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    return max(1, min(2, cores))
 
 
 def bench_seed(seed: int, index: int) -> int:
@@ -166,7 +168,11 @@ def _worker(job: BenchJob, events: Any, parent: Any) -> None:
             send(("ready", job.index, os.getpid()))
             run_bench(job, make_engine(job.db_url), token, lambda done: send(("fill", done)))
     except BaseException as exc:  # noqa: BLE001 (reported to the parent, whatever it was)
-        send(("error", job.index, f"{type(exc).__name__}: {exc}", traceback.format_exc()))
+        # a fault the code names (the store's, a driver's) is one line, as with one bench; a bug keeps its traceback
+        from daq.errors import DaqError
+
+        named = isinstance(exc, DaqError) or type(exc).__module__.startswith("sqlalchemy")
+        send(("error", job.index, f"{type(exc).__name__}: {exc}", None if named else traceback.format_exc()))
         raise SystemExit(1) from None
     send(("done", job.index))
 
@@ -238,13 +244,15 @@ def signals_held() -> Iterator[None]:
 
 def run_parallel(jobs: Sequence[BenchJob], *, received: list[int], on_fill: Callable[[FillDone], None],
                  on_start: Callable[[BenchJob, int], None] | None = None,
-                 meanwhile: Callable[[], None] | None = None) -> list[BenchFailure]:
+                 meanwhile: Callable[[], None] | None = None,
+                 on_failure: Callable[[BenchFailure], None] | None = None) -> list[BenchFailure]:
     """Run each job in its own worker process; return the benches that failed (none: all finished).
 
     ``received`` is the list of signals this process has received (appended by its handler); each
     is passed on to every worker once it listens.  ``on_fill`` sees every fill as it ends, in this
     process; ``on_start`` each worker's pid as it starts listening; ``meanwhile`` is called once
-    the workers are started (work of this process's own, while it waits for them).
+    the workers are started (work of this process's own, while it waits for them); ``on_failure``
+    each bench that ends without finishing its share, as soon as it has ended (the others go on).
     """
     import multiprocessing
     from multiprocessing.connection import wait
@@ -274,6 +282,8 @@ def run_parallel(jobs: Sequence[BenchJob], *, received: list[int], on_fill: Call
                 if not _drain(w, on_fill, on_start):
                     w.process.join()
                     active.remove(w)
+                    if not w.done and on_failure is not None:
+                        on_failure(_failure(w))
     finally:
         for w in workers:  # on any way out: the workers stop after their current reading, and are waited for
             w.parent_end.close()

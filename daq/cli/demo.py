@@ -17,6 +17,7 @@ import argparse
 import math
 import sys
 import time
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -80,6 +81,8 @@ def run(args: argparse.Namespace) -> int:
     """Acquire the campaign, summarise and plot it, then serve it (``daq demo``)."""
     from daq.cli.benches import default_benches
     from daq.cli.serve import check_port_free
+    from daq.store import resolve_db_url
+    from daq.store.engine import redact_url
 
     if not args.no_serve:  # before the campaign, not after it: a busy port would waste the whole run
         check_port_free(args.host, args.port)
@@ -96,6 +99,12 @@ def run(args: argparse.Namespace) -> int:
     try:
         fills, overloads = plan_campaign(rig, args)
         benches = max(1, min(args.benches or default_benches(), len(fills)))
+        if benches > 1 and _private_to_a_process(resolve_db_url(args.db)):
+            if args.benches:  # asked for: refused, not silently acquired into stores that vanish
+                raise UsageError(f"--benches {args.benches}: the store {redact_url(resolve_db_url(args.db))} is "
+                                 "in memory, private to each process; give a database file or a server, or "
+                                 "--benches 1")
+            benches = 1  # the default: one bench, in this process, which can see its in-memory store
         if benches > 1:  # a core for each bench: the report's lab-time table gets one of its own too
             from daq.cli.report_worker import LabTimeWorker
 
@@ -151,6 +160,14 @@ def fill_template(rig: Any) -> FillPlan:
                     diameter_cm=float(rig.scene.rig.diameter_cm), metadata=sim_fill_metadata(rig))
 
 
+def _private_to_a_process(url: str) -> bool:
+    """True if the store at ``url`` is an in-memory SQLite database: each process that opens it gets
+    its own, so a bench's worker would acquire into a store that vanishes with it."""
+    from daq.store.engine import sqlite_path
+
+    return url.startswith("sqlite") and sqlite_path(url) is None
+
+
 def _acquire(rig: Any, fills: list[FillSpec], engine: Any, args: argparse.Namespace,
              n: int) -> tuple[CampaignResult, int]:
     """Acquire the campaign on ``n`` benches; return what was acquired and how many benches died."""
@@ -185,13 +202,19 @@ def _acquire(rig: Any, fills: list[FillSpec], engine: Any, args: argparse.Namesp
         progress.say(f"daq demo: bench {job.index + 1} of {n} (rig {job.rig_name!r}, seed {job.seed}, pid {pid}): "
                      f"{len(job.fills)} fills")
 
+    unheard: list[int] = []  # fills a dead bench stored but did not live to report
+    started = datetime.now(UTC).replace(tzinfo=None)  # the store's times are naive UTC
+
+    def on_failure(failure: benches_mod.BenchFailure) -> None:
+        unheard.extend(_settle_dead_bench(failure, engine, started, heard={d.run_id for d in done}))
+
     with stop_on_signals(token, on_signal=received.append):
         failures = benches_mod.run_parallel(jobs, received=received, on_fill=on_fill, on_start=on_start,
-                                            meanwhile=_import_the_report)
+                                            meanwhile=_import_the_report, on_failure=on_failure)
     result = benches_mod.merge(done, stopped_early=token.requested or bool(failures))
+    result.run_ids.extend(unheard)
+    result.completed.extend(unheard)
     progress.done(result)
-    if failures:
-        _report_failures(failures, engine)
     return result, len(failures)
 
 
@@ -211,23 +234,37 @@ def _import_the_report() -> None:
     threading.Thread(target=load, name="import-report", daemon=True).start()
 
 
-def _report_failures(failures: list[Any], engine: Any) -> None:
-    """Say which benches died, what they did not acquire, and mark the runs they left open."""
-    from daq.store.recovery import mark_interrupted_runs
+def _settle_dead_bench(failure: Any, engine: Any, since: datetime, heard: set[int]) -> list[int]:
+    """Say that a bench died and what it stored, from the store (its last fill may be committed but
+    not reported), and mark its open run interrupted, at once; return the completed runs it stored
+    that were not reported."""
+    import socket
 
-    for f in failures:
-        print(f"daq demo: bench {f.bench + 1} (pid {f.pid}) died ({f.why}) after {f.fills_done} of its "
-              f"{f.fills_planned} fills; the other {f.fills_planned - f.fills_done} were not acquired", file=sys.stderr)
-        if f.trace:
-            sys.stderr.write(f.trace)
+    from sqlalchemy import select
+    from sqlalchemy.orm import Session
+
+    from daq.store import RunStatus
+    from daq.store.recovery import mark_interrupted_runs
+    from daq.store.schema import Run
+
+    f = failure
     try:
-        marked = mark_interrupted_runs(engine)
+        marked = mark_interrupted_runs(engine, writer_pid=f.pid)
+        with Session(engine) as session:
+            rows = session.execute(select(Run.id, Run.status).where(
+                Run.writer_pid == f.pid, Run.writer_host == socket.gethostname(), Run.started_at_utc >= since)).all()
     except Exception as exc:  # noqa: BLE001 (the next `daq runs` marks them as well)
-        print(f"daq demo: could not mark the runs left open: {exc}", file=sys.stderr)
-        return
-    if marked:
-        print(f"daq demo: run(s) {', '.join(map(str, marked))} left open by a dead bench marked interrupted",
+        why = "" if str(exc) in f.why else f": {exc}"  # the store's own fault, already said once
+        print(f"daq demo: bench {f.bench + 1} (pid {f.pid}) died ({f.why}); what it stored could not be read{why}",
               file=sys.stderr)
+        return []
+    completed = sorted(run_id for run_id, status in rows if status == RunStatus.COMPLETED.value)
+    print(f"daq demo: bench {f.bench + 1} (pid {f.pid}) died ({f.why}) after {len(completed)} of its "
+          f"{f.fills_planned} fills; the other {f.fills_planned - len(completed)} were not acquired"
+          + (f"; its open run {', '.join(map(str, marked))} marked interrupted" if marked else ""), file=sys.stderr)
+    if f.trace:
+        sys.stderr.write(f.trace)
+    return [run_id for run_id in completed if run_id not in heard]
 
 
 class _FillProgress:

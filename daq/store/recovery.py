@@ -78,14 +78,18 @@ def pid_alive(pid: int) -> bool:
 def mark_interrupted_runs(engine: Engine, *, host: str | None = None, stale_after_s: float = STALE_AFTER_S,
                           is_alive: Callable[[int], bool] = pid_alive, now: datetime | None = None,
                           started_at: Callable[[int], datetime | None] = process_start_utc,
-                          booted_at: datetime | None = None) -> list[int]:
-    """Mark every ``running`` run whose writer is gone as ``interrupted``; return their ids."""
+                          booted_at: datetime | None = None, writer_pid: int | None = None) -> list[int]:
+    """Mark every ``running`` run whose writer is gone as ``interrupted`` (only those written by
+    ``writer_pid`` on this host, if given); return their ids."""
     host = host or socket.gethostname()
     now = now or utc_now()
     booted_at = booted_at or boot_time_utc()
     marked = []
+    running = select(Run).where(Run.status == RunStatus.RUNNING.value)
+    if writer_pid is not None:
+        running = running.where(Run.writer_pid == writer_pid, Run.writer_host == host)
     with Session(for_writing(engine)) as session, session.begin():
-        for run in session.scalars(select(Run).where(Run.status == RunStatus.RUNNING.value)):
+        for run in session.scalars(running):
             why = _why_gone(run, host, stale_after_s, is_alive, now, started_at, booted_at)
             if why is None:
                 continue

@@ -163,7 +163,9 @@ def test_ctrl_c_at_the_terminal_stops_every_bench_after_its_reading_and_keeps_ev
     # process group, as a terminal sends it; each bench must see it once (a second would stop it at once).
     proc, db = start_demo(tmp_path, "--masses", "3", "--fills", "20", "--overload-fills", "0", "--benches", "2",
                           ignore_sigint=True, start_new_session=True)
-    bench_pids(proc, 2)
+    pids, _ = bench_pids(proc, 2)
+    # the benches are out of the terminal's process group, so that its Ctrl-C reaches them once, by the parent
+    assert all(os.getpgid(pid) not in (os.getpgid(proc.pid), proc.pid) for pid in pids.values())
     wait_for_completed(db, 4, proc)
     os.killpg(proc.pid, signal.SIGINT)
     out, err = proc.communicate(timeout=120)
@@ -201,4 +203,17 @@ def test_a_bench_that_dies_is_reported_and_its_open_run_marked_interrupted(tmp_p
     assert [s for s, _ in runs["sim:demo-bench1"]] == ["completed"] * 6  # the other bench went on to its end
     assert [s for s, _ in runs["sim:demo-bench2"]] == ["completed"] * done + ["interrupted"] * len(open_runs)
     if open_runs:
-        assert f"run(s) {open_runs[0][0]} left open by a dead bench marked interrupted" in err
+        assert f"; its open run {open_runs[0][0]} marked interrupted" in err
+
+
+@pytest.mark.slow
+def test_several_benches_are_refused_an_in_memory_store_and_the_default_takes_one(tmp_path, capsys) -> None:
+    # each worker would open its own private in-memory database and its fills would vanish with it
+    out = tmp_path / "o"
+    assert main(["demo", "--no-serve", "--benches", "2", "--db", "sqlite://", "--out", str(out), *SMALL]) == 2
+    err = capsys.readouterr().err
+    assert "--benches 2: the store sqlite:// is in memory" in err and "Traceback" not in err
+    assert main(["demo", "--no-serve", "--db", "sqlite://", "--out", str(out), *SMALL]) == 0
+    captured = capsys.readouterr()
+    assert "on 2 benches" not in captured.err and "## Summary" in captured.out
+    assert "left out: only 0%" not in captured.out  # the fills were summarised, not lost
