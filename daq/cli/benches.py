@@ -26,17 +26,16 @@ import os
 import signal
 import threading
 import traceback
-from collections.abc import Callable, Iterator, Sequence
-from contextlib import contextmanager
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from daq.procedure.campaign import CampaignResult, FillSpec
+from daq.cli.signals import signals_held, signals_released
+from daq.procedure.campaign import CampaignResult, FillSpec, record
 from daq.procedure.fill import FillResult, StopToken
 from daq.procedure.plan import FillPlan
 from daq.store.record import RunStatus
 
-FORWARDED = (signal.SIGINT, signal.SIGTERM)
 POLL_S = 0.1  # how often the parent passes signals on and looks for dead workers
 
 
@@ -164,7 +163,7 @@ def _worker(job: BenchJob, events: Any, parent: Any) -> None:
         with stop_on_signals(token, quiet=True):
             # started with them blocked (signals_held: the mask is inherited): one sent before the
             # handler was in place is delivered to it now
-            signal.pthread_sigmask(signal.SIG_UNBLOCK, FORWARDED)
+            signals_released()
             send(("ready", job.index, os.getpid()))
             run_bench(job, make_engine(job.db_url), token, lambda done: send(("fill", done)))
     except BaseException as exc:  # noqa: BLE001 (reported to the parent, whatever it was)
@@ -224,22 +223,6 @@ class BenchFailure:
     fills_done: int
     fills_planned: int
     trace: str | None = None
-
-
-@contextmanager
-def signals_held() -> Iterator[None]:
-    """While starting workers: SIGINT/SIGTERM blocked (kept pending, not lost) and ignored, so that the
-    children start with them ignored (an ignored signal stays ignored across exec; a handled one would
-    be the default again, and kill a worker before it listens).  The children inherit the mask too:
-    each unblocks them once its own handlers (or its SIG_IGN) are in place."""
-    blocked = signal.pthread_sigmask(signal.SIG_BLOCK, FORWARDED)
-    handlers = {sig: signal.signal(sig, signal.SIG_IGN) for sig in FORWARDED}
-    try:
-        yield
-    finally:
-        for sig, handler in handlers.items():
-            signal.signal(sig, handler)
-        signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
 
 
 def run_parallel(jobs: Sequence[BenchJob], *, received: list[int], on_fill: Callable[[FillDone], None],
@@ -339,13 +322,5 @@ def merge(done: Sequence[FillDone], stopped_early: bool) -> CampaignResult:
     """The campaign's result from its fills as the benches reported them, in campaign order."""
     result = CampaignResult(stopped_early=stopped_early)
     for d in sorted(done, key=lambda d: d.index):
-        result.run_ids.append(d.run_id)
-        if d.status is RunStatus.COMPLETED:
-            result.completed.append(d.run_id)
-            result.fill_times_s.append(d.bench_time_s)
-        elif d.status is RunStatus.ABORTED:
-            result.aborted.append((d.run_id, d.reason))
-            result.stopped_early = True
-        else:
-            result.failed.append((d.run_id, d.reason.splitlines()[0] if d.reason else ""))
+        record(result, d.run_id, d.status, d.reason, d.bench_time_s)
     return result

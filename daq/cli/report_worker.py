@@ -20,7 +20,7 @@ class LabTimeWorker:
     def __init__(self) -> None:
         import multiprocessing
 
-        from daq.cli.benches import signals_held
+        from daq.cli.signals import signals_held
 
         ctx = multiprocessing.get_context("spawn")  # a fresh interpreter (this one has threads and connections)
         self._conn, child = ctx.Pipe()
@@ -68,9 +68,11 @@ class LabTimeWorker:
 def _serve(conn: Any) -> None:
     import signal
 
-    for sig in (signal.SIGINT, signal.SIGTERM):  # the parent's to handle; it closes the pipe to stop this
+    from daq.cli.signals import SIGNALS, signals_released
+
+    for sig in SIGNALS:  # the parent's to handle; it closes the pipe to stop this
         signal.signal(sig, signal.SIG_IGN)
-    signal.pthread_sigmask(signal.SIG_UNBLOCK, (signal.SIGINT, signal.SIGTERM))  # (blocked while it started)
+    signals_released()  # (blocked while it started)
     from service import report  # now, while the campaign is acquired
 
     try:

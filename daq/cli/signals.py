@@ -84,3 +84,25 @@ def _say(line: str) -> None:
         os.write(fd, (line + "\n").encode("utf-8", errors="replace"))
     except OSError:
         pass  # nowhere to say it; the run's reason will
+
+
+@contextmanager
+def signals_held() -> Iterator[None]:
+    """While starting workers: SIGINT/SIGTERM blocked (kept pending, not lost) and ignored, so that the
+    children start with them ignored (an ignored signal stays ignored across exec; a handled one would
+    be the default again, and kill a worker before it listens).  The children inherit the mask too:
+    each unblocks them once its own handlers (or its SIG_IGN) are in place."""
+    blocked = signal.pthread_sigmask(signal.SIG_BLOCK, SIGNALS)
+    handlers = {sig: signal.signal(sig, signal.SIG_IGN) for sig in SIGNALS}
+    try:
+        yield
+    finally:
+        for sig, handler in handlers.items():
+            signal.signal(sig, handler)
+        signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
+
+
+def signals_released() -> None:
+    """In a process started under ``signals_held`` (the mask is inherited), once its own handlers are in
+    place: SIGINT/SIGTERM unblocked, so that one sent while it started is delivered now."""
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, SIGNALS)

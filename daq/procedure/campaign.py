@@ -65,19 +65,20 @@ def run_campaign(
         started_s = bench.clock.monotonic()
         fill = run_fill(plan, bench.devices, writer, clock=bench.clock, operator=bench.operator, stop=stop,
                         campaign=campaign, config=config, software_version=software_version)
-        _record(result, fill, bench.clock.monotonic() - started_s)
+        record(result, fill.run_id, fill.status, fill.reason, bench.clock.monotonic() - started_s)
         if on_fill is not None:
             on_fill(i, spec, fill)
     return result
 
 
-def _record(result: CampaignResult, fill: FillResult, elapsed_s: float) -> None:
-    result.run_ids.append(fill.run_id)
-    if fill.status is RunStatus.COMPLETED:
-        result.completed.append(fill.run_id)
+def record(result: CampaignResult, run_id: int, status: RunStatus, reason: str, elapsed_s: float) -> None:
+    """Add one fill's outcome to ``result`` (its run, and the bench time it took if it completed)."""
+    result.run_ids.append(run_id)
+    if status is RunStatus.COMPLETED:
+        result.completed.append(run_id)
         result.fill_times_s.append(elapsed_s)
-    elif fill.status is RunStatus.ABORTED:
-        result.aborted.append((fill.run_id, fill.reason))
+    elif status is RunStatus.ABORTED:
+        result.aborted.append((run_id, reason))
         result.stopped_early = True
     else:
-        result.failed.append((fill.run_id, fill.reason.splitlines()[0] if fill.reason else ""))
+        result.failed.append((run_id, reason.splitlines()[0] if reason else ""))
