@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.optimize import least_squares
 
 from .solve import Problem
 
@@ -18,6 +17,7 @@ def bootstrap_stderr(problem: Problem, best: NDArray[np.float64], lo: NDArray[np
     samples = []
     for _ in range(int(n_boot)):
         idx = rng.integers(0, n, n)
+        from scipy.optimize import least_squares  # here: a fit on the table never needs it
         sol = least_squares(problem.residuals, best, args=(idx,), bounds=(lo, hi), x_scale="jac",
                             method="trf", xtol=tolerance, ftol=tolerance, gtol=tolerance)
         samples.append(sol.x)

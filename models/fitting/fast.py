@@ -28,11 +28,24 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from functools import lru_cache
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.optimize import OptimizeResult
+
+if TYPE_CHECKING:
+    from scipy.optimize import OptimizeResult
+
+
+class MinimiserResult(dict):
+    """``minimise``'s answer, with least_squares' fields as attributes (``OptimizeResult``'s shape: a dict
+    read by attribute), so that a fit on the table never imports scipy.optimize (about 0.45 s)."""
+
+    def __getattr__(self, name: str) -> Any:
+        try:
+            return self[name]
+        except KeyError:
+            raise AttributeError(name) from None
 
 
 class Problem(Protocol):
@@ -210,7 +223,8 @@ def applies(problem: Problem) -> bool:
 
 
 def minimise(problem: Problem, x0: NDArray[np.float64], lo: NDArray[np.float64], hi: NDArray[np.float64],
-             tolerance: float, max_evaluations: int = 200, warm: OptimizeResult | None = None) -> OptimizeResult | None:
+             tolerance: float, max_evaluations: int = 200,
+             warm: OptimizeResult | MinimiserResult | None = None) -> MinimiserResult | None:
     """The minimum of the table's residuals from ``x0`` within the bounds, by Levenberg-Marquardt on their
     exact Jacobian (with NL2SOL's secant term for the residuals' own curvature): at most two parameters, so
     each iteration is a 2 x 2 solve (least_squares' trust-region machinery costs more per iteration than the
@@ -309,7 +323,7 @@ def minimise(problem: Problem, x0: NDArray[np.float64], lo: NDArray[np.float64],
                 break
             mu *= nu
             nu *= 2.0
-    return OptimizeResult(x=x, cost=cost, fun=r, jac=jac, grad=jac.T @ r, nfev=nfev, njev=nfev, status=status,
+    return MinimiserResult(x=x, cost=cost, fun=r, jac=jac, grad=jac.T @ r, nfev=nfev, njev=nfev, status=status,
                           success=status > 0, optimality=float(np.max(np.abs(jac.T @ r))), table_minimiser=True,
                           message={1: "the gradient is below the tolerance", 2: "the cost changes by less than "
                                    "the tolerance", -1: "the evaluation budget is spent"}[status])

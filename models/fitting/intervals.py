@@ -24,7 +24,6 @@ from collections.abc import Callable, Mapping, Sequence
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.optimize import least_squares
 
 from . import fast
 from .options import CALIBRATION_SEED, LINEARITY_TOLERANCE, LINEARITY_Z, RESTART_CHI2_DROP
@@ -76,6 +75,7 @@ def _minimum(problem: Problem, x0: NDArray[np.float64], lo: NDArray[np.float64],
             return np.asarray(sol.x), 2.0 * float(sol.cost) * problem.m_t.size
         if sol is not None:  # out of evaluations: least_squares goes on from there
             x0 = np.clip(sol.x, lo, hi)
+    from scipy.optimize import least_squares  # here: a fit on the table never needs it
     return least_squares(problem.residuals, x0, bounds=(lo, hi), x_scale="jac", method="trf", xtol=tolerance,
                          ftol=tolerance, gtol=tolerance).x, None
 

@@ -36,11 +36,13 @@ import functools
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.optimize import OptimizeResult, least_squares
+
+if TYPE_CHECKING:  # scipy.optimize is imported where least_squares runs: a fit on the table never needs it
+    from scipy.optimize import OptimizeResult
 
 from .._checks import as_finite_array, require_non_negative
 from ..prediction import broadcast_overload
@@ -154,11 +156,11 @@ def misfit_scale(problem: Problem, values: NDArray[np.float64]) -> tuple[float, 
     does not follow the points within their errors; its parameters are then less certain than the
     noise alone says, and the errors are scaled by sqrt(chi^2 / dof) (the Birge ratio).  For a model
     that fits, this happens in 1 % of campaigns and leaves the coverage of the intervals intact."""
-    from scipy.stats import chi2 as chi2_dist  # here, not at import: scipy.stats is slow to load
-
     dof = problem.m_t.size - len(problem.free)
     if problem.sigma is None or dof < 1:
         return 1.0, ""
+    from scipy.stats import chi2 as chi2_dist  # here, and only with sigma given: scipy.stats is slow to load
+
     r = (problem.m_e - values) / problem.sigma
     chi2 = float(np.sum(r * r))
     p = float(chi2_dist.sf(chi2, dof))
@@ -295,6 +297,7 @@ def _each_start(problem: Problem, starts: Sequence[NDArray[np.float64]], lo: NDA
             if sol is not None:  # out of evaluations: least_squares goes on from where it stopped
                 x0 = np.clip(sol.x, lo, hi)
         try:
+            from scipy.optimize import least_squares  # here: a fit on the table never needs it
             out.append(least_squares(fun, x0, jac=jac, bounds=(lo, hi), x_scale="jac", method="trf",
                                      xtol=tolerance, ftol=tolerance, gtol=tolerance, max_nfev=200 * (len(x0) + 1)))
         except (ValueError, FloatingPointError) as exc:  # pragma: no cover - defensive

@@ -186,3 +186,26 @@ def test_a_fit_outside_the_tables_patches_runs_the_coarse_phase(monkeypatch):
                         xtol=1e-12, ftol=1e-12, gtol=1e-12)
     for i, name in enumerate(problem.free):
         assert abs(fit.params[name] - ref.x[i]) < 0.01 * fit.stderr[name], (name, fit.params[name], ref.x[i])
+
+
+@pytest.mark.slow
+def test_a_fresh_process_fits_on_the_table_without_scipy_or_numba() -> None:
+    # a lab script's first fit: the table's minimiser, covariance and check need neither scipy.optimize (some
+    # 0.45 s to import) nor the compiled march; the same parameters as this process's fit of the same points
+    import json
+    import subprocess
+    import sys
+
+    m_t = np.linspace(5.0, 190.0, 12)
+    truth = np.asarray(predict("osl", {"eta1": 0.55, "eta2": 1.03}, mass_total_g=m_t, **RIG).mass_apparent_g)
+    delta = 0.05 + 0.04 * truth
+    m_e = truth + np.random.default_rng(3).normal(0.0, 1.0, 12) * delta
+    code = ("import json, sys\nimport models\n"
+            f"fit = models.fit_model('osl', {m_t.tolist()}, {m_e.tolist()}, {delta.tolist()}, **{RIG!r})\n"
+            "print(json.dumps([fit.params, fit.derived.get('osl_table_fit'), sorted(sys.modules)]))\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    params, on_table, loaded = json.loads(out.splitlines()[-1])
+    assert on_table == 1.0
+    assert not {m for m in loaded if m.split(".")[0] in ("scipy", "numba")}, sorted(loaded)
+    here = fit_model("osl", m_t, m_e, delta, **RIG).params
+    assert params == pytest.approx(here, rel=1e-9)
