@@ -124,6 +124,10 @@ def run(args: argparse.Namespace) -> int:
         return EXIT_FAILURE
     if args.no_serve:
         return EXIT_OK
+    if result.stopped_early:  # Ctrl-C or SIGTERM during the campaign: asked to end, not to start a server
+        print("daq demo: the campaign was stopped before its end, so the summary above is of the fills stored; "
+              "not serving (`daq serve` serves them)", file=sys.stderr)
+        return EXIT_OK
     from daq.cli import serve as serve_cmd
 
     return serve_cmd.run(argparse.Namespace(host=args.host, port=args.port, db=args.db, log_level="warning"))

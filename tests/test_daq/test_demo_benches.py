@@ -217,3 +217,28 @@ def test_several_benches_are_refused_an_in_memory_store_and_the_default_takes_on
     captured = capsys.readouterr()
     assert "on 2 benches" not in captured.err and "## Summary" in captured.out
     assert "left out: only 0%" not in captured.out  # the fills were summarised, not lost
+
+
+@pytest.mark.slow
+def test_a_demo_stopped_by_sigterm_summarises_what_it_stored_and_does_not_serve(tmp_path) -> None:
+    # asked to end during the campaign: the summary of the fills stored, then the end, not a server until Ctrl-C
+    import socket
+
+    with closing(socket.socket()) as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    db = tmp_path / "demo.db"
+    argv = [sys.executable, "-m", "daq", "demo", "--db", f"sqlite:///{db}", "--out", str(tmp_path / "figs"),
+            "--port", str(port), "--masses", "3", "--fills", "20", "--overload-fills", "0", "--benches", "2"]
+    proc = subprocess.Popen(dies_with_parent(argv), cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    try:
+        bench_pids(proc, 2)
+        wait_for_completed(db, 4, proc)
+        proc.send_signal(signal.SIGTERM)
+        out, err = proc.communicate(timeout=120)
+    finally:
+        proc.kill()
+    assert proc.returncode == 0 and "## Summary" in out, err
+    assert "not serving" in err and "Traceback" not in err
+    assert query(db, "select count(*) from runs where status = 'running'") == [(0,)]
