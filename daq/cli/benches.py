@@ -207,7 +207,6 @@ class _Worker:
     parent_end: Any
     pid: int | None = None  # once the worker listens for signals
     forwarded: int = 0  # how many of the parent's signals it was sent
-    fills_done: int = 0
     done: bool = False
     error: str | None = None
     trace: str | None = None
@@ -220,7 +219,6 @@ class BenchFailure:
     bench: int  # 0-based
     pid: int | None
     why: str  # its exit status, and its error if it reported one
-    fills_done: int
     fills_planned: int
     trace: str | None = None
 
@@ -297,7 +295,6 @@ def _drain(w: _Worker, on_fill: Callable[[FillDone], None],
                 if on_start is not None:
                     on_start(w.job, w.pid)
             elif kind == "fill":
-                w.fills_done += 1
                 on_fill(rest[0])
             elif kind == "error":
                 w.error, w.trace = rest[1], rest[2]
@@ -315,7 +312,7 @@ def _failure(w: _Worker) -> BenchFailure:
     else:
         status = f"exit code {code}"
     why = status if w.error is None else f"{status}: {w.error}"
-    return BenchFailure(w.job.index, w.pid or w.process.pid, why, w.fills_done, len(w.job.fills), w.trace)
+    return BenchFailure(w.job.index, w.pid or w.process.pid, why, len(w.job.fills), w.trace)
 
 
 def merge(done: Sequence[FillDone], stopped_early: bool) -> CampaignResult:

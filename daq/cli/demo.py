@@ -242,27 +242,19 @@ def _settle_dead_bench(failure: Any, engine: Any, since: datetime, heard: set[in
     """Say that a bench died and what it stored, from the store (its last fill may be committed but
     not reported), and mark its open run interrupted, at once; return the completed runs it stored
     that were not reported."""
-    import socket
-
-    from sqlalchemy import select
-    from sqlalchemy.orm import Session
-
     from daq.store import RunStatus
-    from daq.store.recovery import mark_interrupted_runs
-    from daq.store.schema import Run
+    from daq.store.recovery import mark_interrupted_runs, runs_by_writer
 
     f = failure
     try:
         marked = mark_interrupted_runs(engine, writer_pid=f.pid)
-        with Session(engine) as session:
-            rows = session.execute(select(Run.id, Run.status).where(
-                Run.writer_pid == f.pid, Run.writer_host == socket.gethostname(), Run.started_at_utc >= since)).all()
+        rows = runs_by_writer(engine, f.pid, since)
     except Exception as exc:  # noqa: BLE001 (the next `daq runs` marks them as well)
         why = "" if str(exc) in f.why else f": {exc}"  # the store's own fault, already said once
         print(f"daq demo: bench {f.bench + 1} (pid {f.pid}) died ({f.why}); what it stored could not be read{why}",
               file=sys.stderr)
         return []
-    completed = sorted(run_id for run_id, status in rows if status == RunStatus.COMPLETED.value)
+    completed = [run_id for run_id, status in rows if status == RunStatus.COMPLETED.value]
     print(f"daq demo: bench {f.bench + 1} (pid {f.pid}) died ({f.why}) after {len(completed)} of its "
           f"{f.fills_planned} fills; the other {f.fills_planned - len(completed)} were not acquired"
           + (f"; its open run {', '.join(map(str, marked))} marked interrupted" if marked else ""), file=sys.stderr)

@@ -102,6 +102,16 @@ def mark_interrupted_runs(engine: Engine, *, host: str | None = None, stale_afte
     return marked
 
 
+def runs_by_writer(engine: Engine, writer_pid: int, since_utc: datetime) -> list[tuple[int, str]]:
+    """(id, status) of the runs that process ``writer_pid`` on this host started since ``since_utc``
+    (naive UTC), in id order: what a writer that died had stored."""
+    with Session(engine) as session:
+        rows = session.execute(select(Run.id, Run.status).where(
+            Run.writer_pid == writer_pid, Run.writer_host == socket.gethostname(),
+            Run.started_at_utc >= since_utc).order_by(Run.id)).all()
+    return [(run_id, status) for run_id, status in rows]
+
+
 def writer_gone(run: Run) -> str | None:
     """Why the writer of the ``running`` run is gone, by the rules above; None if it may still be writing."""
     return _why_gone(run, socket.gethostname(), STALE_AFTER_S, pid_alive, utc_now(), process_start_utc,
