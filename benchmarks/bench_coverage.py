@@ -33,7 +33,12 @@ Three intervals per parameter:
   decides it for both levels: z_prof = sign(estimate - truth) sqrt(that rise) is the profile's pivot;
 * default: what /fits serves by default (intervals=auto), judged by the pivot: the profile for the closed forms whose
   profiles are always computed (Janssen) and where the fit's linearisation check fails
-  (models.fitting.intervals.linearity), else the linearised one.
+  (models.fitting.intervals.linearity), else the linearised one.  For OSL where the check fails the default is
+  the tested profile (service.analysis.fits.TESTED; with single fills, as /fits tests where most points are
+  single fills): its pivot is the likelihood-ratio test of the true value at
+  critical values drawn by TEST_REPLICATES replicates at the constrained estimate there
+  (models.fitting.intervals.lr_test_threshold), coded 0, 1.5 or 3 like the calibrated one, so the default row's
+  sd(z) means nothing for those campaigns.
 
 * calibrated (``--calibrate B``): the profile at the likelihood-ratio thresholds of B parametric-bootstrap
   replicates per fit (models.fitting.intervals.lr_calibration; /fits?intervals=calibrated).  Its pivot is
@@ -81,9 +86,12 @@ import numpy as np
 from scipy.stats import chi2 as chi2_dist
 
 from models.dispersion import fit_dispersion, point_errors
-from models.fitting import MISFIT_P, FitResult, fit_model
+from models.fitting import MISFIT_P, TEST_REPLICATES, FitOptions, FitResult, fit_model
+from models.fitting.intervals import data_seed, lr_test_threshold
+from models.fitting.solve import bounds_of, prepare
 from models.prediction import predict
-from service.analysis.fits import PROFILE_LEVELS, PROFILED
+from models.registry import Column, get_model
+from service.analysis.fits import PROFILE_LEVELS, PROFILED, TESTED
 
 MASSES_G = np.linspace(10.0, 120.0, 10)
 DIAMETER_CM, PHI_W_DEG = 3.8, 22.0
@@ -200,8 +208,9 @@ def draw(truth: Truth, curve: np.ndarray, fills: int, rng: np.random.Generator):
     return means, delta / math.sqrt(fills), delta
 
 
-def profile_pivot(truth: Truth, fit: FitResult, name: str, m_e, sem, delta) -> float:
-    """sign(estimate - truth) sqrt(rise of the profile chi^2 at the true value, over the errors' scale)."""
+def profile_pivot(truth: Truth, fit: FitResult, name: str, m_e, sem, delta) -> tuple[float, dict[str, float]]:
+    """sign(estimate - truth) sqrt(rise of the profile chi^2 at the true value, over the errors' scale), and the
+    constrained estimate there (every free parameter, ``name`` at its true value)."""
     kw = dict(density_g_cm3=truth.density_g_cm3, diameter_cm=DIAMETER_CM, phi_w_deg=PHI_W_DEG,
               dimension=truth.dimension, sigma_g=sem)
     others = [k for k in fit.free if k != name]
@@ -216,7 +225,29 @@ def profile_pivot(truth: Truth, fit: FitResult, name: str, m_e, sem, delta) -> f
     chi2_min = float(fit.chi2 if fit.chi2 is not None else math.nan)  # fitted with sigma_g: chi2 is known
     scale = chi2_min / dof if dof > 0 and chi2_dist.sf(chi2_min, dof) < MISFIT_P else 1.0
     rise = max(float(chi2_held if chi2_held is not None else math.nan) - chi2_min, 0.0) / scale
-    return math.copysign(math.sqrt(rise), fit.params[name] - truth.params[name])
+    held_at = {k: float(held.params[k]) for k in fit.free}
+    return math.copysign(math.sqrt(rise), fit.params[name] - truth.params[name]), held_at
+
+
+def tested_pivot(truth: Truth, fit: FitResult, name: str, z_prof: float, held_at: dict[str, float], m_e, sem,
+                 delta) -> tuple[float, dict[str, float]]:
+    """The tested interval's pivot: its likelihood-ratio test of the true value, with the critical values drawn
+    at the constrained estimate there (models.fitting.intervals.lr_test_threshold, with the replicates the served
+    fit draws: the same seed from the same data).  Coded like the calibrated one, 0, 1.5 or 3 (inside both
+    levels, the 95 % only, neither) with the sign of z_prof; and the thresholds."""
+    column = Column(truth.density_g_cm3, DIAMETER_CM, PHI_W_DEG, truth.dimension)
+    problem, _, _ = prepare(get_model(truth.model), column, MASSES_G, m_e, delta, 0.0, sem, FitOptions())
+    lo, hi = bounds_of(problem.spec, column, problem.free, {})
+    normals = np.random.default_rng(data_seed(problem, None)).standard_normal((TEST_REPLICATES, MASSES_G.size))
+    theta0 = np.array([held_at[k] for k in problem.free])
+    scale = 1.0  # with known errors; the Birge-scaled campaigns (1 %) divide their rise by it, as the pivot does
+    dof = fit.n - len(fit.free)
+    if fit.chi2 is not None and dof > 0 and chi2_dist.sf(fit.chi2, dof) < MISFIT_P:
+        scale = fit.chi2 / dof
+    q, _ = lr_test_threshold(problem, theta0, problem.free.index(name), lo, hi, LEVELS, normals, 1e-8, scale)
+    q68, q95 = q.get("68.3", 1.0), q.get("95", Z[0.95] ** 2)
+    w = z_prof * z_prof
+    return math.copysign(0.0 if w <= q68 else (1.5 if w <= q95 else 3.0), z_prof), {"68.3": q68, "95": q95}
 
 
 VALLEY_ETA2 = (-2.5, -1.0, 1.5, 2.2)  # --fast: more starts along the fit's own eta1-eta2 valley
@@ -269,7 +300,9 @@ def run(seeds: int, fills_list: list[int], models: tuple[str, ...] = ("janssen",
                                     density_g_cm3=truth.density_g_cm3, diameter_cm=DIAMETER_CM, phi_w_deg=PHI_W_DEG,
                                     dimension=truth.dimension,
                                     profile_levels=PROFILE_LEVELS if truth.model in PROFILED or calibrate else (),
-                                    auto_profile_levels=PROFILE_LEVELS, calibration=calibrate)
+                                    auto_profile_levels=PROFILE_LEVELS, calibration=calibrate,
+                                    lr_test_replicates=TEST_REPLICATES if truth.model in TESTED and fills == 1
+                                    else 0)
                 if not fit.success or fit.chi2 is None:
                     continue
                 flagged += fit.linearised_trusted is False
@@ -278,7 +311,7 @@ def run(seeds: int, fills_list: list[int], models: tuple[str, ...] = ("janssen",
                     if se is None:
                         continue
                     z_lin = (fit.params[name] - true) / se
-                    z_prof = profile_pivot(truth, fit, name, m_e, sem, delta)
+                    z_prof, held_at = profile_pivot(truth, fit, name, m_e, sem, delta)
                     z[("linearised", name)].append(z_lin)
                     z[("profile", name)].append(z_prof)
                     served_profile = truth.model in PROFILED or fit.linearised_trusted is False
@@ -291,6 +324,13 @@ def run(seeds: int, fills_list: list[int], models: tuple[str, ...] = ("janssen",
                         limits[level] = [low, high]
                     served[name][2] += 1
                     z_default = z_prof if served_profile else z_lin
+                    default = "profile" if served_profile else "linearised"
+                    tested: dict[str, float] | None = None
+                    if truth.model in TESTED and fills == 1 and fit.linearised_trusted is False and not calibrate:
+                        # what /fits serves there: the profile at thresholds tested at each end; its pivot is the
+                        # test of the true value, with its critical values drawn there
+                        z_default, tested = tested_pivot(truth, fit, name, z_prof, held_at, m_e, sem, delta)
+                        default = "tested"
                     z[("default", name)].append(z_default)
                     neither = any(w.startswith(f"neither interval of {name} ") for w in fit.warnings)
                     split = warned if neither else vouched
@@ -299,7 +339,8 @@ def run(seeds: int, fills_list: list[int], models: tuple[str, ...] = ("janssen",
                     split[name][2] += 1
                     records.append({"truth": truth.label, "fills": fills, "seed": seed, "param": name,
                                     "true": true, "estimate": fit.params[name], "stderr": se, "z_lin": z_lin,
-                                    "z_prof": z_prof, "default": "profile" if served_profile else "linearised",
+                                    "z_prof": z_prof, "default": default, "z_default": z_default,
+                                    "lr_test_thresholds": tested,
                                     "neither": neither, "chi2": fit.chi2,
                                     "params": {k: fit.params[k] for k in fit.free}, "served": limits,
                                     "warnings": list(fit.warnings)})
@@ -364,6 +405,13 @@ def _seed_ranges(seeds: list[int]) -> str:
     return ", ".join(f"{a}-{b}" if b > a else f"{a}" for a, b in out)
 
 
+def _default_pivot(record: dict) -> float:
+    """The default interval's pivot of a --dump record (older dumps have no z_default: profile or linearised)."""
+    if "z_default" in record:
+        return float(record["z_default"])
+    return float(record["z_prof"] if record["default"] == "profile" else record["z_lin"])
+
+
 def pool(paths: list[str], split: list[str] | None = None) -> str:
     """The default interval's coverage pooled over the campaigns that ``--dump`` wrote to ``paths`` (pieces run
     with disjoint seed ranges; a seed seen twice counts once), with its binomial sd, the law of 2 ln LR at
@@ -381,7 +429,7 @@ def pool(paths: list[str], split: list[str] | None = None) -> str:
            "| silent 95 % misses |", "|---|---:|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for (label, fills, name), by_seed in records.items():
         rs = list(by_seed.values())
-        z = np.array([r["z_prof"] if r["default"] == "profile" else r["z_lin"] for r in rs])
+        z = np.array([_default_pivot(r) for r in rs])
         warned = np.array([bool(r["neither"]) for r in rs])
         n = z.size
 
@@ -407,7 +455,7 @@ def pool(paths: list[str], split: list[str] | None = None) -> str:
             rs = list(by_seed.values())
             fitted = np.array([r["params"].get(split[0], math.nan) for r in rs])
             warned = np.array([bool(r["neither"]) for r in rs])
-            z = np.array([r["z_prof"] if r["default"] == "profile" else r["z_lin"] for r in rs])
+            z = np.array([_default_pivot(r) for r in rs])
             w = np.array([r["z_prof"] ** 2 for r in rs])
             groups = [("warned 'neither interval'", warned)] + [
                 (f"{lo:g} <= {split[0]} < {hi:g}", ~warned & (fitted >= lo) & (fitted < hi))

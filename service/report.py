@@ -109,13 +109,14 @@ def _params_text(fit: FitRead, truth: dict[str, Any] | None, chi2_truth: float |
         short = name.removesuffix("_g").removesuffix("_deg")
         if p.fixed or p.stderr is None:
             parts.append(f"{short} {p.value:.4g}{unit}" + (" (fixed)" if p.fixed else ""))
-        elif (fit.linearised_trusted is False and p.interval_kind in ("profile", "profile-calibrated")
+        elif (fit.linearised_trusted is False and p.interval_kind in ("profile", "profile-calibrated", "profile-tested")
               and p.interval_95 and None not in p.interval_95):
             # where stderr cannot be trusted, the interval the fit vouches for: the profile's (asymmetric; a
             # limit at the parameter's bound is one-sided)
             ends = [f"{v:.3g}" + (" (bound)" if hit else "")
                     for v, hit in zip(p.interval_95, p.profile_interval_95_at_bound or (False, False))]
-            kind = "profile, calibrated" if p.interval_kind == "profile-calibrated" else "profile"
+            kind = {"profile-calibrated": "profile, calibrated", "profile-tested": "profile, tested"}.get(
+                p.interval_kind, "profile")
             parts.append(f"{short} {p.value:.4g} (95 % {ends[0]} to {ends[1]}{unit}, {kind})")
         else:
             parts.append(f"{short} {p.value:.4g} +- {p.stderr:.2g}{unit}")

@@ -10,7 +10,7 @@
 
 from .compare import Comparison, compare_fits
 from .fit import fit_model
-from .options import CALIBRATION_REPLICATES, DEFAULT_FIT_TOLERANCE, LINEARITY_TOLERANCE, FitOptions
+from .options import CALIBRATION_REPLICATES, DEFAULT_FIT_TOLERANCE, LINEARITY_TOLERANCE, TEST_REPLICATES, FitOptions
 from .result import FitResult
 from .solve import FIT_ERROR_FRACTION, JACOBIAN_ERROR_SHARE, MISFIT_P, model_jacobian_g
 
@@ -21,6 +21,7 @@ __all__ = [
     "JACOBIAN_ERROR_SHARE",
     "LINEARITY_TOLERANCE",
     "MISFIT_P",
+    "TEST_REPLICATES",
     "Comparison",
     "FitOptions",
     "FitResult",

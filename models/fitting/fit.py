@@ -73,7 +73,7 @@ def fit_model(
         try:
             return choose_intervals(problem, best.x, lo, hi, result, opts.profile_levels, opts.auto_profile_levels,
                                     restart=attempt < MAX_RESTARTS, calibration=opts.calibration, seed=opts.seed,
-                                    tolerance=opts.tolerance)
+                                    tolerance=opts.tolerance, lr_test_replicates=opts.lr_test_replicates)
         except LowerMinimum as lower:  # the optimiser stopped short of the minimum: go on from the lower point
             starts = [lower.theta]
     raise AssertionError("unreachable: the last attempt does not restart")  # pragma: no cover

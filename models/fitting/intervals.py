@@ -20,7 +20,10 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+import zlib
 from collections.abc import Callable, Mapping, Sequence
+from statistics import NormalDist
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -30,6 +33,10 @@ from .options import CALIBRATION_SEED, LINEARITY_TOLERANCE, LINEARITY_Z, RESTART
 from .result import FitResult
 from .solve import Problem, misfit_scale, optimise, starts_of, with_values
 
+# The tested intervals (``_tested``): a second pass of thresholds where the first moved an end by more than this
+# share of the parameter's length scale, and no more than TEST_PASSES passes.
+TEST_END_SHARE = 0.25
+TEST_PASSES = 2
 AT_BOUND_SHARE = 1e-3  # an estimate this many linearised errors from a bound sits at the bound
 # Where the covariance is (nearly) singular, the linearised error can be many times the whole range between
 # a parameter's bounds (the 2D slab with single fills: eta1 2e5, eta2 1.6e6 at an interior optimum).  As
@@ -76,6 +83,15 @@ def _minimum(problem: Problem, x0: NDArray[np.float64], lo: NDArray[np.float64],
         if sol is not None:  # out of evaluations: least_squares goes on from there
             x0 = np.clip(sol.x, lo, hi)
     from scipy.optimize import least_squares  # here: a fit on the table never needs it
+
+    # A start exactly on a bound stays there: least_squares moves it in by 1e-10 only, and trf scales its steps by
+    # the distance to the bound.  A profile's held fits start from the optimum, so with an estimate on its bound
+    # (the empirical model's m_b = 0) the other parameter's profile stayed on that bound, above the true
+    # profile (chi^2 rise 1.00 where re-minimising gave 0.55), and its interval came out too narrow.
+    inward = 1e-6 * np.maximum(1.0, np.abs(x0))
+    middle = 0.5 * (lo + hi)
+    x0 = np.where(x0 - lo < inward, np.minimum(lo + inward, middle), x0)
+    x0 = np.where(hi - x0 < inward, np.maximum(hi - inward, middle), x0)
     return least_squares(problem.residuals, x0, bounds=(lo, hi), x_scale="jac", method="trf", xtol=tolerance,
                          ftol=tolerance, gtol=tolerance).x, None
 
@@ -177,6 +193,24 @@ def length_scale(stderr: float | None, value: float, low: float, high: float) ->
     return min(step, SPAN_SHARE * span) if math.isfinite(span) and span > 0.0 else step
 
 
+def wilks_threshold(level: float) -> float:
+    """chi2(1)'s quantile at ``level`` (1.00 at 68.27 %, 3.84 at 95 %): the square of the normal's two-sided
+    quantile, from the standard library (scipy.stats costs a fresh process a second to import)."""
+    return NormalDist().inv_cdf(0.5 + 0.5 * level) ** 2
+
+
+def threshold_of(thresholds: Mapping[str, Mapping[str, Any]] | None, name: str, level: float, side: int) -> float:
+    """The rise of chi^2 (over the errors' scale) at which the profile of ``name`` ends at ``level`` on ``side``
+    (-1 low, +1 high): ``thresholds[name]["68.3"]``, one number for both sides (``lr_calibration``) or a
+    (low, high) pair (``lr_test_thresholds``), or Wilks' chi2(1) quantile where none is given."""
+    given = (thresholds or {}).get(name, {}).get(f"{100 * level:.3g}")
+    if given is None:
+        return wilks_threshold(level)
+    if isinstance(given, (tuple, list)):
+        given = given[0 if side < 0 else 1]
+    return wilks_threshold(level) if given is None else float(given)
+
+
 def lr_scale(problem: Problem, theta: NDArray[np.float64], chi2: float) -> float:
     """The errors' scale that a likelihood-ratio threshold carries, as the linearised errors do: the Birge
     ratio squared where a model with known errors does not fit (chi-square p < MISFIT_P; else 1), the
@@ -247,17 +281,17 @@ def lr_calibration(problem: Problem, best: NDArray[np.float64], lo: NDArray[np.f
 
 
 def _replicate_ratios(draw: Problem, truth: NDArray[np.float64], lo: NDArray[np.float64], hi: NDArray[np.float64],
-                      tolerance: float, scale: float | None) -> list[float] | None:
+                      tolerance: float, scale: float | None, only: int | None = None) -> list[float] | None:
     """2 ln LR at ``truth`` of one replicate campaign ``draw``, over the errors' scale (``scale``, or None: the
     replicate's own, for errors known up to a factor): per free parameter (the others re-minimised from
-    ``truth``), then jointly; None where no start of the refit succeeded."""
+    ``truth``; ``only``: that parameter alone), then jointly; None where no start of the refit succeeded."""
     sol, _ = optimise(draw, [truth, *starts_of(draw, {}, lo, hi)], lo, hi, tolerance, [])
     if sol is None:
         return None
     at_truth = draw.chi2(truth)
     p = len(draw.free)
     held = []
-    for i in range(p):
+    for i in range(p) if only is None else (only,):
         others = [j for j in range(p) if j != i]
         if not others:
             held.append(at_truth)
@@ -269,9 +303,97 @@ def _replicate_ratios(draw: Problem, truth: NDArray[np.float64], lo: NDArray[np.
     return [(c - lowest) / scale for c in (*held, at_truth)]
 
 
+def data_seed(problem: Problem, seed: int | None) -> list[int]:
+    """A seed for the tested thresholds' replicates that follows the data: the same points give the same
+    replicates (a reply and its cache entry do not change), and different campaigns get independent ones, which
+    the level of a Monte-Carlo test needs (one seed shared by every campaign would make every campaign's
+    thresholds share one draw's error)."""
+    digest = zlib.crc32(np.ascontiguousarray(problem.m_e).tobytes())
+    digest = zlib.crc32(np.ascontiguousarray(problem.weight_error).tobytes(), digest)
+    return [CALIBRATION_SEED if seed is None else seed, digest]
+
+
+def lr_test_threshold(problem: Problem, theta0: NDArray[np.float64], i: int, lo: NDArray[np.float64],
+                     hi: NDArray[np.float64], levels: Sequence[float], normals: NDArray[np.float64], tolerance: float,
+                     scale: float) -> tuple[dict[str, float], int]:
+    """Thresholds of the likelihood-ratio test of theta_i = theta0[i], calibrated where that hypothesis puts the
+    other parameters: at ``theta0``, the constrained estimate (the others re-minimised with theta_i held).
+
+    Each row of ``normals`` is one replicate campaign, the model at ``theta0`` plus the fit's errors (times the
+    errors' ``scale``) times the row.  Each replicate is refitted as the fit was fitted (its starts and
+    ``theta0``), and 2 ln LR of theta_i = theta0[i] is taken: chi^2 with theta_i held (the others
+    re-minimised from ``theta0``) less the refit's minimum, over the errors' scale.  The threshold of a level L
+    is the k-th smallest of the B values, k = ceil(L (B + 1)).  Where the law of 2 ln LR at the truth's
+    theta_i depends on the other parameters only through their constrained estimate, the test holds its level
+    k / (B + 1) at every theta_i, whatever B is (a Monte-Carlo test; 59 replicates: 41/60 = 68.3 %,
+    57/60 = 95 %).  Unlike ``lr_calibration``, which draws every replicate at the optimum, this one draws them
+    at the value tested, so the law it measures is the one at that value, also where it changes along a
+    curved valley (OSL row 4 with single fills: chi2(1)'s 68.3 % quantile 1 against the law's 1.15).
+    Returns ({level: threshold in units of the errors' scale}, replicates used); a level that the replicates
+    used are too few for is absent."""
+    values = problem.model(theta0, estimates=False).mass_apparent_g
+    noise = problem.weight_error * math.sqrt(scale)
+    fixed_scale = scale if problem.sigma is not None else None
+    ratios = []
+    for row in normals:
+        draw = dataclasses.replace(problem, m_e=values + noise * row)
+        try:
+            one = _replicate_ratios(draw, theta0, lo, hi, tolerance, fixed_scale, only=i)
+        except (ValueError, FloatingPointError):  # a replicate the model cannot fit: left out, counted
+            continue
+        if one is not None:
+            ratios.append(one[0])
+    ordered, out = sorted(ratios), {}
+    for level in levels:
+        k = math.ceil(level * (len(ordered) + 1) - 1e-9)
+        if 1 <= k <= len(ordered):
+            out[f"{100 * level:.3g}"] = float(ordered[k - 1])
+    return out, len(ordered)
+
+
+def lr_test_thresholds(problem: Problem, best: NDArray[np.float64], lo: NDArray[np.float64], hi: NDArray[np.float64],
+                      limits: Mapping[str, Mapping[str, tuple[float, float]]], levels: Sequence[float],
+                      replicates: int, seed: int | None, tolerance: float,
+                      ) -> tuple[dict[str, dict[str, list[float | None]]], dict[str, dict[str, list[int]]]]:
+    """The tested threshold (``lr_test_threshold``) at each end of each profile interval in ``limits``: per
+    parameter and level, [at the low end, at the high end], in units of the errors' scale (None where an end
+    was not found or too few replicates fitted), and the replicates used there.  Every end is tested with the
+    same ``replicates`` rows of normals (drawn from ``data_seed``), so the thresholds change smoothly from end
+    to end and between the iterations of ``choose_intervals``.  Costs ``replicates`` refits and held fits per
+    end: 4 ends per parameter over the two levels."""
+    rng = np.random.default_rng(data_seed(problem, seed))
+    normals = rng.standard_normal((int(replicates), problem.m_t.size))
+    scale = lr_scale(problem, best, fast.chi2_of(problem)(best))
+    p = len(problem.free)
+    thresholds: dict[str, dict[str, list[float | None]]] = {}
+    used: dict[str, dict[str, list[int]]] = {}
+    for i, name in enumerate(problem.free):
+        others = [j for j in range(p) if j != i]
+        for level in levels:
+            key = f"{100 * level:.3g}"
+            pair: list[float | None] = [None, None]
+            counts = [0, 0]
+            for k, end in enumerate(limits.get(name, {}).get(key, (math.nan, math.nan))):
+                if not math.isfinite(end):
+                    continue
+                theta = best.copy()
+                theta[i] = end
+                if others:  # the constrained estimate there, reached along a short path from the optimum
+                    warm = best[others].copy()
+                    for t in (0.5, 1.0):
+                        theta[i] = best[i] + t * (end - best[i])
+                        theta, _ = _held_minimum(problem, theta, i, others, warm, lo, hi, 1e-10)
+                        warm = theta[others]
+                found, counts[k] = lr_test_threshold(problem, theta, i, lo, hi, (level,), normals, tolerance, scale)
+                pair[k] = found.get(key)
+            thresholds.setdefault(name, {})[key] = pair
+            used.setdefault(name, {})[key] = counts
+    return thresholds, used
+
+
 def profile(problem: Problem, best: NDArray[np.float64], lo: NDArray[np.float64], hi: NDArray[np.float64],
             fit: FitResult, levels: Sequence[float], restart: bool = True,
-            thresholds: Mapping[str, Mapping[str, float]] | None = None,
+            thresholds: Mapping[str, Mapping[str, Any]] | None = None,
             ) -> tuple[dict[str, dict[str, tuple[float, float]]], dict[str, dict[str, tuple[bool, bool]]], list[str]]:
     """Profile-likelihood intervals: for each free parameter theta_j the values where
     chi2_prof(theta_j) = min over the others of chi2 exceeds the minimum by the chi2(1) quantile of
@@ -287,8 +409,6 @@ def profile(problem: Problem, best: NDArray[np.float64], lo: NDArray[np.float64]
     ``at_bound`` says so per (level, side): the interval is one-sided there.  A limit that cannot be
     found is NaN, with a note; the fit itself stands.  With ``restart``, a profile point below the minimum
     raises LowerMinimum."""
-    from scipy.stats import chi2 as chi2_dist
-
     p = len(problem.free)
     chi2_of = fast.chi2_of(problem)  # the table's where it serves the problem, as the minimum's was found
     chi2_min = chi2_of(best)
@@ -328,20 +448,19 @@ def profile(problem: Problem, best: NDArray[np.float64], lo: NDArray[np.float64]
 
         step = length_scale(fit.stderr.get(name), float(best[i]), float(lo[i]), float(hi[i]))
         reach = {-1: step, +1: step}  # the distance to the previous level's limit on each side
-        q_prev = scale  # the linearised stderr carries the same error scale
+        q_prev = {-1: scale, +1: scale}  # the linearised stderr carries the same error scale
         limits: dict[str, tuple[float, float]] = {}
         bounded: dict[str, tuple[bool, bool]] = {}
         for level in sorted(levels):
-            key = f"{100 * level:.3g}"
-            calibrated = (thresholds or {}).get(name, {}).get(key)
-            q = (float(chi2_dist.ppf(level, 1)) if calibrated is None else calibrated) * scale
             ends, hit = [], []
+            q_side = {}
             for side in (-1, +1):
+                q = q_side[side] = threshold_of(thresholds, name, level, side) * scale
                 # the signed root sqrt(chi2_prof - chi2_min) is nearly linear in the parameter, so the previous
                 # limit scaled by sqrt(q / q_prev) (and 10 % more) usually brackets this one at the first try
                 end, at, failure = _limit(functools.partial(prof, side=side), side, float(best[i]),
                                           float(lo[i] if side < 0 else hi[i]),
-                                          best[i] + side * 1.1 * reach[side] * math.sqrt(q / q_prev), q, step)
+                                          best[i] + side * 1.1 * reach[side] * math.sqrt(q / q_prev[side]), q, step)
                 ends.append(end)
                 hit.append(at)
                 if failure:
@@ -351,7 +470,7 @@ def profile(problem: Problem, best: NDArray[np.float64], lo: NDArray[np.float64]
             bounded[f"{100 * level:.3g}"] = (hit[0], hit[1])
             reach = {-1: max(best[i] - ends[0], 1e-12) if math.isfinite(ends[0]) else step,
                      +1: max(ends[1] - best[i], 1e-12) if math.isfinite(ends[1]) else step}
-            q_prev = q
+            q_prev = q_side
         out[name] = limits
         at_bound[name] = bounded
         sides = sorted({s for b in bounded.values() for s, h in zip(("low", "high"), b) if h})
@@ -390,7 +509,7 @@ def _limit(prof: Callable[[float], float], side: int, centre: float, bound: floa
 def other_pieces(problem: Problem, best: NDArray[np.float64], lo: NDArray[np.float64], hi: NDArray[np.float64],
                  fit: FitResult, limits: dict[str, dict[str, tuple[float, float]]],
                  at_bound: dict[str, dict[str, tuple[bool, bool]]], levels: Sequence[float], restart: bool,
-                 tolerance: float, thresholds: Mapping[str, Mapping[str, float]] | None = None,
+                 tolerance: float, thresholds: Mapping[str, Mapping[str, Any]] | None = None,
                  ) -> tuple[dict[str, dict[str, tuple[float, float]]], dict[str, dict[str, tuple[bool, bool]]],
                             list[str]]:
     """The profile intervals widened to every piece of the likelihood region, where it has more than one.
@@ -405,8 +524,6 @@ def other_pieces(problem: Problem, best: NDArray[np.float64], lo: NDArray[np.flo
     other piece's own profile end, found outward), at least as wide as the region, and a note says so.  A
     valley below the optimum raises LowerMinimum (with ``restart``).  Costs one local fit per start outside
     the box, and a profile end per widened side."""
-    from scipy.stats import chi2 as chi2_dist  # here, not at import: scipy.stats is slow to load
-
     p = len(problem.free)
     chi2_of = fast.chi2_of(problem)  # the table's where it serves the problem, as the minimum's was found
     chi2_min = chi2_of(best)
@@ -438,12 +555,13 @@ def other_pieces(problem: Problem, best: NDArray[np.float64], lo: NDArray[np.flo
             step = length_scale(fit.stderr.get(name), float(x[i]), float(lo[i]), float(hi[i]))
             for level in sorted(levels):
                 key = f"{100 * level:.3g}"
-                calibrated = (thresholds or {}).get(name, {}).get(key)
-                q = (float(chi2_dist.ppf(level, 1)) if calibrated is None else calibrated) * scale
                 low, high = out.get(name, {}).get(key, (math.nan, math.nan))
-                if not (rise < q and math.isfinite(low) and math.isfinite(high)) or low <= x[i] <= high:
+                if not (math.isfinite(low) and math.isfinite(high)) or low <= x[i] <= high:
                     continue
                 side = 1 if x[i] > high else -1
+                q = threshold_of(thresholds, name, level, side) * scale
+                if not rise < q:
+                    continue
                 warm = x[others].copy()
 
                 def prof(v: float, i: int = i, others: list[int] = others, warm: NDArray[np.float64] = warm,
@@ -475,13 +593,15 @@ def other_pieces(problem: Problem, best: NDArray[np.float64], lo: NDArray[np.flo
 def choose_intervals(problem: Problem, best: NDArray[np.float64], lo: NDArray[np.float64], hi: NDArray[np.float64],
                      result: FitResult, profile_levels: Sequence[float], auto_profile_levels: Sequence[float],
                      restart: bool = True, calibration: int = 0, seed: int | None = None,
-                     tolerance: float = 1e-8) -> FitResult:
+                     tolerance: float = 1e-8, lr_test_replicates: int = 0) -> FitResult:
     """``result`` with its linearisation check, and the profile intervals where asked for or (auto) where the
     check fails; ``interval_kind`` says which the fit vouches for, and the warnings say where neither can be.
 
     ``calibration`` > 0: where profiles are computed, their thresholds come from that many parametric
     bootstrap replicates (``lr_calibration``, drawn with ``seed``) instead of chi2(1); ``interval_kind`` is
-    then "profile-calibrated" and ``lr_calibration`` holds the thresholds.
+    then "profile-calibrated" and ``lr_calibration`` holds the thresholds.  ``lr_test_replicates`` > 0 (and no
+    calibration): where the check fails, the profiles are redrawn at thresholds tested at each end (``_tested``);
+    ``interval_kind`` is then "profile-tested" and ``lr_tests`` holds the thresholds.
     May raise LowerMinimum (with ``restart``): the check or a profile found a chi^2 below the minimum."""
     if result.success and result.covariance is not None:
         ratios, trusted = linearity(problem, best, np.array(result.covariance), lo, hi, restart)
@@ -491,17 +611,24 @@ def choose_intervals(problem: Problem, best: NDArray[np.float64], lo: NDArray[np
         cal = lr_calibration(problem, best, lo, hi, levels, calibration, seed, tolerance) if calibration > 0 else None
         limits, at_bound, notes = profile(problem, best, lo, hi, result, levels, restart,
                                           cal["thresholds"] if cal else None)
+        tests = None
         if result.linearised_trusted is False:
             limits, at_bound, more = other_pieces(problem, best, lo, hi, result, limits, at_bound, levels, restart,
                                                   tolerance, cal["thresholds"] if cal else None)
             notes += more
-            notes += neither_notes(problem, best, lo, hi, result, limits)
+            if lr_test_replicates > 0 and cal is None and fast.applies(problem) and not fast.covers(problem, best):
+                notes.append("the profile intervals keep chi2(1)'s thresholds: the OSL table does not answer at "
+                             "this optimum, and testing them would march every replicate's refit")
+            elif lr_test_replicates > 0 and cal is None:
+                limits, at_bound, notes, tests = _tested(problem, best, lo, hi, result, limits, levels, restart,
+                                                         lr_test_replicates, seed, tolerance)
+            notes += neither_notes(problem, best, lo, hi, result, limits, tested=tests is not None)
         if cal is not None and cal["used"] < cal["replicates"]:
             notes.append(f"likelihood-ratio calibration: {cal['replicates'] - cal['used']} of {cal['replicates']} "
                          f"replicates could not be fitted and were left out")
-        return dataclasses.replace(result, profile=limits, profile_at_bound=at_bound,
-                                   interval_kind="profile-calibrated" if cal else "profile", lr_calibration=cal,
-                                   warnings=tuple(result.warnings) + tuple(notes))
+        kind = "profile-calibrated" if cal else "profile-tested" if tests else "profile"
+        return dataclasses.replace(result, profile=limits, profile_at_bound=at_bound, interval_kind=kind,
+                                   lr_calibration=cal, lr_tests=tests, warnings=tuple(result.warnings) + tuple(notes))
     if result.linearised_trusted is False:
         worst = worst_linearity(result.linearity or {})
         notes = [f"the linearised errors are not reliable intervals here: chi^2 at the linearised 68/95 % limits "
@@ -512,8 +639,51 @@ def choose_intervals(problem: Problem, best: NDArray[np.float64], lo: NDArray[np
     return result
 
 
+def _tested(problem: Problem, best: NDArray[np.float64], lo: NDArray[np.float64], hi: NDArray[np.float64],
+            result: FitResult, limits: dict[str, dict[str, tuple[float, float]]], levels: Sequence[float],
+            restart: bool, replicates: int, seed: int | None, tolerance: float,
+            ) -> tuple[dict[str, dict[str, tuple[float, float]]], dict[str, dict[str, tuple[bool, bool]]], list[str],
+                       dict[str, Any]]:
+    """The profile intervals ``limits`` (Wilks') redrawn at tested thresholds: the likelihood-ratio test inverted
+    with its critical value calibrated at each end (``lr_test_thresholds``; the Neyman construction, with the
+    other parameters at their constrained estimate).
+
+    The set wanted is {theta_i : 2 ln LR(theta_i) <= q(theta_i)}, with q drawn where theta_i is tested.  q is
+    measured at the Wilks ends, the profile redrawn at those thresholds (per end), and where an end then moved
+    by more than TEST_END_SHARE of the parameter's length scale, q is measured once more at the new ends and the
+    profile redrawn again (common replicates at every end, so q moves smoothly; the second pass moved the ends
+    by a few hundredths of a standard error on OSL row 4's single fills).  Returns the limits, at-bound flags,
+    the profile's notes and {"replicates", "seed", "thresholds": {name: {level: [low end, high end]}}, "used":
+    {name: {level: [replicates fitted at each end]}}, "passes"}."""
+    thresholds, used = lr_test_thresholds(problem, best, lo, hi, limits, levels, replicates, seed, tolerance)
+    passes = 1
+    while True:
+        new, at_bound, notes = profile(problem, best, lo, hi, result, levels, restart, thresholds)
+        new, at_bound, more = other_pieces(problem, best, lo, hi, result, new, at_bound, levels, restart, tolerance,
+                                           thresholds)
+        moved = 0.0
+        for i, name in enumerate(problem.free):
+            step = length_scale(result.stderr.get(name), float(best[i]), float(lo[i]), float(hi[i]))
+            for key, ends in new.get(name, {}).items():
+                for a, b in zip(ends, limits.get(name, {}).get(key, (math.nan, math.nan))):
+                    if math.isfinite(a) and math.isfinite(b):
+                        moved = max(moved, abs(a - b) / step)
+        limits = new
+        if moved <= TEST_END_SHARE or passes == TEST_PASSES:
+            break
+        thresholds, used = lr_test_thresholds(problem, best, lo, hi, limits, levels, replicates, seed, tolerance)
+        passes += 1
+    short = sum(int(replicates) - u for per in used.values() for pair in per.values() for u in pair if u)
+    if short:
+        notes.append(f"tested intervals: {short} replicate refits (of {int(replicates)} per end) could not be "
+                     f"fitted and were left out")
+    return limits, at_bound, notes + more, {"replicates": int(replicates), "seed": data_seed(problem, seed),
+                                            "thresholds": thresholds, "used": used, "passes": passes}
+
+
 def neither_notes(problem: Problem, best: NDArray[np.float64], lo: NDArray[np.float64], hi: NDArray[np.float64],
-                  result: FitResult, limits: Mapping[str, Mapping[str, tuple[float, float]]] | None) -> list[str]:
+                  result: FitResult, limits: Mapping[str, Mapping[str, tuple[float, float]]] | None,
+                  tested: bool = False) -> list[str]:
     """One warning per parameter for which neither interval can be vouched for, given that the linearisation
     check failed: its profile limit was not found (``limits``: the profile's, None when not computed), or
     its estimate sits at a bound, where the linearised error has no meaning (chi^2 is not a parabola around
@@ -523,7 +693,9 @@ def neither_notes(problem: Problem, best: NDArray[np.float64], lo: NDArray[np.fl
     the bounds (``length_scale``; or within 1e-9 of the bound's size).  Where another parameter sits at its
     bound, the profile of this one starts along that bound, and its level is only approximate too (OSL row 4
     with single fills: eta2 at -3, where the eta1-eta2 valley runs on past the bound; eta1's 68 % profile
-    interval then held the truth in half such campaigns)."""
+    interval then held the truth in half such campaigns).  With ``tested`` intervals (``_tested``) a bound no
+    longer stands in the way: each end's test draws its own law, at an interior value of the parameter, so an
+    estimate on a bound gets a note saying that its interval is one-sided there, and no warning."""
     notes = []
     edges: dict[str, float] = {}
     for i, name in enumerate(problem.free):
@@ -537,6 +709,11 @@ def neither_notes(problem: Problem, best: NDArray[np.float64], lo: NDArray[np.fl
         missing = limits is not None and any(not math.isfinite(v) for pair in limits.get(name, {}).values()
                                              for v in pair)
         others_at_bound = [f"{k} = {v:g}" for k, v in edges.items() if k != name]
+        if tested and (name in edges or others_at_bound) and not missing:
+            if name in edges:
+                notes.append(f"{name}: the estimate sits at its bound {name} = {edges[name]:g}; its tested interval "
+                             f"is one-sided there, and its other end holds its level by test (not by chi2(1))")
+            continue
         if name in edges:
             notes.append(f"neither interval of {name} can be vouched for: the estimate sits at its bound {name} = "
                          f"{edges[name]:g}, where the linearised error has no meaning and the profile interval "

@@ -33,6 +33,9 @@ MAX_RESTARTS = 3
 # the truth); their seed, fixed so that a reply (and its cache entry) does not change between requests.
 CALIBRATION_REPLICATES = 59
 CALIBRATION_SEED = 0
+# The tested intervals (intervals._tested, FitOptions.lr_test_replicates): replicates drawn at each profile end;
+# 59 for the same reason as the calibration's (41/60 and 57/60 are 68.3 % and 95 % exactly).
+TEST_REPLICATES = 59
 JACOBIANS = ("solver", "optimiser")
 
 
@@ -49,9 +52,11 @@ class FitOptions:
     levels, always; ``auto_profile_levels``: at these levels only where the linearisation check fails.
     ``calibration``: replicates of the parametric bootstrap that calibrates the profiles' likelihood-ratio
     thresholds (0: Wilks' chi2(1) quantiles; see intervals.lr_calibration; drawn with ``seed``, or
-    CALIBRATION_SEED).  ``jacobian``: the covariance Jacobian of numerically solved models, "solver"
-    (central differences at a resolution where the values are accurate) or "optimiser" (least_squares' own,
-    for comparison).
+    CALIBRATION_SEED).  ``lr_test_replicates``: where the linearisation check fails, the profiles' thresholds
+    are tested by that many replicates drawn at each interval's end (0: Wilks; intervals._tested;
+    TEST_REPLICATES is the service's default).  ``jacobian``: the covariance Jacobian of numerically solved
+    models, "solver" (central differences at a resolution where the values are accurate) or "optimiser"
+    (least_squares' own, for comparison).
     """
 
     fixed: Mapping[str, float] | None = None
@@ -70,13 +75,16 @@ class FitOptions:
     auto_profile_levels: Sequence[float] = ()
     jacobian: str = "solver"
     calibration: int = 0
+    lr_test_replicates: int = 0
 
     def __post_init__(self) -> None:
         """Reject a Jacobian choice that does not exist (the other options are checked where they are used)."""
         if self.jacobian not in JACOBIANS:
             raise ValueError(f"jacobian={self.jacobian!r} must be 'solver' or 'optimiser'")
-        if not isinstance(self.calibration, int) or isinstance(self.calibration, bool) or self.calibration < 0:
-            raise ValueError(f"calibration={self.calibration!r} replicates must be a whole number >= 0")
+        for name in ("calibration", "lr_test_replicates"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or value < 0:
+                raise ValueError(f"{name}={value!r} replicates must be a whole number >= 0")
 
     def with_settings(self, settings: Mapping[str, Any]) -> FitOptions:
         """These options with some replaced by name (the keywords ``fit_model`` accepts); an unknown name

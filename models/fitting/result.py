@@ -58,12 +58,16 @@ class FitResult:
     # linear; None where the path leaves the bounds or the model cannot be evaluated there)
     linearity: dict[str, dict[str, tuple[float | None, float | None]]] | None = None
     linearised_trusted: bool | None = None  # every ratio within 1 +- LINEARITY_TOLERANCE; None: not checked
-    # which intervals the fit vouches for: "linearised", "profile" (chi2(1) thresholds, Wilks) or
-    # "profile-calibrated" (thresholds from a parametric bootstrap of 2 ln LR, ``lr_calibration``)
+    # which intervals the fit vouches for: "linearised", "profile" (chi2(1) thresholds, Wilks),
+    # "profile-calibrated" (thresholds from a parametric bootstrap of 2 ln LR, ``lr_calibration``) or
+    # "profile-tested" (thresholds from a parametric bootstrap at each end, ``lr_tests``)
     interval_kind: str = "linearised"
     # the calibration (intervals.lr_calibration): {"replicates", "used", "seed", "thresholds": {name: {"68.3": q,
     # "95": q}}, "joint": {...}, "mean": {name: mean 2 ln LR}}, q in units of the errors' scale; None: Wilks
     lr_calibration: dict[str, Any] | None = None
+    # the tested thresholds (intervals._tested: "profile-tested"): {"replicates", "seed", "passes", "thresholds":
+    # {name: {"68.3": [at the low end, at the high end], "95": [...]}}, "used": {name: {level: [fitted, fitted]}}}
+    lr_tests: dict[str, Any] | None = None
 
     def interval(self, name: str, level: str = "95") -> tuple[float, float] | None:
         """The ``level`` ("68.3" or "95") interval of parameter ``name`` that the fit vouches for: the
@@ -134,5 +138,5 @@ class FitResult:
             "chi2": self.chi2, "minus_two_log_l": self.minus_two_log_l, "aic": self.aic, "bic": self.bic,
             "n_params": self.n_params, "profile": self.profile, "profile_at_bound": self.profile_at_bound,
             "jacobian": self.jacobian, "linearity": self.linearity, "linearised_trusted": self.linearised_trusted,
-            "interval_kind": self.interval_kind, "lr_calibration": self.lr_calibration,
+            "interval_kind": self.interval_kind, "lr_calibration": self.lr_calibration, "lr_tests": self.lr_tests,
         })

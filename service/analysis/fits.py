@@ -13,7 +13,7 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 
 import models
-from models.fitting import CALIBRATION_REPLICATES, FitResult
+from models.fitting import CALIBRATION_REPLICATES, TEST_REPLICATES, FitResult
 from models.registry import ModelSpec
 
 from ..errors import AnalysisInputError
@@ -79,9 +79,10 @@ def fits(runs: Sequence[RunData], sel: Selection, model_names: Sequence[str], in
     pts = ens.points
     m_t, m_e, delta, sem = (np.array([getattr(p, k) for p in pts], float)
                             for k in ("mass_total_g", "mass_apparent_g", "delta_used_g", "sem_used_g"))
+    tested = intervals == "auto" and _mostly_single_fills(pts)
     results = [fit_one(name, m_t, m_e, delta, rig=rig, sel=sel, sem=sem,
                        profile=intervals in ("profile", "calibrated"), auto=intervals == "auto",
-                       calibrate=intervals == "calibrated") for name in model_names]
+                       calibrate=intervals == "calibrated", tested=tested) for name in model_names]
     warnings = _selection_warnings(in_tube(runs, sel.diameter_cm, sel.rig), used, ens, sel) + list(rig.warnings)
     if ens.unrelaxed_steps_left_out:
         warnings.append(f"{ens.unrelaxed_steps_left_out} step(s) whose relaxation timed out were left out "
@@ -153,6 +154,14 @@ def compare(results: Sequence[FitRead]) -> ComparisonRead:
 # (benchmarks/bench_profile_intervals.py), too slow to recompute on every landed run.
 PROFILED = ("janssen", "empirical")
 PROFILE_LEVELS = (0.6827, 0.95)
+# Models whose default (intervals=auto) profile intervals are tested where the linearisation check fails and
+# most points are single fills: their thresholds drawn at each end by TEST_REPLICATES parametric-bootstrap
+# replicates instead of chi2(1) (models.fitting.intervals._tested).  OSL, where the coverage benchmark found
+# Wilks' level failing with single fills (row 4: 63-65 % at 68 %) and a refit on the table costs milliseconds.
+# Not with repeated fills: 30-fill means cover with Wilks' thresholds, and their check fails too (the demo's
+# campaign), where testing would cost 10-30 s per fit.  Not the elastic table: its refits cost about 0.2 s (a
+# minute for its four ends), and its Wilks intervals cover.
+TESTED = ("osl",)
 INTERVALS = ("auto", "linearised", "profile", "calibrated")
 # ?intervals=calibrated: the profiles' likelihood-ratio thresholds from CALIBRATION_REPLICATES (59) parametric-
 # bootstrap replicates per fit (the 41st and 57th smallest: exactly 68.3 % and 95 % where the law of 2 ln LR at
@@ -162,11 +171,12 @@ _Z = {"68": 1.0, "95": 1.959964}  # the linearised interval's half-width in stde
 
 def fit_one(name: str, m_t: np.ndarray, m_e: np.ndarray, delta: np.ndarray, *, rig: Rig, sel: Selection,
             sem: np.ndarray | None = None, profile: bool = False, auto: bool = False,
-            calibrate: bool = False) -> FitRead:
+            calibrate: bool = False, tested: bool = False) -> FitRead:
     """Fit one model: weights 1/sem^2 (the paper's E reported with ``delta``), parameter errors from
     the points' standard errors ``sem`` when given; profile-likelihood intervals for PROFILED models, for
     every model when ``profile``, and with ``auto`` wherever the fit's linearisation check fails; with
-    ``calibrate`` their thresholds come from a parametric bootstrap (CALIBRATION_REPLICATES).  A fit
+    ``calibrate`` their thresholds come from a parametric bootstrap (CALIBRATION_REPLICATES); with ``tested``
+    (and ``auto``), a TESTED model's profiles where the check fails are tested at each end (TEST_REPLICATES).  A fit
     that cannot run or fails is reported, never raised."""
     spec = models.MODELS[name]
     head = {"model": name, "version": spec.version, "description": spec.description}
@@ -181,6 +191,7 @@ def fit_one(name: str, m_t: np.ndarray, m_e: np.ndarray, delta: np.ndarray, *, r
                                profile_levels=PROFILE_LEVELS if profile or name in PROFILED else (),
                                auto_profile_levels=PROFILE_LEVELS if auto else (),
                                calibration=CALIBRATION_REPLICATES if calibrate else 0,
+                               lr_test_replicates=TEST_REPLICATES if tested and auto and name in TESTED else 0,
                                **rig.kwargs(sel.density_g_cm3))
     except ValueError as exc:  # the models reject this input (message names value and range)
         return FitRead(model=name, version=spec.version, description=spec.description, success=False, n=len(m_t),
@@ -223,9 +234,18 @@ def _thresholds(fit: FitResult, name: str) -> dict:
     """The rise of chi^2 (over the errors' scale) at which the profile interval of ``name`` was drawn: 1 and
     3.84 (Wilks' chi2(1)), or the calibrated thresholds; null where the parameter has no profile."""
     if name not in (fit.profile or {}):
-        return {"lr_threshold_68": None, "lr_threshold_95": None}
+        return {"lr_threshold_68": None, "lr_threshold_95": None, "lr_threshold_68_ends": None,
+                "lr_threshold_95_ends": None}
+    tested = ((fit.lr_tests or {}).get("thresholds") or {}).get(name)
+    if tested is not None:  # one threshold per end: the scalar only where both ends share it
+        ends = {lv: [q if q is not None else w for q in tested.get(lv, [None, None])]
+                for lv, w in (("68.3", 1.0), ("95", 3.841459))}
+        return {"lr_threshold_68": None, "lr_threshold_95": None, "lr_threshold_68_ends": ends["68.3"],
+                "lr_threshold_95_ends": ends["95"]}
     calibrated = ((fit.lr_calibration or {}).get("thresholds") or {}).get(name, {})
-    return {"lr_threshold_68": calibrated.get("68.3", 1.0), "lr_threshold_95": calibrated.get("95", 3.841459)}
+    q68, q95 = calibrated.get("68.3", 1.0), calibrated.get("95", 3.841459)
+    return {"lr_threshold_68": q68, "lr_threshold_95": q95, "lr_threshold_68_ends": [q68, q68],
+            "lr_threshold_95_ends": [q95, q95]}
 
 
 def _served_interval(fit: FitResult, name: str, value: float) -> dict:
@@ -256,9 +276,15 @@ def _interval_note(fit: FitResult) -> str:
         why = (" because the linearisation check failed (linearised_trusted false: chi2 is not quadratic "
                "within the 95 % interval)" if getattr(fit, "linearised_trusted", None) is False else "")
         cal = getattr(fit, "lr_calibration", None)
-        rise = ("chi2 rise 1 and 3.84" if not cal else
-                f"chi2 rise lr_threshold_68/95, calibrated by {cal['used']} parametric-bootstrap replicates at the "
-                "fit instead of chi2(1)'s 1 and 3.84")
+        tests = getattr(fit, "lr_tests", None)
+        rise = "chi2 rise 1 and 3.84"
+        if cal:
+            rise = (f"chi2 rise lr_threshold_68/95, calibrated by {cal['used']} parametric-bootstrap replicates at "
+                    "the fit instead of chi2(1)'s 1 and 3.84")
+        elif tests:
+            rise = (f"tested: chi2 rise lr_threshold_68/95_ends at the low and high end, each the critical value of "
+                    f"the likelihood-ratio test there from {tests['replicates']} parametric-bootstrap replicates drawn "
+                    "at that end (the other parameters re-minimised), instead of chi2(1)'s 1 and 3.84")
         return note + (f"; profile_interval_68/95: profile-likelihood intervals ({rise}); a limit "
                        "flagged in profile_interval_68/95_at_bound is the parameter's bound (one-sided there); "
                        f"interval_68/95: the profile intervals{why}")

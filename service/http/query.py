@@ -111,7 +111,8 @@ TargetDep = Annotated[Target, Depends(target)]
 ModelsQuery = Annotated[str | None, Query(max_length=200, description="comma list, e.g. janssen,osl; default all")]
 IntervalsQuery = Annotated[Literal["auto", "linearised", "profile", "calibrated"], Query(
     description="auto (default): profile-likelihood intervals for the closed forms and for every fit whose "
-                "linearisation check fails (OSL with sparse points), the linearised stderr elsewhere; each "
+                "linearisation check fails (OSL with sparse points: tested, their thresholds drawn at each end by "
+                "59 parametric-bootstrap replicates, seconds per fit), the linearised stderr elsewhere; each "
                 "parameter's interval_68/95 and interval_kind say which.  linearised: stderr for every model, "
                 "profiles for the closed forms only; profile: profile-likelihood intervals for every model with "
                 "free parameters (OSL: seconds per fit, cached like the rest); calibrated: those profiles at "

@@ -103,11 +103,17 @@ class ParamRead(_Strict):
     # value -+ 1 and 1.96 stderr ("linearised"); null without an error
     interval_68: list[float | None] | None = None
     interval_95: list[float | None] | None = None
-    interval_kind: str | None = None  # "profile", "profile-calibrated" (?intervals=calibrated) or "linearised"
+    # "profile", "profile-tested" (the default's for OSL where the linearisation check fails), "profile-calibrated"
+    # (?intervals=calibrated) or "linearised"
+    interval_kind: str | None = None
     # the rise of chi^2 (in units of the errors' scale) at the profile interval's ends: 1 and 3.84 (chi2(1),
     # Wilks), or those calibrated by a parametric bootstrap (?intervals=calibrated); null without a profile
     lr_threshold_68: float | None = None
     lr_threshold_95: float | None = None
+    # [at the low end, at the high end]: the same, per end; where interval_kind is "profile-tested" each end has
+    # its own (the likelihood-ratio test's critical value drawn at that end) and lr_threshold_68/95 are null
+    lr_threshold_68_ends: list[float] | None = None
+    lr_threshold_95_ends: list[float] | None = None
 
 
 class ValidityRead(_Strict):

@@ -33,6 +33,33 @@ def osl_store(store):
     return store
 
 
+def _profile_rise(doc: dict, fit: dict):
+    """chi^2 profiled by hand on the served points: at ``name`` = limit, the other parameter re-minimised by
+    scipy's bounded scalar minimiser within 3 stderr of its estimate, less the minimum."""
+    points = doc["ensemble"]["points"]
+    m_t = np.array([p["mass_total_g"] for p in points])
+    m_e = np.array([p["mass_apparent_g"] for p in points])
+    sem = np.array([p["sem_used_g"] for p in points])
+
+    def chi2(eta1: float, eta2: float) -> float:
+        pred = models.predict("osl", {"eta1": eta1, "eta2": eta2}, mass_total_g=m_t, resolution=64, **RIG)
+        return float(np.sum(((m_e - pred.mass_apparent_g) / sem) ** 2))
+
+    best = {k: p["value"] for k, p in fit["params"].items()}
+    chi2_min = chi2(best["eta1"], best["eta2"])
+
+    def rise(name: str, limit: float) -> float:
+        other = "eta2" if name == "eta1" else "eta1"
+        width = 3.0 * fit["params"][other]["stderr"]
+        admissible = {"eta1": (1e-3, 20.0), "eta2": (-3.0, 0.999 / math.tan(math.radians(22.0)))}[other]
+        res = minimize_scalar(lambda v: chi2(**{name: limit, other: v}), method="bounded",
+                              bounds=(max(best[other] - width, admissible[0]), min(best[other] + width, admissible[1])),
+                              options={"xatol": 1e-7})
+        return res.fun - chi2_min
+
+    return rise
+
+
 def test_osl_profile_intervals_are_served_on_request_and_say_what_they_are(client, osl_store) -> None:
     query = {"density_g_cm3": RHO, "models": "osl"}
     fast = client.get("/fits", params={**query, "intervals": "linearised"}).json()
@@ -58,31 +85,15 @@ def test_osl_profile_intervals_are_served_on_request_and_say_what_they_are(clien
     assert doc["intervals"] == "profile" and "profile-likelihood intervals (chi2 rise 1 and 3.84)" in fit["interval"]
     assert all(p["interval_kind"] == "profile" and p["interval_95"] == p["profile_interval_95"]
                for p in fit["params"].values())
-    assert auto["fits"][0]["params"] == fit["params"]
-    points = doc["ensemble"]["points"]
-    m_t = np.array([p["mass_total_g"] for p in points])
-    m_e = np.array([p["mass_apparent_g"] for p in points])
-    sem = np.array([p["sem_used_g"] for p in points])
-
-    def chi2(eta1: float, eta2: float) -> float:
-        pred = models.predict("osl", {"eta1": eta1, "eta2": eta2}, mass_total_g=m_t, resolution=64, **RIG)
-        return float(np.sum(((m_e - pred.mass_apparent_g) / sem) ** 2))
-
-    best = {k: p["value"] for k, p in fit["params"].items()}
-    chi2_min = chi2(best["eta1"], best["eta2"])
-    for name, other in (("eta1", "eta2"), ("eta2", "eta1")):
+    assert auto["fits"][0]["params"] == fit["params"]  # four fills per point: Wilks' profile, not tested
+    rise = _profile_rise(doc, fit)
+    for name in ("eta1", "eta2"):
         p = fit["params"][name]
         lo68, hi68 = p["profile_interval_68"]
         lo95, hi95 = p["profile_interval_95"]
         assert lo95 < lo68 < p["value"] < hi68 < hi95
-        width = 3.0 * fit["params"][other]["stderr"]
-        admissible = {"eta1": (1e-3, 20.0), "eta2": (-3.0, 0.999 / math.tan(math.radians(22.0)))}[other]
         for limit in (lo68, hi68):
-            at = {name: limit}
-            res = minimize_scalar(lambda v, at=at, other=other: chi2(**at, **{other: v}), method="bounded",
-                                  bounds=(max(best[other] - width, admissible[0]),
-                                          min(best[other] + width, admissible[1])), options={"xatol": 1e-7})
-            assert res.fun - chi2_min == pytest.approx(1.0, abs=0.05), (name, limit)
+            assert rise(name, limit) == pytest.approx(1.0, abs=0.05), (name, limit)
     # cached like the other analyses: the same bytes and entity tag again, without refitting
     again = client.get("/fits", params={**query, "intervals": "profile"})
     assert again.headers["etag"] == reply.headers["etag"] and again.content == reply.content
@@ -124,3 +135,33 @@ def test_calibrated_intervals_are_served_on_request_with_their_thresholds(client
         assert chi2(end) - chi2_min == pytest.approx(p["lr_threshold_95"] * birge2, rel=2e-3)
     again = client.get("/fits", params={**query, "intervals": "calibrated"})  # a fixed seed: cached, same bytes
     assert again.headers["etag"] == reply.headers["etag"] and again.content == reply.content
+
+
+@pytest.mark.slow
+def test_single_fills_get_tested_intervals_by_default_whose_ends_rise_by_their_own_thresholds(client, store) -> None:
+    # mostly single fills (4 of 7 points; 2 fills at the others, for the dispersion model): OSL's check fails,
+    # so the default (auto) tests each profile end (its likelihood-ratio threshold drawn there) instead of using
+    # chi2(1)'s 1 and 3.84
+    values = models.predict("osl", TRUTH, mass_total_g=list(MASSES_G), **RIG).mass_apparent_g
+    for k, (m_t, m_e) in enumerate(zip(MASSES_G, values)):
+        spread = 0.05 + 0.01 * m_e
+        for offset in ((-1.0, 1.0) if k % 2 == 0 and k < 6 else ((-1.0) ** k * 0.5,)):
+            add_run(store, mass_total_g=m_t, densities=[1.50, 1.56], masses=[m_e + offset * spread] * 2)
+    store.commit()
+    query = {"density_g_cm3": RHO, "models": "osl"}
+    doc = client.get("/fits", params=query).json()
+    (fit,) = doc["fits"]
+    assert [p["n"] for p in doc["ensemble"]["points"]] == [2, 1, 2, 1, 2, 1, 1]
+    assert fit["linearised_trusted"] is False and "tested: chi2 rise lr_threshold_68/95_ends" in fit["interval"]
+    wilks = client.get("/fits", params={**query, "intervals": "profile"}).json()["fits"][0]
+    rise = _profile_rise(doc, fit)
+    for name, p in fit["params"].items():
+        assert p["interval_kind"] == "profile-tested" and p["lr_threshold_68"] is None
+        assert (p["value"], p["stderr"]) == (wilks["params"][name]["value"], wilks["params"][name]["stderr"])
+        for level in ("68", "95"):
+            ends, thresholds = p[f"interval_{level}"], p[f"lr_threshold_{level}_ends"]
+            assert ends == p[f"profile_interval_{level}"] and len(thresholds) == 2
+            for limit, q, at_bound in zip(ends, thresholds, p[f"profile_interval_{level}_at_bound"]):
+                if not at_bound:  # chi^2 rises there by the threshold served for that end
+                    assert rise(name, limit) == pytest.approx(q, abs=0.05), (name, level, limit, q)
+        assert p["interval_68"] != wilks["params"][name]["interval_68"]  # other thresholds, other ends

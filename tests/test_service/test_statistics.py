@@ -137,7 +137,7 @@ def test_single_fills_warn_that_osl_linearised_errors_do_not_cover_and_name_the_
     auto = analysis.fits(single, analysis.Selection(RHO), ("osl",))
     (fit,) = auto.fits
     assert fit.linearised_trusted is False
-    assert all(p.interval_kind == "profile" for k, p in fit.params.items() if k in fit.free)
+    assert all(p.interval_kind == "profile-tested" for k, p in fit.params.items() if k in fit.free)
     assert not any("single fills" in w for w in auto.warnings), auto.warnings
     _, eight = campaign  # 8 fills per point: the linearised errors cover, no such warning
     assert not any("single fills" in w for w in eight.warnings), eight.warnings
