@@ -14,7 +14,6 @@ lines to know which module defines each name (``_WHERE``) and what ``__all__`` i
 
 from __future__ import annotations
 
-import ast
 import importlib
 import importlib.util
 from pathlib import Path
@@ -22,15 +21,26 @@ from typing import Any
 
 
 def _declared(stub: Path) -> dict[str, str]:
-    """Return public name -> defining module, from the stub's ``from .module import name as name`` lines."""
+    """Return public name -> defining module, from the stub's ``from .module import name as name`` lines.
+
+    Read with string methods (``ast`` would cost a fresh process its import, some 5 ms on a loaded machine,
+    before ``daq predict`` can answer): a statement is a line starting ``from .``, its names either on the
+    line or in parentheses over the following lines (tests/test_models/test_lazy_loading.py checks it
+    against ``ast``)."""
     where: dict[str, str] = {}
-    for node in ast.parse(stub.read_text(encoding="utf-8")).body:
-        if isinstance(node, ast.ImportFrom) and node.level == 1 and node.module:
-            for alias in node.names:
-                if alias.asname != alias.name:  # in a stub only ``x as x`` re-exports; keep the two in step
-                    raise ImportError(f"{stub.name}: write 'from .{node.module} import {alias.name} as "
-                                      f"{alias.name}' so that {alias.name} is exported")
-                where[alias.name] = f"models.{node.module}"
+    for chunk in ("\n" + stub.read_text(encoding="utf-8")).split("\nfrom .")[1:]:
+        module, sep, rest = chunk.partition(" import ")
+        if not sep or not all(part.isidentifier() for part in module.split(".")):
+            raise ImportError(f"{stub.name}: cannot read 'from .{chunk.splitlines()[0]}'")
+        names = rest[1:rest.index(")")] if rest.startswith("(") else rest.split("\n", 1)[0]
+        for item in " ".join(line.split("#")[0] for line in names.splitlines()).split(","):
+            name, _, alias = item.strip().partition(" as ")
+            if not name:
+                continue
+            if alias.strip() != name:  # in a stub only ``x as x`` re-exports; keep the two in step
+                raise ImportError(f"{stub.name}: write 'from .{module} import {name} as {name}' so that {name} "
+                                  f"is exported")
+            where[name] = f"models.{module}"
     return where
 
 

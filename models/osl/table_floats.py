@@ -29,7 +29,6 @@ record must match it or nothing is read.
 
 from __future__ import annotations
 
-import ast
 import math
 import mmap
 import struct
@@ -96,6 +95,26 @@ def _members(buf: bytes | mmap.mmap) -> dict[str, tuple[int, int]]:
     return out
 
 
+def _npy_header(text: str) -> dict:
+    """A ``.npy`` header, a dict literal: read with string methods where it has the form numpy writes,
+    ``{'descr': '<f4', 'fortran_order': False, 'shape': (288, 1744), }``, else by ``ast.literal_eval``
+    (imported only then: ``ast`` costs a fresh process some 5 ms, and ``daq predict`` needs it for nothing else)."""
+    body = text.strip()
+    head, tail = "{'descr': '", "), }"
+    if body.startswith(head) and body.endswith(tail):
+        descr, _, rest = body[len(head):-len(tail)].partition("', 'fortran_order': ")
+        order, _, dims = rest.partition(", 'shape': (")
+        sizes = [d.strip() for d in dims.split(",")]
+        if sizes[-1] == "" and len(sizes) > 1:
+            sizes.pop()  # (20,): the one-element tuple's comma
+        if ("'" not in descr and order in ("True", "False") and all(d.isdigit() for d in sizes if d)
+                and (sizes == [""] or all(sizes))):
+            return {"descr": descr, "fortran_order": order == "True", "shape": tuple(int(d) for d in sizes if d)}
+    import ast  # any other form numpy may write
+
+    return ast.literal_eval(text)
+
+
 def _npy(buf: bytes | mmap.mmap, span: tuple[int, int]) -> tuple[Sequence[float], tuple[int, ...]]:
     """The array of one ``.npy`` member (float32 or float64, C order), flat, and its shape: a memoryview of the
     file's mapped bytes (no copy; iterating it gives floats) on a little-endian machine, else a byte-swapped
@@ -108,7 +127,7 @@ def _npy(buf: bytes | mmap.mmap, span: tuple[int, int]) -> tuple[Sequence[float]
         (size,), start = struct.unpack_from("<H", head, 8), lo + 10
     else:
         (size,), start = struct.unpack_from("<I", head, 8), lo + 12
-    header = ast.literal_eval(buf[start:start + size].decode("latin1"))
+    header = _npy_header(buf[start:start + size].decode("latin1"))
     if header["fortran_order"] or header["descr"] not in _TYPECODES:
         raise ValueError(f"unexpected npy header {header}")
     code = _TYPECODES[header["descr"]]

@@ -51,6 +51,26 @@ def test_the_file_read_without_numpy_holds_numpys_arrays():
                 assert got.bound_f0[n] == bounds[row].tolist()
 
 
+@pytest.mark.parametrize("array", [np.zeros(()), np.arange(3.0), np.zeros((288, 1744), np.float32), np.zeros((1, 0)),
+                                   np.zeros((2, 3, 4)), np.zeros((3, 2), order="F"), np.zeros(1, ">f8"),
+                                   np.zeros(4, np.int64), np.zeros(2, [("a", "<f8")])])
+def test_an_npy_header_is_read_as_literal_eval_reads_it(array):
+    # the reference: numpy's own header of the array (np.save), read by ast.literal_eval
+    import ast
+    import io
+
+    buf = io.BytesIO()
+    np.save(buf, array)
+    raw = buf.getvalue()
+    start = 10 if raw[6] == 1 else 12  # format 1.0: a 2-byte header length, 2.0 and 3.0: 4 bytes
+    size = int.from_bytes(raw[8:start], "little")
+    text = raw[start:start + size].decode("latin1")
+    assert tf._npy_header(text) == ast.literal_eval(text)
+    # and the forms numpy does not write are left to literal_eval too
+    assert tf._npy_header("{'shape': (2,), 'fortran_order': False, 'descr': '<f8'}") == {
+        "descr": "<f8", "fortran_order": False, "shape": (2,)}
+
+
 def test_depth_classes_are_the_tables():
     rng = np.random.default_rng(5)
     for n in (64, 128):
