@@ -7,8 +7,11 @@ import subprocess
 import sys
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from daq.cli import main
+from daq.cli.predict import dumps
 from models import predict
 
 
@@ -65,3 +68,24 @@ def test_installed_console_script_runs() -> None:
     proc = subprocess.run([sys.executable, "-m", "daq", "predict", "--model", "janssen", "--K", "0.65",
                            "--density", "1.51", "--mass", "10g"], capture_output=True, text=True, check=False)
     assert proc.returncode == 0 and "M_inf = 61.95 g" in proc.stdout
+
+
+JSON_LIKE = st.recursive(
+    st.none() | st.booleans() | st.integers() | st.floats() | st.text(max_size=12)
+    | st.sampled_from(["M_e", "warning: 3 of 3 values not converged", 'a "quote"', "back\\slash", "tab\t", "\x7f"]),
+    lambda inner: st.lists(inner, max_size=4) | st.tuples(inner, inner)
+    | st.dictionaries(st.text(max_size=6) | st.integers() | st.none(), inner, max_size=4),
+    max_leaves=20)
+
+
+@settings(derandomize=True, max_examples=400, deadline=None)
+@given(value=JSON_LIKE)
+def test_the_json_writer_writes_what_json_dumps_writes(value) -> None:
+    # the reference: the standard library's json.dumps (NaN and the infinities as it writes them, too)
+    assert dumps(value) == json.dumps(value)
+
+
+def test_a_predicts_json_is_json_dumps_of_its_dict(capsys) -> None:
+    code, out, _ = _run(capsys, "predict", "--model", "osl", "--eta1", "0.55", "--eta2", "1.03", "--density", "1.51",
+                        "--mass", "10g", "50g", "500g", "--json")  # 500 g: beyond the validity depth, NaN-free
+    assert code == 0 and out == json.dumps(json.loads(out)) + "\n"

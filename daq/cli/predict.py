@@ -9,7 +9,6 @@ the model cannot vouch for the value.  Inadmissible parameters exit with code 2 
 from __future__ import annotations
 
 import argparse
-import json
 
 from daq.cli.common import EXIT_OK, UsageError, quantity
 
@@ -129,7 +128,7 @@ def run(args: argparse.Namespace) -> int:
     )
     out = pred.to_dict()
     if args.json:
-        print(json.dumps(out))
+        print(dumps(out))
         return EXIT_OK
     valid = out["valid_up_to_mass_total_g"]
     print(f"model {pred.model} ({pred.version})   M_inf = {pred.m_inf_g:.2f} g"
@@ -141,3 +140,59 @@ def run(args: argparse.Namespace) -> int:
     for w in pred.warnings:
         print(f"warning: {w}")
     return EXIT_OK
+
+
+_FLOAT_WORDS = {float("inf"): "Infinity", float("-inf"): "-Infinity"}
+
+
+def dumps(value: object) -> str:
+    """``json.dumps(value)``, the same text, without importing ``json`` (with its C accelerator some 2-4 ms
+    of a one-shot ``daq predict``) for what ``--json`` prints: dicts with str keys, lists, tuples, plain ASCII
+    strings, floats, ints, bools and None.  Anything else (a string with a character to escape, a value of
+    another type) is left to ``json.dumps``, imported then."""
+    parts: list[str] = []
+    if _encode(value, parts):
+        return "".join(parts)
+    import json
+
+    return json.dumps(value)
+
+
+def _encode(value: object, out: list[str]) -> bool:
+    """Append ``value``'s JSON to ``out`` as ``json.dumps`` writes it; False where ``dumps`` must ask json.
+    (Exact types only: json writes a subclass of int or float by its parent's repr, not its own.)"""
+    kind = type(value)
+    if isinstance(value, str) and kind is str:
+        if not (value.isascii() and value.isprintable()) or '"' in value or "\\" in value:
+            return False  # an escape: json's rules
+        out.append(f'"{value}"')
+    elif isinstance(value, float) and kind is float:
+        out.append(repr(value) if value == value and value not in _FLOAT_WORDS else _FLOAT_WORDS.get(value, "NaN"))
+    elif value is None or kind is bool:
+        out.append("null" if value is None else "true" if value else "false")
+    elif kind is int:
+        out.append(repr(value))
+    elif isinstance(value, (list, tuple)) and kind in (list, tuple):
+        out.append("[")
+        for i, item in enumerate(value):
+            if i:
+                out.append(", ")
+            if not _encode(item, out):
+                return False
+        out.append("]")
+    elif isinstance(value, dict) and kind is dict:
+        out.append("{")
+        for i, (key, item) in enumerate(value.items()):
+            if type(key) is not str:
+                return False  # json writes a number's or None's key as a string: its rules
+            if i:
+                out.append(", ")
+            if not _encode(key, out):
+                return False
+            out.append(": ")
+            if not _encode(item, out):
+                return False
+        out.append("}")
+    else:
+        return False
+    return True
