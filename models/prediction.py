@@ -10,10 +10,10 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 from ._checks import as_finite_array, as_finite_floats
+from ._frozen import Frozen
 from .registry import Column, Options, get_model
 
 if TYPE_CHECKING:
@@ -29,30 +29,47 @@ def _array(values: ArrayLike, dtype: Any = float) -> Any:
     return np.asarray(values, dtype=dtype)
 
 
-@dataclass(frozen=True)
-class Prediction:
+class Prediction(Frozen):
     """A model's M_e at the requested (M_t, Q), with flags saying where it can be trusted.
 
     The per-point values are numpy arrays to the reader.  A closed-form model's are computed on
     floats and kept as tuples, turned into arrays when read: ``to_dict`` (``daq predict
-    --json``) then never loads numpy.
+    --json``) then never loads numpy.  A frozen record (``models._frozen``: no dataclass, whose module
+    costs a one-shot prediction its import); ``repr`` leaves the per-point fields out.
     """
 
+    _fields = ("model", "version", "params", "m_inf_g", "points_mass_total_g", "points_overload_g",
+               "points_mass_apparent_g", "points_converged", "valid_up_to_mass_total_g", "derived", "warnings",
+               "axis_length_cm", "points_error_g")
+    _shown = ("model", "version", "params", "m_inf_g", "valid_up_to_mass_total_g", "derived", "warnings",
+              "axis_length_cm")
     model: str
     version: str
     params: dict[str, float]
     m_inf_g: float
     # tuples from a closed form, arrays from a solver (see above)
-    points_mass_total_g: NDArray[np.float64] | Sequence[float] = field(repr=False)
-    points_overload_g: NDArray[np.float64] | Sequence[float] = field(repr=False)
-    points_mass_apparent_g: NDArray[np.float64] | Sequence[float] = field(repr=False)
-    points_converged: NDArray[np.bool_] | Sequence[bool] = field(repr=False)
+    points_mass_total_g: NDArray[np.float64] | Sequence[float]
+    points_overload_g: NDArray[np.float64] | Sequence[float]
+    points_mass_apparent_g: NDArray[np.float64] | Sequence[float]
+    points_converged: NDArray[np.bool_] | Sequence[bool]
     valid_up_to_mass_total_g: float
-    derived: dict[str, float] = field(default_factory=dict)
-    warnings: tuple[str, ...] = ()
-    axis_length_cm: float = 0.0
-    # estimated numerical error, if any
-    points_error_g: NDArray[np.float64] | Sequence[float] | None = field(default=None, repr=False)
+    derived: dict[str, float]
+    warnings: tuple[str, ...]
+    axis_length_cm: float
+    points_error_g: NDArray[np.float64] | Sequence[float] | None  # estimated numerical error, if any
+
+    def __init__(self, model: str, version: str, params: dict[str, float], m_inf_g: float,
+                 points_mass_total_g: NDArray[np.float64] | Sequence[float],
+                 points_overload_g: NDArray[np.float64] | Sequence[float],
+                 points_mass_apparent_g: NDArray[np.float64] | Sequence[float],
+                 points_converged: NDArray[np.bool_] | Sequence[bool], valid_up_to_mass_total_g: float,
+                 derived: dict[str, float] | None = None, warnings: tuple[str, ...] = (), axis_length_cm: float = 0.0,
+                 points_error_g: NDArray[np.float64] | Sequence[float] | None = None) -> None:
+        self._set(model=model, version=version, params=params, m_inf_g=m_inf_g,
+                  points_mass_total_g=points_mass_total_g, points_overload_g=points_overload_g,
+                  points_mass_apparent_g=points_mass_apparent_g, points_converged=points_converged,
+                  valid_up_to_mass_total_g=valid_up_to_mass_total_g, derived={} if derived is None else derived,
+                  warnings=warnings, axis_length_cm=axis_length_cm, points_error_g=points_error_g)
 
     @property
     def mass_total_g(self) -> NDArray[np.float64]:

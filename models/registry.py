@@ -2,7 +2,9 @@
 
 Every evaluator has the same shape: ``evaluate(params, column, mass_total_g, overload_g, options)``
 returns an :class:`Evaluation` in grams, with per-point ``converged`` flags.  ``predict`` and
-``fit_model`` go through this table only, so a new model is one entry here.
+``fit_model`` go through this table only, so a new model is one entry here: a function making its
+``ModelSpec`` (which imports the model's own modules) and its name in ``MODELS``, which makes a spec when it
+is first looked up.  So ``daq predict --model osl`` imports OSL's modules and no other model's.
 
 A closed-form model (Janssen, IFE's slice form, the empirical model) also has ``evaluate_floats``:
 the same evaluator on floats (tuples in, tuples out), which ``predict`` uses; its array
@@ -12,19 +14,13 @@ the same evaluator on floats (tuples in, tuples out), which ``predict`` uses; it
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field, replace
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from typing import TYPE_CHECKING, NamedTuple
 
-from models import empirical, janssen
-from models.elastic import COULOMB_VERSION as ELASTIC_COULOMB_VERSION
-from models.elastic import VERSION as ELASTIC_VERSION
-from models.ife import MOC_VERSION
-from models.ife import slices as ife
 from models.osl import DEFAULT_RESOLUTION, DEFAULT_TOLERANCE
-from models.osl import params as osl_params
 
 from ._checks import require_in_range, require_non_negative, require_positive
+from ._frozen import Frozen
 
 if TYPE_CHECKING:
     import numpy as np
@@ -34,36 +30,42 @@ if TYPE_CHECKING:
 
 # The heavy solvers (OSL's lattice march and IFE's characteristics compiled by numba, the elastic
 # finite elements on scikit-fem and scipy.sparse), and numpy itself, are imported by the evaluators
-# that use them, not here: evaluating Janssen, or listing the models, stays cheap
-# (benchmarks/bench_cli_startup.py).
+# that use them, and each model's own modules by the function making its spec, not here: evaluating
+# Janssen, or listing the models, stays cheap (benchmarks/bench_cli_startup.py).  The records below are
+# ``models._frozen`` classes, not dataclasses: the ``dataclasses`` module and the making of the classes
+# cost a one-shot prediction some 15 ms.
 
 
-@dataclass(frozen=True)
-class Column:
-    """The rig and packing a model is evaluated for (units in the names)."""
+class Column(Frozen):
+    """The rig and packing a model is evaluated for (units in the names); ValueError naming a bad value."""
 
+    _fields = ("density_g_cm3", "diameter_cm", "phi_w_deg", "dimension")
     density_g_cm3: float
     diameter_cm: float
     phi_w_deg: float
-    dimension: int = 3
+    dimension: int
+    _mu_w: float  # made once, by __init__ (no field)
 
-    def __post_init__(self) -> None:
-        require_positive("density_g_cm3", self.density_g_cm3, "g/cm3")
-        require_positive("diameter_cm", self.diameter_cm, "cm")
-        require_in_range("phi_w_deg", self.phi_w_deg, 0.0, 90.0, "deg", open_low=True, open_high=True)
-        if self.dimension not in (2, 3):
-            raise ValueError(f"dimension={self.dimension!r} must be 2 or 3")
+    def __init__(self, density_g_cm3: float, diameter_cm: float, phi_w_deg: float, dimension: int = 3) -> None:
+        require_positive("density_g_cm3", density_g_cm3, "g/cm3")
+        require_positive("diameter_cm", diameter_cm, "cm")
+        phi = require_in_range("phi_w_deg", phi_w_deg, 0.0, 90.0, "deg", open_low=True, open_high=True)
+        if dimension not in (2, 3):
+            raise ValueError(f"dimension={dimension!r} must be 2 or 3")
+        self._set(density_g_cm3=density_g_cm3, diameter_cm=diameter_cm, phi_w_deg=phi_w_deg, dimension=dimension,
+                  _mu_w=math.tan(math.radians(phi)))  # = janssen.wall_friction(phi_w_deg), bit for bit
 
     @property
     def mu_w(self) -> float:
         """Wall friction coefficient mu_w = tan(phi_w)."""
-        return janssen.wall_friction(self.phi_w_deg)
+        return self._mu_w
 
 
-@dataclass(frozen=True)
-class Options:
-    """Numerical options (OSL-3D and the elastic models; ignored by the closed-form models)."""
+class Options(Frozen):
+    """Numerical options (OSL-3D and the elastic models; ignored by the closed-form models).  The defaults
+    are class attributes: ``Options.resolution`` is the default resolution."""
 
+    _fields = ("axis_length_cm", "resolution", "tolerance", "diagnostics", "estimates", "top", "bottom")
     axis_length_cm: float = 0.0
     resolution: int = DEFAULT_RESOLUTION
     tolerance: float = DEFAULT_TOLERANCE
@@ -72,20 +74,39 @@ class Options:
     top: str = "free"  # elastic models: 'free' (uniform overload pressure) or 'piston' (rigid)
     bottom: str = "frictionless"  # elastic models: the rigid plate, 'frictionless' or 'rough'
 
+    def __init__(self, axis_length_cm: float = 0.0, resolution: int = DEFAULT_RESOLUTION,
+                 tolerance: float = DEFAULT_TOLERANCE, diagnostics: bool = True, estimates: bool = True,
+                 top: str = "free", bottom: str = "frictionless") -> None:
+        self._set(axis_length_cm=axis_length_cm, resolution=resolution, tolerance=tolerance, diagnostics=diagnostics,
+                  estimates=estimates, top=top, bottom=bottom)
 
-@dataclass(frozen=True, eq=False)  # holds arrays: == would compare them elementwise and fail
-class Evaluation:
+
+class Evaluation(Frozen):
     """A model's apparent masses for given poured masses and overloads, with validity (arrays, or
-    tuples from an ``evaluate_floats``)."""
+    tuples from an ``evaluate_floats``).  Compared by identity (it holds arrays: == by value would compare
+    them elementwise and fail)."""
 
+    _fields = ("mass_apparent_g", "converged", "m_inf_g", "valid_up_to_mass_total_g", "derived", "warnings",
+               "error_g", "in_range")
+    __eq__ = object.__eq__
+    __hash__ = object.__hash__
     mass_apparent_g: NDArray[np.float64] | Sequence[float]
     converged: NDArray[np.bool_] | Sequence[bool]
     m_inf_g: float
-    valid_up_to_mass_total_g: float = math.inf
-    derived: Mapping[str, float] = field(default_factory=dict)
-    warnings: tuple[str, ...] = ()
-    error_g: NDArray[np.float64] | None = None  # estimated numerical error of each value (None: exact)
-    in_range: NDArray[np.bool_] | None = None  # inside the model's trustworthy range (None: everywhere)
+    valid_up_to_mass_total_g: float
+    derived: Mapping[str, float]
+    warnings: tuple[str, ...]
+    error_g: NDArray[np.float64] | None  # estimated numerical error of each value (None: exact)
+    in_range: NDArray[np.bool_] | None  # inside the model's trustworthy range (None: everywhere)
+
+    def __init__(self, mass_apparent_g: NDArray[np.float64] | Sequence[float],
+                 converged: NDArray[np.bool_] | Sequence[bool], m_inf_g: float,
+                 valid_up_to_mass_total_g: float = math.inf, derived: Mapping[str, float] | None = None,
+                 warnings: tuple[str, ...] = (), error_g: NDArray[np.float64] | None = None,
+                 in_range: NDArray[np.bool_] | None = None) -> None:
+        self._set(mass_apparent_g=mass_apparent_g, converged=converged, m_inf_g=m_inf_g,
+                  valid_up_to_mass_total_g=valid_up_to_mass_total_g, derived={} if derived is None else derived,
+                  warnings=warnings, error_g=error_g, in_range=in_range)
 
 
 class ParamSpec(NamedTuple):
@@ -142,8 +163,8 @@ def _on_arrays(evaluate_floats: FloatEvaluator) -> Evaluator:
 
         ev = evaluate_floats(params, column, m_t.tolist(), q.tolist(), options)
         assert ev is not None  # a closed form answers every request
-        return replace(ev, mass_apparent_g=np.array(ev.mass_apparent_g, dtype=np.float64),
-                       converged=np.array(ev.converged, dtype=bool))
+        return ev.replace(mass_apparent_g=np.array(ev.mass_apparent_g, dtype=np.float64),
+                          converged=np.array(ev.converged, dtype=bool))
 
     return evaluate
 
@@ -158,6 +179,8 @@ def _exactly(given: Mapping[str, float], names: tuple[str, ...], model: str, alt
 # --- Janssen -------------------------------------------------------------------------------
 
 def _janssen_normalise(given: Mapping[str, float], column: Column) -> dict[str, float]:
+    from models import janssen
+
     if "k" in given and "m_inf_g" not in given:
         _exactly(given, ("k",), "janssen", "m_inf_g")
         m_inf = janssen.janssen_m_inf_g(k=given["k"], density_g_cm3=column.density_g_cm3,
@@ -171,6 +194,8 @@ def _janssen_normalise(given: Mapping[str, float], column: Column) -> dict[str, 
 
 
 def _janssen_floats(params, column, m_t, q, options) -> Evaluation:
+    from models import janssen
+
     m_inf = params["m_inf_g"]
     m_e = tuple(janssen.janssen_point_g(m, m_inf, load) for m, load in zip(m_t, q, strict=True))
     k = janssen.janssen_k(m_inf_g=m_inf, density_g_cm3=column.density_g_cm3, diameter_cm=column.diameter_cm,
@@ -181,6 +206,8 @@ def _janssen_floats(params, column, m_t, q, options) -> Evaluation:
 # --- OSL -----------------------------------------------------------------------------------
 
 def _osl_normalise(given: Mapping[str, float], column: Column) -> dict[str, float]:
+    from models.osl import params as osl_params
+
     if "tau_deg" in given or "psi_deg" in given:
         _exactly(given, ("tau_deg", "psi_deg"), "osl", "eta1, eta2")
         if not {"tau_deg", "psi_deg"} <= set(given):
@@ -196,6 +223,7 @@ def _osl_normalise(given: Mapping[str, float], column: Column) -> dict[str, floa
 
 
 def _osl_evaluate(params, column, m_t, q, options) -> Evaluation:
+    from models.osl import params as osl_params
     from models.osl import solver as osl
 
     eta1, eta2 = params["eta1"], params["eta2"]
@@ -267,6 +295,7 @@ def _osl_floats(params, column, m_t, q, options) -> Evaluation | None:
             or any(v > 0.0 for v in q) or column.dimension != 3 or options.axis_length_cm != 0.0
             or not options.estimates or not options.diagnostics):
         return None
+    from models.osl import params as osl_params
     from models.osl import table_floats
 
     _osl_float_calls += 1
@@ -313,6 +342,8 @@ def _osl_values_only(osl, eta1, eta2, column, m_t, q, m_inf, resolution) -> Eval
 # --- IFE ----------------------------------------------------------------------------------
 
 def _ife_normalise(given: Mapping[str, float], column: Column) -> dict[str, float]:
+    from models.ife import slices as ife
+
     _exactly(given, ("phi_deg", "phi_w_deg"), "ife")
     if "phi_deg" not in given:
         raise ValueError("ife needs phi_deg, the internal friction angle (deg)")
@@ -324,6 +355,9 @@ def _ife_normalise(given: Mapping[str, float], column: Column) -> dict[str, floa
 
 
 def _ife_floats(params, column, m_t, q, options) -> Evaluation:
+    from models import janssen
+    from models.ife import slices as ife
+
     phi, phi_w = params["phi_deg"], params["phi_w_deg"]
     wall = ife.ife_wall_ratio(phi, phi_w)
     rig = dict(density_g_cm3=column.density_g_cm3, diameter_cm=column.diameter_cm)
@@ -392,6 +426,8 @@ def _empirical_normalise(given: Mapping[str, float], column: Column) -> dict[str
 
 
 def _empirical_floats(params, column, m_t, q, options) -> Evaluation:
+    from models import empirical
+
     m_inf, m_b = params["m_inf_g"], params["m_b_g"]
     m_e = tuple(empirical.empirical_point_g(m, m_inf, m_b, load) for m, load in zip(m_t, q, strict=True))
     return Evaluation(m_e, (True,) * len(m_e), empirical.empirical_m_inf_g(m_inf_g=m_inf, m_b_g=m_b))
@@ -470,57 +506,127 @@ def _coulomb_evaluate(params, column, m_t, q, options) -> Evaluation:
                       error_g=r.error_g, in_range=np.ones(m_t.size, dtype=bool))
 
 
-MODELS: dict[str, ModelSpec] = {
-    "janssen": ModelSpec(
+def _janssen_spec() -> ModelSpec:
+    from models import janssen
+
+    return ModelSpec(
         "janssen", janssen.VERSION,
         "Janssen: M_e = M_inf (1 - exp(-x)) + Q exp(-x), x = M_t/M_inf; K = rho pi D^3/(16 M_inf mu_w)",
         (ParamSpec("m_inf_g", "g", "saturation mass M_inf", (1e-3, 1e6), 50.0),),
-        ("m_inf_g",), _on_arrays(_janssen_floats), _janssen_normalise, evaluate_floats=_janssen_floats),
-    "osl": ModelSpec(
+        ("m_inf_g",), _on_arrays(_janssen_floats), _janssen_normalise, evaluate_floats=_janssen_floats)
+
+
+def _osl_spec() -> ModelSpec:
+    return ModelSpec(
         "osl", "osl/1",
         "OSL: sigma_rr = eta1 sigma_zz + eta2 sigma_rz (3D: sigma_tt = sigma_rr), solved on its characteristics",
         (ParamSpec("eta1", "", "closure coefficient of sigma_zz (> 0)", (1e-3, 20.0), 0.6),
          ParamSpec("eta2", "", "closure coefficient of sigma_rz (mu_w eta2 < 1)", (-3.0, 3.0), 0.5)),
         ("eta1", "eta2"), _osl_evaluate, _osl_normalise,
-        lambda column: {"eta2": (-3.0, min(3.0, (1.0 - 1e-3) / column.mu_w))}, evaluate_floats=_osl_floats),
-    "ife": ModelSpec(
+        lambda column: {"eta2": (-3.0, min(3.0, (1.0 - 1e-3) / column.mu_w))}, evaluate_floats=_osl_floats)
+
+
+_IFE_PARAMS = (
+    ParamSpec("phi_deg", "deg", "internal friction angle phi (measured: 25 deg for the paper's beads)", (1.0, 89.0),
+              25.0),
+    ParamSpec("phi_w_deg", "deg", "wall friction angle (default: the rig's measured phi_w)", (1.0, 89.0), None))
+
+
+def _ife_spec() -> ModelSpec:
+    from models.ife import slices as ife
+
+    return ModelSpec(
         "ife", ife.VERSION,
         "IFE (active, incipient failure everywhere), Janssen-slice form with K = K_w(phi, phi_w)",
-        (ParamSpec("phi_deg", "deg", "internal friction angle phi (measured: 25 deg for the paper's beads)",
-                   (1.0, 89.0), 25.0),
-         ParamSpec("phi_w_deg", "deg", "wall friction angle (default: the rig's measured phi_w)", (1.0, 89.0), None)),
-        (), _on_arrays(_ife_floats), _ife_normalise, evaluate_floats=_ife_floats),
-    "ife_moc": ModelSpec(
+        _IFE_PARAMS, (), _on_arrays(_ife_floats), _ife_normalise, evaluate_floats=_ife_floats)
+
+
+def _ife_moc_spec() -> ModelSpec:
+    from models.ife import MOC_VERSION
+
+    return ModelSpec(
         "ife_moc", MOC_VERSION,
         "IFE (active) full axisymmetric stress field by the method of characteristics (slow: ~0.2 s)",
-        (ParamSpec("phi_deg", "deg", "internal friction angle phi (measured: 25 deg for the paper's beads)",
-                   (1.0, 89.0), 25.0),
-         ParamSpec("phi_w_deg", "deg", "wall friction angle (default: the rig's measured phi_w)", (1.0, 89.0), None)),
-        (), _ife_moc_evaluate, _ife_normalise),
-    "empirical": ModelSpec(
+        _IFE_PARAMS, (), _ife_moc_evaluate, _ife_normalise)
+
+
+def _empirical_spec() -> ModelSpec:
+    from models import empirical
+
+    return ModelSpec(
         "empirical", empirical.VERSION,
         "Janssen above an unscreened bottom mass M_b (candidate reading of Vanel & Clement 1999)",
         (ParamSpec("m_inf_g", "g", "Janssen saturation mass of the screened part", (1e-3, 1e6), 50.0),
          ParamSpec("m_b_g", "g", "unscreened bottom mass M_b", (0.0, 1e6), 5.0)),
         ("m_inf_g", "m_b_g"), _on_arrays(_empirical_floats), _empirical_normalise,
-        evaluate_floats=_empirical_floats),
-    "elastic": ModelSpec(
-        "elastic", ELASTIC_VERSION,
+        evaluate_floats=_empirical_floats)
+
+
+def _elastic_spec() -> ModelSpec:
+    from models.elastic import VERSION
+
+    return ModelSpec(
+        "elastic", VERSION,
         "isotropic linear elasticity, rigid wall with friction fully mobilised (sigma_rz = mu_w sigma_rr), "
         "finite elements; M_inf = rho pi D^3 (1 - nu)/(16 mu_w nu), the plate reads M_inf f0(inf) < M_inf",
         (ParamSpec("nu", "", "Poisson ratio, in (0, 0.5) (fits: 0.10-0.46, the tabulated range)", (0.10, 0.46), 0.3),),
-        ("nu",), _elastic_evaluate, _elastic_normalise, fit_refusal=_elastic_fit_refusal),
-    "elastic_coulomb": ModelSpec(
-        "elastic_coulomb", ELASTIC_COULOMB_VERSION,
+        ("nu",), _elastic_evaluate, _elastic_normalise, fit_refusal=_elastic_fit_refusal)
+
+
+def _coulomb_spec() -> ModelSpec:
+    from models.elastic import COULOMB_VERSION
+
+    return ModelSpec(
+        "elastic_coulomb", COULOMB_VERSION,
         "isotropic linear elasticity with a Coulomb wall (stick, slip, separation), after lowering the plate "
         "by lower_um from the unmobilised state (slow: seconds per point; evaluated, not fitted)",
         (ParamSpec("nu", "", "Poisson ratio, in (0, 0.5)", (0.01, 0.49), 0.3),
          ParamSpec("lower_um", "um", "how far the plate was lowered", (0.0, 1e6), 30.0),
          ParamSpec("youngs_modulus_pa", "Pa", "the packing's effective Young's modulus", (1e3, 1e11), 1e7)),
-        (), _coulomb_evaluate, _coulomb_normalise),
-}
+        (), _coulomb_evaluate, _coulomb_normalise)
+
+
+class _Models(Mapping[str, ModelSpec]):
+    """The model table: name -> ModelSpec, each made (and its model's module imported) when it is first looked
+    up, then kept.  Listing the names, ``in`` and ``len`` make none: ``daq predict --model osl`` loads OSL's
+    modules only, not IFE's or the elastic models'."""
+
+    def __init__(self, makers: dict[str, Callable[[], ModelSpec]]) -> None:
+        self._makers = makers
+        self._made: dict[str, ModelSpec] = {}
+
+    def __getitem__(self, name: str) -> ModelSpec:
+        try:
+            return self._made[name]
+        except KeyError:
+            make = self._makers[name]  # KeyError for an unknown name, as a dict's
+        return self._made.setdefault(name, make())  # (two threads may both make it: one is kept)
+
+    def __contains__(self, name: object) -> bool:
+        return name in self._makers
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._makers)
+
+    def __len__(self) -> int:
+        return len(self._makers)
+
+    def __repr__(self) -> str:
+        return f"MODELS({', '.join(self._makers)})"
+
+
+MODELS: Mapping[str, ModelSpec] = _Models({
+    "janssen": _janssen_spec,
+    "osl": _osl_spec,
+    "ife": _ife_spec,
+    "ife_moc": _ife_moc_spec,
+    "empirical": _empirical_spec,
+    "elastic": _elastic_spec,
+    "elastic_coulomb": _coulomb_spec,
+})
 """Every model by name (janssen, osl, ife, ife_moc, empirical, elastic, elastic_coulomb): its parameters,
-their units and bounds, and how to evaluate it.  ``get_model(name)`` looks one up with a clear error."""
+their units and bounds, and how to evaluate it.  ``get_model(name)`` looks one up with a clear error.  A
+read-only mapping whose entries are made on first use (``_Models``)."""
 
 
 def get_model(name: str) -> ModelSpec:

@@ -100,7 +100,7 @@ class Problem:
     @functools.cached_property
     def values_options(self) -> Options:
         """The options with estimates=False (made once: an optimiser asks some hundred times a fit)."""
-        return dataclasses.replace(self.options, estimates=False)
+        return self.options.replace(estimates=False)
 
     def params(self, theta: NDArray[np.float64]) -> dict[str, float]:
         """Every parameter by name: the held ones and ``theta`` for the free ones."""
@@ -316,7 +316,7 @@ def _coarse(problem: Problem, start: NDArray[np.float64]) -> Problem | None:
         return None
     if problem.options.resolution <= COARSE_RESOLUTION:
         return None
-    return dataclasses.replace(problem, options=dataclasses.replace(problem.options, resolution=COARSE_RESOLUTION))
+    return dataclasses.replace(problem, options=problem.options.replace(resolution=COARSE_RESOLUTION))
 
 
 def _map_starts(problem: Problem, sol: OptimizeResult, lo: NDArray[np.float64],
@@ -524,8 +524,8 @@ def _solver_jacobian(problem: Problem, theta: NDArray[np.float64], ls_jac: NDArr
     worst = share(ev)
     if "resolution" in ev.derived:  # the solver has a resolution: raise it until the values are accurate
         while worst > JACOBIAN_ERROR_SHARE and 2 * problem.options.resolution <= JACOBIAN_MAX_RESOLUTION:
-            problem = dataclasses.replace(problem, options=dataclasses.replace(
-                problem.options, resolution=2 * problem.options.resolution))
+            problem = dataclasses.replace(problem, options=problem.options.replace(
+                resolution=2 * problem.options.resolution))
             try:
                 ev = problem.model(theta)
             except ValueError:
