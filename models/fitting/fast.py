@@ -212,8 +212,8 @@ def covers(problem: Problem, theta: NDArray[np.float64]) -> bool:
     if point is None:
         return False
     e1, e2, unit, m_inf_u = point
-    return tabulated._prepared(problem.m_t / (unit * m_inf_u), e1, e2, problem.column.mu_w, 3,
-                               problem.options.resolution) is not None
+    return tabulated.prepared(problem.m_t / (unit * m_inf_u), e1, e2, problem.column.mu_w, 3,
+                              problem.options.resolution) is not None
 
 
 def applies(problem: Problem) -> bool:

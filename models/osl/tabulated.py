@@ -80,8 +80,10 @@ def osl_values(x: ArrayLike, *, eta1: float, eta2: float, mu_w: float, dimension
     return values(xs, e1, e2, mu_w, dimension, n)
 
 
-def _prepared(xs: NDArray[np.float64], e1: float, e2: float, mu_w: float, dimension: int, n: int):
-    """(plan, patch of the table) where the table answers these points, else None."""
+def prepared(xs: NDArray[np.float64], e1: float, e2: float, mu_w: float, dimension: int, n: int):
+    """(plan, patch of the table) where the table answers these points (x = M_t / M_inf, checked as
+    ``solver._checked`` leaves them) at resolution n, else None: the test of whether the table covers a
+    request, without evaluating it (``models.fitting.fast.covers`` asks it before choosing a fit's path)."""
     if xs.size == 0 or dimension != 3:
         return None
     plan = solver._plan(xs, e1, e2, mu_w, dimension, n)
@@ -232,7 +234,7 @@ def curve(xs: NDArray[np.float64], e1: float, e2: float, mu_w: float, dimension:
     ``values`` bit for bit; the error estimates and the converged range are the march's, from the three
     traces the table holds, plus the table's bound.  An overload's tension check needs the stress field,
     which the table does not hold: it is the march's own, from the one fine march it runs for it."""
-    ready = _prepared(xs, e1, e2, mu_w, dimension, n)
+    ready = prepared(xs, e1, e2, mu_w, dimension, n)
     if ready is None:
         return None
     (m_inf, sing, ch, _, z_budget, x_limit, z_march, z_run), tab = ready
@@ -324,7 +326,7 @@ def _evaluate(xs: NDArray[np.float64], e1: float, e2: float, mu_w: float, dimens
     """The values (f0, fQ), and with ``gradient`` their derivatives in (eta1, eta2) and x, from the nodes the
     points need alone: the interpolation of ``lattice_numpy.interpolate`` (cubic Hermite for M_e with the
     nodal fQ as its slope, a 4-node Lagrange stencil inside the round trip for fQ) on the Richardson trace."""
-    ready = _prepared(xs, e1, e2, mu_w, dimension, n)
+    ready = prepared(xs, e1, e2, mu_w, dimension, n)
     if ready is None:
         return None
     return _evaluate_at(ready, _weights(ready[1].patch, e1, e2, gradient), xs, e1, e2, n, gradient)
@@ -332,7 +334,7 @@ def _evaluate(xs: NDArray[np.float64], e1: float, e2: float, mu_w: float, dimens
 
 def _evaluate_at(ready, ws: list[NDArray[np.float64]], xs: NDArray[np.float64], e1: float, e2: float, n: int,
                  gradient: bool):
-    """``_evaluate`` where the table answers (``ready``: ``_prepared``'s), with the bases' products ``ws``."""
+    """``_evaluate`` where the table answers (``ready``: ``prepared``'s), with the bases' products ``ws``."""
     (m_inf, _, ch, _, _, x_limit, z_march, _), tab = ready
     patch = tab.patch
     last = patch.trace_nodes(n) - 1
