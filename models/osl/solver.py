@@ -47,13 +47,13 @@ import functools
 import math
 import sys
 from collections.abc import Sequence
-from dataclasses import dataclass, field
 from types import ModuleType
 from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
 from models._checks import as_finite_array, require_in_range, require_non_negative
+from models._frozen import Frozen
 from models.osl import DEFAULT_RESOLUTION, DEFAULT_TOLERANCE  # defined there, used and re-exported here
 from models.osl.params import (
     SingularDepths,
@@ -145,10 +145,16 @@ class TensionCheck(NamedTuple):
         return self.axis_min_sigma_zz is not None and self.axis_min_sigma_zz < 0.0
 
 
-@dataclass(frozen=True, eq=False)  # holds arrays: == would compare them elementwise and fail
-class OslCurve:
-    """f0 and fQ at the requested x, with error estimates, flags and diagnostics."""
+class OslCurve(Frozen):
+    """f0 and fQ at the requested x, with error estimates, flags and diagnostics.  (A frozen record,
+    ``models._frozen``, compared by identity as it holds arrays: the dataclass it was cost a fresh process's
+    first evaluation some milliseconds to make.)"""
 
+    _fields = ("x", "f0", "fq", "f0_error", "fq_error", "f0_converged", "fq_converged", "f0_converged_to_x",
+               "fq_converged_to_x", "eta1", "eta2", "mu_w", "dimension", "resolution", "tolerance", "m_inf_unit",
+               "singular", "balance_residual", "axis_length_r", "solver", "tension", "warnings")
+    __eq__ = object.__eq__
+    __hash__ = object.__hash__
     x: NDArray[np.float64]
     f0: NDArray[np.float64]
     fq: NDArray[np.float64]
@@ -167,10 +173,23 @@ class OslCurve:
     m_inf_unit: float  # M_inf / (rho pi R^3) in 3D, M_inf / (2 rho R^2) in 2D
     singular: SingularDepths
     balance_residual: float | None  # max |M_e(base integral) - M_e(wall balance)| / M_inf (None: not run)
-    axis_length_r: float = 0.0  # regularisation length / R (0: the model as stated)
-    solver: str = "lattice"
-    tension: tuple[TensionCheck, ...] = field(default_factory=tuple)
-    warnings: tuple[str, ...] = field(default_factory=tuple)
+    axis_length_r: float  # regularisation length / R (0: the model as stated)
+    solver: str  # what answered: "lattice" (the march), "table", "janssen-limit" or "grid-regularised"
+    tension: tuple[TensionCheck, ...]
+    warnings: tuple[str, ...]
+
+    def __init__(self, x: NDArray[np.float64], f0: NDArray[np.float64], fq: NDArray[np.float64],
+                 f0_error: NDArray[np.float64], fq_error: NDArray[np.float64], f0_converged: NDArray[np.bool_],
+                 fq_converged: NDArray[np.bool_], f0_converged_to_x: float, fq_converged_to_x: float, eta1: float,
+                 eta2: float, mu_w: float, dimension: int, resolution: int, tolerance: float, m_inf_unit: float,
+                 singular: SingularDepths, balance_residual: float | None, axis_length_r: float = 0.0,
+                 solver: str = "lattice", tension: tuple[TensionCheck, ...] = (),
+                 warnings: tuple[str, ...] = ()) -> None:
+        self._set(x=x, f0=f0, fq=fq, f0_error=f0_error, fq_error=fq_error, f0_converged=f0_converged,
+                  fq_converged=fq_converged, f0_converged_to_x=f0_converged_to_x, fq_converged_to_x=fq_converged_to_x,
+                  eta1=eta1, eta2=eta2, mu_w=mu_w, dimension=dimension, resolution=resolution, tolerance=tolerance,
+                  m_inf_unit=m_inf_unit, singular=singular, balance_residual=balance_residual,
+                  axis_length_r=axis_length_r, solver=solver, tension=tension, warnings=warnings)
 
 
 class _Trace:
@@ -440,16 +459,19 @@ def _region_min(t_min: float, t_r: float, t_z: float, m_inf: float) -> tuple[flo
     return (float(t_min), float(t_r), float(t_z) / m_inf) if math.isfinite(t_min) else (None, 0.0, 0.0)
 
 
-@dataclass(frozen=True, eq=False)  # holds arrays: == would compare them elementwise and fail
-class OslField:
+class OslField(Frozen):
     """Stresses on the grid r_j = j/N (units of R) x requested depths (units of R).
 
     Stresses are in units of rho g R (multiply by rho R in g/cm2 to get sigma/g in g/cm2).  With an
     overload, the combined field is gravity + (Q/M_inf) m_inf * d/dz(gravity field), the exact
     overload response (the depth derivative is taken by central differences at half a fine cell, so
-    jumps carried by the overload field appear smeared over one cell).
+    jumps carried by the overload field appear smeared over one cell).  (A frozen record, compared by
+    identity, as ``OslCurve``.)
     """
 
+    _fields = ("r", "z", "sigma_zz", "sigma_rz", "sigma_rr", "overload_over_m_inf", "resolution", "warnings")
+    __eq__ = object.__eq__
+    __hash__ = object.__hash__
     r: NDArray[np.float64]
     z: NDArray[np.float64]
     sigma_zz: NDArray[np.float64]  # shape (len(z), len(r))
@@ -457,7 +479,13 @@ class OslField:
     sigma_rr: NDArray[np.float64]
     overload_over_m_inf: float
     resolution: int
-    warnings: tuple[str, ...] = ()
+    warnings: tuple[str, ...]
+
+    def __init__(self, r: NDArray[np.float64], z: NDArray[np.float64], sigma_zz: NDArray[np.float64],
+                 sigma_rz: NDArray[np.float64], sigma_rr: NDArray[np.float64], overload_over_m_inf: float,
+                 resolution: int, warnings: tuple[str, ...] = ()) -> None:
+        self._set(r=r, z=z, sigma_zz=sigma_zz, sigma_rz=sigma_rz, sigma_rr=sigma_rr,
+                  overload_over_m_inf=overload_over_m_inf, resolution=resolution, warnings=warnings)
 
 
 def osl_field(

@@ -298,9 +298,7 @@ def _tension(xs, e1, e2, mu_w, n, m_inf, sing, ch, z_march, z_run, overloads) ->
 
 
 def _tagged(c: solver.OslCurve) -> solver.OslCurve:
-    from dataclasses import replace
-
-    return replace(c, solver="table")
+    return c.replace(solver="table")
 
 
 def values(xs: NDArray[np.float64], e1: float, e2: float, mu_w: float, dimension: int,

@@ -53,6 +53,15 @@ def test_a_janssen_predict_loads_neither_osl_nor_the_others() -> None:
     assert not {m for m in loaded if m.startswith(("models.osl.", "models.elastic", "models.ife"))}, sorted(loaded)
 
 
+def test_a_fresh_processs_first_osl_curve_makes_no_dataclass() -> None:
+    # the benchmark's fresh-process evaluation: the table's curve (numpy loaded, as a fit's process has it)
+    code = ("import sys, numpy\nfrom models.osl import tabulated\nfrom models.osl.solver import osl_curve\n"
+            "c = tabulated.osl_curve(numpy.linspace(0.0, 4.0, 200), eta1=0.55, eta2=1.03, mu_w=0.4040262258351568)\n"
+            "print(c.solver, 'dataclasses' in sys.modules)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
+    assert out == ["table", "False"]
+
+
 def test_the_table_lists_every_model_and_makes_each_spec_once() -> None:
     names = ("janssen", "osl", "ife", "ife_moc", "empirical", "elastic", "elastic_coulomb")
     assert tuple(MODELS) == names and len(MODELS) == 7 and "osl" in MODELS and "nope" not in MODELS

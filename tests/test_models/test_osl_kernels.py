@@ -7,7 +7,6 @@ march in test_osl.py and test_osl_review.py).  Equality is exact: same scheme, s
 
 from __future__ import annotations
 
-import dataclasses
 import math
 
 import numpy as np
@@ -50,7 +49,7 @@ def test_a_curve_is_the_same_whichever_march(monkeypatch):
     for kernels in ("compiled", "numpy"):
         monkeypatch.setattr(solver, "KERNELS", kernels)
         curves[kernels] = solver.osl_curve(x, **kwargs)
-    for f in dataclasses.fields(solver.OslCurve):
-        a, b = getattr(curves["compiled"], f.name), getattr(curves["numpy"], f.name)
-        assert np.array_equal(a, b) if isinstance(a, np.ndarray) else a == b, f.name
+    for name in solver.OslCurve._fields:
+        a, b = getattr(curves["compiled"], name), getattr(curves["numpy"], name)
+        assert np.array_equal(a, b) if isinstance(a, np.ndarray) else a == b, name
     assert curves["numpy"].f0_converged[:2].all() and curves["numpy"].tension  # a curve with something in it
