@@ -67,9 +67,11 @@ def _command_word(argv: Sequence[str]) -> str | None:
     return None
 
 
-def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+def build_parser(only: str | None = None, *, listed: bool = True) -> argparse.ArgumentParser:
     """The ``daq`` parser, every command complete; with ``only``, just that command's module is imported
-    and its commands built (``only=""``: none), the others are listed by their help."""
+    and its commands built (``only=""``: none), the others are listed by their help, or with ``listed=False``
+    left out (a command's own run or help needs only its parser, and argparse takes about half a millisecond
+    to add each listed one: some 5 ms of a one-shot ``daq predict``)."""
     parser = _Parser(prog="daq", description="Acquisition and analysis for granular-column experiments.")
     parser.add_argument("--debug", action="store_true", help="show tracebacks on errors, log serial traffic")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -82,7 +84,7 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
             before = set(sub.choices)
             (getattr(module, "add_parsers", None) or module.add_parser)(sub)
             done |= set(sub.choices) - before
-        else:
+        elif listed:
             sub.add_parser(name, help=help_text)
     return parser
 
@@ -95,7 +97,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     logging.basicConfig(level=logging.DEBUG if debug else logging.ERROR, format="%(name)s: %(message)s")
     try:
         command = _command_word(argv)
-        parser = build_parser(only=command if command in COMMANDS else "")
+        if command in COMMANDS:  # the other commands are listed only where the top level's help shows them
+            parser = build_parser(only=command, listed=bool({"-h", "--help"} & set(argv[:argv.index(command)])))
+        else:
+            parser = build_parser(only="")
         args = parser.parse_args(argv)
         code = args.handler(args)
         sys.stdout.flush()  # a reader that went away (| head) shows here, inside this try, not at exit

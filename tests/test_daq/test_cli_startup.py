@@ -146,6 +146,18 @@ def test_every_commands_help_is_complete(capsys, command):
     assert "--" in expected or command in ("show",)  # it lists options, not just a usage line
 
 
+def test_the_top_levels_help_before_a_command_still_lists_every_command(capsys):
+    # a command's run builds its own parser only; the top level's help, wherever it is asked, lists them all
+    with pytest.raises(SystemExit):
+        main(["--help"])
+    listing = capsys.readouterr().out
+    with pytest.raises(SystemExit):
+        main(["--help", "predict"])
+    assert capsys.readouterr().out == listing and all(name in listing for name in COMMANDS)
+    assert main(["--debug", "predict", "--model", "janssen", "--K", "0.6", "--density", "1.5", "--mass", "10g"]) == 0
+    assert "9.286" in capsys.readouterr().out
+
+
 def test_a_submodule_is_still_an_attribute_of_models_in_a_fresh_interpreter():
     code = "import models; print(len(models.table1.TABLE1) > 0, callable(models.predict), hasattr(models, 'nope'))"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
