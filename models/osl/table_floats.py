@@ -33,7 +33,6 @@ import math
 import mmap
 import struct
 import sys
-from array import array
 from collections.abc import Sequence
 from functools import lru_cache
 from operator import mul
@@ -135,6 +134,8 @@ def _npy(buf: bytes | mmap.mmap, span: tuple[int, int]) -> tuple[Sequence[float]
     if sys.byteorder == "little":
         out = memoryview(buf)[start + size:hi].cast(code)  # type: ignore[call-overload]  # 'f' or 'd' (typeshed: literals)
     else:
+        from array import array  # only here: on a little-endian machine the mapped bytes are read as they are
+
         swapped = array(code)
         swapped.frombytes(buf[start + size:hi])
         swapped.byteswap()
