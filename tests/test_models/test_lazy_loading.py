@@ -156,6 +156,18 @@ def test_a_predictions_repr_leaves_the_points_out() -> None:
         p.model = "x"  # type: ignore[misc]
 
 
+def test_records_survive_pickle_and_deepcopy() -> None:
+    # a process pool (the coverage benchmark's) pickles them; neither may go through the refused __setattr__
+    import copy
+    import pickle
+
+    prediction = Prediction("m", "v", {}, 1.0, (), (), (), (), 2.0)
+    for record in (Column(1.51, 3.8, 22.0), Options(resolution=128), prediction):
+        for again in (pickle.loads(pickle.dumps(record)), copy.deepcopy(record)):
+            assert again == record and again is not record
+    assert pickle.loads(pickle.dumps(Column(1.51, 3.8, 25.0))).mu_w == math.tan(math.radians(25.0))
+
+
 def test_the_registry_module_names_no_model_at_its_top() -> None:
     # the model modules are imported by the functions that make the specs, never at the registry's top
     tree = ast.parse(Path(registry.__file__).read_text(encoding="utf-8"))
