@@ -115,12 +115,14 @@ def _params(args: argparse.Namespace) -> dict[str, float]:
 
 def run(args: argparse.Namespace) -> int:
     """Print the model's apparent masses (``daq predict``)."""
-    import models
+    # from the defining modules: ``models.MODELS`` would read the package's list of public names first
+    from models.prediction import predict
+    from models.registry import MODELS
 
-    if args.model not in models.MODELS:
+    if args.model not in MODELS:
         raise UsageError(f"model {args.model!r} is not available in this version; available: "
-                         f"{', '.join(sorted(models.MODELS))}")
-    pred = models.predict(
+                         f"{', '.join(sorted(MODELS))}")
+    pred = predict(
         args.model, _params(args), mass_total_g=args.mass, overload_g=args.overload,
         density_g_cm3=args.density, diameter_cm=args.diameter * 1e-4, phi_w_deg=args.phi_w,
         dimension=args.dimension, axis_length_cm=args.axis_length * 1e-4,

@@ -75,6 +75,14 @@ def test_the_table_lists_every_model_and_makes_each_spec_once() -> None:
         get_model("nope")
 
 
+def test_the_stub_is_read_when_a_public_name_is_first_asked_for() -> None:
+    code = ("import models.osl.tabulated, models\nprint(models._where == {})\n"
+            "print(callable(models.predict), len(models._where) == len(models.__all__) > 40,\n"
+            "      'predict' in dir(models))\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
+    assert out == ["True", "True", "True", "True"]
+
+
 def test_the_stub_is_read_as_ast_reads_it(tmp_path: Path) -> None:
     stub = Path(models.__file__).with_name("__init__.pyi")
     by_ast = {alias.name: f"models.{node.module}" for node in ast.parse(stub.read_text(encoding="utf-8")).body
