@@ -9,7 +9,8 @@ profile intervals of every free parameter (68.3 % and 95 %), and as the default 
 profiles only where the fit's linearisation check fails ("check" says whether it passed).  Times are
 medians of ``--repeat`` calls after a warm-up; the last line is the whole /fits computation for the
 default models.  ``--calibrated`` adds /fits?intervals=calibrated (the profiles at likelihood-ratio thresholds
-from 59 parametric-bootstrap replicates per fit; timed once, after the warm-up, whatever ``--repeat``).
+from 59 parametric-bootstrap replicates per fit; timed once, after the warm-up, whatever ``--repeat``).  A
+second table times the default where it tests its intervals: OSL on single fills (``tested``).
 """
 
 from __future__ import annotations
@@ -65,6 +66,25 @@ def run(repeat: int, calibrated: bool = False) -> str:
     auto = median_time_s(lambda: analysis.fits(runs, sel, names), repeat)
     cal = f" {once_s(lambda: analysis.fits(runs, sel, names, 'calibrated')):.1f} |" if calibrated else ""
     lines.append(f"| all default models (/fits) | | {fast:.2f} | {slow:.2f} | {slow / fast:.1f} | {auto:.2f} | |" + cal)
+    return "\n".join(lines + ["", tested(repeat)])
+
+
+def tested(repeat: int, seeds: tuple[int, ...] = (1, 2, 3)) -> str:
+    """What the default costs where it tests its intervals: OSL on single fills (10 masses, 10-200 g, one fill
+    each, the simulator's truth and noise), where /fits draws each profile end at thresholds from 59
+    parametric-bootstrap replicates (interval_kind profile-tested), against Wilks' profile (intervals=profile)
+    on the same points.  One campaign per seed; medians of ``repeat`` calls after a warm-up."""
+    lines = ["| OSL, single fills (seed) | profile, Wilks (s) | default, tested (s) | ratio | default's kind |",
+             "|---|---:|---:|---:|---|"]
+    for seed in seeds:
+        runs = simulated_runs(tuple(np.linspace(10.0, 200.0, 10)), 1, seed=seed)
+        sel = analysis.Selection(RHO)
+        doc = analysis.fits(runs, sel, ("osl",))  # warm-up, and what the default serves
+        wilks = median_time_s(lambda runs=runs, sel=sel: analysis.fits(runs, sel, ("osl",), "profile"), repeat)
+        auto = median_time_s(lambda runs=runs, sel=sel: analysis.fits(runs, sel, ("osl",)), repeat)
+        (fit,) = doc.fits
+        kinds = sorted({p.interval_kind or "-" for p in fit.params.values()})
+        lines.append(f"| {seed} | {wilks:.2f} | {auto:.2f} | {auto / wilks:.1f} | {', '.join(kinds)} |")
     return "\n".join(lines)
 
 

@@ -33,10 +33,6 @@ from .options import CALIBRATION_SEED, LINEARITY_TOLERANCE, LINEARITY_Z, RESTART
 from .result import FitResult
 from .solve import Problem, misfit_scale, optimise, starts_of, with_values
 
-# The tested intervals (``_tested``): a second pass of thresholds where the first moved an end by more than this
-# share of the parameter's length scale, and no more than TEST_PASSES passes.
-TEST_END_SHARE = 0.25
-TEST_PASSES = 2
 AT_BOUND_SHARE = 1e-3  # an estimate this many linearised errors from a bound sits at the bound
 # Where the covariance is (nearly) singular, the linearised error can be many times the whole range between
 # a parameter's bounds (the 2D slab with single fills: eta1 2e5, eta2 1.6e6 at an interior optimum).  As
@@ -359,7 +355,7 @@ def lr_test_thresholds(problem: Problem, best: NDArray[np.float64], lo: NDArray[
     parameter and level, [at the low end, at the high end], in units of the errors' scale (None where an end
     was not found or too few replicates fitted), and the replicates used there.  Every end is tested with the
     same ``replicates`` rows of normals (drawn from ``data_seed``), so the thresholds change smoothly from end
-    to end and between the iterations of ``choose_intervals``.  Costs ``replicates`` refits and held fits per
+    to end.  Costs ``replicates`` refits and held fits per
     end: 4 ends per parameter over the two levels."""
     rng = np.random.default_rng(data_seed(problem, seed))
     normals = rng.standard_normal((int(replicates), problem.m_t.size))
@@ -649,36 +645,21 @@ def _tested(problem: Problem, best: NDArray[np.float64], lo: NDArray[np.float64]
     other parameters at their constrained estimate).
 
     The set wanted is {theta_i : 2 ln LR(theta_i) <= q(theta_i)}, with q drawn where theta_i is tested.  q is
-    measured at the Wilks ends, the profile redrawn at those thresholds (per end), and where an end then moved
-    by more than TEST_END_SHARE of the parameter's length scale, q is measured once more at the new ends and the
-    profile redrawn again (common replicates at every end, so q moves smoothly; the second pass moved the ends
-    by a few hundredths of a standard error on OSL row 4's single fills).  Returns the limits, at-bound flags,
-    the profile's notes and {"replicates", "seed", "thresholds": {name: {level: [low end, high end]}}, "used":
-    {name: {level: [replicates fitted at each end]}}, "passes"}."""
+    measured once, at the Wilks ends, and the profile redrawn at those thresholds, one per end.  Measuring q
+    again at the new ends changed nothing that mattered: on 8 of OSL row 4's single-fill campaigns it moved an
+    end by 0.003 standard errors at most, at twice the cost.  Returns the limits, at-bound flags, the profile's
+    notes and {"replicates", "seed", "thresholds": {name: {level: [low end, high end]}}, "used": {name: {level:
+    [replicates fitted at each end]}}}."""
     thresholds, used = lr_test_thresholds(problem, best, lo, hi, limits, levels, replicates, seed, tolerance)
-    passes = 1
-    while True:
-        new, at_bound, notes = profile(problem, best, lo, hi, result, levels, restart, thresholds)
-        new, at_bound, more = other_pieces(problem, best, lo, hi, result, new, at_bound, levels, restart, tolerance,
-                                           thresholds)
-        moved = 0.0
-        for i, name in enumerate(problem.free):
-            step = length_scale(result.stderr.get(name), float(best[i]), float(lo[i]), float(hi[i]))
-            for key, ends in new.get(name, {}).items():
-                for a, b in zip(ends, limits.get(name, {}).get(key, (math.nan, math.nan))):
-                    if math.isfinite(a) and math.isfinite(b):
-                        moved = max(moved, abs(a - b) / step)
-        limits = new
-        if moved <= TEST_END_SHARE or passes == TEST_PASSES:
-            break
-        thresholds, used = lr_test_thresholds(problem, best, lo, hi, limits, levels, replicates, seed, tolerance)
-        passes += 1
+    limits, at_bound, notes = profile(problem, best, lo, hi, result, levels, restart, thresholds)
+    limits, at_bound, more = other_pieces(problem, best, lo, hi, result, limits, at_bound, levels, restart, tolerance,
+                                          thresholds)
     short = sum(int(replicates) - u for per in used.values() for pair in per.values() for u in pair if u)
     if short:
         notes.append(f"tested intervals: {short} replicate refits (of {int(replicates)} per end) could not be "
                      f"fitted and were left out")
     return limits, at_bound, notes + more, {"replicates": int(replicates), "seed": data_seed(problem, seed),
-                                            "thresholds": thresholds, "used": used, "passes": passes}
+                                            "thresholds": thresholds, "used": used}
 
 
 def neither_notes(problem: Problem, best: NDArray[np.float64], lo: NDArray[np.float64], hi: NDArray[np.float64],

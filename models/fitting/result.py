@@ -65,7 +65,7 @@ class FitResult:
     # the calibration (intervals.lr_calibration): {"replicates", "used", "seed", "thresholds": {name: {"68.3": q,
     # "95": q}}, "joint": {...}, "mean": {name: mean 2 ln LR}}, q in units of the errors' scale; None: Wilks
     lr_calibration: dict[str, Any] | None = None
-    # the tested thresholds (intervals._tested: "profile-tested"): {"replicates", "seed", "passes", "thresholds":
+    # the tested thresholds (intervals._tested: "profile-tested"): {"replicates", "seed", "thresholds":
     # {name: {"68.3": [at the low end, at the high end], "95": [...]}}, "used": {name: {level: [fitted, fitted]}}}
     lr_tests: dict[str, Any] | None = None
 

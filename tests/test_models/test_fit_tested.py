@@ -97,7 +97,7 @@ def test_a_fit_on_its_bound_gets_tested_ends_where_chi2_by_hand_rises_by_each_en
     assert wilks.interval_kind == "profile" and fit.interval_kind == "profile-tested"
     assert fit.params == wilks.params and fit.params["m_b_g"] < 1e-6
     tests = fit.lr_tests
-    assert tests["replicates"] == 59 and tests["passes"] in (1, 2)
+    assert tests["replicates"] == 59 and tests["used"]["m_inf_g"]["68.3"] == [59, 59]
     # the Wilks fit cannot vouch for either interval on the bound; the tested one can, and says it is one-sided
     assert any(w.startswith("neither interval of m_b_g") for w in wilks.warnings)
     assert not any(w.startswith("neither interval") for w in fit.warnings), fit.warnings
