@@ -71,13 +71,16 @@ def run(repeat: int, calibrated: bool = False) -> str:
 
 def tested(repeat: int, seeds: tuple[int, ...] = (1, 2, 3)) -> str:
     """What the default costs where it tests its intervals: OSL on single fills (10 masses, 10-200 g, one fill
-    each, the simulator's truth and noise), where /fits draws each profile end at thresholds from 59
-    parametric-bootstrap replicates (interval_kind profile-tested), against Wilks' profile (intervals=profile)
-    on the same points.  One campaign per seed; medians of ``repeat`` calls after a warm-up."""
+    each and a second at three of them, the simulator's truth and noise), where /fits draws each profile end at
+    thresholds from 59 parametric-bootstrap replicates (interval_kind profile-tested), against Wilks' profile
+    (intervals=profile) on the same points.  One campaign per seed; medians of ``repeat`` calls after a warm-up."""
     lines = ["| OSL, single fills (seed) | profile, Wilks (s) | default, tested (s) | ratio | default's kind |",
              "|---|---:|---:|---:|---|"]
     for seed in seeds:
-        runs = simulated_runs(tuple(np.linspace(10.0, 200.0, 10)), 1, seed=seed)
+        masses = tuple(float(m) for m in np.linspace(10.0, 200.0, 10))
+        runs = simulated_runs(masses, 1, seed=seed)
+        # a second fill at three of the masses, so that the dispersion model gives every point its error
+        runs += simulated_runs(masses[1::3], 1, seed=100 + seed, first_id=10_000)
         sel = analysis.Selection(RHO)
         doc = analysis.fits(runs, sel, ("osl",))  # warm-up, and what the default serves
         wilks = median_time_s(lambda runs=runs, sel=sel: analysis.fits(runs, sel, ("osl",), "profile"), repeat)
