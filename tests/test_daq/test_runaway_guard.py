@@ -72,3 +72,25 @@ def test_stopped_the_wrong_way_within_the_slack_the_move_is_finished_beyond_it_i
     assert slow.judge(rest_um=5.0, last_um=5.0, reported_um=1.6).verdict is Verdict.STOPPED_IN_TIME
     assert slow.judge(rest_um=5.4, last_um=5.4, reported_um=1.6).verdict is Verdict.RUNAWAY
     assert slow.judge(rest_um=-33.0, last_um=-33.0, reported_um=-31.6).verdict is Verdict.RUNAWAY  # past: no slack
+
+
+@pytest.mark.parametrize("z_um, room", [
+    (0.0, 1.5),  # at the start: the tolerance behind it
+    (-10.0, 1.5 + 10.0),  # 10 um along: further from the start than from the target
+    (-20.0, 30.0 + 1.5 - 20.0),  # nearer the target: what is left of the move, and the tolerance
+    (-30.0, 1.5), (-31.5, 0.0), (-32.0, -0.5), (1.0, 0.5),  # at, on and beyond the edges
+])
+def test_the_room_left_in_a_move_is_the_distance_to_the_nearer_edge(z_um, room):
+    assert LOWER.room_um(z_um) == pytest.approx(room)
+    up = RunawayGuard(start_um=-30.0, target_um=0.0, tolerance_um=1.5)  # the mirror image
+    assert up.room_um(-30.0 - z_um) == pytest.approx(room)
+
+
+def test_a_poll_pause_is_the_time_to_cross_the_room_between_the_dense_interval_and_the_longest():
+    from daq.instruments.stepper.guard import poll_pause_s
+
+    # 100 um/s: 12 um of room takes 0.12 s to cross; 0.3 um less than the dense 7.5 ms; 100 um more than 0.2 s
+    assert poll_pause_s(12.0, 100.0, 0.0075, 0.2) == pytest.approx(0.12)
+    assert poll_pause_s(0.3, 100.0, 0.0075, 0.2) == 0.0075
+    assert poll_pause_s(-2.0, 100.0, 0.0075, 0.2) == 0.0075  # outside already: never later than dense
+    assert poll_pause_s(100.0, 100.0, 0.0075, 0.2) == 0.2

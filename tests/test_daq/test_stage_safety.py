@@ -214,3 +214,58 @@ def test_a_corrupted_report_of_the_start_is_not_moved_from(sim_rig):
     corrupted = _corrupt_one_report(rig, state=b"Idle", at_or_below_mm=start_um / 1000.0, digit_at=2, digit=b"1")
     assert stage.move_by_um(-30) == start_um - 30.0
     assert corrupted == [(b"-1.100", b"-1.110")]
+
+
+def _count_polls(stage) -> list[int]:
+    """Count the status queries ('?') the driver sends from now on (one element, updated in place)."""
+    send, count = stage.channel.send_bytes, [0]
+
+    def counting(data: bytes) -> None:
+        count[0] += data.count(b"?")
+        send(data)
+
+    stage.channel.send_bytes = counting
+    return count
+
+
+def test_a_long_leg_is_polled_as_its_room_needs_and_a_corrupted_one_still_stops_within_5_um(sim_rig):
+    rig, bench = sim_rig("ideal")
+    stage = bench.devices.stage
+    start_um = _near_zero(stage)
+    polls = _count_polls(stage)
+    assert stage.move_to_um(start_um - 200) == start_um - 200  # a fast leg of 191 um at 100 um/s, then 9 um
+    # polled every half tolerance of travel (7.5 ms, and a report's 4 ms on the line) the fast leg alone
+    # would take 1.9 s / 11.5 ms = 166 polls; with pauses as long as its room allows (<= 0.2 s), far fewer
+    assert polls[0] < 60, polls
+    start_um, start_phys_um = start_um - 200, rig.world.stage_z_mm * 1000.0
+    recovered = stage.link_stats.recovered
+    sent = _corrupt_jog(stage, 0, "Z-0.4", "Z-0.")  # the fast leg 'Z-0.451' read as 'Z-0.51': 59 um too far
+    assert stage.move_to_um(start_um - 200) == start_um - 200  # caught, stopped short, finished by the approach
+    assert len(sent) == 2 and sent[0] == "$J=G53 G21 Z-0.451 F6" and stage.link_stats.recovered >= recovered + 1
+    assert abs(rig.world.stage_z_mm * 1000.0 - (start_phys_um - 200.0)) <= 1.0
+
+
+def test_a_corrupted_report_cannot_lengthen_the_pause_beyond_what_the_report_before_allows(sim_rig):
+    from daq.instruments.stepper.driver import _Anchor
+    from daq.instruments.stepper.guard import RunawayGuard
+    from daq.instruments.stepper.protocol import Status
+
+    _rig, bench = sim_rig("ideal")
+    stage = bench.devices.stage
+    rule = RunawayGuard(start_um=0.0, target_um=-200.0, tolerance_um=1.5)
+    now = stage.clock.monotonic()
+    jog = Status("Jog", None, -0.100, "MPos")  # 100 um along: 100 um of room, 1 s at 100 um/s
+    # the first report of a jog: dense, whatever room it shows
+    pause, anchor = stage._poll_pause(rule, jog, None, now, 100.0, 0.0075)
+    assert pause == 0.0075 and anchor is not None and anchor.room_um == pytest.approx(101.5)
+    # a report before at -195 um (6.5 um of room, sent 10 ms ago): this one's 100 um cannot be trusted
+    before = _Anchor(rule, rule.room_um(-195.0), now - 0.010)
+    pause, _ = stage._poll_pause(rule, jog, before, now, 100.0, 0.0075)
+    assert pause == pytest.approx(max(0.0075, (6.5 - 100.0 * 0.010) / 100.0))
+    # two reports that agree: the pause is the room's, at most the driver's longest (0.2 s)
+    agreed = _Anchor(rule, rule.room_um(-98.0), now - 0.010)
+    pause, _ = stage._poll_pause(rule, jog, agreed, now, 100.0, 0.0075)
+    assert pause == pytest.approx(0.2)
+    # a stage at rest, or a lost report: dense, and the next pause starts afresh
+    assert stage._poll_pause(rule, Status("Idle", None, -0.1, "MPos"), agreed, now, 100.0, 0.0075) == (0.0075, None)
+    assert stage._poll_pause(rule, None, agreed, now, 100.0, 0.0075) == (0.0075, None)

@@ -26,6 +26,7 @@ from __future__ import annotations
 import logging
 import math
 from collections import deque
+from dataclasses import dataclass
 
 from daq.errors import DeviceAlarm, DeviceError, DeviceTimeout, PortError, ProtocolError, RunawayError, SafetyLimitError
 from daq.instruments.device import LineDevice
@@ -472,8 +473,10 @@ class GrblStepper(LineDevice):
         watch = JogWatch(line, start_um, target_um, self._tolerance_um(), self.retries,
                          self._move_time_s(distance_um, feed), poll_s, self.clock.monotonic())
         rule = guard.RunawayGuard(start_um, target_um, self.runaway_tolerance_um, span_um, self.runaway_bar_um or 0.0)
+        anchor: _Anchor | None = None
         self._send_line(line)
         while True:
+            sent_s = self.clock.monotonic()
             status, replies = self._poll(poll_s)
             self._take_replies(watch, replies, status)
             if status is not None and not rule.inside(status.z_mm * 1000.0):
@@ -493,7 +496,27 @@ class GrblStepper(LineDevice):
                 if final is not None:
                     return final
             self._check_overdue(watch)
-            self.clock.sleep(poll_s)
+            pause_s, anchor = self._poll_pause(rule, status, anchor, sent_s, feed * 1000.0 / 60.0, poll_s)
+            self.clock.sleep(pause_s)
+
+    def _poll_pause(self, rule: guard.RunawayGuard, status: grbl.Status | None, anchor: _Anchor | None,
+                    sent_s: float, speed_um_s: float, dense_s: float) -> tuple[float, _Anchor | None]:
+        """The pause before the next poll of a jog (``guard.poll_pause_s``), and the report it rests on.
+
+        The room left in the move is taken from two consecutive reports of the stage moving, each
+        checked against the other: the room the latest gives, and the room the one before gave less
+        what the stage can have travelled since that poll was sent.  A single corrupted report (a
+        digit changed) cannot lengthen the pause beyond what the other allows.  A lost report, a stage
+        not moving (the jog not started, or over) and the first report of a jog wait ``dense_s``.
+        """
+        if status is None or status.state not in MOVING_STATES:
+            return dense_s, None
+        room_um = rule.room_um(status.z_mm * 1000.0)
+        here = _Anchor(rule, room_um, sent_s)
+        if anchor is None or anchor.rule is not rule:  # (a jog restarted: a new move, new reports)
+            return dense_s, here
+        bound_um = min(room_um, anchor.room_um - speed_um_s * (self.clock.monotonic() - anchor.sent_s))
+        return guard.poll_pause_s(bound_um, speed_um_s, dense_s, self.poll_interval_s), here
 
     def _send_line(self, text: str) -> None:
         self.channel.send_bytes(self.session.send(text))
@@ -675,6 +698,15 @@ class GrblStepper(LineDevice):
     def _tolerance_um(self) -> float:
         # One motor step plus GRBL's 1 um print resolution.
         return self.config.step_um + 1.0
+
+
+@dataclass(frozen=True)
+class _Anchor:
+    """A report of a jog in motion: the room it left in the move (``RunawayGuard.room_um``), when its poll went."""
+
+    rule: guard.RunawayGuard
+    room_um: float
+    sent_s: float
 
 
 def _um(status: grbl.Status | None) -> float | None:

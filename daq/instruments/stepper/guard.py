@@ -42,6 +42,20 @@ def poll_interval_s(speed_um_s: float, tolerance_um: float, longest_s: float) ->
     return min(longest_s, max(0.002, 0.5 * tolerance_um / speed_um_s))
 
 
+def poll_pause_s(room_um: float, speed_um_s: float, dense_s: float, longest_s: float) -> float:
+    """The pause before the next status poll of a stage that has ``room_um`` left inside its move.
+
+    A stage moving at ``speed_um_s`` (the jog's feed: the speed the dense interval is computed
+    from) cannot leave the move before ``room_um / speed_um_s``, so no poll before then can show
+    it outside; the next one is made then, and never sooner than ``dense_s`` (the interval of
+    ``poll_interval_s``) nor later than ``longest_s``.  A stage that leaves the move at the
+    earliest moment is seen within ``dense_s`` (and a poll's latency) after it left, as with
+    polls every ``dense_s``: the guard's worst case (``plan_move``) is unchanged, and a move
+    with room to spare is polled less often (a 200 um leg: some 15 polls, not 250).
+    """
+    return min(longest_s, max(dense_s, room_um / speed_um_s))
+
+
 @dataclass(frozen=True)
 class Approach:
     """How one move is made: ``fast_um`` at ``feed_mm_min``, then ``approach_um`` at ``approach_feed_mm_min``.
@@ -131,6 +145,12 @@ class RunawayGuard:
     def inside(self, z_um: float) -> bool:
         """Whether ``z_um`` is within the move (the tolerance beyond its target and behind its start)."""
         return _inside(z_um, self.start_um, self.target_um, self.tolerance_um)
+
+    def room_um(self, z_um: float) -> float:
+        """How far the stage at ``z_um`` can go, ahead or back, before it is outside the move (um; < 0 outside)."""
+        direction = 1.0 if self.target_um >= self.start_um else -1.0
+        past_um, back_um = (z_um - self.target_um) * direction, (self.start_um - z_um) * direction
+        return self.tolerance_um - max(past_um, back_um)
 
     def past(self, z_um: float) -> bool:
         """Whether ``z_um`` is beyond this jog's target by more than the tolerance."""
