@@ -72,6 +72,10 @@ def summary(runs: Sequence[RunData], density_g_cm3: float,
     if sparse and ens.dispersion is not None:
         lines.append(f"  {sparse} of {len(ens.points)} point(s) weighted by the dispersion model's Delta (fewer "
                      f"than {ens.dispersion.sparse_n} fills, or the model more precise than their own spread)")
+    bare = sum(1 for p in ens.points if not (p.sem_used_g or 0.0) > 0.0)
+    if bare:
+        lines.append(f"  {bare} of {len(ens.points)} point(s) without a spread of their own (a single fill) and no "
+                     "dispersion model to take one from: no error bar, weighted with the fits' error floor")
     outside = [p.mass_apparent_g for p in ens.points if p.delta_extrapolated]
     if outside and ens.dispersion is not None and ens.dispersion.calibrated_mass_range_g:
         lines.append(f"  {analysis.extrapolation_warning(outside, ens.dispersion.calibrated_mass_range_g)}")
@@ -96,8 +100,25 @@ def _chi2_at_truth(fit: FitRead, truth: dict[str, Any] | None, doc: FitsRead) ->
     except ValueError:
         return None
     m_e = np.array([p.mass_apparent_g for p in pts], float)
-    sem = np.array([p.sem_used_g for p in pts], float)
-    return float(np.sum(((m_e - values) / sem) ** 2))
+    sem = fit_errors_g(pts, fit.delta_floor_g)
+    return None if sem is None else float(np.sum(((m_e - values) / sem) ** 2))
+
+
+def fit_errors_g(points: Sequence[Any], delta_floor_g: float | None) -> np.ndarray | None:
+    """The standard errors a fit weighed the ensemble's points with: ``sem_used_g``, raised as the fit raises them.
+
+    A single-fill point without a dispersion model to take a spread from has sem_used 0 (no error bar);
+    the fit (models.fitting) keeps every sem above its Delta floor times the points' median sem / Delta,
+    and so does this, so that the truth's chi^2 is on the fit's weights.  None where no point has an
+    error (the fit then scales its errors by the reduced chi-square instead)."""
+    sem = np.array([p.sem_used_g or 0.0 for p in points], float)
+    delta = np.array([p.delta_used_g or 0.0 for p in points], float)
+    usable = (sem > 0) & (delta > 0)
+    if not usable.any():
+        return None
+    if delta_floor_g is None:
+        return sem if usable.all() else None
+    return np.maximum(sem, float(np.median(sem[usable] / delta[usable])) * delta_floor_g)
 
 
 def _params_text(fit: FitRead, truth: dict[str, Any] | None, chi2_truth: float | None = None) -> str:

@@ -60,3 +60,44 @@ def test_with_the_truths_chi2_the_joint_test_is_the_likelihood_ratio() -> None:
     # a fit whose errors were scaled for misfit (chi2 40 for 8 dof, p < 0.01): the threshold carries the scale
     misfit = fit.model_copy(update={"chi2": 40.0})
     assert "within the 95% likelihood region: 2 ln LR 5.6 for 2" in report._pulls(misfit, true, chi2_truth=68.0)
+
+
+def _janssen_runs(fills_per_mass: tuple[int, ...]) -> list[RunData]:
+    """Fills of a Janssen column (M_inf 45 g) at 20, 40, 60 ... g, each with its own small offset."""
+    import math
+
+    runs, offsets = [], iter([0.31, -0.22, 0.17, -0.08, 0.26, -0.29, 0.12, 0.05])
+    for i, n in enumerate(fills_per_mass):
+        m_t = 20.0 * (i + 1)
+        for _ in range(n):
+            m_e = 45.0 * (1.0 - math.exp(-m_t / 45.0)) + next(offsets)
+            runs.append(RunData(len(runs), m_t, 0.0, 3.8, 22.0, None, "completed", False, None, (1.52, 1.56, 1.59),
+                                (m_e, m_e, m_e), (True, True, True)))
+    return runs
+
+
+def test_a_mass_with_a_single_fill_and_no_dispersion_model_is_summarised_without_a_warning() -> None:
+    import warnings
+
+    simulator = pytest.importorskip("simulator")
+    rig = simulator.open_rig("report-single-fill", scene="paper")
+    try:
+        truth = report.truth_for(rig.truth_at, 1.56)
+    finally:
+        simulator.close_rig("report-single-fill")
+    runs = _janssen_runs((2, 2, 1))  # a campaign stopped after the first fill of its third mass
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # numpy's divide-by-zero on the single fill's zero sem, before
+        text, doc = report.summary(runs, 1.56, truth)
+    assert [p.n for p in doc.ensemble.points] == [2, 2, 1] and doc.ensemble.points[2].sem_used_g == 0.0
+    assert "1 of 3 point(s) without a spread of their own (a single fill)" in text
+    assert "2 ln LR inf" not in text and "likelihood region: 2 ln LR" in text
+
+
+def test_the_truths_chi2_is_on_the_fits_own_weights() -> None:
+    # the fit's own parameters as the "truth": its chi^2 is the fit's chi2_min, single fill and floor included
+    runs = _janssen_runs((2, 2, 1))
+    _, doc = report.summary(runs, 1.56, None)
+    fit = next(f for f in doc.fits if f.model == "janssen")
+    own = {"model": "janssen", "params": {k: p.value for k, p in fit.params.items()}}
+    assert report._chi2_at_truth(fit, own, doc) == pytest.approx(fit.chi2, rel=1e-6)
