@@ -35,10 +35,11 @@ import re
 import sqlite3
 import stat
 import tempfile
+import time
 import weakref
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 from urllib.parse import quote
 
 from sqlalchemy import Engine, create_engine, event, inspect, select, text
@@ -550,6 +551,36 @@ _IDENTITIES: weakref.WeakKeyDictionary[Engine, _FileIdentity] = weakref.WeakKeyD
 _MODES: weakref.WeakKeyDictionary[Engine, Literal["rw", "ro", "immutable"]] = weakref.WeakKeyDictionary()
 
 
+LOCK_POLL_S = 0.0005  # how often a writer waiting for another's write lock tries again
+
+
+def _begin_immediate(conn: Any) -> None:
+    """``BEGIN IMMEDIATE`` on ``conn``, waiting for another connection's write lock in steps of ``LOCK_POLL_S``.
+
+    SQLite's own busy handler waits 1, 2, 5, 10, 15 ... ms between its tries: a writer that finds
+    the lock held through another bench's commit (its fsync, a few ms) sleeps past its release, up
+    to twice as long as the commit held it.  Here the lock is tried again every half millisecond, up
+    to the same ``BUSY_TIMEOUT_MS``; the last try raises SQLite's "database is locked" as before
+    (through SQLAlchemy, wrapped as every store error is).  Only the wait changes: the transaction,
+    its commit and its fsync are the same, and its statements wait on SQLite's handler as before.
+    """
+    raw = conn.connection.driver_connection
+    deadline = time.monotonic() + BUSY_TIMEOUT_MS / 1000.0
+    raw.execute("PRAGMA busy_timeout=0")
+    try:
+        while time.monotonic() < deadline:
+            try:
+                raw.execute("BEGIN IMMEDIATE")
+                return
+            except sqlite3.OperationalError as exc:
+                if "locked" not in str(exc):
+                    break  # not a wait: the try below raises it the usual way
+            time.sleep(LOCK_POLL_S)
+        conn.exec_driver_sql("BEGIN IMMEDIATE")
+    finally:
+        raw.execute(f"PRAGMA busy_timeout={BUSY_TIMEOUT_MS}")
+
+
 def _install_sqlite_events(engine: Engine, *, read_only: bool, identity: _FileIdentity | None) -> None:
     def connect(dbapi_connection, _record) -> None:
         dbapi_connection.isolation_level = None  # no implicit BEGIN/COMMIT by pysqlite: ours below
@@ -573,7 +604,10 @@ def _install_sqlite_events(engine: Engine, *, read_only: bool, identity: _FileId
         if identity is not None:
             identity.check()
         immediate = not read_only and conn.get_execution_options().get("immediate", False)
-        conn.exec_driver_sql("BEGIN IMMEDIATE" if immediate else "BEGIN")
+        if immediate:
+            _begin_immediate(conn)
+        else:
+            conn.exec_driver_sql("BEGIN")
 
     def commit(_conn) -> None:
         if identity is not None:
