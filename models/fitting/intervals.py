@@ -21,7 +21,7 @@ import dataclasses
 import functools
 import math
 import zlib
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Collection, Mapping, Sequence
 from statistics import NormalDist
 from typing import Any
 
@@ -33,6 +33,11 @@ from .options import CALIBRATION_SEED, LINEARITY_TOLERANCE, LINEARITY_Z, RESTART
 from .result import FitResult
 from .solve import Problem, misfit_scale, optimise, starts_of, with_values
 
+# The tested intervals (``_tested``): an end is settled where the threshold measured at it is within this share
+# of the one it was drawn at (of 1 at least: 0.05 at 68 %, about 0.19 at 95 %), after at most TEST_PASSES
+# measurements of 59 replicates there (the first at the Wilks end).
+TEST_TOLERANCE = 0.05
+TEST_PASSES = 3
 AT_BOUND_SHARE = 1e-3  # an estimate this many linearised errors from a bound sits at the bound
 # Where the covariance is (nearly) singular, the linearised error can be many times the whole range between
 # a parameter's bounds (the 2D slab with single fills: eta1 2e5, eta2 1.6e6 at an interior optimum).  As
@@ -350,13 +355,14 @@ def lr_test_threshold(problem: Problem, theta0: NDArray[np.float64], i: int, lo:
 def lr_test_thresholds(problem: Problem, best: NDArray[np.float64], lo: NDArray[np.float64], hi: NDArray[np.float64],
                       limits: Mapping[str, Mapping[str, tuple[float, float]]], levels: Sequence[float],
                       replicates: int, seed: int | None, tolerance: float,
+                      only: Collection[tuple[str, str, int]] | None = None,
                       ) -> tuple[dict[str, dict[str, list[float | None]]], dict[str, dict[str, list[int]]]]:
     """The tested threshold (``lr_test_threshold``) at each end of each profile interval in ``limits``: per
     parameter and level, [at the low end, at the high end], in units of the errors' scale (None where an end
-    was not found or too few replicates fitted), and the replicates used there.  Every end is tested with the
-    same ``replicates`` rows of normals (drawn from ``data_seed``), so the thresholds change smoothly from end
-    to end.  Costs ``replicates`` refits and held fits per
-    end: 4 ends per parameter over the two levels."""
+    was not found, too few replicates fitted, or the end is not in ``only``: (name, level key, 0 low / 1 high)),
+    and the replicates used there.  Every end is tested with the same ``replicates`` rows of normals (drawn from
+    ``data_seed``), so the thresholds change smoothly from end to end and between the passes of ``_tested``.
+    Costs ``replicates`` refits and held fits per end measured: 4 ends per parameter over the two levels."""
     rng = np.random.default_rng(data_seed(problem, seed))
     normals = rng.standard_normal((int(replicates), problem.m_t.size))
     scale = lr_scale(problem, best, fast.chi2_of(problem)(best))
@@ -370,7 +376,7 @@ def lr_test_thresholds(problem: Problem, best: NDArray[np.float64], lo: NDArray[
             pair: list[float | None] = [None, None]
             counts = [0, 0]
             for k, end in enumerate(limits.get(name, {}).get(key, (math.nan, math.nan))):
-                if not math.isfinite(end):
+                if not math.isfinite(end) or (only is not None and (name, key, k) not in only):
                     continue
                 theta = best.copy()
                 theta[i] = end
@@ -618,7 +624,7 @@ def choose_intervals(problem: Problem, best: NDArray[np.float64], lo: NDArray[np
             elif lr_test_replicates > 0 and cal is None:
                 limits, at_bound, notes, tests = _tested(problem, best, lo, hi, result, limits, levels, restart,
                                                          lr_test_replicates, seed, tolerance)
-            notes += neither_notes(problem, best, lo, hi, result, limits, tested=tests is not None)
+            notes += neither_notes(problem, best, lo, hi, result, limits)
         if cal is not None and cal["used"] < cal["replicates"]:
             notes.append(f"likelihood-ratio calibration: {cal['replicates'] - cal['used']} of {cal['replicates']} "
                          f"replicates could not be fitted and were left out")
@@ -644,27 +650,83 @@ def _tested(problem: Problem, best: NDArray[np.float64], lo: NDArray[np.float64]
     with its critical value calibrated at each end (``lr_test_thresholds``; the Neyman construction, with the
     other parameters at their constrained estimate).
 
-    The set wanted is {theta_i : 2 ln LR(theta_i) <= q(theta_i)}, with q drawn where theta_i is tested.  q is
-    measured once, at the Wilks ends, and the profile redrawn at those thresholds, one per end.  Measuring q
-    again at the new ends changed nothing that mattered: on 8 of OSL row 4's single-fill campaigns it moved an
-    end by 0.003 standard errors at most, at twice the cost.  Returns the limits, at-bound flags, the profile's
-    notes and {"replicates", "seed", "thresholds": {name: {level: [low end, high end]}}, "used": {name: {level:
-    [replicates fitted at each end]}}}."""
-    thresholds, used = lr_test_thresholds(problem, best, lo, hi, limits, levels, replicates, seed, tolerance)
-    limits, at_bound, notes = profile(problem, best, lo, hi, result, levels, restart, thresholds)
-    limits, at_bound, more = other_pieces(problem, best, lo, hi, result, limits, at_bound, levels, restart, tolerance,
-                                          thresholds)
+    Each end wanted is where 2 ln LR(theta_i) = q(theta_i), with q measured where theta_i is tested.  Along
+    OSL's valley q changes quickly (row 4, single fills: 0.615 at a Wilks end, 0.801 at the end drawn at
+    0.615, an end 17 % of the interval's width too near), so each end is solved as a fixed point: q is
+    measured at the Wilks end, the profile redrawn at it, q measured at the new end, and so on, the next
+    threshold by the secant through the last two (threshold drawn at, threshold measured there), until the
+    threshold measured at an end is within TEST_TOLERANCE of the one it was drawn at, at most TEST_PASSES
+    measurements per end.  The same replicates serve every end and pass (``data_seed``), so q moves smoothly.
+    Returns the limits, at-bound flags, the profile's notes and {"replicates", "seed", "thresholds": {name:
+    {level: [low end, high end]}} (those the ends are drawn at), "measured" (the last measured at each end),
+    "used": {name: {level: [replicates fitted at each end's last measurement]}}, "measurements", "open": the
+    ends whose last threshold is not confirmed}."""
+    key_level = {f"{100 * level:.3g}": level for level in levels}
+    measured, used = lr_test_thresholds(problem, best, lo, hi, limits, levels, replicates, seed, tolerance)
+    history: dict[tuple[str, str, int], list[tuple[float, float | None]]] = {
+        (name, key, k): [(wilks_threshold(key_level[key]), q)]
+        for name, per in measured.items() for key, pair in per.items() for k, q in enumerate(pair)}
+    count = sum(q is not None for h in history.values() for _, q in h)
+    for attempt in range(TEST_PASSES):
+        drawn = {end: _next_threshold(h) for end, h in history.items()}
+        nested: dict[str, dict[str, list[float | None]]] = {}
+        for (name, key, k), q in drawn.items():
+            nested.setdefault(name, {}).setdefault(key, [None, None])[k] = q
+        limits, at_bound, notes = profile(problem, best, lo, hi, result, levels, restart, nested)
+        limits, at_bound, more = other_pieces(problem, best, lo, hi, result, limits, at_bound, levels, restart,
+                                              tolerance, nested)
+        open_ends = {end for end, h in history.items() if drawn[end] is not None and not _confirmed(*h[-1])}
+        if not open_ends or attempt == TEST_PASSES - 1:
+            break
+        again, used_again = lr_test_thresholds(problem, best, lo, hi, limits, levels, replicates, seed, tolerance,
+                                               only=open_ends)
+        for name, key, k in open_ends:
+            q = again.get(name, {}).get(key, [None, None])[k]
+            history[name, key, k].append((float(drawn[name, key, k] or 0.0), q))  # open: drawn is a number
+            used[name][key][k] = used_again[name][key][k]
+            count += q is not None
+    last: dict[str, dict[str, list[float | None]]] = {}
+    for (name, key, k), h in history.items():
+        last.setdefault(name, {}).setdefault(key, [None, None])[k] = h[-1][1]
     short = sum(int(replicates) - u for per in used.values() for pair in per.values() for u in pair if u)
     if short:
         notes.append(f"tested intervals: {short} replicate refits (of {int(replicates)} per end) could not be "
                      f"fitted and were left out")
+    if open_ends:
+        notes.append(f"tested intervals: at {len(open_ends)} end(s) the threshold measured there was still more than "
+                     f"{100 * TEST_TOLERANCE:g} % from the one drawn at after {TEST_PASSES} measurements")
     return limits, at_bound, notes + more, {"replicates": int(replicates), "seed": data_seed(problem, seed),
-                                            "thresholds": thresholds, "used": used}
+                                            "thresholds": nested, "measured": last, "used": used,
+                                            "measurements": count, "open": len(open_ends)}
+
+
+def _confirmed(drawn_at: float, measured: float | None) -> bool:
+    """Whether the threshold measured at an end agrees with the one the end was drawn at (TEST_TOLERANCE of it,
+    of 1 at least); an end without a measurement keeps Wilks' and counts as confirmed."""
+    return measured is None or abs(measured - drawn_at) <= TEST_TOLERANCE * max(drawn_at, 1.0)
+
+
+def _next_threshold(history: Sequence[tuple[float, float | None]]) -> float | None:
+    """The threshold to draw an end at next, from its (drawn at, measured there) pairs: the one drawn at where
+    the last measurement confirmed it, the measured one after a single measurement, else the secant's root of
+    measured - drawn through the last two pairs (kept within a factor 2 of what was measured)."""
+    drawn_at, measured = history[-1]
+    if measured is None:
+        return None  # not measured (no end, or too few replicates): chi2(1)'s
+    if _confirmed(drawn_at, measured) and len(history) > 1:
+        return drawn_at
+    u_a, m_a = history[-2] if len(history) > 1 else (drawn_at, None)
+    if m_a is None:
+        return measured
+    g_a, g_b = m_a - u_a, measured - drawn_at
+    if g_b == g_a:
+        return measured
+    root = drawn_at - g_b * (drawn_at - u_a) / (g_b - g_a)
+    return min(max(root, 0.5 * min(m_a, measured)), 2.0 * max(m_a, measured))
 
 
 def neither_notes(problem: Problem, best: NDArray[np.float64], lo: NDArray[np.float64], hi: NDArray[np.float64],
-                  result: FitResult, limits: Mapping[str, Mapping[str, tuple[float, float]]] | None,
-                  tested: bool = False) -> list[str]:
+                  result: FitResult, limits: Mapping[str, Mapping[str, tuple[float, float]]] | None) -> list[str]:
     """One warning per parameter for which neither interval can be vouched for, given that the linearisation
     check failed: its profile limit was not found (``limits``: the profile's, None when not computed), or
     its estimate sits at a bound, where the linearised error has no meaning (chi^2 is not a parabola around
@@ -674,9 +736,9 @@ def neither_notes(problem: Problem, best: NDArray[np.float64], lo: NDArray[np.fl
     the bounds (``length_scale``; or within 1e-9 of the bound's size).  Where another parameter sits at its
     bound, the profile of this one starts along that bound, and its level is only approximate too (OSL row 4
     with single fills: eta2 at -3, where the eta1-eta2 valley runs on past the bound; eta1's 68 % profile
-    interval then held the truth in half such campaigns).  With ``tested`` intervals (``_tested``) a bound no
-    longer stands in the way: each end's test draws its own law, at an interior value of the parameter, so an
-    estimate on a bound gets a note saying that its interval is one-sided there, and no warning."""
+    interval then held the truth in half such campaigns).  The tested intervals (``_tested``) keep these
+    warnings: the fits on the bound still cover less than their level at 68 % (57-60 % on row 4), though
+    the row as a whole covers."""
     notes = []
     edges: dict[str, float] = {}
     for i, name in enumerate(problem.free):
@@ -690,11 +752,6 @@ def neither_notes(problem: Problem, best: NDArray[np.float64], lo: NDArray[np.fl
         missing = limits is not None and any(not math.isfinite(v) for pair in limits.get(name, {}).values()
                                              for v in pair)
         others_at_bound = [f"{k} = {v:g}" for k, v in edges.items() if k != name]
-        if tested and (name in edges or others_at_bound) and not missing:
-            if name in edges:
-                notes.append(f"{name}: the estimate sits at its bound {name} = {edges[name]:g}; its tested interval "
-                             f"is one-sided there, and its other end holds its level by test (not by chi2(1))")
-            continue
         if name in edges:
             notes.append(f"neither interval of {name} can be vouched for: the estimate sits at its bound {name} = "
                          f"{edges[name]:g}, where the linearised error has no meaning and the profile interval "

@@ -90,8 +90,8 @@ def fits(runs: Sequence[RunData], sel: Selection, model_names: Sequence[str], in
     if intervals == "linearised" and _mostly_single_fills(pts) and any(
             r.model in LINEARISED_UNDERCOVER and r.success for r in results):
         warnings.append("most points are single fills: OSL's linearised errors are not reliable intervals there "
-                        "(in the coverage benchmark a nominal 95 % covered 86-99 % of the time); its profile "
-                        "intervals cover: request /fits?intervals=profile, or the default intervals=auto")
+                        "(in the coverage benchmark a nominal 95 % covered 86-99 % of the time); the default "
+                        "intervals=auto serves its tested profile intervals, which cover")
     return FitsRead(density_g_cm3=sel.density_g_cm3, overload_g=sel.overload_g, diameter_cm=rig.diameter_cm,
                     phi_w_deg=rig.phi_w_deg, warnings=warnings, intervals=intervals, ensemble=ens, fits=results,
                     comparison=compare(results))

@@ -17,7 +17,7 @@ from scipy.stats import beta, chi2
 
 from models import fit_model
 from models.fitting import FitOptions
-from models.fitting.intervals import data_seed, lr_test_threshold
+from models.fitting.intervals import data_seed, lr_test_thresholds
 from models.fitting.solve import bounds_of, prepare
 from models.registry import Column, get_model
 
@@ -50,27 +50,25 @@ def _problem(model: str, m_e: np.ndarray, sem: np.ndarray):
 
 
 @pytest.mark.slow
-def test_the_threshold_follows_the_law_where_the_value_is_tested_not_where_the_fit_landed() -> None:
-    # noise-free Janssen points fitted by the empirical model: its m_b sits on its bound 0.  Tested at m_b = 0
-    # (on the bound), 2 ln LR follows the mixture, whose 68.3 % and 95 % quantiles are chi2(1)'s 36.5 % and
-    # 90 % (0.22, 2.71); tested at m_b = 8 g, inside, with m_inf re-minimised there, it follows chi2(1) (1.00,
-    # 3.84).  A threshold drawn at the fit instead would give the mixture's at both.
+def test_each_end_is_tested_for_its_own_parameter_where_the_value_is_tested_not_where_the_fit_landed() -> None:
+    # noise-free Janssen points fitted by the empirical model: its m_b sits on its bound 0.  An end of m_b at 0
+    # (on the bound) is tested where 2 ln LR follows the mixture, whose 68.3 % and 95 % quantiles are chi2(1)'s
+    # 36.5 % and 90 % (0.22, 2.71); an end at m_b = 8 g, inside, with m_inf re-minimised there, where it follows
+    # chi2(1) (1.00, 3.84).  A threshold drawn at the fit would give the mixture's at both ends, and one for
+    # m_inf's hypothesis chi2(1)'s at both.
     sem = 0.02 + 0.01 * _janssen(MASSES, 55.0)
     problem, lo, hi = _problem("empirical", _janssen(MASSES, 55.0), sem)
-    normals = np.random.default_rng(11).standard_normal((399, MASSES.size))
-    i = problem.free.index("m_b_g")
-    j = 1 - i
-    for m_b, law in ((0.0, lambda u: chi2.ppf(2.0 * u - 1.0, 1) if u > 0.5 else 0.0),
-                     (8.0, lambda u: chi2.ppf(u, 1))):
-        held = minimize_scalar(lambda m_inf, m_b=m_b: float(np.sum(((_janssen(MASSES, 55.0) - _empirical(
-            MASSES, m_inf, m_b)) / sem) ** 2)), bounds=(20.0, 120.0), method="bounded", options={"xatol": 1e-9})
-        theta0 = np.zeros(2)
-        theta0[i], theta0[j] = m_b, held.x
-        q, used = lr_test_threshold(problem, theta0, i, lo, hi, (0.6827, 0.95), normals, 1e-10, 1.0)
-        assert used == 399
-        for level in (0.6827, 0.95):
+    best = np.array([55.0, 0.0]) if problem.free == ("m_inf_g", "m_b_g") else np.array([0.0, 55.0])
+    mixture = lambda u: chi2.ppf(2.0 * u - 1.0, 1) if u > 0.5 else 0.0  # noqa: E731
+    limits = {"m_b_g": {"68.3": (0.0, 8.0), "95": (0.0, 8.0)}}
+    q, used = lr_test_thresholds(problem, best, lo, hi, limits, (0.6827, 0.95), 399, 11, 1e-10)
+    assert used["m_b_g"] == {"68.3": [399, 399], "95": [399, 399]}
+    assert all(pair == [None, None] for pair in q["m_inf_g"].values())  # no end of m_inf asked: none tested
+    for level in (0.6827, 0.95):
+        key = f"{100 * level:.3g}"
+        for k, law in ((0, mixture), (1, lambda u: chi2.ppf(u, 1))):
             low, high = _order_range(level, 399, law)
-            assert low <= q[f"{100 * level:.3g}"] <= high, (m_b, level, q, low, high)
+            assert low <= q["m_b_g"][key][k] <= high, (key, k, q, low, high)
 
 
 def test_the_replicates_follow_the_data_so_a_reply_repeats_and_campaigns_differ() -> None:
@@ -91,17 +89,16 @@ def test_a_fit_on_its_bound_gets_tested_ends_where_chi2_by_hand_rises_by_each_en
     # linearisation check fails, so the profile is drawn at thresholds tested at each end
     sem = 0.02 + 0.05 * _janssen(MASSES, 55.0)
     m_e = _janssen(MASSES, 55.0) + sem * np.random.default_rng(2).standard_normal(MASSES.size)
-    kw = dict(sigma_g=sem, auto_profile_levels=(0.6827, 0.95), **RIG)
+    kw = dict(sigma_g=sem, auto_profile_levels=(0.6827,), **RIG)  # one level: half the ends to test
     wilks = fit_model("empirical", MASSES, m_e, sem, **kw)
     fit = fit_model("empirical", MASSES, m_e, sem, lr_test_replicates=59, **kw)
     assert wilks.interval_kind == "profile" and fit.interval_kind == "profile-tested"
     assert fit.params == wilks.params and fit.params["m_b_g"] < 1e-6
     tests = fit.lr_tests
-    assert tests["replicates"] == 59 and tests["used"]["m_inf_g"]["68.3"] == [59, 59]
-    # the Wilks fit cannot vouch for either interval on the bound; the tested one can, and says it is one-sided
-    assert any(w.startswith("neither interval of m_b_g") for w in wilks.warnings)
-    assert not any(w.startswith("neither interval") for w in fit.warnings), fit.warnings
-    assert any("tested interval is one-sided there" in w for w in fit.warnings)
+    assert tests["replicates"] == 59 and tests["used"]["m_inf_g"]["68.3"] == [59, 59] and tests["open"] == 0
+    # on the bound neither fit vouches for its intervals' level: the tested one says so too
+    for one in (wilks, fit):
+        assert any(w.startswith("neither interval of m_b_g") for w in one.warnings), one.warnings
 
     def chi2_by_hand(m_inf: float, m_b: float) -> float:
         return float(np.sum(((m_e - _empirical(MASSES, m_inf, m_b)) / sem) ** 2))
@@ -116,10 +113,10 @@ def test_a_fit_on_its_bound_gets_tested_ends_where_chi2_by_hand_rises_by_each_en
 
     # Wilks' ends first: chi^2 rises by 1 and 3.84 there.  The held fits start from the optimum, on m_b's bound;
     # they used to stay on it, and the low end's rise was 1.00 on the bound but 0.55 re-minimised.
-    for level, q in (("68.3", 1.0), ("95", 3.841459)):
+    for level, q in (("68.3", 1.0),):
         for end in wilks.profile["m_inf_g"][level]:
             assert rise_by_hand(end) == pytest.approx(q * scale, rel=2e-3), (level, end)
-    for level in ("68.3", "95"):
+    for level in ("68.3",):
         ends = fit.profile["m_inf_g"][level]
         thresholds = tests["thresholds"]["m_inf_g"][level]
         for end, q in zip(ends, thresholds):

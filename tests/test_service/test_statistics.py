@@ -132,7 +132,8 @@ def test_single_fills_warn_that_osl_linearised_errors_do_not_cover_and_name_the_
     single = simulated_runs(MASSES, 1, seed=5)
     doc = analysis.fits(single, analysis.Selection(RHO), ("osl",), intervals="linearised")
     assert [p.n for p in doc.ensemble.points] == [1] * len(doc.ensemble.points)
-    assert any("single fills" in w and "intervals=profile" in w for w in doc.warnings), doc.warnings
+    assert any("single fills" in w and "intervals=auto serves its tested profile intervals" in w
+               for w in doc.warnings), doc.warnings
     # the default (auto): this fit's linearisation check fails, so it serves its profile intervals itself
     auto = analysis.fits(single, analysis.Selection(RHO), ("osl",))
     (fit,) = auto.fits
