@@ -667,6 +667,7 @@ def _tested(problem: Problem, best: NDArray[np.float64], lo: NDArray[np.float64]
         (name, key, k): [(wilks_threshold(key_level[key]), q)]
         for name, per in measured.items() for key, pair in per.items() for k, q in enumerate(pair)}
     count = sum(q is not None for h in history.values() for _, q in h)
+    where = {(name, key, k): limits.get(name, {}).get(key, (math.nan, math.nan))[k] for name, key, k in history}
     for attempt in range(TEST_PASSES):
         drawn = {end: _next_threshold(h) for end, h in history.items()}
         nested: dict[str, dict[str, list[float | None]]] = {}
@@ -676,6 +677,11 @@ def _tested(problem: Problem, best: NDArray[np.float64], lo: NDArray[np.float64]
         limits, at_bound, more = other_pieces(problem, best, lo, hi, result, limits, at_bound, levels, restart,
                                               tolerance, nested)
         open_ends = {end for end, h in history.items() if drawn[end] is not None and not _confirmed(*h[-1])}
+        for end in list(open_ends):  # an end that did not move (one-sided at a bound): its threshold is known
+            name, key, k = end
+            if limits[name][key][k] == where[end]:
+                history[end].append((float(drawn[end] or 0.0), history[end][-1][1]))
+                open_ends.discard(end)
         if not open_ends or attempt == TEST_PASSES - 1:
             break
         again, used_again = lr_test_thresholds(problem, best, lo, hi, limits, levels, replicates, seed, tolerance,
@@ -683,6 +689,7 @@ def _tested(problem: Problem, best: NDArray[np.float64], lo: NDArray[np.float64]
         for name, key, k in open_ends:
             q = again.get(name, {}).get(key, [None, None])[k]
             history[name, key, k].append((float(drawn[name, key, k] or 0.0), q))  # open: drawn is a number
+            where[name, key, k] = limits[name][key][k]
             used[name][key][k] = used_again[name][key][k]
             count += q is not None
     last: dict[str, dict[str, list[float | None]]] = {}
