@@ -208,6 +208,15 @@ def draw(truth: Truth, curve: np.ndarray, fills: int, rng: np.random.Generator):
     return means, delta / math.sqrt(fills), delta
 
 
+def _error_scale(fit: FitResult) -> float:
+    """The errors' scale of a fit with known errors, as the fits take it: the Birge ratio squared where the model
+    does not follow its points (chi-square p < MISFIT_P, about 1 % of campaigns), else 1."""
+    dof = fit.n - len(fit.free)
+    if fit.chi2 is not None and dof > 0 and chi2_dist.sf(fit.chi2, dof) < MISFIT_P:
+        return float(fit.chi2) / dof
+    return 1.0
+
+
 def profile_pivot(truth: Truth, fit: FitResult, name: str, m_e, sem, delta) -> tuple[float, dict[str, float]]:
     """sign(estimate - truth) sqrt(rise of the profile chi^2 at the true value, over the errors' scale), and the
     constrained estimate there (every free parameter, ``name`` at its true value)."""
@@ -221,9 +230,8 @@ def profile_pivot(truth: Truth, fit: FitResult, name: str, m_e, sem, delta) -> t
     else:
         held = fit_model(truth.model, MASSES_G, m_e, delta, fixed={name: truth.params[name]}, free=[], **kw)
         chi2_held = held.chi2
-    dof = fit.n - len(fit.free)
     chi2_min = float(fit.chi2 if fit.chi2 is not None else math.nan)  # fitted with sigma_g: chi2 is known
-    scale = chi2_min / dof if dof > 0 and chi2_dist.sf(chi2_min, dof) < MISFIT_P else 1.0
+    scale = _error_scale(fit)
     rise = max(float(chi2_held if chi2_held is not None else math.nan) - chi2_min, 0.0) / scale
     held_at = {k: float(held.params[k]) for k in fit.free}
     return math.copysign(math.sqrt(rise), fit.params[name] - truth.params[name]), held_at
@@ -240,11 +248,8 @@ def tested_pivot(truth: Truth, fit: FitResult, name: str, z_prof: float, held_at
     lo, hi = bounds_of(problem.spec, column, problem.free, {})
     normals = np.random.default_rng(data_seed(problem, None)).standard_normal((TEST_REPLICATES, MASSES_G.size))
     theta0 = np.array([held_at[k] for k in problem.free])
-    scale = 1.0  # with known errors; the Birge-scaled campaigns (1 %) divide their rise by it, as the pivot does
-    dof = fit.n - len(fit.free)
-    if fit.chi2 is not None and dof > 0 and chi2_dist.sf(fit.chi2, dof) < MISFIT_P:
-        scale = fit.chi2 / dof
-    q, _ = lr_test_threshold(problem, theta0, problem.free.index(name), lo, hi, LEVELS, normals, 1e-8, scale)
+    q, _ = lr_test_threshold(problem, theta0, problem.free.index(name), lo, hi, LEVELS, normals, 1e-8,
+                             _error_scale(fit))
     q68, q95 = q.get("68.3", 1.0), q.get("95", Z[0.95] ** 2)
     w = z_prof * z_prof
     return math.copysign(0.0 if w <= q68 else (1.5 if w <= q95 else 3.0), z_prof), {"68.3": q68, "95": q95}

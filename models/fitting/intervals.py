@@ -267,18 +267,22 @@ def lr_calibration(problem: Problem, best: NDArray[np.float64], lo: NDArray[np.f
             stats[name].append(w)
         joint.append(ratios[-1])
 
-    def quantiles(sample: list[float]) -> dict[str, float]:
-        ordered, out = sorted(sample), {}
-        for level in levels:
-            k = math.ceil(level * (len(ordered) + 1) - 1e-9)
-            if 1 <= k <= len(ordered):
-                out[f"{100 * level:.3g}"] = float(ordered[k - 1])
-        return out
-
     used = len(joint)
     return {"replicates": int(replicates), "used": used, "seed": CALIBRATION_SEED if seed is None else seed,
-            "thresholds": {name: quantiles(v) for name, v in stats.items()}, "joint": quantiles(joint),
+            "thresholds": {name: _order_thresholds(v, levels) for name, v in stats.items()},
+            "joint": _order_thresholds(joint, levels),
             "mean": {name: float(np.mean(v)) if v else math.nan for name, v in stats.items()}}
+
+
+def _order_thresholds(sample: Sequence[float], levels: Sequence[float]) -> dict[str, float]:
+    """A Monte-Carlo test's thresholds from the replicates' 2 ln LR ``sample``: per level L ("68.3", "95"), the
+    k-th smallest of the B values, k = ceil(L (B + 1)); a level that B is too small for is absent."""
+    ordered, out = sorted(sample), {}
+    for level in levels:
+        k = math.ceil(level * (len(ordered) + 1) - 1e-9)
+        if 1 <= k <= len(ordered):
+            out[f"{100 * level:.3g}"] = float(ordered[k - 1])
+    return out
 
 
 def _replicate_ratios(draw: Problem, truth: NDArray[np.float64], lo: NDArray[np.float64], hi: NDArray[np.float64],
@@ -344,12 +348,7 @@ def lr_test_threshold(problem: Problem, theta0: NDArray[np.float64], i: int, lo:
             continue
         if one is not None:
             ratios.append(one[0])
-    ordered, out = sorted(ratios), {}
-    for level in levels:
-        k = math.ceil(level * (len(ordered) + 1) - 1e-9)
-        if 1 <= k <= len(ordered):
-            out[f"{100 * level:.3g}"] = float(ordered[k - 1])
-    return out, len(ordered)
+    return _order_thresholds(ratios, levels), len(ratios)
 
 
 def lr_test_thresholds(problem: Problem, best: NDArray[np.float64], lo: NDArray[np.float64], hi: NDArray[np.float64],
@@ -670,9 +669,7 @@ def _tested(problem: Problem, best: NDArray[np.float64], lo: NDArray[np.float64]
     where = {(name, key, k): limits.get(name, {}).get(key, (math.nan, math.nan))[k] for name, key, k in history}
     for attempt in range(TEST_PASSES):
         drawn = {end: _next_threshold(h) for end, h in history.items()}
-        nested: dict[str, dict[str, list[float | None]]] = {}
-        for (name, key, k), q in drawn.items():
-            nested.setdefault(name, {}).setdefault(key, [None, None])[k] = q
+        nested = _by_end(drawn)
         limits, at_bound, notes = profile(problem, best, lo, hi, result, levels, restart, nested)
         limits, at_bound, more = other_pieces(problem, best, lo, hi, result, limits, at_bound, levels, restart,
                                               tolerance, nested)
@@ -692,9 +689,7 @@ def _tested(problem: Problem, best: NDArray[np.float64], lo: NDArray[np.float64]
             where[name, key, k] = limits[name][key][k]
             used[name][key][k] = used_again[name][key][k]
             count += q is not None
-    last: dict[str, dict[str, list[float | None]]] = {}
-    for (name, key, k), h in history.items():
-        last.setdefault(name, {}).setdefault(key, [None, None])[k] = h[-1][1]
+    last = _by_end({end: h[-1][1] for end, h in history.items()})
     short = sum(int(replicates) - u for per in used.values() for pair in per.values() for u in pair if u)
     if short:
         notes.append(f"tested intervals: {short} replicate refits (of {int(replicates)} per end) could not be "
@@ -705,6 +700,15 @@ def _tested(problem: Problem, best: NDArray[np.float64], lo: NDArray[np.float64]
     return limits, at_bound, notes + more, {"replicates": int(replicates), "seed": data_seed(problem, seed),
                                             "thresholds": nested, "measured": last, "used": used,
                                             "measurements": count, "open": len(open_ends)}
+
+
+def _by_end(flat: Mapping[tuple[str, str, int], float | None]) -> dict[str, dict[str, list[float | None]]]:
+    """Thresholds by (parameter, level key, 0 low / 1 high end) as ``profile`` takes them: {name: {key: [low,
+    high]}}."""
+    nested: dict[str, dict[str, list[float | None]]] = {}
+    for (name, key, k), q in flat.items():
+        nested.setdefault(name, {}).setdefault(key, [None, None])[k] = q
+    return nested
 
 
 def _confirmed(drawn_at: float, measured: float | None) -> bool:
